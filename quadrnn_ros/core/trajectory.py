@@ -1,0 +1,348 @@
+"""Reference trajectories (flat outputs) for the position and yaw controllers.
+
+Frames and units: positions and their derivatives are in the ENU world frame
+(x east, y north, z up) in SI units (m, m/s, m/s^2, m/s^3); yaw is the ZYX
+Euler yaw psi in rad, measured counter-clockwise from east (0 = facing east),
+with its rate in rad/s and acceleration in rad/s^2. Time ``t`` is in seconds
+on whatever clock the caller uses (simulation or ROS time converted to float);
+this module never reads a clock itself.
+
+Contract of a :class:`Trajectory`:
+
+* ``sample(t)`` is a pure function of ``t``: it has no side effects and the
+  same ``t`` always gives the same :class:`Reference`.
+* It is defined for every finite ``t`` (before the start and after
+  ``duration`` it holds a well-defined value) and raises ``ValueError`` for a
+  non-finite ``t``.
+* Velocity, acceleration and jerk are the exact time derivatives of the
+  position (up to rounding), so that a backstepping controller can use them as
+  feed-forward terms; likewise ``yaw_rate`` and ``yaw_acceleration``.
+* ``duration`` is the length in seconds of the finite part of the trajectory,
+  or ``None`` when it runs (or holds) indefinitely.
+"""
+
+import abc
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+_VECTOR_FIELDS = ('position', 'velocity', 'acceleration', 'jerk')
+_SCALAR_FIELDS = ('yaw', 'yaw_rate', 'yaw_acceleration')
+
+
+def _finite(name, value):
+    """Return ``value`` as a finite float or raise ValueError naming ``name``."""
+    if isinstance(value, bool):
+        raise ValueError(f'{name} must be a finite number, got {value!r}')
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a finite number, got {value!r}') from None
+    if not math.isfinite(value):
+        raise ValueError(f'{name} must be a finite number, got {value!r}')
+    return value
+
+
+def _finite_vector(name, value, size):
+    """Return ``value`` as a read-only float array of shape ``(size,)``."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be {size} finite numbers, got {value!r}') from None
+    if arr.shape != (size,):
+        raise ValueError(f'{name} must have shape ({size},), got {arr.shape}')
+    if not np.isfinite(arr).all():
+        raise ValueError(f'{name} must be finite, got {arr.tolist()}')
+    arr.flags.writeable = False
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Reference:
+    """Flat-output reference at one instant (ENU world frame).
+
+    All arrays are converted to read-only float arrays of shape ``(3,)`` on
+    construction; a wrong shape or a non-finite entry raises ``ValueError``
+    naming the field. Equality is identity (``eq=False``) because element-wise
+    array comparison has no single truth value; compare fields with numpy.
+
+    Attributes:
+        position: (3,) desired position [m], ENU world frame.
+        velocity: (3,) desired velocity [m/s], ENU world frame.
+        acceleration: (3,) desired acceleration [m/s^2], ENU world frame.
+        jerk: (3,) desired jerk [m/s^3], ENU world frame.
+        yaw: desired ENU yaw [rad] (0 = facing east, counter-clockwise positive).
+        yaw_rate: desired yaw rate [rad/s].
+        yaw_acceleration: desired yaw acceleration [rad/s^2].
+
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    jerk: np.ndarray
+    yaw: float
+    yaw_rate: float = 0.0
+    yaw_acceleration: float = 0.0
+
+    def __post_init__(self):
+        """Validate and freeze the fields (see the class docstring)."""
+        for name in _VECTOR_FIELDS:
+            object.__setattr__(self, name, _finite_vector(name, getattr(self, name), 3))
+        for name in _SCALAR_FIELDS:
+            object.__setattr__(self, name, _finite(name, getattr(self, name)))
+
+
+class Trajectory(abc.ABC):
+    """Abstract reference trajectory; see the module docstring for the contract."""
+
+    @abc.abstractmethod
+    def sample(self, t: float) -> Reference:
+        """Return the reference at time ``t`` [s]; raise ValueError if ``t`` is not finite."""
+
+    @property
+    @abc.abstractmethod
+    def duration(self) -> float | None:
+        """Length [s] of the finite part of the trajectory, or None if unbounded."""
+
+
+class Hover(Trajectory):
+    """Constant set-point (regulation task): zero velocity, acceleration and jerk.
+
+    Args:
+        position: (3,) hover position [m], ENU world frame.
+        yaw: ENU yaw to hold [rad] (0 = facing east, counter-clockwise positive).
+
+    """
+
+    def __init__(self, position, yaw=0.0):
+        """Validate and store the set-point (see the class docstring)."""
+        self._position = _finite_vector('position', position, 3)
+        self._yaw = _finite('yaw', yaw)
+        zero = np.zeros(3)
+        self._reference = Reference(self._position, zero, zero, zero, self._yaw)
+
+    @property
+    def position(self) -> np.ndarray:
+        """Hover position [m], ENU world frame, read-only (3,) array."""
+        return self._position
+
+    @property
+    def yaw(self) -> float:
+        """Yaw to hold [rad], ENU."""
+        return self._yaw
+
+    @property
+    def duration(self) -> None:
+        """Always None: a hover holds indefinitely."""
+        return None
+
+    def sample(self, t: float) -> Reference:
+        """Return the (immutable, shared) constant reference; ``t`` [s] must be finite."""
+        _finite('t', t)
+        return self._reference
+
+    def __repr__(self):
+        """Return a readable constructor-like representation."""
+        return f'Hover(position={self._position.tolist()}, yaw={self._yaw})'
+
+
+def _smootherstep_phase(tau):
+    """Return the normalised ramp phase and its first three derivatives at ``tau``.
+
+    With ``S(tau) = 6 tau^5 - 15 tau^4 + 10 tau^3`` (smootherstep, C2 at both
+    ends) this returns ``(I, S, S', S'')`` where ``I(tau) = tau^6 - 3 tau^5 +
+    2.5 tau^4`` is the integral of ``S`` from 0, so ``I(1) = 1/2``. All are
+    dimensionless functions of the dimensionless ``tau`` in [0, 1].
+    """
+    t2 = tau * tau
+    t3 = t2 * tau
+    integral = t3 * t3 - 3.0 * t2 * t3 + 2.5 * t2 * t2
+    value = t3 * (10.0 + tau * (-15.0 + 6.0 * tau))
+    first = 30.0 * t2 * (1.0 - tau) ** 2
+    second = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)
+    return integral, value, first, second
+
+
+def _sine_derivatives(amplitude, k, s, sd, sdd, sddd):
+    """Return ``f, f', f'', f'''`` of ``f(t) = amplitude sin(k s(t))`` by the chain rule."""
+    sin_ks = math.sin(k * s)
+    cos_ks = math.cos(k * s)
+    ak = amplitude * k
+    value = amplitude * sin_ks
+    first = ak * cos_ks * sd
+    second = ak * (cos_ks * sdd - k * sin_ks * sd * sd)
+    third = ak * (cos_ks * (sddd - k * k * sd ** 3) - 3.0 * k * sin_ks * sd * sdd)
+    return value, first, second, third
+
+
+class Lemniscate(Trajectory):
+    """Gerono lemniscate (figure-eight) in the horizontal plane at fixed altitude.
+
+    ``x = cx + A sin(s)``, ``y = cy + (A/2) sin(2 s)``, ``z = altitude`` (ENU, m),
+    where the phase ``s(t)`` [rad] is 0 with zero rate for ``t <= start_time``
+    (hovering at the centre, which is on the curve), then its rate ramps from 0
+    to ``omega = 2 pi / period`` over ``ramp_time`` seconds as
+    ``s_dot = omega * smootherstep(tau)``, ``tau = (t - start_time) / ramp_time``,
+    so that velocity, acceleration and jerk are continuous; after the ramp
+    ``s = omega (t - start_time - ramp_time) + omega ramp_time / 2``. With
+    ``ramp_time = 0`` the phase rate jumps to ``omega`` at ``start_time`` (the
+    velocity is then discontinuous there). All derivatives are analytic. The
+    loop starts at the centre heading north-east (``+x``, ``+y``) and yaw is held
+    constant.
+
+    Args:
+        amplitude: half-width ``A`` of the figure in x [m], > 0 (y half-width is A/2).
+        period: time of one loop at full speed [s], > 0.
+        altitude: constant z of the figure [m], ENU (up).
+        centre: (2,) ``(cx, cy)`` centre of the figure [m], ENU east/north.
+        yaw: constant ENU yaw [rad] (0 = facing east).
+        start_time: time [s] at which the ramp-up begins.
+        ramp_time: duration [s] of the phase-rate ramp, >= 0.
+
+    """
+
+    def __init__(self, amplitude=2.0, period=20.0, altitude=2.0, centre=(0.0, 0.0), yaw=0.0,
+                 start_time=0.0, ramp_time=5.0):
+        """Validate and store the parameters (see the class docstring)."""
+        self._amplitude = _finite('amplitude', amplitude)
+        if self._amplitude <= 0.0:
+            raise ValueError(f'amplitude must be > 0 m, got {self._amplitude}')
+        self._period = _finite('period', period)
+        if self._period <= 0.0:
+            raise ValueError(f'period must be > 0 s, got {self._period}')
+        self._altitude = _finite('altitude', altitude)
+        self._centre = _finite_vector('centre', centre, 2)
+        self._yaw = _finite('yaw', yaw)
+        self._start_time = _finite('start_time', start_time)
+        self._ramp_time = _finite('ramp_time', ramp_time)
+        if self._ramp_time < 0.0:
+            raise ValueError(f'ramp_time must be >= 0 s, got {self._ramp_time}')
+        self._omega = 2.0 * math.pi / self._period
+        self._ramp_end_phase = 0.5 * self._omega * self._ramp_time
+
+    @property
+    def amplitude(self) -> float:
+        """Half-width A of the figure in x [m]."""
+        return self._amplitude
+
+    @property
+    def period(self) -> float:
+        """Time of one loop at full speed [s]."""
+        return self._period
+
+    @property
+    def omega(self) -> float:
+        """Full-speed phase rate 2 pi / period [rad/s]."""
+        return self._omega
+
+    @property
+    def altitude(self) -> float:
+        """Altitude of the figure [m], ENU z."""
+        return self._altitude
+
+    @property
+    def centre(self) -> np.ndarray:
+        """Centre (cx, cy) [m], ENU east/north, read-only (2,) array."""
+        return self._centre
+
+    @property
+    def yaw(self) -> float:
+        """Constant ENU yaw [rad]."""
+        return self._yaw
+
+    @property
+    def start_time(self) -> float:
+        """Time [s] at which the ramp-up begins."""
+        return self._start_time
+
+    @property
+    def ramp_time(self) -> float:
+        """Duration [s] of the phase-rate ramp."""
+        return self._ramp_time
+
+    @property
+    def duration(self) -> None:
+        """Always None: the figure repeats indefinitely after the ramp."""
+        return None
+
+    def phase(self, t: float) -> tuple[float, float, float, float]:
+        """Return ``(s, s_dot, s_ddot, s_dddot)`` at ``t`` [s]: rad, rad/s, rad/s^2, rad/s^3."""
+        t = _finite('t', t)
+        elapsed = t - self._start_time
+        if elapsed <= 0.0:
+            return 0.0, 0.0, 0.0, 0.0
+        omega = self._omega
+        ramp = self._ramp_time
+        if elapsed < ramp:
+            integral, value, first, second = _smootherstep_phase(elapsed / ramp)
+            return (omega * ramp * integral, omega * value, omega * first / ramp,
+                    omega * second / (ramp * ramp))
+        return omega * (elapsed - ramp) + self._ramp_end_phase, omega, 0.0, 0.0
+
+    def sample(self, t: float) -> Reference:
+        """Return the reference at ``t`` [s] (see the class docstring)."""
+        s, sd, sdd, sddd = self.phase(t)
+        x = _sine_derivatives(self._amplitude, 1.0, s, sd, sdd, sddd)
+        y = _sine_derivatives(0.5 * self._amplitude, 2.0, s, sd, sdd, sddd)
+        cx, cy = self._centre
+        return Reference(
+            position=np.array([cx + x[0], cy + y[0], self._altitude]),
+            velocity=np.array([x[1], y[1], 0.0]),
+            acceleration=np.array([x[2], y[2], 0.0]),
+            jerk=np.array([x[3], y[3], 0.0]),
+            yaw=self._yaw,
+        )
+
+    def path(self, n: int = 200) -> np.ndarray:
+        """Return an (n, 3) array [m, ENU] of one full loop, closed (first row == last row)."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
+            raise ValueError(f'n must be an integer >= 2, got {n!r}')
+        s = np.linspace(0.0, 2.0 * math.pi, int(n))
+        out = np.empty((int(n), 3))
+        out[:, 0] = self._centre[0] + self._amplitude * np.sin(s)
+        out[:, 1] = self._centre[1] + 0.5 * self._amplitude * np.sin(2.0 * s)
+        out[:, 2] = self._altitude
+        return out
+
+    def __repr__(self):
+        """Return a readable constructor-like representation."""
+        return (f'Lemniscate(amplitude={self._amplitude}, period={self._period}, '
+                f'altitude={self._altitude}, centre={self._centre.tolist()}, yaw={self._yaw}, '
+                f'start_time={self._start_time}, ramp_time={self._ramp_time})')
+
+
+_SHAPES = {'hover': Hover, 'lemniscate': Lemniscate}
+_SHAPE_KEYS = {
+    'hover': frozenset({'position', 'yaw'}),
+    'lemniscate': frozenset({'amplitude', 'period', 'altitude', 'centre', 'yaw', 'start_time',
+                             'ramp_time'}),
+}
+
+
+def make_trajectory(config) -> Trajectory:
+    """Build a trajectory from a mapping such as a YAML/ROS-parameter block.
+
+    The mapping needs ``'shape'`` (``'hover'`` or ``'lemniscate'``); its other
+    keys are the constructor arguments of that class, with the same units
+    (e.g. ``{'shape': 'hover', 'position': [1, 1, 1], 'yaw': 0.5}`` or
+    ``{'shape': 'lemniscate', 'amplitude': 2.0, 'period': 20.0}``). The mapping
+    is not modified. Unknown shapes, unknown keys and invalid values raise
+    ValueError naming the offending key.
+    """
+    if not hasattr(config, 'keys') or not hasattr(config, '__getitem__'):
+        raise ValueError(f'config must be a mapping, got {type(config).__name__}')
+    if 'shape' not in config:
+        raise ValueError(f'config must have a shape key, one of {sorted(_SHAPES)}')
+    shape = config['shape']
+    if not isinstance(shape, str) or shape not in _SHAPES:
+        raise ValueError(f'shape must be one of {sorted(_SHAPES)}, got {shape!r}')
+    kwargs = {key: config[key] for key in config.keys() if key != 'shape'}
+    unknown = sorted(str(key) for key in set(kwargs) - _SHAPE_KEYS[shape])
+    if unknown:
+        raise ValueError(f'unknown key(s) {unknown} for shape {shape!r}; allowed: '
+                         f'{sorted(_SHAPE_KEYS[shape])}')
+    if shape == 'hover' and 'position' not in kwargs:
+        raise ValueError("position is required for shape 'hover'")
+    return _SHAPES[shape](**kwargs)

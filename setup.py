@@ -1,0 +1,39 @@
+"""Setuptools script for the quadrnn_ros ament_python package."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE_NAME = 'quadrnn_ros'
+
+setup(
+    name=PACKAGE_NAME,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
+        ('share/' + PACKAGE_NAME, ['package.xml']),
+        ('share/' + PACKAGE_NAME + '/launch', glob('launch/*.launch.py')),
+        ('share/' + PACKAGE_NAME + '/config', glob('config/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='quadrnn dev',
+    maintainer_email='dev@quadrnn.invalid',
+    description=(
+        'Adaptive backstepping controller with an RNN uncertainty observer '
+        'for a DJI Matrice 100 quadrotor (ROS 2 Jazzy).'
+    ),
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'controller = quadrnn_ros.nodes.controller_node:main',
+            'sim = quadrnn_ros.nodes.sim_node:main',
+            'trajectory = quadrnn_ros.nodes.trajectory_node:main',
+            'sil = quadrnn_ros.sil:main',
+            'evaluate = quadrnn_ros.evaluate:main',
+            'campaign = quadrnn_ros.campaign:main',
+            'bench = quadrnn_ros.bench:main',
+        ],
+    },
+)

@@ -1,0 +1,45 @@
+# quadrnn_ros: development entry points. Needs only python3 (3.11 or 3.12) and make;
+# `make venv` builds .venv from requirements.txt (pinned) and installs this package editable.
+
+PYTHON ?= python3
+VENV := .venv
+VPY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+# Every ROS process started from here stays on this machine (DDS discovery on loopback only)
+# and on a domain of its own. ROS_DOMAIN_ID may be given by the caller; otherwise it is derived
+# once from the PID of make's shell, in 10..99 (valid ids are 0-101 and 215-232).
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+unexport ROS_LOCALHOST_ONLY
+ifeq ($(strip $(ROS_DOMAIN_ID)),)
+ROS_DOMAIN_ID := $(shell echo $$(( $$$$ % 90 + 10 )))
+endif
+export ROS_DOMAIN_ID
+
+.PHONY: venv demo test bench lint clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt setup.py
+	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install --quiet --upgrade pip==26.3
+	$(VPY) -m pip install --quiet -r requirements.txt
+	$(VPY) -m pip install --quiet --no-build-isolation --no-deps -e .
+	touch $@
+
+demo: venv
+	mkdir -p out
+	$(VPY) -m quadrnn_ros sil --duration 40 --json out/demo.json --plot out/demo
+
+test: venv
+	$(VPY) -m pytest -q test
+
+bench: venv
+	$(VPY) -m quadrnn_ros bench
+
+lint: venv
+	$(VPY) -m flake8 setup.py quadrnn_ros launch test
+
+clean:
+	rm -rf build install log out .pytest_cache .hypothesis *.egg-info
+	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -1,0 +1,279 @@
+"""Packaging checks: colcon install layout, package.xml, the launch file and the dispatcher."""
+
+import ast
+import os
+from pathlib import Path
+import shutil
+import subprocess
+import sys
+import types
+import xml.etree.ElementTree as ElementTree
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGE = 'quadrnn_ros'
+# Python modules imported by the package -> the rosdep key package.xml must list for them.
+ROSDEP_KEYS = {
+    'numpy': 'python3-numpy',
+    'yaml': 'python3-yaml',
+    'matplotlib': 'python3-matplotlib',
+    'psutil': 'python3-psutil',
+}
+# What the temporary colcon workspace does not need from the repo.
+COPY_IGNORE = shutil.ignore_patterns(
+    '.git', '.venv', 'build', 'install', 'log', 'out', '__pycache__', '*.egg-info',
+    '.pytest_cache', '.hypothesis')
+
+
+def console_scripts():
+    """Return {name: 'module:function'} for the console_scripts of setup.py."""
+    tree = ast.parse((REPO / 'setup.py').read_text(encoding='utf-8'))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Dict):
+            for key, value in zip(node.keys, node.values):
+                if isinstance(key, ast.Constant) and key.value == 'console_scripts':
+                    entries = [ast.literal_eval(element) for element in value.elts]
+                    pairs = (entry.split('=', 1) for entry in entries)
+                    return {name.strip(): target.strip() for name, target in pairs}
+    raise AssertionError('setup.py has no console_scripts')
+
+
+def package_xml():
+    """Return the root element of package.xml."""
+    return ElementTree.parse(REPO / 'package.xml').getroot()
+
+
+def depends(root, tag):
+    """Return the set of names in the <tag> elements of package.xml."""
+    return {element.text.strip() for element in root.findall(tag)}
+
+
+def top_level_imports(paths):
+    """Return the set of top-level module names imported by the given Python files."""
+    names = set()
+    for path in paths:
+        tree = ast.parse(path.read_text(encoding='utf-8'), filename=str(path))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names.update(alias.name.split('.')[0] for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split('.')[0])
+    return names
+
+
+def venv_tool(name):
+    """Return the path of a tool of this interpreter's environment, else the one on PATH."""
+    return shutil.which(name, path=str(Path(sys.executable).parent)) or shutil.which(name)
+
+
+# --- colcon build ----------------------------------------------------------------------------
+
+@pytest.fixture(scope='module')
+def colcon_install(tmp_path_factory):
+    """Build a copy of the package with colcon in a temporary workspace; return install/."""
+    colcon = venv_tool('colcon')
+    assert colcon, 'colcon not found: it is pinned in requirements.txt (run make venv)'
+    workspace = tmp_path_factory.mktemp('colcon_ws')
+    shutil.copytree(REPO, workspace / 'src' / PACKAGE, ignore=COPY_IGNORE)
+    env = dict(os.environ)
+    # The wheels' ament index lies in the venv's share/ (see shared/ros2-on-pypi.md).
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join(
+        filter(None, [sys.prefix, env.get('AMENT_PREFIX_PATH')]))
+    repo_outputs = {name for name in ('build', 'install', 'log') if (REPO / name).exists()}
+    command = [
+        colcon, 'build',
+        '--base-paths', str(workspace / 'src'),
+        '--build-base', str(workspace / 'build'),
+        '--install-base', str(workspace / 'install'),
+        '--event-handlers', 'console_direct-',
+    ]
+    # cwd=workspace: colcon writes its log/ into the working directory.
+    result = subprocess.run(command, cwd=workspace, env=env, capture_output=True, text=True,
+                            timeout=600, check=False)
+    assert result.returncode == 0, 'colcon build failed:\n{}\n{}'.format(
+        result.stdout, result.stderr)
+    assert (workspace / 'log').is_dir()
+    assert {name for name in ('build', 'install', 'log') if (REPO / name).exists()} \
+        == repo_outputs, 'colcon build wrote build/, install/ or log/ into the repository'
+    return workspace / 'install'
+
+
+@pytest.mark.slow
+def test_colcon_installs_every_console_script(colcon_install):
+    lib = colcon_install / PACKAGE / 'lib' / PACKAGE
+    for name in ['controller', 'sim', 'trajectory', 'sil', 'evaluate', *console_scripts()]:
+        script = lib / name
+        assert script.is_file(), '{} is not installed in {}'.format(name, lib)
+        assert os.access(script, os.X_OK), '{} is not executable'.format(script)
+        assert script.read_text(encoding='utf-8').startswith('#!'), script
+    # Where `ros2 run quadrnn_ros controller` looks, the script can be found.
+    assert shutil.which('controller', path=str(lib)) == str(lib / 'controller')
+
+
+@pytest.mark.slow
+def test_colcon_installs_share_files(colcon_install):
+    prefix = colcon_install / PACKAGE
+    assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / PACKAGE).is_file()
+    share = prefix / 'share' / PACKAGE
+    assert (share / 'package.xml').read_bytes() == (REPO / 'package.xml').read_bytes()
+    assert (share / 'launch' / 'sil.launch.py').is_file()
+    configs = sorted(path.name for path in (REPO / 'config').glob('*.yaml'))
+    assert configs, 'config/ holds no .yaml file'
+    assert sorted(path.name for path in (share / 'config').glob('*.yaml')) == configs
+    assert list(prefix.glob('lib/python3*/site-packages/{}/__main__.py'.format(PACKAGE)))
+    assert (colcon_install / 'setup.bash').is_file()
+
+
+@pytest.mark.slow
+def test_ament_index_finds_installed_package(colcon_install):
+    env = dict(os.environ, AMENT_PREFIX_PATH=str(colcon_install / PACKAGE))
+    code = ('from ament_index_python.packages import get_package_share_directory as share; '
+            'print(share({!r}))'.format(PACKAGE))
+    result = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
+                            text=True, timeout=60, check=True)
+    assert Path(result.stdout.strip()) == colcon_install / PACKAGE / 'share' / PACKAGE
+
+
+# --- package.xml -----------------------------------------------------------------------------
+
+def test_package_xml_is_format_3_ament_python():
+    root = package_xml()
+    assert root.tag == 'package'
+    assert root.get('format') == '3'
+    assert root.findtext('name') == PACKAGE
+    assert root.findtext('license') == 'Apache-2.0'
+    assert root.findtext('export/build_type') == 'ament_python'
+    assert 'rclpy' in depends(root, 'exec_depend')
+
+
+def test_versions_agree():
+    import quadrnn_ros
+
+    setup_py = ast.parse((REPO / 'setup.py').read_text(encoding='utf-8'))
+    versions = [ast.literal_eval(keyword.value) for node in ast.walk(setup_py)
+                if isinstance(node, ast.Call) for keyword in node.keywords
+                if keyword.arg == 'version']
+    assert versions == [package_xml().findtext('version')] == [quadrnn_ros.__version__]
+
+
+def test_package_xml_lists_every_imported_ros_and_python_package():
+    exec_depends = depends(package_xml(), 'exec_depend')
+    sources = sorted((REPO / PACKAGE).rglob('*.py'))
+    imported = top_level_imports(sources)
+    ros_packages = {name for name in imported
+                    if name.endswith('_msgs') or name.endswith('_srvs') or name == 'rclpy'}
+    missing = sorted(ros_packages - exec_depends)
+    missing += sorted(key for name, key in ROSDEP_KEYS.items()
+                      if name in imported and key not in exec_depends)
+    assert not missing, 'imported under {}/ but not exec_depend in package.xml: {}'.format(
+        PACKAGE, missing)
+    launch_imports = top_level_imports(sorted((REPO / 'launch').glob('*.launch.py')))
+    assert launch_imports - {'os'} <= exec_depends
+
+
+# --- launch file -----------------------------------------------------------------------------
+
+def test_launch_file_starts_the_three_nodes_with_their_configs(monkeypatch):
+    """Run generate_launch_description() against stand-ins for launch and launch_ros.
+
+    Neither is on PyPI, so the real ones cannot be imported here; the stand-ins record what
+    the launch file asks for, which is checked against setup.py and config/.
+    """
+    class Node:
+
+        def __init__(self, **kwargs):
+            self.kwargs = kwargs
+
+    stand_ins = {
+        'launch': types.SimpleNamespace(LaunchDescription=list),
+        'launch_ros': types.SimpleNamespace(),
+        'launch_ros.actions': types.SimpleNamespace(Node=Node),
+        'ament_index_python': types.SimpleNamespace(),
+        'ament_index_python.packages': types.SimpleNamespace(
+            get_package_share_directory=lambda package: str(REPO)),
+    }
+    for name, module in stand_ins.items():
+        monkeypatch.setitem(sys.modules, name, module)
+    path = REPO / 'launch' / 'sil.launch.py'
+    namespace = {'__file__': str(path), '__name__': 'sil_launch'}
+    exec(compile(path.read_text(encoding='utf-8'), str(path), 'exec'), namespace)
+    nodes = [action.kwargs for action in namespace['generate_launch_description']()]
+
+    scripts = console_scripts()
+    assert sorted(node['executable'] for node in nodes) == ['controller', 'sim', 'trajectory']
+    for node in nodes:
+        assert node['package'] == PACKAGE
+        assert node['executable'] in scripts
+        config, overrides = node['parameters']
+        assert Path(config) == REPO / 'config' / (node['executable'] + '.yaml')
+        assert Path(config).is_file(), 'the launch file needs config/{}'.format(
+            Path(config).name)
+        # The simulator publishes /clock; the others follow it.
+        assert overrides == {'use_sim_time': node['executable'] != 'sim'}
+
+
+# --- python -m quadrnn_ros -------------------------------------------------------------------
+
+def run_module(*args):
+    """Run ``python -m quadrnn_ros`` with args; return the completed process."""
+    return subprocess.run([sys.executable, '-m', PACKAGE, *args], cwd=REPO,
+                          capture_output=True, text=True, timeout=60, check=False)
+
+
+def test_dispatcher_commands_are_the_console_scripts():
+    from quadrnn_ros.__main__ import COMMANDS
+
+    assert COMMANDS == console_scripts()
+
+
+def test_help_lists_every_console_script():
+    result = run_module('--help')
+    assert result.returncode == 0, result.stderr
+    listed = {line.split()[0] for line in result.stdout.splitlines() if line.startswith('  ')}
+    assert set(console_scripts()) <= listed
+
+
+@pytest.mark.parametrize('args', [(), ('no-such-command',)])
+def test_missing_or_unknown_command_prints_usage_and_exits_2(args):
+    result = run_module(*args)
+    assert result.returncode == 2
+    assert 'usage:' in result.stderr
+    assert result.stdout == ''
+
+
+def test_dispatcher_sets_argv_and_returns_the_exit_status(monkeypatch):
+    from quadrnn_ros import __main__ as dispatcher
+
+    seen = {}
+
+    def fake_main(argv=None):
+        seen['argv'] = list(sys.argv)
+        return 3
+
+    monkeypatch.setattr(dispatcher, 'load', lambda command: fake_main)
+    monkeypatch.setattr(sys, 'argv', ['python -m quadrnn_ros'])
+    assert dispatcher.main(['sil', '--duration', '1']) == 3
+    assert seen['argv'] == ['quadrnn_ros sil', '--duration', '1']
+
+
+# --- environment -----------------------------------------------------------------------------
+
+def test_ros_environment_is_local_and_has_a_domain():
+    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert 'ROS_LOCALHOST_ONLY' not in os.environ
+    domain_id = int(os.environ['ROS_DOMAIN_ID'])
+    assert 0 <= domain_id <= 101 or 215 <= domain_id <= 232
+
+
+@pytest.mark.ros
+def test_ros_context_fixture_is_isolated(ros_context):
+    import rclpy
+
+    assert ros_context.ok()
+    assert ros_context is not rclpy.utilities.get_default_context()
+    node = rclpy.create_node('packaging_probe', context=ros_context)
+    try:
+        assert node.get_name() == 'packaging_probe'
+    finally:
+        node.destroy_node()

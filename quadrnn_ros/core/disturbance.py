@@ -74,7 +74,7 @@ def _vector3(name, value):
         raise ValueError(f'{name} must be 3 finite numbers, got {value!r}') from None
     if arr.shape != (3,):
         raise ValueError(f'{name} must have shape (3,), got {arr.shape}')
-    if not np.isfinite(arr).all():
+    if not all(map(math.isfinite, arr.tolist())):
         raise ValueError(f'{name} must be finite, got {arr.tolist()}')
     arr.flags.writeable = False
     return arr

@@ -52,7 +52,7 @@ def _finite_vector(name, value, size):
         raise ValueError(f'{name} must be {size} finite numbers, got {value!r}') from None
     if arr.shape != (size,):
         raise ValueError(f'{name} must have shape ({size},), got {arr.shape}')
-    if not np.isfinite(arr).all():
+    if not all(map(math.isfinite, arr.tolist())):
         raise ValueError(f'{name} must be finite, got {arr.tolist()}')
     arr.flags.writeable = False
     return arr

@@ -121,8 +121,20 @@ def test_colcon_installs_share_files(colcon_install):
     configs = sorted(path.name for path in (REPO / 'config').glob('*.yaml'))
     assert configs, 'config/ holds no .yaml file'
     assert sorted(path.name for path in (share / 'config').glob('*.yaml')) == configs
-    assert list(prefix.glob('lib/python3*/site-packages/{}/__main__.py'.format(PACKAGE)))
     assert (colcon_install / 'setup.bash').is_file()
+
+
+@pytest.mark.slow
+def test_colcon_installs_every_module(colcon_install):
+    # find_packages() skips a folder without __init__.py, which then works from the source tree
+    # (and the editable install) but is missing where `ros2 run` imports from.
+    site_packages = list((colcon_install / PACKAGE).glob('lib/python3*/site-packages'))
+    assert len(site_packages) == 1, site_packages
+    sources = {path.relative_to(REPO).as_posix() for path in (REPO / PACKAGE).rglob('*.py')}
+    installed = {path.relative_to(site_packages[0]).as_posix()
+                 for path in (site_packages[0] / PACKAGE).rglob('*.py')}
+    missing = sorted(sources - installed)
+    assert not missing, 'not installed (missing __init__.py?): {}'.format(missing)
 
 
 @pytest.mark.slow

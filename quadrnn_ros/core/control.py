@@ -1,0 +1,503 @@
+"""Adaptive and classical backstepping laws (paper section IV), and the controller contract.
+
+Sign convention (``shared/method-notes.md``): ``e1 = x1 - x1d`` and ``e3 = zeta1 - zeta1d``;
+the paper's eq. 16 and 52 print the opposite sign, but its eqs. 18-29 only hold with this one.
+
+Position subsystem (eq. 15-28, 37-39)::
+
+    Omega = x1d_dot - K1 e1,   e2 = x2 - Omega = e1_dot + K1 e1
+    f     = [-rho_x vx/m, -rho_y vy/m, -G - rho_z vz/m]
+    u_p   = m [-K2 e2 - e1 - f - D_hat - K1 e1_dot + x1d_ddot] - m (Delta_hat + chi e2)
+
+then u1 = |u_p|, phi_d = asin((ux sin psi_d - uy cos psi_d)/u1) and
+theta_d = atan2(ux cos psi_d + uy sin psi_d, uz) (eq. 48-50, atan2 so that uz <= 0 cannot
+flip the pitch). Attitude subsystem (eq. 51-60)::
+
+    xi  = zeta1d_dot - M1 e3,  e4 = zeta2 - xi
+    u_a = J [-M2 e4 - e3 - f_a - Da_hat - M1 e3_dot + zeta1d_ddot] - J (Delta_a_hat + beta e4)
+
+with ``f_a`` of eq. 11 without the rotor gyroscopic term (the controller does not measure
+rotor speeds; that term is part of the lumped uncertainty the observer learns). The rates and
+accelerations of phi_d, theta_d, psi_d come from :class:`CommandFilter`. The classical
+baseline is the same law with no observer and no robust term (D_hat = Delta_hat = 0, chi =
+beta = 0): the paper's section V comparison.
+
+Contract of every controller (:class:`Controller`): ``update(t, state, ref)`` takes the time
+t [s] (monotonic, the caller's clock), a :class:`~quadrnn_ros.core.model.State` and a
+:class:`~quadrnn_ros.core.trajectory.Reference`, and returns a :class:`ControlOutput`.
+"""
+
+import abc
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+
+from quadrnn_ros.core.rnn import RNNObserver
+from quadrnn_ros.core.rotations import wrap_angle
+
+
+def _gain(name, value):
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
+    if not np.all(np.isfinite(arr)) or (arr <= 0.0).any():
+        raise ValueError(f'{name} must be finite and positive, got {arr.tolist()}')
+    return arr
+
+
+def _nonneg_gain(name, value):
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
+    if not np.all(np.isfinite(arr)) or (arr < 0.0).any():
+        raise ValueError(f'{name} must be finite and non-negative, got {arr.tolist()}')
+    return arr
+
+
+def _finite(name, value, shape=(3,)):
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != shape:
+        raise ValueError(f'{name} must have shape {shape}, got {arr.shape}')
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f'{name} must be finite, got {arr.tolist()}')
+    return arr
+
+
+@dataclass(frozen=True)
+class PositionGains:
+    """Gains of the position law (diagonal, per ENU axis x, y, z).
+
+    Attributes:
+        k1: K1 [1/s], position error to velocity correction.
+        k2: K2 [1/s], velocity error feedback.
+        chi: robust gain chi [1/s] on e2 (adaptive law only).
+    """
+
+    k1: tuple = (1.5, 1.5, 2.0)
+    k2: tuple = (3.0, 3.0, 4.0)
+    chi: tuple = (1.0, 1.0, 1.0)
+
+    def __post_init__(self):
+        """Validate: K1, K2 positive; chi non-negative."""
+        object.__setattr__(self, 'k1', tuple(_gain('k1', self.k1)))
+        object.__setattr__(self, 'k2', tuple(_gain('k2', self.k2)))
+        object.__setattr__(self, 'chi', tuple(_nonneg_gain('chi', self.chi)))
+
+
+@dataclass(frozen=True)
+class AttitudeGains:
+    """Gains of the attitude law (diagonal, per Euler angle roll, pitch, yaw).
+
+    Attributes:
+        m1: M1 [1/s], angle error to rate correction.
+        m2: M2 [1/s], rate error feedback.
+        beta: robust gain beta [1/s] on e4 (adaptive law only).
+        filter_bandwidth: natural frequency of the command filter on phi_d, theta_d,
+            psi_d [rad/s].
+    """
+
+    m1: tuple = (8.0, 8.0, 4.0)
+    m2: tuple = (10.0, 10.0, 6.0)
+    beta: tuple = (1.0, 1.0, 1.0)
+    filter_bandwidth: float = 30.0
+
+    def __post_init__(self):
+        """Validate: M1, M2 and the bandwidth positive; beta non-negative."""
+        object.__setattr__(self, 'm1', tuple(_gain('m1', self.m1)))
+        object.__setattr__(self, 'm2', tuple(_gain('m2', self.m2)))
+        object.__setattr__(self, 'beta', tuple(_nonneg_gain('beta', self.beta)))
+        if not math.isfinite(self.filter_bandwidth) or self.filter_bandwidth <= 0.0:
+            raise ValueError(f'filter_bandwidth must be finite and positive, got '
+                             f'{self.filter_bandwidth}')
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Actuation limits applied by the position and attitude laws.
+
+    Attributes:
+        thrust_min: lowest collective thrust u1 [N] (> 0 keeps attitude controllable).
+        thrust_max: highest collective thrust u1 [N].
+        tilt_max: largest commanded tilt of the thrust vector from vertical [rad].
+        torque_max: largest |u2|, |u3|, |u4| [N m] (inf: left to the mixer).
+    """
+
+    thrust_min: float = 2.0
+    thrust_max: float = 60.0
+    tilt_max: float = math.radians(30.0)
+    torque_max: tuple = (math.inf, math.inf, math.inf)
+
+    @classmethod
+    def for_vehicle(cls, params, tilt_max=math.radians(30.0), thrust_fraction=0.9):
+        """Limits that fit a vehicle: thrust up to ``thrust_fraction`` of the rotors' maximum,
+        roll/pitch torque ``b l w_max^2`` and yaw torque ``d w_max^2`` [N m].
+        """
+        w2 = params.rotor_speed_max ** 2
+        roll_pitch = params.thrust_coefficient * params.arm_length * w2
+        return cls(thrust_min=0.1 * params.hover_thrust,
+                   thrust_max=thrust_fraction * params.max_thrust, tilt_max=tilt_max,
+                   torque_max=(roll_pitch, roll_pitch, params.drag_coefficient * w2))
+
+    def __post_init__(self):
+        """Validate the limits; raise ValueError naming the field."""
+        if not math.isfinite(self.thrust_min) or self.thrust_min <= 0.0:
+            raise ValueError(f'thrust_min must be finite and > 0, got {self.thrust_min}')
+        if not math.isfinite(self.thrust_max) or self.thrust_max <= self.thrust_min:
+            raise ValueError(f'thrust_max must be finite and > thrust_min, got '
+                             f'{self.thrust_max}')
+        if not 0.0 < self.tilt_max < math.radians(80.0):
+            raise ValueError(f'tilt_max must be in (0, 80 deg), got {self.tilt_max} rad')
+        torque = np.broadcast_to(np.asarray(self.torque_max, dtype=float), (3,))
+        if np.isnan(torque).any() or (torque <= 0.0).any():
+            raise ValueError(f'torque_max must be positive, got {torque.tolist()}')
+        object.__setattr__(self, 'torque_max', tuple(float(v) for v in torque))
+
+
+@dataclass
+class PositionCommand:
+    """Output of the position law.
+
+    Attributes:
+        thrust: collective thrust u1 [N], along body +z.
+        roll: desired roll phi_d [rad].
+        pitch: desired pitch theta_d [rad].
+        yaw: desired yaw psi_d [rad] (ENU).
+        u_p: virtual control (ux, uy, uz) [N], ENU, after the limits.
+        e1: position error x1 - x1d [m], ENU.
+        e2: velocity error x2 - Omega [m/s], ENU.
+        d_hat: observer estimate of the lumped uncertainty D_p [m/s^2] (zeros if none).
+        delta: robust term's bound Delta_hat [m/s^2] (zeros if none).
+        saturated: True if a thrust or tilt limit was active on this tick.
+    """
+
+    thrust: float
+    roll: float
+    pitch: float
+    yaw: float
+    u_p: np.ndarray
+    e1: np.ndarray
+    e2: np.ndarray
+    d_hat: np.ndarray
+    delta: np.ndarray
+    saturated: bool
+
+
+@dataclass
+class ControlOutput:
+    """What a full controller commands on one tick.
+
+    Attributes:
+        u: (u1 [N], u2, u3, u4 [N m]): thrust and body torques (paper eq. 2).
+        roll: desired roll [rad]; pitch: desired pitch [rad]; yaw: desired yaw [rad].
+        info: diagnostics (errors, estimates), free-form by controller.
+    """
+
+    u: np.ndarray
+    roll: float
+    pitch: float
+    yaw: float
+    info: dict = field(default_factory=dict)
+
+
+def thrust_vector_to_attitude(u_p, yaw, limits):
+    """Apply thrust and tilt limits to u_p [N] and return (u1, roll, pitch, u_p, saturated).
+
+    The tilt limit scales the horizontal part of u_p so that the thrust vector stays
+    within ``limits.tilt_max`` of vertical; uz is kept above ``thrust_min * cos(tilt_max)``.
+    Then u1 = |u_p| is clamped to [thrust_min, thrust_max] (scaling u_p, so the
+    direction is kept) and eq. 49-50 give the desired roll and pitch [rad].
+    """
+    ux, uy, uz = float(u_p[0]), float(u_p[1]), float(u_p[2])
+    saturated = False
+    tan_tilt = math.tan(limits.tilt_max)
+    uz_min = limits.thrust_min * math.cos(limits.tilt_max)
+    if uz < uz_min:
+        uz, saturated = uz_min, True
+    horizontal = math.hypot(ux, uy)
+    if horizontal > uz * tan_tilt:
+        scale = uz * tan_tilt / horizontal
+        ux, uy, saturated = ux * scale, uy * scale, True
+    u1 = math.sqrt(ux * ux + uy * uy + uz * uz)
+    if u1 > limits.thrust_max or u1 < limits.thrust_min:
+        target = min(max(u1, limits.thrust_min), limits.thrust_max)
+        scale = target / u1
+        ux, uy, uz, u1, saturated = ux * scale, uy * scale, uz * scale, target, True
+    sy, cy = math.sin(yaw), math.cos(yaw)
+    roll = math.asin(max(-1.0, min(1.0, (ux * sy - uy * cy) / u1)))
+    pitch = math.atan2(ux * cy + uy * sy, uz)
+    return u1, roll, pitch, np.array([ux, uy, uz]), saturated
+
+
+class PositionBackstepping:
+    """Position law of section IV-A, adaptive (with an observer) or classical (without)."""
+
+    def __init__(self, nominal, gains=None, limits=None, observer=None, robust=True):
+        """Build the law.
+
+        Args:
+            nominal: the controller's model (:class:`~quadrnn_ros.core.params.VehicleParams`).
+            gains: :class:`PositionGains`.
+            limits: :class:`Limits`.
+            observer: an :class:`~quadrnn_ros.core.rnn.RNNObserver`, or None (classical).
+            robust: apply the robust term -m (Delta_hat + chi e2) (needs an observer).
+        """
+        self.nominal = nominal
+        self.gains = gains if gains is not None else PositionGains()
+        self.limits = limits if limits is not None else Limits()
+        self.observer = observer
+        self.robust = bool(robust and observer is not None)
+        self._k1 = np.array(self.gains.k1)
+        self._k2 = np.array(self.gains.k2)
+        self._chi = np.array(self.gains.chi)
+        self._rho = np.array(nominal.damping_translational)
+        self._gravity = np.array([0.0, 0.0, -nominal.gravity])
+        self.adapt = True
+
+    def reset(self):
+        """Reset the observer to its initial weights."""
+        if self.observer is not None:
+            self.observer.reset()
+
+    def update(self, dt, position, velocity, ref_position, ref_velocity, ref_acceleration,
+               yaw):
+        """Compute one tick of the law; ``dt`` [s] integrates the update laws.
+
+        Args:
+            dt: time since the previous tick [s] (0 on the first tick: no adaptation).
+            position, velocity: x1 [m], x2 [m/s], ENU.
+            ref_position, ref_velocity, ref_acceleration: x1d [m], x1d_dot [m/s],
+                x1d_ddot [m/s^2], ENU.
+            yaw: desired yaw psi_d [rad].
+
+        Returns:
+            :class:`PositionCommand`.
+        """
+        m = self.nominal.mass
+        e1 = position - ref_position
+        e1_dot = velocity - ref_velocity
+        e2 = e1_dot + self._k1 * e1
+        f = -self._rho * velocity / m + self._gravity
+        if self.observer is not None:
+            d_hat = self.observer.estimate(e2)
+        else:
+            d_hat = np.zeros(3)
+        accel = -self._k2 * e2 - e1 - f - d_hat - self._k1 * e1_dot + ref_acceleration
+        if self.robust:
+            accel = accel - (self.observer.delta + self._chi * e2)
+        u1, roll, pitch, u_p, saturated = thrust_vector_to_attitude(m * accel, yaw,
+                                                                    self.limits)
+        delta = np.zeros(3)
+        if self.observer is not None:
+            delta = self.observer.update(e2, dt, adapt=self.adapt and not saturated).copy()
+        return PositionCommand(u1, roll, pitch, yaw, u_p, e1, e2, d_hat, delta, saturated)
+
+
+class CommandFilter:
+    """Critically damped second-order filter giving a command and its two derivatives.
+
+    ``x_ddot = wn^2 (r - x) - 2 wn x_dot`` per axis, discretised exactly for a
+    zero-order-hold input, so it is stable at any step. Angles wrap: each input is
+    unwrapped against the filter state, so a yaw target crossing +-pi is followed the short
+    way. Units follow the input (here rad, rad/s, rad/s^2).
+    """
+
+    def __init__(self, bandwidth, size=3):
+        """Create a filter of natural frequency ``bandwidth`` [rad/s] over ``size`` axes."""
+        if not math.isfinite(bandwidth) or bandwidth <= 0.0:
+            raise ValueError(f'bandwidth must be finite and positive, got {bandwidth}')
+        self.wn = float(bandwidth)
+        self.x = np.zeros(size)
+        self.xd = np.zeros(size)
+        self.initialised = False
+
+    def reset(self, value=None):
+        """Forget the state; the next update starts at ``value`` (or its input) at rest."""
+        self.initialised = value is not None
+        if value is not None:
+            self.x = np.array(value, dtype=float)
+            self.xd = np.zeros_like(self.x)
+
+    def update(self, target, dt):
+        """Advance by ``dt`` [s] towards ``target``; return (x, x_dot, x_ddot)."""
+        target = np.asarray(target, dtype=float)
+        if not self.initialised:
+            self.x, self.xd, self.initialised = target.copy(), np.zeros_like(target), True
+        r = self.x + wrap_angle(target - self.x)
+        wn = self.wn
+        if dt > 0.0:
+            decay = math.exp(-wn * dt)
+            err, xd = self.x - r, self.xd
+            new_err = decay * ((1.0 + wn * dt) * err + dt * xd)
+            self.xd = decay * (-wn * wn * dt * err + (1.0 - wn * dt) * xd)
+            self.x = r + new_err
+        xdd = wn * wn * (r - self.x) - 2.0 * wn * self.xd
+        return self.x.copy(), self.xd.copy(), xdd
+
+
+class AttitudeBackstepping:
+    """Attitude law of section IV-B, adaptive (with an observer) or classical (without)."""
+
+    def __init__(self, nominal, gains=None, limits=None, observer=None, robust=True):
+        """Build the law; arguments as :class:`PositionBackstepping` with attitude gains."""
+        self.nominal = nominal
+        self.gains = gains if gains is not None else AttitudeGains()
+        self.limits = limits if limits is not None else Limits()
+        self.observer = observer
+        self.robust = bool(robust and observer is not None)
+        self.filter = CommandFilter(self.gains.filter_bandwidth)
+        self._m1 = np.array(self.gains.m1)
+        self._m2 = np.array(self.gains.m2)
+        self._beta = np.array(self.gains.beta)
+        self._j = np.array(nominal.inertia)
+        self._rho = np.array(nominal.damping_rotational)
+        self._torque_max = np.array(self.limits.torque_max)
+        self.adapt = True
+
+    def reset(self):
+        """Reset the observer and the command filter."""
+        if self.observer is not None:
+            self.observer.reset()
+        self.filter.reset()
+
+    def update(self, dt, euler, euler_rate, desired):
+        """Compute the torques (u2, u3, u4) [N m] for desired Euler angles [rad].
+
+        Args:
+            dt: time since the previous tick [s].
+            euler: (roll, pitch, yaw) [rad]; euler_rate: their rates [rad/s].
+            desired: (phi_d, theta_d, psi_d) [rad], filtered here for their derivatives.
+
+        Returns:
+            (torques (3,) [N m], info dict with e3, e4, d_hat, delta, saturated).
+        """
+        if not self.filter.initialised:
+            self.filter.reset(euler)
+        zd, zd_dot, zd_ddot = self.filter.update(desired, dt)
+        jx, jy, jz = self._j
+        dphi, dtheta, dpsi = euler_rate
+        e3 = wrap_angle(euler - zd)
+        e3_dot = euler_rate - zd_dot
+        e4 = e3_dot + self._m1 * e3
+        f_a = np.array([(jy - jz) / jx * dtheta * dpsi, (jz - jx) / jy * dphi * dpsi,
+                        (jx - jy) / jz * dphi * dtheta]) - self._rho * euler_rate / self._j
+        if self.observer is not None:
+            d_hat = self.observer.estimate(e4)
+        else:
+            d_hat = np.zeros(3)
+        accel = -self._m2 * e4 - e3 - f_a - d_hat - self._m1 * e3_dot + zd_ddot
+        if self.robust:
+            accel = accel - (self.observer.delta + self._beta * e4)
+        torque = self._j * accel
+        clipped = np.clip(torque, -self._torque_max, self._torque_max)
+        saturated = bool((clipped != torque).any())
+        delta = np.zeros(3)
+        if self.observer is not None:
+            delta = self.observer.update(e4, dt, adapt=self.adapt and not saturated).copy()
+        return clipped, {'e3': e3, 'e4': e4, 'd_hat': d_hat, 'delta': delta,
+                         'saturated': saturated, 'desired': zd}
+
+
+class Controller(abc.ABC):
+    """Contract of a full controller (position and attitude).
+
+    Implementations take plain numpy values and the time as arguments and never touch
+    ROS, so any simulator or node can drive them.
+    """
+
+    name = 'controller'
+
+    @abc.abstractmethod
+    def update(self, t, state, ref):
+        """Return a :class:`ControlOutput` for time ``t`` [s], a State and a Reference."""
+
+    @abc.abstractmethod
+    def reset(self):
+        """Return to the initial internal state (observers, integrators, filters)."""
+
+    def weights_max_abs(self):
+        """Largest absolute adaptive weight (0 for non-adaptive controllers)."""
+        return 0.0
+
+
+def validate_inputs(t, state, ref):
+    """Raise ValueError naming the first non-finite or mis-shaped input field."""
+    if not math.isfinite(t):
+        raise ValueError(f't must be finite, got {t}')
+    state.validate()
+    for name in ('position', 'velocity', 'acceleration'):
+        _finite(f'ref.{name}', getattr(ref, name))
+    if not math.isfinite(ref.yaw):
+        raise ValueError(f'ref.yaw must be finite, got {ref.yaw}')
+
+
+class _Clock:
+    """Turn absolute times into non-negative steps, capped at ``max_dt`` [s]."""
+
+    def __init__(self, max_dt):
+        self.max_dt = max_dt
+        self.last = None
+
+    def step(self, t):
+        dt = 0.0 if self.last is None else min(max(t - self.last, 0.0), self.max_dt)
+        self.last = t if self.last is None else max(self.last, t)
+        return dt
+
+    def reset(self):
+        self.last = None
+
+
+class BacksteppingController(Controller):
+    """Position + attitude backstepping: ``adaptive=True`` is the paper's RNN controller.
+
+    With ``adaptive=False`` it is the classical baseline: same gains K1, K2, M1, M2, no
+    observer and no robust term.
+    """
+
+    def __init__(self, nominal, position_gains=None, attitude_gains=None, limits=None,
+                 adaptive=True, position_rnn=None, attitude_rnn=None, max_dt=0.1):
+        """Build the controller.
+
+        Args:
+            nominal: controller's model parameters (VehicleParams).
+            position_gains, attitude_gains, limits: see their classes.
+            adaptive: include the RNN observers and robust terms.
+            position_rnn, attitude_rnn: :class:`~quadrnn_ros.core.rnn.RNNConfig` of each
+                observer (defaults if None).
+            max_dt: longest step [s] the update laws integrate at once (guards pauses).
+        """
+        from quadrnn_ros.core.rnn import RNNConfig
+        self.adaptive = bool(adaptive)
+        self.name = 'rnn' if self.adaptive else 'classical'
+        limits = limits if limits is not None else Limits()
+        pos_obs = att_obs = None
+        if self.adaptive:
+            pos_obs = RNNObserver(position_rnn if position_rnn is not None else RNNConfig())
+            att_obs = RNNObserver(attitude_rnn if attitude_rnn is not None
+                                  else RNNConfig(seed=1))
+        self.position = PositionBackstepping(nominal, position_gains, limits, pos_obs)
+        self.attitude = AttitudeBackstepping(nominal, attitude_gains, limits, att_obs)
+        self._clock = _Clock(max_dt)
+
+    def reset(self):
+        """Reset observers, the command filter and the clock."""
+        self.position.reset()
+        self.attitude.reset()
+        self._clock.reset()
+
+    def set_adaptation(self, enabled):
+        """Freeze (False) or resume (True) every update law."""
+        self.position.adapt = self.attitude.adapt = bool(enabled)
+
+    def update(self, t, state, ref):
+        """Run both laws for time ``t`` [s]; see :class:`Controller`."""
+        dt = self._clock.step(t)
+        cmd = self.position.update(dt, state.position, state.velocity, ref.position,
+                                   ref.velocity, ref.acceleration, float(state.euler[2]))
+        desired = np.array([cmd.roll, cmd.pitch, ref.yaw])
+        torque, att = self.attitude.update(dt, state.euler, state.euler_rate, desired)
+        u = np.array([cmd.thrust, torque[0], torque[1], torque[2]])
+        return ControlOutput(u, cmd.roll, cmd.pitch, cmd.yaw,
+                             {'position': cmd, 'attitude': att})
+
+    def weights_max_abs(self):
+        """Largest |weight| over both observers (0 for the classical law)."""
+        values = [law.observer.max_abs_weight() for law in (self.position, self.attitude)
+                  if law.observer is not None]
+        return max(values) if values else 0.0

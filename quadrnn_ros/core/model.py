@@ -1,0 +1,233 @@
+"""Quadrotor plant of the paper (eq. 1, 2): Newton-Euler dynamics, rotor mixing, RK4.
+
+State layout (ENU world, ZYX Euler angles; see :mod:`quadrnn_ros.core.rotations`):
+
+========  =========  ===========================================
+slice     symbol     meaning
+========  =========  ===========================================
+``POS``   x1         position [m], ENU
+``VEL``   x2         velocity [m/s], ENU
+``ATT``   zeta1      Euler angles (roll, pitch, yaw) [rad]
+``RATE``  zeta2      Euler-angle rates [rad/s] (the paper uses them as body rates)
+========  =========  ===========================================
+
+Rotor numbering follows eq. 2: rotor 1 front-left, 2 front-right, 3 back-right,
+4 back-left (body FLU). ``u2`` (roll torque) grows with rotors 1 and 4 (the +y side),
+``u3`` (pitch torque, nose down positive) with rotors 3 and 4 (the back), and
+``u4 = d (w2^2 + w4^2 - w1^2 - w3^2)`` (yaw torque, counter-clockwise positive) means
+rotors 2 and 4 spin clockwise seen from above and rotors 1 and 3 counter-clockwise. The
+rotors' angular momentum along body +z is therefore ``Jr * w_bar`` with
+``w_bar = w1 + w3 - w2 - w4``, and the gyroscopic torque ``-omega x (Jr w_bar e_z)`` gives
+``-Jr/Jx * theta_dot * w_bar`` on roll and ``+Jr/Jy * phi_dot * w_bar`` on pitch. The paper's
+text lost these signs; this is the physically consistent choice.
+The yaw inertia term is ``(Jx - Jy)/Jz * phi_dot * theta_dot`` (eq. 11; eq. 1 has a typo).
+"""
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+POS = slice(0, 3)
+VEL = slice(3, 6)
+ATT = slice(6, 9)
+RATE = slice(9, 12)
+STATE_SIZE = 12
+
+
+@dataclass
+class State:
+    """Rigid-body state of the quadrotor.
+
+    Attributes:
+        position: (3,) m, ENU world.
+        velocity: (3,) m/s, ENU world.
+        euler: (3,) rad, ZYX Euler angles (roll, pitch, yaw).
+        euler_rate: (3,) rad/s, Euler-angle rates.
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray
+    euler: np.ndarray
+    euler_rate: np.ndarray
+
+    @classmethod
+    def from_vector(cls, x):
+        """Build from a 12-vector laid out as POS, VEL, ATT, RATE (copies)."""
+        x = np.asarray(x, dtype=float)
+        return cls(x[POS].copy(), x[VEL].copy(), x[ATT].copy(), x[RATE].copy())
+
+    @classmethod
+    def hover(cls, position=(0.0, 0.0, 0.0), yaw=0.0):
+        """Return a state at rest at ``position`` [m] with heading ``yaw`` [rad]."""
+        return cls(np.array(position, dtype=float), np.zeros(3),
+                   np.array([0.0, 0.0, float(yaw)]), np.zeros(3))
+
+    def to_vector(self):
+        """Return the 12-vector POS, VEL, ATT, RATE."""
+        return np.concatenate([self.position, self.velocity, self.euler, self.euler_rate])
+
+    def validate(self):
+        """Raise ValueError naming the first field that is not a finite 3-vector."""
+        for name in ('position', 'velocity', 'euler', 'euler_rate'):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.shape != (3,):
+                raise ValueError(f'state.{name} must have shape (3,), got {value.shape}')
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f'state.{name} must be finite, got {value.tolist()}')
+
+
+class Mixer:
+    """Map between the control inputs u1..u4 and rotor speeds (paper eq. 2)."""
+
+    def __init__(self, params):
+        """Build the allocation matrix from b, d, l and the speed limits of ``params``."""
+        b, d, arm = params.thrust_coefficient, params.drag_coefficient, params.arm_length
+        self.allocation = np.array([
+            [b, b, b, b],
+            [b * arm, -b * arm, -b * arm, b * arm],
+            [-b * arm, -b * arm, b * arm, b * arm],
+            [-d, d, -d, d],
+        ])
+        self.inverse = np.linalg.inv(self.allocation)
+        self.speed_min = params.rotor_speed_min
+        self.speed_max = params.rotor_speed_max
+
+    def rotor_speeds(self, u):
+        """Return rotor speeds [rad/s] for u = (u1 [N], u2, u3, u4 [N m]) within the limits.
+
+        When the request does not fit, the mixer keeps the thrust, then as much of the
+        roll/pitch torque as fits (scaled, so its direction is kept), then as much of the
+        yaw torque as still fits: the priority order of common flight-stack mixers.
+        """
+        u = np.asarray(u, dtype=float)
+        lo, hi = self.speed_min ** 2, self.speed_max ** 2
+        squares = self.inverse @ u
+        if squares.min() < lo or squares.max() > hi:
+            squares = np.full(4, min(max(self.inverse[0, 0] * u[0], lo), hi))
+            for part in (self.inverse[:, 1:3] @ u[1:3], self.inverse[:, 3] * u[3]):
+                squares = squares + self._fit(squares, part, lo, hi) * part
+        return np.sqrt(np.clip(squares, lo, hi))
+
+    @staticmethod
+    def _fit(base, part, lo, hi):
+        """Largest scale in [0, 1] keeping ``base + scale * part`` inside [lo, hi]."""
+        scale = 1.0
+        for b_i, p_i in zip(base, part):
+            if p_i > 0.0:
+                scale = min(scale, (hi - b_i) / p_i)
+            elif p_i < 0.0:
+                scale = min(scale, (lo - b_i) / p_i)
+        return max(scale, 0.0)
+
+    def inputs(self, rotor_speeds):
+        """Return u = (u1 [N], u2, u3, u4 [N m]) produced by rotor speeds [rad/s]."""
+        w = np.asarray(rotor_speeds, dtype=float)
+        return self.allocation @ (w * w)
+
+    @staticmethod
+    def gyro_speed(rotor_speeds):
+        """Return w_bar = w1 + w3 - w2 - w4 [rad/s], rotor spin along body +z."""
+        w1, w2, w3, w4 = rotor_speeds
+        return w1 + w3 - w2 - w4
+
+
+class QuadrotorModel:
+    """The plant: paper eq. 1 with wind-relative drag and additive disturbances.
+
+    ``derivative`` is written with plain floats: it runs four times per physics step.
+    """
+
+    def __init__(self, params, rotor_limits=True):
+        """Store ``params`` (:class:`~quadrnn_ros.core.params.VehicleParams`).
+
+        With ``rotor_limits=False`` the commanded u1..u4 are applied as they are (ideal
+        actuators, as in the paper's section V simulation); otherwise they pass through
+        the mixer and its rotor-speed limits.
+        """
+        self.params = params
+        self.rotor_limits = bool(rotor_limits)
+        self.mixer = Mixer(params)
+        p = params
+        self._m = p.mass
+        self._g = p.gravity
+        self._jx, self._jy, self._jz = p.inertia
+        self._jr = p.rotor_inertia
+        self._rho_t = p.damping_translational
+        self._rho_r = p.damping_rotational
+
+    def set_mass(self, mass):
+        """Change the plant mass [kg] (payload step); must be positive."""
+        if not math.isfinite(mass) or mass <= 0.0:
+            raise ValueError(f'mass must be a finite positive number, got {mass}')
+        self._m = float(mass)
+
+    @property
+    def mass(self):
+        """Current plant mass [kg]."""
+        return self._m
+
+    def derivative(self, x, u, w_bar, wind=(0.0, 0.0, 0.0), d_p=(0.0, 0.0, 0.0),
+                   d_a=(0.0, 0.0, 0.0)):
+        """Return dx/dt for state vector ``x`` (see module docstring).
+
+        Args:
+            x: 12-vector POS, VEL, ATT, RATE.
+            u: (u1 [N], u2, u3, u4 [N m]) actually produced by the rotors.
+            w_bar: rotor gyroscopic speed [rad/s] (:meth:`Mixer.gyro_speed`).
+            wind: wind velocity (3,) [m/s] ENU; drag acts on the air-relative velocity.
+            d_p: translational disturbance (3,) [m/s^2] ENU.
+            d_a: rotational disturbance (3,) [rad/s^2] on the Euler-angle accelerations.
+        """
+        _, _, _, vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi = x
+        u1, u2, u3, u4 = u
+        m, jx, jy, jz, jr = self._m, self._jx, self._jy, self._jz, self._jr
+        rtx, rty, rtz = self._rho_t
+        rrx, rry, rrz = self._rho_r
+        cphi, sphi = math.cos(phi), math.sin(phi)
+        cth, sth = math.cos(theta), math.sin(theta)
+        cpsi, spsi = math.cos(psi), math.sin(psi)
+        a = u1 / m
+        ax = a * (cphi * sth * cpsi + sphi * spsi) - rtx * (vx - wind[0]) / m + d_p[0]
+        ay = a * (cphi * sth * spsi - sphi * cpsi) - rty * (vy - wind[1]) / m + d_p[1]
+        az = a * cphi * cth - self._g - rtz * (vz - wind[2]) / m + d_p[2]
+        ddphi = ((jy - jz) / jx * dtheta * dpsi - jr / jx * dtheta * w_bar
+                 - rrx / jx * dphi + u2 / jx + d_a[0])
+        ddtheta = ((jz - jx) / jy * dphi * dpsi + jr / jy * dphi * w_bar
+                   - rry / jy * dtheta + u3 / jy + d_a[1])
+        ddpsi = (jx - jy) / jz * dphi * dtheta - rrz / jz * dpsi + u4 / jz + d_a[2]
+        return np.array([vx, vy, vz, ax, ay, az, dphi, dtheta, dpsi, ddphi, ddtheta, ddpsi])
+
+    def actuate(self, u_cmd):
+        """Return (u actually produced, w_bar [rad/s]) for commanded u1..u4 [N, N m]."""
+        if not self.rotor_limits:
+            u = np.asarray(u_cmd, dtype=float)
+            speeds = np.sqrt(np.maximum(self.mixer.inverse @ u, 0.0))
+            return u, Mixer.gyro_speed(speeds)
+        speeds = self.mixer.rotor_speeds(u_cmd)
+        return self.mixer.inputs(speeds), Mixer.gyro_speed(speeds)
+
+    def step(self, x, u, w_bar, dt, t=0.0, wind=(0.0, 0.0, 0.0), disturbance=None):
+        """Advance ``x`` by ``dt`` [s] with one classical RK4 step; return the new state.
+
+        ``u`` (u1 [N], u2..u4 [N m]) and ``w_bar`` [rad/s] are what :meth:`actuate`
+        returned; they and the wind [m/s] are held over the step (zero-order hold).
+        ``disturbance`` is None or an object with ``translational(t)`` [m/s^2] and
+        ``rotational(t)`` [rad/s^2], evaluated at each RK4 stage time.
+        """
+        x = np.asarray(x, dtype=float)
+        if disturbance is None:
+            zero = (0.0, 0.0, 0.0)
+
+            def f(xs, _ts):
+                return self.derivative(xs, u, w_bar, wind, zero, zero)
+        else:
+            def f(xs, ts):
+                return self.derivative(xs, u, w_bar, wind, disturbance.translational(ts),
+                                       disturbance.rotational(ts))
+        half = 0.5 * dt
+        k1 = f(x, t)
+        k2 = f(x + half * k1, t + half)
+        k3 = f(x + half * k2, t + half)
+        k4 = f(x + dt * k3, t + dt)
+        return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)

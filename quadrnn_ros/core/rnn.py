@@ -1,0 +1,211 @@
+"""Recurrent neural-network uncertainty observer (paper eq. 30-36, 39, 40).
+
+One observer estimates the lumped uncertainty of one subsystem (position: D_p in m/s^2
+from the velocity error e2 in m/s; attitude: D_a in rad/s^2 from the rate error e4 in
+rad/s). With inputs ``x`` (m = 3), n hidden neurons and the previous tick's activations
+``exh``::
+
+    z_ij  = x_j + w_j * exh_i - c_ij
+    net_i = sum_j z_ij^2 / b_ij^2,    h_i = exp(-net_i),    D_hat = v^T H
+
+Update laws (eq. 40 with the signs that follow from the Lyapunov function eq. 41, see
+``shared/method-notes.md``), integrated with explicit Euler once per control tick::
+
+    v_dot     = eta_v * H e^T
+    b_dot_ij  = eta_1 * dh_i/db_ij * (v e)_i
+    c_dot_ij  = eta_2 * dh_i/dc_ij * (v e)_i
+    w_dot_j   = eta_3 * sum_i dh_i/dw_j * (v e)_i
+    Delta_dot = eta_4 * e                      (robust term's adaptive bound, eq. 39)
+
+where ``e`` is the subsystem's error (e2 or e4). The pure integrators can drift under
+persistent excitation, so two optional safeguards exist; both default to the
+paper-faithful laws (``sigma = 0``, ``weight_bound = inf``) except for the width floor
+``b_min``, without which ``h`` is undefined:
+
+* sigma-modification: each law gets ``- sigma * eta * (theta - theta_0)``, a leak towards
+  the initial value;
+* projection: ``v``, ``c``, ``w`` and ``Delta`` are clipped to ``+-weight_bound`` and ``b``
+  to ``[b_min, weight_bound]`` after every update.
+"""
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RNNConfig:
+    """Size, learning rates and safeguards of one observer.
+
+    Attributes:
+        neurons: hidden neurons n (>= 1).
+        eta_v: learning rate of the output weights v [1/s per unit of e].
+        eta_b: learning rate of the widths b (eta_1).
+        eta_c: learning rate of the centres c (eta_2).
+        eta_w: learning rate of the self-feedback weights w (eta_3).
+        eta_delta: learning rate of the robust term's bound Delta (eta_4).
+        b_init: initial width of every Gaussian (same units as the input).
+        b_min: floor on the widths.
+        sigma: sigma-modification leak [1/s]; 0 disables it (paper-faithful).
+        weight_bound: projection bound on |v|, |c|, |w|, |Delta|, b; inf disables it.
+        init_range: v, c and w start uniform in [-init_range, init_range] (paper: 1).
+        seed: seed of the initialisation (numpy default_rng).
+    """
+
+    neurons: int = 5
+    eta_v: float = 5.0
+    eta_b: float = 0.05
+    eta_c: float = 0.05
+    eta_w: float = 0.05
+    eta_delta: float = 10.0
+    b_init: float = 2.0
+    b_min: float = 0.2
+    sigma: float = 0.0
+    weight_bound: float = math.inf
+    init_range: float = 1.0
+    seed: int = 0
+
+    def __post_init__(self):
+        """Validate every field; raise ValueError naming the offending one."""
+        if isinstance(self.neurons, bool) or int(self.neurons) != self.neurons \
+                or self.neurons < 1:
+            raise ValueError(f'neurons must be an integer >= 1, got {self.neurons}')
+        for name in ('eta_v', 'eta_b', 'eta_c', 'eta_w', 'eta_delta', 'sigma', 'init_range'):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0.0:
+                raise ValueError(f'{name} must be finite and >= 0, got {value}')
+        for name in ('b_init', 'b_min'):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0.0:
+                raise ValueError(f'{name} must be finite and > 0, got {value}')
+        if self.b_init < self.b_min:
+            raise ValueError(f'b_init ({self.b_init}) must be >= b_min ({self.b_min})')
+        if not self.weight_bound > max(self.b_init, self.init_range):
+            raise ValueError('weight_bound must exceed b_init and init_range, got '
+                             f'{self.weight_bound}')
+
+
+class RNNObserver:
+    """Self-recurrent Gaussian network D_hat = v^T H(x) with online Lyapunov updates."""
+
+    inputs = 3
+    outputs = 3
+
+    def __init__(self, config=None):
+        """Initialise the weights from ``config`` (:class:`RNNConfig`), seeded."""
+        self.config = config if config is not None else RNNConfig()
+        self.reset()
+
+    def reset(self):
+        """Return every weight, the recurrent state and Delta to their initial values."""
+        cfg = self.config
+        rng = np.random.default_rng(cfg.seed)
+        n, m = cfg.neurons, self.inputs
+        r = cfg.init_range
+        self.v = rng.uniform(-r, r, size=(n, self.outputs))
+        self.c = rng.uniform(-r, r, size=(n, m))
+        self.w = rng.uniform(-r, r, size=m)
+        self.b = np.full((n, m), cfg.b_init)
+        self.delta = np.zeros(self.outputs)
+        self.exh = np.zeros(n)
+        self._initial = (self.v.copy(), self.b.copy(), self.c.copy(), self.w.copy())
+        self._cache = None
+
+    # -- forward pass -------------------------------------------------------------------
+    def _forward(self, x, b, c, w, exh):
+        z = x[None, :] + w[None, :] * exh[:, None] - c
+        h = np.exp(-np.sum(z * z / (b * b), axis=1))
+        return z, h
+
+    def activations(self, x, b=None, c=None, w=None):
+        """Return H (n,) for input ``x`` (3,), optionally with other b, c, w (for tests)."""
+        x = np.asarray(x, dtype=float)
+        _, h = self._forward(x, self.b if b is None else b, self.c if c is None else c,
+                             self.w if w is None else w, self.exh)
+        return h
+
+    def jacobians(self, x):
+        """Return (dH/db, dH/dc, dH/dw) at ``x``: arrays (n, m), (n, m), (n, m).
+
+        Entry [i, j] is dh_i/db_ij, dh_i/dc_ij and dh_i/dw_j (h_i depends only on its own
+        row of b and c; w is shared, so dH/dw is the full n x m Jacobian).
+        """
+        x = np.asarray(x, dtype=float)
+        z, h = self._forward(x, self.b, self.c, self.w, self.exh)
+        return self._jacobians(z, h, self.b, self.exh)
+
+    @staticmethod
+    def _jacobians(z, h, b, exh):
+        hb2 = 2.0 * h[:, None] / (b * b)
+        d_c = hb2 * z
+        d_b = d_c * z / b
+        d_w = -d_c * exh[:, None]
+        return d_b, d_c, d_w
+
+    def estimate(self, x):
+        """Return D_hat = v^T H(x) (3,), in the units of the subsystem's acceleration.
+
+        Caches the forward pass for the next :meth:`update` on the same tick.
+        """
+        x = np.asarray(x, dtype=float)
+        z, h = self._forward(x, self.b, self.c, self.w, self.exh)
+        self._cache = (z, h)
+        return h @ self.v
+
+    # -- adaptation ---------------------------------------------------------------------
+    def update(self, error, dt, adapt=True):
+        """Integrate the update laws over ``dt`` [s] with the subsystem error ``error`` (3,).
+
+        Must follow :meth:`estimate` on the same tick. With ``adapt=False`` (anti-windup
+        while an actuator saturates) the weights and Delta are frozen; the recurrent state
+        still advances. Returns the robust bound Delta (3,) after the update.
+        """
+        if self._cache is None:
+            raise RuntimeError('RNNObserver.update() must follow estimate() on the same tick')
+        z, h = self._cache
+        self._cache = None
+        if adapt and dt > 0.0:
+            cfg = self.config
+            e = np.asarray(error, dtype=float)
+            ve = self.v @ e
+            d_b, d_c, d_w = self._jacobians(z, h, self.b, self.exh)
+            dv = cfg.eta_v * np.outer(h, e)
+            db = cfg.eta_b * d_b * ve[:, None]
+            dc = cfg.eta_c * d_c * ve[:, None]
+            dw = cfg.eta_w * (d_w * ve[:, None]).sum(axis=0)
+            dd = cfg.eta_delta * e
+            if cfg.sigma > 0.0:
+                v0, b0, c0, w0 = self._initial
+                dv -= cfg.sigma * cfg.eta_v * (self.v - v0)
+                db -= cfg.sigma * cfg.eta_b * (self.b - b0)
+                dc -= cfg.sigma * cfg.eta_c * (self.c - c0)
+                dw -= cfg.sigma * cfg.eta_w * (self.w - w0)
+                dd -= cfg.sigma * cfg.eta_delta * self.delta
+            self.v += dt * dv
+            self.b += dt * db
+            self.c += dt * dc
+            self.w += dt * dw
+            self.delta += dt * dd
+            bound = cfg.weight_bound
+            if math.isfinite(bound):
+                np.clip(self.v, -bound, bound, out=self.v)
+                np.clip(self.c, -bound, bound, out=self.c)
+                np.clip(self.w, -bound, bound, out=self.w)
+                np.clip(self.delta, -bound, bound, out=self.delta)
+                np.clip(self.b, cfg.b_min, bound, out=self.b)
+            else:
+                np.maximum(self.b, cfg.b_min, out=self.b)
+        self.exh = h
+        return self.delta
+
+    def max_abs_weight(self):
+        """Return the largest |entry| of v, b, c, w and Delta (boundedness metric)."""
+        return float(max(np.abs(self.v).max(), np.abs(self.b).max(), np.abs(self.c).max(),
+                         np.abs(self.w).max(), np.abs(self.delta).max()))
+
+    def weight_norms(self):
+        """Return a dict of Frobenius norms of v, b, c, w and Delta."""
+        return {'v': float(np.linalg.norm(self.v)), 'b': float(np.linalg.norm(self.b)),
+                'c': float(np.linalg.norm(self.c)), 'w': float(np.linalg.norm(self.w)),
+                'delta': float(np.linalg.norm(self.delta))}

@@ -319,6 +319,9 @@ class CommandFilter:
         target = np.asarray(target, dtype=float)
         if not self.initialised:
             self.x, self.xd, self.initialised = target.copy(), np.zeros_like(target), True
+        elif dt <= 0.0:
+            return self.x, self.xd, self.wn * self.wn * wrap_angle(target - self.x) \
+                - 2.0 * self.wn * self.xd
         r = self.x + wrap_angle(target - self.x)
         wn = self.wn
         if dt > 0.0:
@@ -328,7 +331,8 @@ class CommandFilter:
             self.xd = decay * (-wn * wn * dt * err + (1.0 - wn * dt) * xd)
             self.x = r + new_err
         xdd = wn * wn * (r - self.x) - 2.0 * wn * self.xd
-        return self.x.copy(), self.xd.copy(), xdd
+        # self.x and self.xd are rebound (never modified in place), so no copies are needed.
+        return self.x, self.xd, xdd
 
 
 class AttitudeBackstepping:

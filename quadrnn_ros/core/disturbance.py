@@ -157,6 +157,16 @@ class SinusoidalDisturbance:
         """Return ``d_p(t)``, (3,) acceleration [m/s^2] in ENU; zeros when disabled."""
         return self._value(t, self._translational)
 
+    def at(self, t: float) -> tuple:
+        """Return ``(d_p, d_a)`` at ``t`` [s] as two 3-tuples of floats (the plant's fast path).
+
+        Units as :meth:`translational` [m/s^2, ENU] and :meth:`rotational` [rad/s^2].
+        """
+        value = self._amplitude * math.sin(self._omega * t)
+        d_p = (value, value, value) if self._translational else (0.0, 0.0, 0.0)
+        d_a = (value, value, value) if self._rotational else (0.0, 0.0, 0.0)
+        return d_p, d_a
+
     def rotational(self, t: float) -> np.ndarray:
         """Return ``d_a(t)``, (3,) [rad/s^2] on (roll, pitch, yaw); zeros when disabled."""
         return self._value(t, self._rotational)

@@ -169,7 +169,7 @@ class QuadrotorModel:
 
     def derivative(self, x, u, w_bar, wind=(0.0, 0.0, 0.0), d_p=(0.0, 0.0, 0.0),
                    d_a=(0.0, 0.0, 0.0)):
-        """Return dx/dt for state vector ``x`` (see module docstring).
+        """Return dx/dt (12-vector) for state vector ``x`` (see module docstring).
 
         Args:
             x: 12-vector POS, VEL, ATT, RATE.
@@ -179,6 +179,11 @@ class QuadrotorModel:
             d_p: translational disturbance (3,) [m/s^2] ENU.
             d_a: rotational disturbance (3,) [rad/s^2] on the Euler-angle accelerations.
         """
+        return np.array(self._derivative(tuple(float(v) for v in x), tuple(u), float(w_bar),
+                                         tuple(wind), tuple(d_p), tuple(d_a)))
+
+    def _derivative(self, x, u, w_bar, wind, d_p, d_a):
+        """Plain-float version of :meth:`derivative` (tuples in, tuple out)."""
         _, _, _, vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi = x
         u1, u2, u3, u4 = u
         m, jx, jy, jz, jr = self._m, self._jx, self._jy, self._jz, self._jr
@@ -196,7 +201,7 @@ class QuadrotorModel:
         ddtheta = ((jz - jx) / jy * dphi * dpsi + jr / jy * dphi * w_bar
                    - rry / jy * dtheta + u3 / jy + d_a[1])
         ddpsi = (jx - jy) / jz * dphi * dtheta - rrz / jz * dpsi + u4 / jz + d_a[2]
-        return np.array([vx, vy, vz, ax, ay, az, dphi, dtheta, dpsi, ddphi, ddtheta, ddpsi])
+        return (vx, vy, vz, ax, ay, az, dphi, dtheta, dpsi, ddphi, ddtheta, ddpsi)
 
     def actuate(self, u_cmd):
         """Return (u actually produced, w_bar [rad/s]) for commanded u1..u4 [N, N m]."""
@@ -213,21 +218,29 @@ class QuadrotorModel:
         ``u`` (u1 [N], u2..u4 [N m]) and ``w_bar`` [rad/s] are what :meth:`actuate`
         returned; they and the wind [m/s] are held over the step (zero-order hold).
         ``disturbance`` is None or an object with ``translational(t)`` [m/s^2] and
-        ``rotational(t)`` [rad/s^2], evaluated at each RK4 stage time.
+        ``rotational(t)`` [rad/s^2] (or ``at(t) -> (d_p, d_a)``, preferred when present),
+        evaluated at each RK4 stage time.
         """
-        x = np.asarray(x, dtype=float)
+        x0 = tuple(np.asarray(x, dtype=float).tolist())
+        u = tuple(float(v) for v in u)
+        w_bar = float(w_bar)
+        wind = tuple(float(v) for v in wind)
+        f = self._derivative
         if disturbance is None:
             zero = (0.0, 0.0, 0.0)
-
-            def f(xs, _ts):
-                return self.derivative(xs, u, w_bar, wind, zero, zero)
+            d_mid = d_0 = d_1 = (zero, zero)
         else:
-            def f(xs, ts):
-                return self.derivative(xs, u, w_bar, wind, disturbance.translational(ts),
-                                       disturbance.rotational(ts))
+            sample = getattr(disturbance, 'at', None)
+            if sample is None:
+                def sample(ts):
+                    return (tuple(disturbance.translational(ts)),
+                            tuple(disturbance.rotational(ts)))
+            d_0, d_mid, d_1 = sample(t), sample(t + 0.5 * dt), sample(t + dt)
         half = 0.5 * dt
-        k1 = f(x, t)
-        k2 = f(x + half * k1, t + half)
-        k3 = f(x + half * k2, t + half)
-        k4 = f(x + dt * k3, t + dt)
-        return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        k1 = f(x0, u, w_bar, wind, *d_0)
+        k2 = f(tuple(a + half * b for a, b in zip(x0, k1)), u, w_bar, wind, *d_mid)
+        k3 = f(tuple(a + half * b for a, b in zip(x0, k2)), u, w_bar, wind, *d_mid)
+        k4 = f(tuple(a + dt * b for a, b in zip(x0, k3)), u, w_bar, wind, *d_1)
+        sixth = dt / 6.0
+        return np.array([a + sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                         for a, b1, b2, b3, b4 in zip(x0, k1, k2, k3, k4)])

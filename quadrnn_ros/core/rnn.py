@@ -113,10 +113,12 @@ class RNNObserver:
         self._cache = None
 
     # -- forward pass -------------------------------------------------------------------
-    def _forward(self, x, b, c, w, exh):
-        z = x[None, :] + w[None, :] * exh[:, None] - c
-        h = np.exp(-np.sum(z * z / (b * b), axis=1))
-        return z, h
+    @staticmethod
+    def _forward(x, b, c, w, exh, with_b2=False):
+        z = x + np.outer(exh, w) - c
+        b2 = b * b
+        h = np.exp(-(z * z / b2).sum(axis=1))
+        return (z, h, b2) if with_b2 else (z, h)
 
     def activations(self, x, b=None, c=None, w=None):
         """Return H (n,) for input ``x`` (3,), optionally with other b, c, w (for tests)."""
@@ -149,9 +151,8 @@ class RNNObserver:
         Caches the forward pass for the next :meth:`update` on the same tick.
         """
         x = np.asarray(x, dtype=float)
-        z, h = self._forward(x, self.b, self.c, self.w, self.exh)
-        self._cache = (z, h)
-        return h @ self.v
+        self._cache = self._forward(x, self.b, self.c, self.w, self.exh, with_b2=True)
+        return self._cache[1] @ self.v
 
     # -- adaptation ---------------------------------------------------------------------
     def update(self, error, dt, adapt=True):
@@ -163,30 +164,32 @@ class RNNObserver:
         """
         if self._cache is None:
             raise RuntimeError('RNNObserver.update() must follow estimate() on the same tick')
-        z, h = self._cache
+        z, h, b2 = self._cache
         self._cache = None
         if adapt and dt > 0.0:
             cfg = self.config
             e = np.asarray(error, dtype=float)
             ve = self.v @ e
-            d_b, d_c, d_w = self._jacobians(z, h, self.b, self.exh)
-            dv = cfg.eta_v * np.outer(h, e)
-            db = cfg.eta_b * d_b * ve[:, None]
-            dc = cfg.eta_c * d_c * ve[:, None]
-            dw = cfg.eta_w * (d_w * ve[:, None]).sum(axis=0)
-            dd = cfg.eta_delta * e
+            # g_ij = dt * 2 h_i (v e)_i z_ij / b_ij^2 = dt * dh_i/dc_ij * (v e)_i, shared by all laws
+            g = ((2.0 * dt) * h * ve)[:, None] * z / b2
+            db = cfg.eta_b * g * z / self.b
+            dc = cfg.eta_c * g
+            dw = -cfg.eta_w * (self.exh @ g)
+            dv = (dt * cfg.eta_v) * np.outer(h, e)
+            dd = (dt * cfg.eta_delta) * e
             if cfg.sigma > 0.0:
                 v0, b0, c0, w0 = self._initial
-                dv -= cfg.sigma * cfg.eta_v * (self.v - v0)
-                db -= cfg.sigma * cfg.eta_b * (self.b - b0)
-                dc -= cfg.sigma * cfg.eta_c * (self.c - c0)
-                dw -= cfg.sigma * cfg.eta_w * (self.w - w0)
-                dd -= cfg.sigma * cfg.eta_delta * self.delta
-            self.v += dt * dv
-            self.b += dt * db
-            self.c += dt * dc
-            self.w += dt * dw
-            self.delta += dt * dd
+                leak = dt * cfg.sigma
+                dv -= leak * cfg.eta_v * (self.v - v0)
+                db -= leak * cfg.eta_b * (self.b - b0)
+                dc -= leak * cfg.eta_c * (self.c - c0)
+                dw -= leak * cfg.eta_w * (self.w - w0)
+                dd -= leak * cfg.eta_delta * self.delta
+            self.v += dv
+            self.b += db
+            self.c += dc
+            self.w += dw
+            self.delta += dd
             bound = cfg.weight_bound
             if math.isfinite(bound):
                 np.clip(self.v, -bound, bound, out=self.v)

@@ -16,7 +16,9 @@ import numpy as np
 
 def wrap_angle(angle):
     """Wrap an angle [rad] (scalar or array) into [-pi, pi)."""
-    return (np.asarray(angle) + math.pi) % (2.0 * math.pi) - math.pi
+    if not isinstance(angle, np.ndarray):
+        angle = np.asarray(angle)
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def euler_to_matrix(roll, pitch, yaw):

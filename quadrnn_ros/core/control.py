@@ -126,8 +126,10 @@ class Limits:
 
     @classmethod
     def for_vehicle(cls, params, tilt_max=math.radians(30.0), thrust_fraction=0.9):
-        """Limits that fit a vehicle: thrust up to ``thrust_fraction`` of the rotors' maximum,
-        roll/pitch torque ``b l w_max^2`` and yaw torque ``d w_max^2`` [N m].
+        """Return limits that fit a vehicle.
+
+        Thrust up to ``thrust_fraction`` of the rotors' maximum [N], roll/pitch torque
+        ``b l w_max^2`` and yaw torque ``d w_max^2`` [N m], tilt ``tilt_max`` [rad].
         """
         w2 = params.rotor_speed_max ** 2
         roll_pitch = params.thrust_coefficient * params.arm_length * w2

@@ -170,7 +170,7 @@ class RNNObserver:
             cfg = self.config
             e = np.asarray(error, dtype=float)
             ve = self.v @ e
-            # g_ij = dt * 2 h_i (v e)_i z_ij / b_ij^2 = dt * dh_i/dc_ij * (v e)_i, shared by all laws
+            # g_ij = dt * dh_i/dc_ij * (v e)_i = 2 dt h_i (v e)_i z_ij / b_ij^2 (all laws use it)
             g = ((2.0 * dt) * h * ve)[:, None] * z / b2
             db = cfg.eta_b * g * z / self.b
             dc = cfg.eta_c * g

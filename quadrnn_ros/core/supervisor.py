@@ -1,0 +1,583 @@
+"""Offboard supervisor: every decision of the controller node, ROS-free and clock-free.
+
+The controller node calls :meth:`OffboardSupervisor.step` once per control tick with the tick
+time ``t`` [s], the latest measurements (each a :class:`Sample` with the stamp [s] of its
+message, on the same clock as ``t``) and the latest reference; the supervisor returns the
+:class:`~quadrnn_ros.dji.Setpoint` to publish (or None: publish nothing) and
+:class:`Diagnostics`. Frames: ENU world, FLU body, ZYX Euler angles (see
+:mod:`quadrnn_ros.core.rotations`).
+
+What it does, in order, on each tick:
+
+1. Engagement. Nothing is published (``mode='disabled'``) until :meth:`enable` is called, and,
+   with ``require_in_air``, while the flight status is known and not IN_AIR
+   (``mode='waiting'``). When the supervisor becomes active it starts the commanded reference at
+   the measured position (a ramp offset that decays to zero at ``ramp_speed``), so enabling
+   never commands a step.
+2. State validity. Position, velocity and attitude (and, with ``require_in_air``, the flight
+   status) must be present, finite, plausible (``max_position``, ``max_speed``) and younger
+   than ``state_timeout`` (a stamp more than ``state_timeout`` ahead of ``t`` is invalid too).
+   Otherwise the tick returns DJI's brake setpoint ``[0, 0, 0, 0, BRAKE_FLAG]``
+   (``mode='failsafe'``), the law is not run (so its adaptation is frozen), and when valid
+   state returns the reference ramp restarts from the measured position and the law's first
+   step has dt = 0: no jump.
+3. Measurement age. The position is extrapolated to ``t`` by ``velocity * age`` with the age
+   clipped to ``[0, state_timeout]``; the attitude is used as measured.
+4. Reference. The latest reference is extrapolated to ``t`` with its velocity and acceleration
+   (age clipped to ``[-reference_timeout, reference_timeout]``). A reference older than
+   ``reference_timeout`` is held: its position and yaw with zero velocity and acceleration. With
+   no reference at all the vehicle hovers where it was when the supervisor became active. A
+   reference whose position moves more than ``max_reference_jump`` [m] in one tick (beyond its
+   own velocity) is not stepped: the ramp offset absorbs the jump and decays at ``ramp_speed``.
+5. Law. :class:`~quadrnn_ros.core.control.PositionBackstepping` (``'rnn'``: with an
+   :class:`~quadrnn_ros.core.rnn.RNNObserver`, projection bound ``rnn.weight_bound``;
+   ``'classical'``: without) gives thrust [N], roll and pitch [rad] for the measured yaw, within
+   the tilt limit and the thrust range that the thrust map can express; the core freezes the
+   observer while thrust or tilt saturates.
+6. Setpoint. Thrust [N] -> percent through :class:`~quadrnn_ros.dji.ThrustMap` (clamped), yaw
+   = the reference yaw (YAW_ANGLE) or a clipped yaw rate (YAW_RATE). A final guard turns
+   anything non-finite or outside the limits into the brake setpoint: a NaN or inf never leaves.
+"""
+
+from dataclasses import dataclass, field, replace
+import math
+from typing import NamedTuple, Optional
+
+import numpy as np
+
+from quadrnn_ros import dji
+from quadrnn_ros.core.control import Limits, PositionBackstepping, PositionGains
+from quadrnn_ros.core.rnn import RNNConfig, RNNObserver
+from quadrnn_ros.core.rotations import wrap_angle
+from quadrnn_ros.core.trajectory import Reference
+
+#: Position-law kinds the supervisor can run.
+CONTROLLER_KINDS = ('rnn', 'classical')
+
+MODE_DISABLED = 'disabled'
+MODE_WAITING = 'waiting'
+MODE_ACTIVE = 'active'
+MODE_FAILSAFE = 'failsafe'
+
+# Stamps within this many seconds of the timeout count as at the timeout (float rounding).
+_STAMP_TOLERANCE = 1e-6
+
+# Reference acceleration [m/s^2] and yaw rate [rad/s] beyond which a reference is implausible.
+_MAX_REFERENCE_ACCELERATION = 100.0
+_MAX_REFERENCE_YAW_RATE = 100.0
+
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
+
+
+class Sample(NamedTuple):
+    """A measurement or reference with the stamp [s] of the message that carried it."""
+
+    value: object
+    stamp: float
+
+
+@dataclass
+class Measurements:
+    """Latest measurements, each a :class:`Sample` or None until the first message.
+
+    Attributes:
+        position: (3,) [m] ENU.
+        velocity: (3,) [m/s] ENU.
+        euler: (3,) ZYX (roll, pitch, yaw) [rad], body FLU -> world ENU.
+        euler_rate: (3,) Euler-angle rates [rad/s] (not needed by the position law).
+        flight_status: int, dji_sdk flight status (3 = in air on the M100).
+
+    """
+
+    position: Optional[Sample] = None
+    velocity: Optional[Sample] = None
+    euler: Optional[Sample] = None
+    euler_rate: Optional[Sample] = None
+    flight_status: Optional[Sample] = None
+
+
+def _positive(name, value):
+    value = float(value)
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f'{name} must be finite and > 0, got {value}')
+    return value
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    """Configuration of :class:`OffboardSupervisor` (validated on construction).
+
+    Attributes:
+        control_rate: tick rate [Hz] the node calls step() at, in (0, 50] for DJI.
+        controller: 'rnn' (adaptive, the paper's) or 'classical' (no observer, no robust term).
+        gains: position gains K1, K2, chi [1/s].
+        rnn: observer configuration (its weight_bound is the projection bound).
+        thrust_map: thrust [N] -> DJI thrust command [%].
+        tilt_max: largest commanded tilt [rad], in (0, 45 deg].
+        thrust_max_fraction: the law's thrust ceiling as a fraction of the nominal vehicle's
+            rotor maximum (also capped by the thrust map's 100 %).
+        yaw_rate_max: largest yaw-rate command [rad/s] (YAW_RATE flag only).
+        yaw_gain: yaw-error gain [1/s] of the YAW_RATE command.
+        state_timeout: largest age [s] of position, velocity, attitude, flight status;
+            None = 3 control periods.
+        reference_timeout: age [s] after which the reference is held.
+        max_reference_jump: reference step [m] above which the step is ramped.
+        ramp_speed: speed [m/s] at which the ramp offset decays to zero.
+        require_in_air: publish only while the flight status is IN_AIR.
+        flag: setpoint flag; must be HORIZONTAL_ANGLE and VERTICAL_THRUST (the law commands
+            angles and thrust), yaw angle or rate, either frame, stable on or off.
+        max_dt: longest step [s] the update laws integrate at once.
+        max_position: largest plausible |position| and |reference position| [m] per axis;
+            beyond it a measurement counts as invalid (brake) and a reference as missing.
+        max_speed: largest plausible |velocity| [m/s] per axis (measured or reference).
+
+    """
+
+    control_rate: float = dji.RATE_SETPOINT_HZ
+    controller: str = 'rnn'
+    gains: PositionGains = field(default_factory=PositionGains)
+    rnn: RNNConfig = field(default_factory=lambda: RNNConfig(weight_bound=50.0))
+    thrust_map: dji.ThrustMap = field(default_factory=dji.ThrustMap)
+    tilt_max: float = math.radians(30.0)
+    thrust_max_fraction: float = 0.9
+    yaw_rate_max: float = math.radians(100.0)
+    yaw_gain: float = 1.0
+    state_timeout: Optional[float] = None
+    reference_timeout: float = 0.5
+    max_reference_jump: float = 0.5
+    ramp_speed: float = 0.5
+    require_in_air: bool = True
+    flag: int = dji.DEFAULT_FLAG
+    max_dt: float = 0.1
+    max_position: float = 1.0e4
+    max_speed: float = 50.0
+
+    def __post_init__(self):
+        """Validate every field; raise ValueError naming the offending one."""
+        rate = _positive('control_rate', self.control_rate)
+        if rate > 1000.0:
+            raise ValueError(f'control_rate must be <= 1000 Hz, got {rate}')
+        object.__setattr__(self, 'control_rate', rate)
+        if self.controller not in CONTROLLER_KINDS:
+            raise ValueError(f'controller must be one of {CONTROLLER_KINDS}, '
+                             f'got {self.controller!r}')
+        if not 0.0 < self.tilt_max <= math.radians(45.0):
+            raise ValueError(f'tilt_max must be in (0, 45 deg], got {self.tilt_max} rad')
+        if not 0.0 < self.thrust_max_fraction <= 1.0:
+            raise ValueError('thrust_max_fraction must be in (0, 1], got '
+                             f'{self.thrust_max_fraction}')
+        for name in ('yaw_rate_max', 'yaw_gain', 'reference_timeout', 'max_reference_jump',
+                     'ramp_speed', 'max_dt', 'max_position', 'max_speed'):
+            object.__setattr__(self, name, _positive(name, getattr(self, name)))
+        if self.state_timeout is None:
+            object.__setattr__(self, 'state_timeout', 3.0 / rate)
+        timeout = _positive('state_timeout', self.state_timeout)
+        if timeout < 1.0 / rate:
+            raise ValueError(f'state_timeout must be >= one control period ({1.0 / rate} s), '
+                             f'got {timeout}')
+        object.__setattr__(self, 'state_timeout', timeout)
+        modes = dji.decode_flag(self.flag)
+        if modes.horizontal != 'angle' or modes.vertical != 'thrust':
+            raise ValueError(f'flag 0x{int(self.flag):02X} must select HORIZONTAL_ANGLE and '
+                             'VERTICAL_THRUST: the position law commands roll, pitch and thrust')
+        object.__setattr__(self, 'flag', int(self.flag))
+        if not isinstance(self.thrust_map, dji.ThrustMap):
+            raise ValueError('thrust_map must be a ThrustMap')
+        if not isinstance(self.rnn, RNNConfig):
+            raise ValueError('rnn must be an RNNConfig')
+        if not isinstance(self.gains, PositionGains):
+            raise ValueError('gains must be PositionGains')
+
+    @property
+    def period(self):
+        """Control period [s]."""
+        return 1.0 / self.control_rate
+
+
+@dataclass
+class Diagnostics:
+    """What one tick decided, for the tuning topics and /diagnostics.
+
+    Attributes:
+        t: tick time [s].
+        mode: 'disabled', 'waiting', 'active' or 'failsafe'.
+        reason: why the mode is what it is (human-readable).
+        reference_source: 'live', 'held', 'hover' or '' (not active).
+        ramping: True while the reference ramp offset is not yet zero.
+        saturated: thrust or tilt limit active on this tick (adaptation frozen).
+        thrust_newtons: the law's collective thrust [N] (nan when not active).
+        position_error: e1 = x - x_ref [m] ENU (nan when not active).
+        velocity_error: e2 [m/s] ENU (nan when not active).
+        uncertainty_estimate: observer's D_hat [m/s^2] ENU (zeros for classical).
+        robust_term: Delta_hat [m/s^2] ENU (zeros for classical).
+        thrust_vector: u_p [N] ENU after the limits.
+        reference_position: the commanded reference position [m] ENU.
+        weight_norms: observer norms, keys of dji.WEIGHT_NORMS_LAYOUT (empty for classical).
+        state_ages: age [s] of each measurement at t (nan when missing).
+        reference_age: age [s] of the reference at t (nan when missing).
+        failsafe_activations: number of entries into failsafe since construction.
+        nonfinite_rejected: number of ticks whose setpoint was non-finite and braked instead.
+        observer_resets: number of times non-finite observer weights forced a reset.
+
+    """
+
+    t: float
+    mode: str
+    reason: str
+    reference_source: str = ''
+    ramping: bool = False
+    saturated: bool = False
+    thrust_newtons: float = math.nan
+    position_error: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
+    velocity_error: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
+    uncertainty_estimate: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    robust_term: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    thrust_vector: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    reference_position: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
+    weight_norms: dict = field(default_factory=dict)
+    state_ages: dict = field(default_factory=dict)
+    reference_age: float = math.nan
+    failsafe_activations: int = 0
+    nonfinite_rejected: int = 0
+    observer_resets: int = 0
+
+
+class StepResult(NamedTuple):
+    """Output of one tick: the setpoint to publish (None: publish nothing) and diagnostics."""
+
+    setpoint: Optional[dji.Setpoint]
+    diagnostics: Diagnostics
+
+
+def _finite_vector(value):
+    """Return value as a float (3,) array, or None if it is not 3 finite numbers."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    if arr.shape != (3,) or not np.isfinite(arr).all():
+        return None
+    return arr
+
+
+def _finite_stamp(sample):
+    try:
+        stamp = float(sample.stamp)
+    except (TypeError, ValueError, AttributeError):
+        return None
+    return stamp if math.isfinite(stamp) else None
+
+
+class OffboardSupervisor:
+    """The controller node's logic: engagement, failsafe, reference handling and the law.
+
+    Args:
+        nominal: the controller's vehicle model (:class:`~quadrnn_ros.core.params.VehicleParams`),
+            e.g. ``load_vehicle('m100').scaled(-0.2, -0.2, -0.2)``.
+        config: :class:`SupervisorConfig`.
+
+    """
+
+    def __init__(self, nominal, config=None):
+        """Build the position law and the initial (disabled) state."""
+        self.config = config if config is not None else SupervisorConfig()
+        self.nominal = nominal
+        self.limits = self._limits(nominal, self.config)
+        observer = RNNObserver(self.config.rnn) if self.config.controller == 'rnn' else None
+        self.law = PositionBackstepping(nominal, self.config.gains, self.limits, observer)
+        self.enabled = False
+        self.failsafe_activations = 0
+        self.nonfinite_rejected = 0
+        self.observer_resets = 0
+        self._active = False
+        self._failsafe = False
+        self._last_law_t = None
+        self._offset = np.zeros(3)
+        self._last_command = None       # (t, position, velocity) of the last commanded ref
+        self._hover = None              # (position, yaw) held without any reference
+
+    @staticmethod
+    def _limits(nominal, config):
+        """Law limits: the vehicle's, with thrust inside what the thrust map can express."""
+        base = Limits.for_vehicle(nominal, tilt_max=config.tilt_max,
+                                  thrust_fraction=config.thrust_max_fraction)
+        thrust_map = config.thrust_map
+        thrust_min = max(base.thrust_min, thrust_map.min_newtons, 1e-3)
+        thrust_max = min(base.thrust_max, thrust_map.max_newtons)
+        if thrust_max <= thrust_min:
+            raise ValueError(f'thrust map range {thrust_map.min_newtons:.2f}..'
+                             f'{thrust_map.max_newtons:.2f} N does not overlap the vehicle '
+                             f'range {base.thrust_min:.2f}..{base.thrust_max:.2f} N')
+        if thrust_max <= nominal.hover_thrust:
+            raise ValueError(f'largest thrust {thrust_max:.2f} N cannot hover the nominal '
+                             f'vehicle ({nominal.hover_thrust:.2f} N)')
+        return replace(base, thrust_min=thrust_min, thrust_max=thrust_max)
+
+    # -- commands from the node ------------------------------------------------------------
+    def enable(self, enabled=True):
+        """Enable (True) or disable (False) publishing; (re-)enabling restarts the ramp."""
+        enabled = bool(enabled)
+        if enabled and not self.enabled:
+            self._active = False
+        self.enabled = enabled
+        if not enabled:
+            self._active = False
+            self._failsafe = False
+
+    def reset_observer(self):
+        """Return the observer (weights, recurrent state, robust term) to its initial state."""
+        self.law.reset()
+
+    @property
+    def mode(self):
+        """Current mode: 'disabled', 'waiting', 'active' or 'failsafe'."""
+        if not self.enabled:
+            return MODE_DISABLED
+        if self._failsafe:
+            return MODE_FAILSAFE
+        return MODE_ACTIVE if self._active else MODE_WAITING
+
+    @property
+    def observer(self):
+        """The law's RNNObserver (None for the classical law)."""
+        return self.law.observer
+
+    # -- the tick ---------------------------------------------------------------------------
+    def step(self, t, measurements, reference=None):
+        """Run one control tick at time ``t`` [s].
+
+        Args:
+            t: tick time [s] (the node clock; same clock as the stamps).
+            measurements: :class:`Measurements`.
+            reference: :class:`Sample` of a core Reference with its stamp [s], or None.
+
+        Returns:
+            :class:`StepResult` (setpoint None when nothing must be published).
+
+        """
+        t = float(t)
+        cfg = self.config
+        ages = self._ages(t, measurements)
+        diag = Diagnostics(t=t, mode=MODE_DISABLED, reason='disabled', state_ages=ages,
+                           failsafe_activations=self.failsafe_activations,
+                           nonfinite_rejected=self.nonfinite_rejected,
+                           observer_resets=self.observer_resets)
+        if not self.enabled:
+            return StepResult(None, diag)
+        if not math.isfinite(t):
+            return self._brake(diag, f'tick time is not finite ({t})')
+
+        status = self._status(t, measurements)
+        if cfg.require_in_air and status is not None and status != dji.STATUS_IN_AIR:
+            self._active = False
+            self._failsafe = False
+            name = dji.FLIGHT_STATUS_NAMES.get(status, 'unknown')
+            diag.mode, diag.reason = MODE_WAITING, f'flight status {status} ({name}), not in air'
+            return StepResult(None, diag)
+
+        state, problem = self._valid_state(t, measurements)
+        if problem is None and cfg.require_in_air and status is None:
+            problem = 'flight status missing or stale'
+        if problem is not None:
+            if not self._active and not self._failsafe:
+                diag.mode, diag.reason = MODE_WAITING, f'waiting for state: {problem}'
+                return StepResult(None, diag)
+            return self._brake(diag, problem)
+
+        position, velocity, euler = state
+        if not self._active or self._failsafe:
+            self._engage(t, position, euler, reference)
+        return self._fly(t, position, velocity, euler, reference, diag)
+
+    # -- internals -------------------------------------------------------------------------
+    def _ages(self, t, measurements):
+        ages = {}
+        for name in ('position', 'velocity', 'euler', 'euler_rate', 'flight_status'):
+            sample = getattr(measurements, name)
+            stamp = None if sample is None else _finite_stamp(sample)
+            ages[name] = math.nan if stamp is None else t - stamp
+        return ages
+
+    def _age_problem(self, name, t, sample):
+        """Return why ``sample`` is unusable at ``t`` (missing, stale, ahead), or None.
+
+        Stale means an age of ``state_timeout`` or more (to within 1 us): with the default of
+        3 periods, three control periods without a new message brake.
+        """
+        if sample is None:
+            return f'{name} missing'
+        stamp = _finite_stamp(sample)
+        if stamp is None:
+            return f'{name} stamp not finite'
+        age = t - stamp
+        timeout = self.config.state_timeout
+        if age >= timeout - _STAMP_TOLERANCE:
+            return f'{name} stale ({age * 1e3:.0f} ms >= {timeout * 1e3:.0f} ms)'
+        if age <= -timeout:
+            return f'{name} stamped {-age * 1e3:.0f} ms ahead of the clock'
+        return None
+
+    def _status(self, t, measurements):
+        """Return the fresh flight status as an int, or None if missing/stale/invalid."""
+        sample = measurements.flight_status
+        if self._age_problem('flight_status', t, sample) is not None:
+            return None
+        try:
+            value = int(sample.value)
+        except (TypeError, ValueError, OverflowError):
+            return None
+        return value
+
+    def _valid_state(self, t, measurements):
+        """Return ((position, velocity, euler), None) or (None, problem description)."""
+        cfg = self.config
+        # Euler angles beyond 100 rad cannot come from a real attitude estimate.
+        bounds = {'position': cfg.max_position, 'velocity': cfg.max_speed, 'euler': 100.0}
+        values = {}
+        for name in ('position', 'velocity', 'euler'):
+            sample = getattr(measurements, name)
+            problem = self._age_problem(name, t, sample)
+            if problem is not None:
+                return None, problem
+            value = _finite_vector(sample.value)
+            if value is None:
+                return None, f'{name} not finite or not 3 numbers'
+            if np.abs(value).max() > bounds[name]:
+                return None, f'{name} implausible ({value.tolist()}, bound {bounds[name]})'
+            values[name] = (value, max(0.0, t - float(sample.stamp)))
+        position, position_age = values['position']
+        velocity = values['velocity'][0]
+        euler = values['euler'][0]
+        # Measurement-age compensation (age clipped to [0, state_timeout] above).
+        position = position + velocity * position_age
+        return (position, velocity, euler), None
+
+    def _target(self, t, reference):
+        """Return (Reference at t, source, age) from the latest reference sample."""
+        cfg = self.config
+        if reference is not None and self._plausible(reference.value):
+            stamp = _finite_stamp(reference)
+            if stamp is not None:
+                ref = reference.value
+                age = t - stamp
+                if abs(age) <= cfg.reference_timeout:
+                    dt = age
+                    position = ref.position + ref.velocity * dt + 0.5 * ref.acceleration * dt * dt
+                    velocity = ref.velocity + ref.acceleration * dt
+                    yaw = float(wrap_angle(ref.yaw + ref.yaw_rate * dt))
+                    live = Reference(position, velocity, ref.acceleration, ref.jerk, yaw,
+                                     ref.yaw_rate, ref.yaw_acceleration)
+                    return live, 'live', age
+                held = Reference(ref.position, _ZERO3, _ZERO3, _ZERO3, ref.yaw)
+                return held, 'held', age
+        position, yaw = self._hover
+        return Reference(position, _ZERO3, _ZERO3, _ZERO3, yaw), 'hover', math.nan
+
+    def _plausible(self, ref):
+        """Return True for a Reference inside max_position and max_speed."""
+        cfg = self.config
+        return (isinstance(ref, Reference)
+                and float(np.abs(ref.position).max()) <= cfg.max_position
+                and float(np.abs(ref.velocity).max()) <= cfg.max_speed
+                and float(np.abs(ref.acceleration).max()) <= _MAX_REFERENCE_ACCELERATION
+                and abs(ref.yaw_rate) <= _MAX_REFERENCE_YAW_RATE)
+
+    def _engage(self, t, position, euler, reference):
+        """Start (or resume) flying: ramp from the measured position, law dt = 0."""
+        self._hover = (position.copy(), float(euler[2]))
+        target, _, _ = self._target(t, reference)
+        self._offset = position - target.position
+        self._last_command = None
+        self._last_law_t = None
+        self._active = True
+        self._failsafe = False
+
+    def _commanded_reference(self, t, reference):
+        """Apply the jump detector and the ramp offset to the target reference."""
+        cfg = self.config
+        target, source, age = self._target(t, reference)
+        if self._last_command is not None:
+            last_t, last_position, last_velocity = self._last_command
+            dt = max(0.0, t - last_t)
+            expected = last_position + last_velocity * dt
+            jump = np.linalg.norm(target.position + self._offset - expected)
+            if jump > cfg.max_reference_jump:
+                # Absorb the jump: continue from where the command was, then ramp.
+                self._offset = expected - target.position
+            # Decay the offset towards zero at ramp_speed [m/s].
+            norm = float(np.linalg.norm(self._offset))
+            step = cfg.ramp_speed * dt
+            ramp_velocity = np.zeros(3)
+            if norm > 0.0:
+                if norm <= step:
+                    ramp_velocity = -self._offset / dt if dt > 0.0 else ramp_velocity
+                    self._offset = np.zeros(3)
+                else:
+                    direction = self._offset / norm
+                    self._offset = self._offset - direction * step
+                    ramp_velocity = -direction * cfg.ramp_speed
+        else:
+            ramp_velocity = np.zeros(3)
+        ramping = bool(np.any(self._offset != 0.0))
+        position = target.position + self._offset
+        velocity = target.velocity + (ramp_velocity if ramping else 0.0)
+        self._last_command = (t, position, velocity)
+        commanded = Reference(position, velocity, target.acceleration, target.jerk, target.yaw,
+                              target.yaw_rate, target.yaw_acceleration)
+        return commanded, source, age, ramping
+
+    def _fly(self, t, position, velocity, euler, reference, diag):
+        cfg = self.config
+        ref, source, ref_age, ramping = self._commanded_reference(t, reference)
+        dt = 0.0 if self._last_law_t is None else min(max(t - self._last_law_t, 0.0), cfg.max_dt)
+        self._last_law_t = t
+        cmd = self.law.update(dt, position, velocity, ref.position, ref.velocity,
+                              ref.acceleration, float(euler[2]))
+        saturated = bool(cmd.saturated) or cfg.thrust_map.saturated(cmd.thrust)
+        if dji.decode_flag(cfg.flag).yaw == 'angle':
+            yaw = float(wrap_angle(ref.yaw))
+        else:
+            error = float(wrap_angle(ref.yaw - euler[2]))
+            yaw = min(cfg.yaw_rate_max, max(-cfg.yaw_rate_max,
+                                            ref.yaw_rate + cfg.yaw_gain * error))
+        diag.mode, diag.reason = MODE_ACTIVE, 'flying'
+        diag.reference_source, diag.ramping, diag.saturated = source, ramping, saturated
+        diag.thrust_newtons = float(cmd.thrust)
+        diag.position_error, diag.velocity_error = cmd.e1, cmd.e2
+        diag.uncertainty_estimate, diag.robust_term = cmd.d_hat, cmd.delta
+        diag.thrust_vector, diag.reference_position = cmd.u_p, ref.position
+        diag.reference_age = ref_age
+        observer = self.law.observer
+        if observer is not None:
+            if not math.isfinite(observer.max_abs_weight()):
+                # Last line of defence; plausibility checks upstream should make it unreachable.
+                observer.reset()
+                self.observer_resets += 1
+            norms = observer.weight_norms()
+            norms['max_abs'] = observer.max_abs_weight()
+            diag.weight_norms = norms
+        diag.observer_resets = self.observer_resets
+        try:
+            if not math.isfinite(cmd.thrust):
+                raise ValueError(f'thrust not finite ({cmd.thrust})')
+            setpoint = dji.Setpoint(cmd.roll, cmd.pitch, cfg.thrust_map.to_percent(cmd.thrust),
+                                    yaw, cfg.flag)
+        except ValueError as error:
+            self.nonfinite_rejected += 1
+            diag.nonfinite_rejected = self.nonfinite_rejected
+            return self._brake(diag, f'law output rejected: {error}')
+        tilt = math.acos(max(-1.0, min(1.0, math.cos(setpoint.roll) * math.cos(setpoint.pitch))))
+        if tilt > cfg.tilt_max + 1e-9:
+            return self._brake(diag, f'tilt {math.degrees(tilt):.1f} deg beyond the limit')
+        return StepResult(setpoint, diag)
+
+    def _brake(self, diag, reason):
+        """Enter (or stay in) failsafe and return the brake setpoint."""
+        if not self._failsafe:
+            self.failsafe_activations += 1
+        self._failsafe = True
+        self._last_law_t = None
+        diag.mode, diag.reason = MODE_FAILSAFE, reason
+        diag.failsafe_activations = self.failsafe_activations
+        return StepResult(dji.Setpoint.brake(), diag)

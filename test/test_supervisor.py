@@ -1,0 +1,401 @@
+"""Tests of the controller node's logic, quadrnn_ros.core.supervisor (plain pytest, no ROS).
+
+The closed-loop tests fly the supervisor at 50 Hz against the core's M100 model, with the
+drone's attitude loop emulated by the core's attitude backstepping law at 1 kHz.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from quadrnn_ros import dji
+from quadrnn_ros.core.control import AttitudeBackstepping, AttitudeGains, Limits, PositionGains
+from quadrnn_ros.core.model import QuadrotorModel, State
+from quadrnn_ros.core.params import load_vehicle
+from quadrnn_ros.core.rnn import RNNConfig
+from quadrnn_ros.core.supervisor import (Measurements, MODE_ACTIVE, MODE_DISABLED,
+                                         MODE_FAILSAFE, MODE_WAITING, OffboardSupervisor,
+                                         Sample, SupervisorConfig)
+from quadrnn_ros.core.trajectory import Hover, Lemniscate, Reference
+
+PERIOD = 0.02
+TILT_MAX = math.radians(30.0)
+GAINS = PositionGains(k1=2.0, k2=3.0, chi=1.0)
+
+
+def nominal():
+    return load_vehicle('m100').scaled(-0.2, -0.2, -0.2)
+
+
+def make(**overrides):
+    config = SupervisorConfig(gains=GAINS, **overrides)
+    supervisor = OffboardSupervisor(nominal(), config)
+    return supervisor
+
+
+def hover_reference(position=(0.0, 0.0, 2.0), yaw=0.0):
+    return Hover(position, yaw).sample(0.0)
+
+
+def measurements(t, position=(0.0, 0.0, 2.0), velocity=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0),
+                 status=dji.STATUS_IN_AIR, stamp=None):
+    stamp = t if stamp is None else stamp
+    return Measurements(position=Sample(np.array(position, dtype=float), stamp),
+                        velocity=Sample(np.array(velocity, dtype=float), stamp),
+                        euler=Sample(np.array(euler, dtype=float), stamp),
+                        euler_rate=Sample(np.zeros(3), stamp),
+                        flight_status=Sample(status, stamp))
+
+
+def tilt(setpoint):
+    return math.acos(math.cos(setpoint.roll) * math.cos(setpoint.pitch))
+
+
+def assert_valid(setpoint, supervisor):
+    axes = setpoint.to_axes()
+    assert len(axes) == 5 and all(math.isfinite(value) for value in axes)
+    if setpoint.flag == dji.BRAKE_FLAG:
+        assert setpoint.is_brake
+        return
+    thrust_map = supervisor.config.thrust_map
+    assert setpoint.flag == supervisor.config.flag
+    assert thrust_map.min_percent <= setpoint.z <= thrust_map.max_percent
+    assert tilt(setpoint) <= supervisor.config.tilt_max + 1e-9
+
+
+class Plant:
+    """M100 model with its attitude loop emulated at 1 kHz (the drone's side of the setpoint)."""
+
+    def __init__(self, position=(0.0, 0.0, 2.0)):
+        params = load_vehicle('m100')
+        self.model = QuadrotorModel(params)
+        self.attitude = AttitudeBackstepping(params, AttitudeGains(8.0, 10.0, 0.0, 30.0),
+                                             Limits.for_vehicle(params))
+        self.thrust_map = dji.ThrustMap()
+        self.x = State.hover(position, 0.0).to_vector()
+        self.t = 0.0
+
+    @property
+    def state(self):
+        return State.from_vector(self.x)
+
+    def fly(self, setpoint, duration, dt=1e-3):
+        """Fly ``setpoint`` (angle/thrust mode, or brake: hold level at hover thrust)."""
+        if setpoint.flag == dji.BRAKE_FLAG:
+            desired, thrust = np.zeros(3), self.model.mass * 9.81
+            desired[2] = self.state.euler[2]
+        else:
+            desired = np.array([setpoint.roll, setpoint.pitch, setpoint.yaw])
+            thrust = self.thrust_map.to_newtons(setpoint.z)
+        for _ in range(int(round(duration / dt))):
+            state = self.state
+            torque, _ = self.attitude.update(dt, state.euler, state.euler_rate, desired)
+            u, w_bar = self.model.actuate(np.array([thrust, *torque]))
+            self.x = self.model.step(self.x, u, w_bar, dt, self.t)
+            self.t += dt
+
+    def measurements(self, t=None):
+        state = self.state
+        t = self.t if t is None else t
+        return measurements(t, state.position, state.velocity, state.euler)
+
+
+def test_config_validates_with_a_reason():
+    with pytest.raises(ValueError, match='HORIZONTAL_ANGLE'):
+        SupervisorConfig(flag=dji.BRAKE_FLAG)
+    with pytest.raises(ValueError, match='tilt_max'):
+        SupervisorConfig(tilt_max=math.radians(60.0))
+    with pytest.raises(ValueError, match='controller'):
+        SupervisorConfig(controller='lqr')
+    with pytest.raises(ValueError, match='state_timeout'):
+        SupervisorConfig(state_timeout=0.001)
+    with pytest.raises(ValueError, match='max_reference_jump'):
+        SupervisorConfig(max_reference_jump=-1.0)
+    assert SupervisorConfig().state_timeout == pytest.approx(3 * PERIOD)
+    assert SupervisorConfig(control_rate=25.0).state_timeout == pytest.approx(0.12)
+
+
+def test_limits_fit_inside_the_thrust_map():
+    supervisor = make(thrust_map=dji.ThrustMap(max_percent=40.0))
+    assert supervisor.limits.thrust_max == pytest.approx(dji.ThrustMap(max_percent=40.0)
+                                                         .max_newtons)
+    with pytest.raises(ValueError, match='hover'):
+        make(thrust_map=dji.ThrustMap(max_percent=20.0))
+
+
+def test_engagement_gating():
+    supervisor = make()
+    ref = Sample(hover_reference(), 0.0)
+    result = supervisor.step(0.0, measurements(0.0), ref)
+    assert result.setpoint is None and result.diagnostics.mode == MODE_DISABLED
+    supervisor.enable()
+    result = supervisor.step(0.02, measurements(0.02, status=dji.STATUS_ON_GROUND), ref)
+    assert result.setpoint is None and result.diagnostics.mode == MODE_WAITING
+    assert 'not in air' in result.diagnostics.reason
+    result = supervisor.step(0.04, Measurements(), ref)
+    assert result.setpoint is None and result.diagnostics.mode == MODE_WAITING
+    result = supervisor.step(0.06, measurements(0.06), ref)
+    assert result.diagnostics.mode == MODE_ACTIVE
+    assert_valid(result.setpoint, supervisor)
+    assert result.setpoint.flag == dji.DEFAULT_FLAG
+    supervisor.enable(False)
+    assert supervisor.step(0.08, measurements(0.08), ref).setpoint is None
+    # Without require_in_air the status is not needed.
+    free = make(require_in_air=False)
+    free.enable()
+    state = measurements(0.0, status=dji.STATUS_ON_GROUND)
+    assert free.step(0.0, state, ref).setpoint is not None
+
+
+def test_enabling_ramps_from_the_current_position():
+    supervisor = make()
+    supervisor.enable()
+    far = Sample(hover_reference((3.0, 0.0, 2.0)), 0.0)
+    result = supervisor.step(0.0, measurements(0.0), far)
+    # The commanded reference starts at the vehicle, not 3 m away: the first setpoint is the one
+    # a reference at the vehicle would give (what is left is the observer's initial estimate).
+    np.testing.assert_allclose(result.diagnostics.reference_position, [0.0, 0.0, 2.0])
+    assert result.diagnostics.ramping
+    here = make()
+    here.enable()
+    expected = here.step(0.0, measurements(0.0), Sample(hover_reference(), 0.0)).setpoint
+    assert result.setpoint == expected
+    classical = make(controller='classical')
+    classical.enable()
+    level = classical.step(0.0, measurements(0.0), far).setpoint
+    assert abs(level.roll) < 1e-9 and abs(level.pitch) < 1e-9
+    hover = supervisor.config.thrust_map.to_percent(nominal().hover_thrust)
+    assert level.z == pytest.approx(hover, abs=0.1)
+    # Then it moves towards the target at ramp_speed.
+    for k in range(1, 11):
+        t = k * PERIOD
+        result = supervisor.step(t, measurements(t), Sample(hover_reference((3.0, 0.0, 2.0)), t))
+    assert result.diagnostics.reference_position[0] == pytest.approx(10 * PERIOD * 0.5)
+
+
+def test_stale_state_brakes_in_the_same_tick_and_freezes_adaptation():
+    supervisor = make(require_in_air=False)
+    supervisor.enable()
+    ref = hover_reference((0.5, 0.0, 2.0))
+    for k in range(20):
+        t = k * PERIOD
+        result = supervisor.step(t, measurements(t), Sample(ref, t))
+        assert result.diagnostics.mode == MODE_ACTIVE
+    last = 19 * PERIOD
+    weights = supervisor.observer.v.copy()
+    stale = measurements(0.0, stamp=last)
+    # Two periods without state still fly; three brake, in the tick that sees it.
+    assert supervisor.step(last + 2 * PERIOD, stale, Sample(ref, last)).diagnostics.mode \
+        == MODE_ACTIVE
+    weights = supervisor.observer.v.copy()
+    result = supervisor.step(last + 3 * PERIOD, stale, Sample(ref, last + 3 * PERIOD))
+    assert result.diagnostics.mode == MODE_FAILSAFE and 'stale' in result.diagnostics.reason
+    assert result.setpoint.is_brake and result.setpoint.flag == dji.BRAKE_FLAG
+    for k in range(4, 10):
+        result = supervisor.step(last + k * PERIOD, stale, Sample(ref, last + k * PERIOD))
+        assert result.setpoint.is_brake
+    np.testing.assert_array_equal(supervisor.observer.v, weights)
+    assert supervisor.failsafe_activations == 1
+
+
+def test_position_is_extrapolated_by_its_age():
+    supervisor = make(require_in_air=False, state_timeout=0.1)
+    supervisor.enable()
+    ref = Sample(hover_reference((0.0, 0.0, 2.0)), 0.0)
+    supervisor.step(0.0, measurements(0.0), ref)
+    # Position stamped 40 ms ago, moving at 1 m/s east: the law sees x = 0.04 m.
+    state = measurements(0.0, velocity=(1.0, 0.0, 0.0), stamp=0.0)
+    result = supervisor.step(0.04, state, Sample(hover_reference(), 0.04))
+    assert result.diagnostics.position_error[0] == pytest.approx(0.04)
+
+
+def test_nonfinite_state_brakes_and_nan_never_leaves():
+    supervisor = make(require_in_air=False)
+    supervisor.enable()
+    ref = Sample(hover_reference(), 0.0)
+    assert supervisor.step(0.0, measurements(0.0), ref).diagnostics.mode == MODE_ACTIVE
+    for k, bad in enumerate([{'position': (math.nan, 0.0, 2.0)},
+                             {'velocity': (0.0, math.inf, 0.0)},
+                             {'euler': (0.0, 0.0, -math.inf)}], start=1):
+        t = k * PERIOD
+        result = supervisor.step(t, measurements(t, **bad), Sample(hover_reference(), t))
+        assert result.setpoint.is_brake, bad
+        assert 'not finite' in result.diagnostics.reason
+    bad_stamp = measurements(0.1, stamp=math.nan)
+    assert supervisor.step(0.1, bad_stamp, ref).setpoint.is_brake
+    assert supervisor.step(math.nan, measurements(0.1), ref).setpoint.is_brake
+
+
+def test_random_inputs_never_give_a_nonfinite_or_out_of_limit_setpoint():
+    rng = np.random.default_rng(4)
+    supervisor = make(require_in_air=False)
+    supervisor.enable()
+    specials = [math.nan, math.inf, -math.inf, 1e300, -1e300, 0.0]
+    modes = set()
+    for k in range(600):
+        t = k * PERIOD
+        values = rng.normal(scale=rng.choice([0.1, 10.0, 1e6]), size=(3, 3))
+        mask = rng.random(size=values.shape) < 0.05
+        values[mask] = rng.choice(specials, size=int(mask.sum()))
+        stamp = t - rng.choice([0.0, 0.01, 0.05, 1.0])
+        state = measurements(t, values[0], values[1], values[2], stamp=stamp)
+        ref = Sample(Lemniscate().sample(t), t - rng.choice([0.0, 0.02, 1.0]))
+        result = supervisor.step(t, state, ref)
+        modes.add(result.diagnostics.mode)
+        if result.setpoint is None:
+            # Only before the first valid state: nothing is published while waiting.
+            assert result.diagnostics.mode == MODE_WAITING
+            assert MODE_ACTIVE not in modes
+            continue
+        assert_valid(result.setpoint, supervisor)
+    assert supervisor.failsafe_activations > 0 and MODE_ACTIVE in modes
+
+
+def test_reference_missing_hovers_and_stale_reference_is_held():
+    supervisor = make(require_in_air=False)
+    supervisor.enable()
+    start = (1.0, -1.0, 1.5)
+    result = supervisor.step(0.0, measurements(0.0, position=start), None)
+    assert result.diagnostics.reference_source == 'hover'
+    np.testing.assert_allclose(result.diagnostics.reference_position, start)
+    # A moving reference, then it stops arriving: after reference_timeout its last point is held
+    # with zero velocity and acceleration.
+    supervisor = make(require_in_air=False, max_reference_jump=10.0)
+    supervisor.enable()
+    moving = Reference((0.0, 0.0, 2.0), (1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+    supervisor.step(0.0, measurements(0.0), Sample(moving, 0.0))
+    result = supervisor.step(0.2, measurements(0.2), Sample(moving, 0.0))
+    assert result.diagnostics.reference_source == 'live'
+    assert result.diagnostics.reference_position[0] == pytest.approx(0.2)  # extrapolated
+    result = supervisor.step(0.6, measurements(0.6), Sample(moving, 0.0))
+    assert result.diagnostics.reference_source == 'held'
+    # Held at the last point (0, 0, 2): the commanded position does not jump back beyond the
+    # jump limit, it is where the extrapolation had it, then ramps to the held point.
+    result2 = supervisor.step(0.62, measurements(0.62), Sample(moving, 0.0))
+    assert result2.diagnostics.reference_position[0] <= result.diagnostics.reference_position[0]
+
+
+def test_reference_jump_is_ramped_not_stepped():
+    supervisor = make(require_in_air=False, max_reference_jump=0.5, ramp_speed=1.0)
+    supervisor.enable()
+    for k in range(5):
+        t = k * PERIOD
+        supervisor.step(t, measurements(t), Sample(hover_reference(), t))
+    t = 5 * PERIOD
+    result = supervisor.step(t, measurements(t), Sample(hover_reference((5.0, 0.0, 2.0)), t))
+    assert result.diagnostics.ramping
+    assert result.diagnostics.reference_position[0] < 0.5
+    previous = result.diagnostics.reference_position[0]
+    for k in range(6, 30):
+        t = k * PERIOD
+        result = supervisor.step(t, measurements(t), Sample(hover_reference((5.0, 0.0, 2.0)), t))
+        step = result.diagnostics.reference_position[0] - previous
+        assert 0.0 < step <= 1.0 * PERIOD + 1e-9
+        previous = result.diagnostics.reference_position[0]
+        assert_valid(result.setpoint, supervisor)
+    # A small jump (below the limit) is passed through.
+    small = make(require_in_air=False, max_reference_jump=0.5)
+    small.enable()
+    small.step(0.0, measurements(0.0), Sample(hover_reference(), 0.0))
+    result = small.step(0.02, measurements(0.02), Sample(hover_reference((0.3, 0.0, 2.0)), 0.02))
+    assert result.diagnostics.reference_position[0] == pytest.approx(0.3)
+
+
+def test_yaw_passed_through_and_yaw_rate_mode_clipped():
+    supervisor = make(require_in_air=False)
+    supervisor.enable()
+    result = supervisor.step(0.0, measurements(0.0), Sample(hover_reference(yaw=0.7), 0.0))
+    assert result.setpoint.yaw == pytest.approx(0.7)
+    rate_flag = dji.VERTICAL_THRUST | dji.HORIZONTAL_ANGLE | dji.YAW_RATE | dji.HORIZONTAL_BODY
+    rate = make(require_in_air=False, flag=rate_flag, yaw_rate_max=0.5, yaw_gain=1.0)
+    rate.enable()
+    result = rate.step(0.0, measurements(0.0), Sample(hover_reference(yaw=3.0), 0.0))
+    assert result.setpoint.flag == rate_flag and result.setpoint.yaw == pytest.approx(0.5)
+    result = rate.step(0.02, measurements(0.02), Sample(hover_reference(yaw=0.1), 0.02))
+    assert result.setpoint.yaw == pytest.approx(0.1)
+
+
+def test_saturation_freezes_adaptation():
+    supervisor = make(require_in_air=False)
+    supervisor.enable()
+    ref = Sample(hover_reference((50.0, 0.0, 2.0)), 0.0)
+    supervisor = make(require_in_air=False, max_reference_jump=1e3, ramp_speed=1e3)
+    supervisor.enable()
+    supervisor.step(0.0, measurements(0.0), ref)
+    weights = supervisor.observer.v.copy()
+    # The ramp offset is gone after one tick at 1000 m/s: a 50 m error saturates the tilt.
+    for k in range(1, 5):
+        result = supervisor.step(k * PERIOD, measurements(k * PERIOD), ref)
+        assert result.diagnostics.saturated
+        assert tilt(result.setpoint) == pytest.approx(TILT_MAX)
+    np.testing.assert_array_equal(supervisor.observer.v, weights)
+
+
+def test_reset_observer_restores_initial_weights():
+    supervisor = make(require_in_air=False)
+    initial = supervisor.observer.v.copy()
+    supervisor.enable()
+    for k in range(10):
+        t = k * PERIOD
+        supervisor.step(t, measurements(t, position=(0.0, 0.0, 1.9)), Sample(hover_reference(), t))
+    assert not np.array_equal(supervisor.observer.v, initial)
+    supervisor.reset_observer()
+    np.testing.assert_array_equal(supervisor.observer.v, initial)
+    assert not supervisor.observer.delta.any()
+
+
+def test_weights_stay_inside_the_projection_bound():
+    supervisor = make(require_in_air=False, rnn=RNNConfig(weight_bound=2.5, eta_v=500.0))
+    supervisor.enable()
+    for k in range(200):
+        t = k * PERIOD
+        supervisor.step(t, measurements(t, position=(0.0, 0.0, 1.0)), Sample(hover_reference(), t))
+    assert supervisor.observer.max_abs_weight() <= 2.5 + 1e-12
+
+
+def test_closed_loop_hover_with_model_error_converges():
+    plant = Plant()
+    supervisor = make(require_in_air=False)
+    supervisor.enable()
+    ref = hover_reference((0.5, -0.5, 2.5), yaw=0.3)
+    for k in range(500):
+        result = supervisor.step(plant.t, plant.measurements(), Sample(ref, plant.t))
+        assert_valid(result.setpoint, supervisor)
+        plant.fly(result.setpoint, PERIOD)
+    np.testing.assert_allclose(plant.state.position, ref.position, atol=0.02)
+    assert plant.state.euler[2] == pytest.approx(0.3, abs=0.02)
+
+
+def test_state_dropout_brakes_then_resumes_without_a_jump():
+    plant = Plant()
+    supervisor = make(require_in_air=False)
+    supervisor.enable()
+    trajectory = Lemniscate(amplitude=2.0, period=20.0, altitude=2.0, ramp_time=3.0)
+    stale_since = None
+    brake_ticks, resumed_tilts = [], []
+    for k in range(600):
+        t = plant.t
+        if 4.0 <= t < 4.1:  # state stops for 100 ms
+            if stale_since is None:
+                stale_since = t
+                frozen = plant.measurements(t - PERIOD)
+            state = frozen
+        else:
+            state = plant.measurements()
+        result = supervisor.step(t, state, Sample(trajectory.sample(t), t))
+        assert_valid(result.setpoint, supervisor)
+        if result.setpoint.is_brake:
+            brake_ticks.append(t)
+        elif stale_since is not None and t >= 4.1:
+            resumed_tilts.append(tilt(result.setpoint))
+        plant.fly(result.setpoint, PERIOD)
+        if 4.1 <= t < 4.1 + 1.0:
+            pass
+    assert brake_ticks, 'the stale state never braked'
+    # Last fresh stamp was stale_since - PERIOD: brake at 3 periods after it.
+    assert brake_ticks[0] - (stale_since - PERIOD) <= 3 * PERIOD + 1e-6
+    assert max(brake_ticks) < 4.1 + 1e-6
+    assert max(resumed_tilts) <= TILT_MAX + 1e-9
+    # Flight resumes: back on the figure within the last seconds.
+    error = plant.state.position - trajectory.sample(plant.t).position
+    assert np.abs(error).max() < 0.1

@@ -1,0 +1,687 @@
+"""``python -m quadrnn_ros bench``: measure, then rewrite ``docs/results.md`` from the results.
+
+Usage::
+
+    python -m quadrnn_ros bench [--quick] [--out docs/results.md] [--figures docs/figures]
+                                [--json docs/results.json] [--sections a,b,...]
+
+Sections (each a function that returns a JSON-ready dict; a section whose module does not
+exist yet returns ``{'status': 'not measured', 'reason': '<module> missing'}``, never a
+number):
+
+* ``machine``: CPU, cores, Python/numpy/rclpy versions, date, git commit.
+* ``compute``: controller tick for 3/5/10/20 neurons (plus classical and pid), physics
+  step, the offline regulation run's wall time and real-time factor, state-in to
+  setpoint-out latency of the controller node (one process, two processes), and the
+  sim-in-the-loop real-time factor.
+* ``quality``: rnn, classical and pid on the regulation study and on the lemniscate at
+  several mean wind speeds; per-axis RMS and max error, RMS effort, ratios.
+* ``robustness``: the Monte Carlo fault campaign's summary.
+* ``figures``: the paper's figures of the regulation study and of the lemniscate at the
+  paper's wind, drawn by :mod:`quadrnn_ros.plotting` from the quality runs.
+
+Every derived figure (centimetres, ratios, real-time factors, PASS/MISS against the targets
+of issues 2 and 3) is computed here and stored in the dict; :mod:`quadrnn_ros.report` only
+formats it. All flights are simulated.
+"""
+
+import argparse
+from dataclasses import asdict, dataclass, replace
+import datetime
+import importlib
+import importlib.metadata
+import importlib.util
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from quadrnn_ros import report
+
+#: Targets from issue 2 (tick, offline run) and issue 3 (latency, sim in the loop).
+TARGETS = {
+    'tick_median_us_5_neurons': 100.0,
+    'regulation_duration_s': 20.0,
+    'regulation_wall_s': 2.0,
+    'latency_median_ms_one_process': 0.5,
+    'sil_real_time_factor': 3.0,
+}
+
+SECTIONS = ('machine', 'compute', 'quality', 'robustness', 'figures')
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """What to measure and for how long.
+
+    Attributes:
+        quick: the short configuration (for the test); stated in the report.
+        neurons: RNN sizes of the tick benchmark.
+        tick_warmup, tick_samples: controller ticks discarded, then timed, per controller.
+        physics_samples: physics steps timed per plant.
+        regulation_duration: simulated time of the offline regulation runs [s].
+        regulation_repeats: how often the timed regulation run is repeated.
+        lemniscate_duration: simulated time of the lemniscate runs [s].
+        wind_speeds: mean wind speeds of the lemniscate study [m/s].
+        controllers: controller kinds of the quality study.
+        latency_samples: state messages timed per latency path.
+        sil_duration: simulated time of the sim-in-the-loop run [s].
+        campaign_runs: Monte Carlo runs of the campaign (None: the campaign's default).
+        campaign_duration: simulated time of each campaign run [s] (None: default).
+        seed: seed of turbulence and RNN initialisation.
+    """
+
+    quick: bool = False
+    neurons: tuple = (3, 5, 10, 20)
+    tick_warmup: int = 1000
+    tick_samples: int = 20000
+    physics_samples: int = 20000
+    regulation_duration: float = 20.0
+    regulation_repeats: int = 3
+    lemniscate_duration: float = 40.0
+    wind_speeds: tuple = (0.0, 2.85, 5.0, 8.0)
+    controllers: tuple = ('rnn', 'classical', 'pid')
+    latency_samples: int = 2000
+    sil_duration: float = 30.0
+    campaign_runs: int = None
+    campaign_duration: float = None
+    seed: int = 0
+
+
+FULL = BenchConfig()
+QUICK = BenchConfig(quick=True, tick_warmup=100, tick_samples=400, physics_samples=1000,
+                    regulation_duration=2.0, regulation_repeats=1, lemniscate_duration=3.0,
+                    wind_speeds=(0.0, 2.85), latency_samples=100, sil_duration=2.0,
+                    campaign_runs=2, campaign_duration=2.0)
+
+
+def not_measured(reason):
+    """Return the marker dict of something that was not measured, with its reason."""
+    return {'status': report.NOT_MEASURED, 'reason': str(reason)}
+
+
+def module_missing(name):
+    """Return the not-measured dict if module ``name`` does not exist, else None."""
+    try:
+        found = importlib.util.find_spec(name) is not None
+    except ModuleNotFoundError:
+        found = False
+    return None if found else not_measured(f'{name} missing')
+
+
+def check(value, target, op):
+    """Return {'target', 'op', 'pass'}: whether ``value`` meets ``target`` (op '<=' or '>=')."""
+    ok = value <= target if op == '<=' else value >= target
+    return {'target': float(target), 'op': op, 'pass': bool(ok)}
+
+
+#: Below this magnitude a denominator counts as zero (a u4 RMS of 1e-17 N m is round-off).
+RATIO_FLOOR = 1e-9
+
+
+def ratio(numerator, denominator):
+    """Return numerator / denominator, or None where the denominator is ~0 or not finite."""
+    if not (math.isfinite(numerator) and math.isfinite(denominator)) \
+            or abs(denominator) < RATIO_FLOOR:
+        return None
+    return numerator / denominator
+
+
+def timing_stats(samples_ns):
+    """Return median, p99, mean and max [us] and the count of per-call times [ns]."""
+    a = np.asarray(samples_ns, dtype=float) * 1e-3
+    return {'median_us': float(np.median(a)), 'p99_us': float(np.percentile(a, 99.0)),
+            'mean_us': float(np.mean(a)), 'max_us': float(np.max(a)), 'samples': int(a.size)}
+
+
+# --- machine -------------------------------------------------------------------------------------
+
+
+def _git(*args):
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    try:
+        done = subprocess.run(['git', *args], cwd=root, capture_output=True, text=True,
+                              timeout=10, check=True)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout.strip()
+
+
+def _version(*distributions):
+    for name in distributions:
+        try:
+            return importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            continue
+    return 'not installed'
+
+
+def _cpu_model():
+    try:
+        with open('/proc/cpuinfo', encoding='utf-8') as stream:
+            for line in stream:
+                if line.lower().startswith('model name'):
+                    return line.split(':', 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or 'unknown'
+
+
+def measure_machine(own_outputs=()):
+    """Describe the machine and the code: CPU, cores, versions, date (UTC), git commit.
+
+    Args:
+        own_outputs: paths this run writes; left out of the list of uncommitted files.
+    """
+    status = _git('status', '--porcelain') or ''
+    own = tuple(os.path.relpath(p, _git('rev-parse', '--show-toplevel') or '.')
+                for p in own_outputs)
+    dirty = [line[3:] for line in status.splitlines()
+             if line[3:] and not any(line[3:].startswith(o.rstrip('/')) for o in own)]
+    return {
+        'cpu_model': _cpu_model(),
+        'cores': os.cpu_count(),
+        'python': platform.python_version(),
+        'numpy': np.__version__,
+        'rclpy': _version('ros-jazzy-rclpy', 'rclpy'),
+        'matplotlib': _version('matplotlib'),
+        'platform': platform.platform(),
+        'date': datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'),
+        'commit': _git('rev-parse', 'HEAD') or 'unknown',
+        'commit_dirty': bool(dirty),
+        'dirty_files': dirty,
+    }
+
+
+# --- compute -------------------------------------------------------------------------------------
+
+
+class TimedController:
+    """Wrap a controller and record the wall time of each ``update`` call [ns].
+
+    Attribute access is forwarded, so the offline simulator finds the observers as usual.
+    """
+
+    def __init__(self, inner):
+        """Wrap ``inner`` (a core Controller)."""
+        self.inner = inner
+        self.times_ns = []
+
+    def __getattr__(self, name):
+        """Forward everything else to the wrapped controller."""
+        return getattr(self.inner, name)
+
+    def update(self, t, state, ref):
+        """Call the wrapped controller (see core Controller) and record how long it took."""
+        start = time.perf_counter_ns()
+        out = self.inner.update(t, state, ref)
+        self.times_ns.append(time.perf_counter_ns() - start)
+        return out
+
+
+def _fly_timed(scenario, kind, ticks, seed):
+    """Fly ``scenario`` closed loop for ``ticks`` control steps; return per-tick times [ns]."""
+    from quadrnn_ros.core import scenarios
+    from quadrnn_ros.core.params import load_vehicle
+    from quadrnn_ros.core.sim import simulate
+    from quadrnn_ros.core.trajectory import make_trajectory
+    controller = TimedController(scenarios.build_controller(kind, scenario, seed))
+    disturbance, wind = scenarios.environment(scenario, seed)
+    simulate(load_vehicle(scenario.vehicle), controller, make_trajectory(scenario.trajectory),
+             ticks * scenario.control_dt, scenario.dt, scenario.control_dt, None, disturbance,
+             wind, scenario.rotor_limits)
+    return controller.times_ns
+
+
+def measure_tick(config, progress):
+    """Time ``BacksteppingController.update`` (both laws, both RNN updates) per neuron count.
+
+    Each controller flies the lemniscate scenario closed loop in the offline simulator (M100
+    plant, wind, control at 1 kHz); every call of ``update`` is timed with
+    ``time.perf_counter_ns`` and the first ``tick_warmup`` ticks are discarded. classical and
+    pid are timed the same way for comparison.
+    """
+    from quadrnn_ros.core import scenarios
+    scenario = scenarios.LEMNISCATE
+    ticks = config.tick_warmup + config.tick_samples
+    rows = []
+    cases = [('rnn', n) for n in config.neurons] + [('classical', None), ('pid', None)]
+    for kind, neurons in cases:
+        progress(f'compute: tick {kind}' + (f' {neurons} neurons' if neurons else ''))
+        if kind == 'pid' and module_missing('quadrnn_ros.core.pid'):
+            rows.append({'controller': kind, 'neurons': None,
+                         **module_missing('quadrnn_ros.core.pid')})
+            continue
+        run = scenario if neurons is None else replace(
+            scenario, rnn=replace(scenario.rnn, neurons=neurons))
+        times = _fly_timed(run, kind, ticks, config.seed)[config.tick_warmup:]
+        row = {'controller': kind, 'neurons': neurons, **timing_stats(times)}
+        if kind == 'rnn' and neurons == 5:
+            row['check'] = check(row['median_us'], TARGETS['tick_median_us_5_neurons'], '<=')
+        rows.append(row)
+    medians = {(r['controller'], r['neurons']): r['median_us'] for r in rows if 'median_us' in r}
+    ratios = []
+    base = medians.get(('rnn', 5))
+    if base:
+        for n in config.neurons:
+            if n != 5 and ('rnn', n) in medians:
+                ratios.append({'label': f'rnn {n} neurons / rnn 5 neurons',
+                               'value': medians[('rnn', n)] / base})
+        for kind in ('classical', 'pid'):
+            if (kind, None) in medians:
+                ratios.append({'label': f'rnn 5 neurons / {kind}',
+                               'value': base / medians[(kind, None)]})
+    return {'what': (f'One call of `update(t, state, ref)` of the controller built by '
+                     '`scenarios.build_controller(kind, LEMNISCATE)` (for rnn: position and '
+                     f'attitude laws with both RNN updates, `RNNConfig(neurons=N)`), flown '
+                     f'closed loop on the lemniscate scenario in the offline simulator at '
+                     f'{report.fmt(1.0 / scenario.control_dt)} Hz; each call timed with '
+                     f'`time.perf_counter_ns`, the first {config.tick_warmup} ticks discarded. '
+                     'Garbage collection stays on, as in a node.'),
+            'scenario': scenario.name, 'warmup': config.tick_warmup, 'rows': rows,
+            'ratios': ratios}
+
+
+def measure_physics(config, progress):
+    """Time one physics step (``QuadrotorModel.actuate`` + ``step``, RK4) of each plant.
+
+    The vehicle hovers under hover thrust with the scenario's wind and disturbance applied,
+    so every step does the full work.
+    """
+    from quadrnn_ros.core import scenarios
+    from quadrnn_ros.core.model import QuadrotorModel, State
+    from quadrnn_ros.core.params import load_vehicle
+    rows = []
+    for scenario in (scenarios.REGULATION, scenarios.LEMNISCATE):
+        progress(f'compute: physics step, {scenario.name} plant')
+        params = load_vehicle(scenario.vehicle)
+        model = QuadrotorModel(params, rotor_limits=scenario.rotor_limits)
+        disturbance, wind = scenarios.environment(scenario, config.seed)
+        x = State.hover((0.0, 0.0, 1.0), 0.0).to_vector()
+        u_cmd = np.array([params.hover_thrust, 0.0, 0.0, 0.0])
+        dt = scenario.dt
+        times = []
+        for k in range(config.physics_samples):
+            t = k * dt
+            wind_now = wind.step(dt, x[0:3], x[3:6]) if wind is not None else (0.0, 0.0, 0.0)
+            start = time.perf_counter_ns()
+            u, w_bar = model.actuate(u_cmd)
+            x = model.step(x, u, w_bar, dt, t, wind_now, disturbance)
+            times.append(time.perf_counter_ns() - start)
+        label = (f'{scenario.name}: {scenario.vehicle} parameters, rotor limits '
+                 f'{"on" if scenario.rotor_limits else "off"}')
+        rows.append({'label': label, **timing_stats(times)})
+    return {'what': ('One `model.actuate(u_cmd)` plus `model.step(...)` (RK4, dt '
+                     f'{report.fmt(scenarios.REGULATION.dt * 1e3)} ms) with the wind or '
+                     'disturbance of the scenario, near hover; each timed with '
+                     '`time.perf_counter_ns` (the step of the wind model itself is outside the '
+                     'timed part).'),
+            'rows': rows}
+
+
+def measure_offline(config, progress):
+    """Wall time and real-time factor of ``scenarios.run(REGULATION, 'rnn')``."""
+    from quadrnn_ros.core import scenarios
+    walls, loops = [], []
+    for index in range(config.regulation_repeats):
+        progress(f'compute: offline regulation run {index + 1}/{config.regulation_repeats}')
+        start = time.perf_counter()
+        _, result = scenarios.run(scenarios.REGULATION, 'rnn', config.regulation_duration,
+                                  config.seed)
+        walls.append(time.perf_counter() - start)
+        loops.append(result.wall_time_s)
+    wall = float(np.median(walls))
+    rtf = config.regulation_duration / wall
+    target_rtf = TARGETS['regulation_duration_s'] / TARGETS['regulation_wall_s']
+    return {'what': ("`scenarios.run(REGULATION, 'rnn', duration)`: controller and physics at "
+                     f'{report.fmt(1.0 / scenarios.REGULATION.dt)} Hz in one Python loop, wall '
+                     'time of the whole call (set-up included) with `time.perf_counter`. The '
+                     f'target of issue 2, a {report.fmt(TARGETS["regulation_duration_s"])} s run '
+                     f'in at most {report.fmt(TARGETS["regulation_wall_s"])} s, is a real-time '
+                     f'factor of at least {report.fmt(target_rtf)}.'),
+            'label': 'regulation, rnn', 'duration_s': config.regulation_duration,
+            'repeats': config.regulation_repeats, 'wall_s': walls,
+            'loop_wall_s': loops, 'wall_s_median': wall, 'wall_s_min': float(min(walls)),
+            'real_time_factor': rtf, 'target_real_time_factor': target_rtf,
+            'check': check(rtf, target_rtf, '>=')}
+
+
+def measure_latency(config, progress):
+    """State-in to setpoint-out latency of the controller node (one and two processes)."""
+    missing = module_missing('quadrnn_ros.nodes.controller_node')
+    if missing:
+        return missing
+    return not_measured('the latency benchmark does not drive the controller node yet')
+
+
+def measure_sil(config, progress):
+    """Real-time factor of the one-process sim-in-the-loop run (:mod:`quadrnn_ros.sil`)."""
+    missing = module_missing('quadrnn_ros.sil')
+    if missing:
+        return missing
+    sil = importlib.import_module('quadrnn_ros.sil')
+    if not hasattr(sil, 'run_sil'):
+        return not_measured('quadrnn_ros.sil has no run_sil()')
+    progress(f'compute: sim in the loop, {report.fmt(config.sil_duration)} s')
+    result = sil.run_sil(duration=config.sil_duration)
+    rtf = float(result['real_time_factor'])
+    return {'what': ('`quadrnn_ros.sil.run_sil(duration)`: sim, trajectory and controller '
+                     'nodes in one process on one executor, lockstep, simulated time; the '
+                     'real-time factor is simulated time over wall time as sil reports it.'),
+            'label': 'sil, lemniscate', 'duration_s': config.sil_duration,
+            'wall_s': float(result['wall_s']), 'real_time_factor': rtf,
+            'max_error_cm': [100.0 * v for v in result['max_error_m']],
+            'rms_error_cm': [100.0 * v for v in result['rms_error_m']],
+            'check': check(rtf, TARGETS['sil_real_time_factor'], '>=')}
+
+
+def _guarded(function, config, progress):
+    try:
+        return function(config, progress)
+    except Exception as error:  # noqa: B902 - a failing part must not hide the others
+        progress(f'  {function.__name__} failed: {type(error).__name__}: {error}')
+        return not_measured(f'{function.__name__} failed: {type(error).__name__}: {error}')
+
+
+def measure_compute(config, progress):
+    """Run every compute benchmark; return their dicts by name."""
+    return {'tick': _guarded(measure_tick, config, progress),
+            'physics_step': _guarded(measure_physics, config, progress),
+            'offline_run': _guarded(measure_offline, config, progress),
+            'latency': _guarded(measure_latency, config, progress),
+            'sil': _guarded(measure_sil, config, progress)}
+
+
+# --- control quality -----------------------------------------------------------------------------
+
+
+def _quality_values(metrics, wall_s, duration):
+    """Turn evaluate-style metrics [m] into the report's values [cm] (kept with the raw ones)."""
+    return {**metrics,
+            'rms_error_cm': [100.0 * v for v in metrics['rms_error_m']],
+            'max_error_cm': [100.0 * v for v in metrics['max_error_m']],
+            'steady_rms_norm_cm': 100.0 * float(np.linalg.norm(metrics['steady_rms_error_m'])),
+            'wall_s': wall_s, 'real_time_factor': duration / wall_s if wall_s > 0 else None}
+
+
+def _ratio_values(a, b):
+    return {'rms_error_cm': [ratio(x, y) for x, y in zip(a['rms_error_cm'], b['rms_error_cm'])],
+            'max_error_cm': [ratio(x, y) for x, y in zip(a['max_error_cm'], b['max_error_cm'])],
+            'steady_rms_norm_cm': ratio(a['steady_rms_norm_cm'], b['steady_rms_norm_cm']),
+            'u_rms': [ratio(x, y) for x, y in zip(a['u_rms'], b['u_rms'])]}
+
+
+def _study(scenario, label, title, note, config, progress, keep):
+    from quadrnn_ros.core import scenarios
+    controllers, results = {}, {}
+    for kind in config.controllers:
+        if kind == 'pid' and module_missing('quadrnn_ros.core.pid'):
+            controllers[kind] = module_missing('quadrnn_ros.core.pid')
+            continue
+        progress(f'quality: {label}: {kind}')
+        try:
+            metrics, result = scenarios.run(scenario, kind, scenario.duration, config.seed)
+        except Exception as error:  # noqa: B902 - report it, measure the rest
+            controllers[kind] = not_measured(f'{kind} failed: {type(error).__name__}: {error}')
+            continue
+        controllers[kind] = _quality_values(metrics, result.wall_time_s, scenario.duration)
+        if keep:
+            results[kind] = result
+    ratios = {}
+    if 'rnn' in config.controllers:
+        for other in config.controllers:
+            if other == 'rnn':
+                continue
+            label = f'rnn/{other}'
+            if report.measured(controllers.get('rnn')) and report.measured(
+                    controllers.get(other)):
+                ratios[label] = _ratio_values(controllers['rnn'], controllers[other])
+            else:
+                ratios[label] = not_measured(f'{other} or rnn not measured')
+    study = {'scenario': scenario.name, 'label': label, 'title': title, 'note': note,
+             'duration_s': scenario.duration, 'wind_speed_mps': scenario.wind_speed,
+             'turbulence_sigma_mps': scenario.turbulence_intensity,
+             'model_error': scenario.model_error, 'controllers': controllers, 'ratios': ratios}
+    return study, results
+
+
+def paper_wind_index(config):
+    """Index into ``config.wind_speeds`` of the speed closest to the paper's 2.85 m/s."""
+    from quadrnn_ros.core.disturbance import PAPER_WIND_SPEED_MPS
+    return int(np.argmin([abs(w - PAPER_WIND_SPEED_MPS) for w in config.wind_speeds]))
+
+
+def measure_quality(config, progress):
+    """Fly every controller on the regulation study and the lemniscate at each wind speed.
+
+    Returns the section dict and a mapping study name -> {controller: SimResult} for the
+    figures (regulation, and the lemniscate at the wind closest to the paper's).
+    """
+    from quadrnn_ros.core import scenarios
+    reg = replace(scenarios.REGULATION, duration=config.regulation_duration)
+    studies, kept = [], {}
+    pct = report.fmt(-100.0 * reg.model_error)
+    title = (f'Regulation (section V), {report.fmt(reg.duration)} s: {reg.vehicle} plant, '
+             f'controller model {pct} % below it, sinusoidal disturbance of the paper')
+    study, results = _study(reg, 'regulation', title, None, config, progress, keep=True)
+    studies.append(study)
+    kept['regulation'] = results
+    paper_index = paper_wind_index(config)
+    for index, speed in enumerate(config.wind_speeds):
+        lem = replace(scenarios.LEMNISCATE, wind_speed=float(speed),
+                      duration=config.lemniscate_duration)
+        paper = index == paper_index
+        title = (f'Lemniscate, mean wind {report.fmt(lem.wind_speed)} m/s, '
+                 f'{report.fmt(lem.duration)} s: {lem.vehicle} plant, controller model '
+                 f'{report.fmt(-100.0 * lem.model_error)} % below it, Dryden turbulence sigma '
+                 f'{report.fmt(lem.turbulence_intensity)} m/s')
+        note = None
+        if paper:
+            note = ('The last row is quoted, not measured: the maximum error of the hardware '
+                    f'flight of the paper ({report.PAPER_HARDWARE["source"]}). Our rows are '
+                    'simulated (offline simulator, M100 parameter set), not flown, so they are '
+                    'not a like-for-like comparison.')
+        label = f'lemniscate, wind {report.fmt(lem.wind_speed)} m/s'
+        study, results = _study(lem, label, title, note, config, progress, keep=paper)
+        study['paper_hardware'] = paper
+        studies.append(study)
+        if paper:
+            kept['lemniscate'] = results
+    what = ('Offline simulator (`scenarios.run`), physics and control at 1 kHz, seed '
+            f'{config.seed}. Errors are actual minus reference position per ENU axis over the '
+            'whole run (RMS and maximum absolute), steady RMS over its second half, effort the '
+            'RMS of the applied u1 [N] and u2..u4 [N m]. Ratio rows divide the rnn value by the '
+            'value of the other controller, both from this run (n/a where that is ~0). The '
+            'lemniscate runs use `dataclasses.replace(scenarios.LEMNISCATE, wind_speed=...)`: '
+            'only the mean wind changes; the '
+            'turbulence stays on. pid is the cascaded PID baseline (`core/pid.py`, gains in '
+            '`docs/baselines.md`).')
+    return {'what': what, 'studies': studies}, kept
+
+
+# --- robustness ----------------------------------------------------------------------------------
+
+
+def measure_robustness(config, progress):
+    """Summary of the Monte Carlo fault campaign (:mod:`quadrnn_ros.campaign`)."""
+    missing = module_missing('quadrnn_ros.campaign')
+    if missing:
+        return missing
+    campaign = importlib.import_module('quadrnn_ros.campaign')
+    if not hasattr(campaign, 'run_campaign'):
+        return not_measured('quadrnn_ros.campaign has no run_campaign()')
+    progress('robustness: campaign')
+    kwargs = {}
+    if config.campaign_runs is not None:
+        kwargs['runs'] = config.campaign_runs
+    if config.campaign_duration is not None:
+        kwargs['duration'] = config.campaign_duration
+    summary = campaign.run_campaign(**kwargs)
+    return {'what': '`quadrnn_ros.campaign.run_campaign()` summary.', 'summary': summary}
+
+
+# --- figures -------------------------------------------------------------------------------------
+
+
+def compact_png(path, colours=64):
+    """Rewrite the PNG at ``path`` with a palette of ``colours`` (about 4x smaller)."""
+    from PIL import Image
+    with Image.open(path) as image:
+        palette = image.convert('RGB').quantize(colors=colours, method=Image.Quantize.MEDIANCUT)
+    palette.save(path, optimize=True)
+
+
+def draw_figures(kept, figures_dir, progress):
+    """Draw the paper's figures from the quality runs with :mod:`quadrnn_ros.plotting`."""
+    missing = module_missing('quadrnn_ros.plotting')
+    if missing:
+        return missing
+    import matplotlib
+    matplotlib.use('Agg')
+    from quadrnn_ros import plotting
+    files = []
+    for name, results in kept.items():
+        if not results:
+            continue
+        progress(f'figures: {name}')
+        for path in plotting.scenario_figures(name, results, figures_dir):
+            compact_png(path)
+            stem = os.path.splitext(os.path.basename(path))[0]
+            files.append({'path': path, 'title': stem.replace('_', ' ')})
+    return {'what': ('Drawn by `quadrnn_ros.plotting.scenario_figures` from the runs of the '
+                     'control-quality section: the regulation study, and the lemniscate at the '
+                     'wind closest to that of the paper; saved as palette PNGs of 64 colours.'),
+            'files': files}
+
+
+# --- the whole run -------------------------------------------------------------------------------
+
+
+def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=None):
+    """Measure the chosen sections, write the JSON and the report; return the dict.
+
+    Args:
+        config: a :class:`BenchConfig` (:data:`FULL` or :data:`QUICK`).
+        out: path of the Markdown report. figures_dir: folder of the PNGs.
+        json_path: path of the measurement JSON.
+        sections: names from :data:`SECTIONS`; the others are reported as not selected.
+        progress: callable(str) for progress lines (default: none).
+    """
+    progress = progress if progress is not None else (lambda message: None)
+    started = time.perf_counter()
+    skipped = not_measured('section not selected (--sections)')
+    data = {'command': 'python -m quadrnn_ros bench' + (' --quick' if config.quick else ''),
+            'json_name': os.path.relpath(json_path, os.path.dirname(os.path.abspath(out))),
+            'config': asdict(config), 'targets': dict(TARGETS),
+            'paper_quoted': report.PAPER_HARDWARE}
+    progress('machine')
+    data['machine'] = measure_machine((out, json_path, figures_dir))
+    data['compute'] = measure_compute(config, progress) if 'compute' in sections else skipped
+    kept = {}
+    if 'quality' in sections:
+        data['quality'], kept = measure_quality(config, progress)
+    else:
+        data['quality'] = skipped
+    data['robustness'] = (_guarded(measure_robustness, config, progress)
+                          if 'robustness' in sections else skipped)
+    if 'figures' not in sections:
+        data['figures'] = skipped
+    elif not kept:
+        data['figures'] = not_measured('no quality runs to draw (quality section not run)')
+    else:
+        data['figures'] = draw_figures(kept, figures_dir, progress)
+    data['wall_s'] = time.perf_counter() - started
+    os.makedirs(os.path.dirname(os.path.abspath(json_path)), exist_ok=True)
+    with open(json_path, 'w', encoding='utf-8') as stream:
+        json.dump(data, stream, indent=1, allow_nan=True)
+        stream.write('\n')
+    report.write_report(data, out)
+    return data
+
+
+def _summary_lines(data):
+    """Short console summary of the headline figures."""
+    lines = []
+    compute = data.get('compute', {})
+    tick = compute.get('tick', {}) if report.measured(compute) else {}
+    for row in tick.get('rows', []) if report.measured(tick) else []:
+        if 'median_us' in row:
+            verdict = ''
+            if 'check' in row:
+                verdict = '  (target <= {}: {})'.format(
+                    report.fmt(row['check']['target']),
+                    'PASS' if row['check']['pass'] else 'MISS')
+            lines.append('tick {} {}: median {} us, p99 {} us{}'.format(
+                row['controller'], row['neurons'] or '', report.fmt(row['median_us']),
+                report.fmt(row['p99_us']), verdict))
+    for name in ('offline_run', 'sil'):
+        part = compute.get(name, {}) if report.measured(compute) else {}
+        if report.measured(part) and part:
+            lines.append('{}: {} s simulated in {} s wall, real-time factor {} ({})'.format(
+                name, report.fmt(part['duration_s']),
+                report.fmt(part.get('wall_s_median', part.get('wall_s'))),
+                report.fmt(part['real_time_factor']),
+                'PASS' if part['check']['pass'] else 'MISS'))
+        elif part:
+            lines.append(f'{name}: {report.not_measured_text(part)}')
+    latency = compute.get('latency', {}) if report.measured(compute) else {}
+    if report.measured(latency) and latency:
+        for row in latency['rows']:
+            if report.measured(row):
+                lines.append('latency {}: median {} ms, p99 {} ms'.format(
+                    row['label'], report.fmt(row['median_ms']), report.fmt(row['p99_ms'])))
+    elif latency:
+        lines.append(f'latency: {report.not_measured_text(latency)}')
+    quality = data.get('quality', {})
+    for study in quality.get('studies', []) if report.measured(quality) else []:
+        for kind, values in study['controllers'].items():
+            if report.measured(values):
+                lines.append('{}, {}: max error [cm] {}'.format(
+                    study['label'], kind,
+                    ' / '.join(report.fmt(v) for v in values['max_error_cm'])))
+    for name in ('robustness', 'figures'):
+        if not report.measured(data.get(name)):
+            lines.append(f'{name}: {report.not_measured_text(data.get(name))}')
+    return lines
+
+
+def main(argv=None):
+    """Run the benchmarks and rewrite the report; return the exit status (0)."""
+    parser = argparse.ArgumentParser(prog='quadrnn_ros bench', description=__doc__.split('\n')[0])
+    parser.add_argument('--quick', action='store_true',
+                        help='short configuration (few ticks, short flights, two winds)')
+    parser.add_argument('--out', default=os.path.join('docs', 'results.md'),
+                        help='Markdown report to write (default docs/results.md)')
+    parser.add_argument('--figures', default=os.path.join('docs', 'figures'),
+                        help='folder for the PNG figures (default docs/figures)')
+    parser.add_argument('--json', default=os.path.join('docs', 'results.json'),
+                        help='measurement JSON to write (default docs/results.json)')
+    parser.add_argument('--sections', default=','.join(SECTIONS),
+                        help='comma-separated subset of ' + ', '.join(SECTIONS))
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    sections = tuple(s.strip() for s in args.sections.split(',') if s.strip())
+    unknown = sorted(set(sections) - set(SECTIONS))
+    if unknown:
+        parser.error(f'unknown section(s) {unknown}; choose from {", ".join(SECTIONS)}')
+    config = QUICK if args.quick else FULL
+    started = time.perf_counter()
+
+    def progress(message):
+        print(f'[bench {time.perf_counter() - started:7.1f} s] {message}', flush=True)
+
+    data = run_bench(config, args.out, args.figures, args.json, sections, progress)
+    print()
+    for line in _summary_lines(data):
+        print(line)
+    print(f'\nwrote {args.out}, {args.json} and {args.figures}/ in '
+          f'{report.fmt(data["wall_s"])} s')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,333 @@
+"""Write the benchmark report (``docs/results.md``) from one run's measurement dict.
+
+ROS-free and measurement-free: :func:`render` only formats what the dict holds, so every
+number in the report is a value of the dict (which ``bench`` also writes as JSON). Derived
+figures (centimetres, ratios, real-time factors, PASS/MISS) are computed by ``bench`` and
+stored in the dict before rendering; the only typed-in figures here are the paper's hardware
+results, held in :data:`PAPER_HARDWARE` and always labelled as quoted.
+
+The dict's layout is the one :func:`quadrnn_ros.bench.run_bench` returns. A section (or a
+row) that was not measured is ``{'status': 'not measured', 'reason': '...'}`` and is shown as
+``not measured: <reason>``.
+"""
+
+import math
+import os
+
+#: The paper's section VI hardware result (quoted, not measured here): maximum position error
+#: [cm] along x, y, z of the DJI Matrice 100 tracking the lemniscate outdoors in a 2.85 m/s
+#: (10.26 km/h) wind blowing south-west.
+PAPER_HARDWARE = {
+    'max_error_cm': [18.32, 23.22, 17.14],
+    'wind_speed_mps': 2.85,
+    'source': ('Yogi, Tripathi, Kamath, Behera, section VI: DJI Matrice 100 outdoors, '
+               'lemniscate, wind 10.26 km/h blowing south-west, from several trials'),
+}
+
+#: Row label of the quoted paper figures in the tables (the report test keys on "(quoted)").
+PAPER_ROW_LABEL = 'paper, DJI M100 outdoors (quoted, hardware)'
+
+NOT_MEASURED = 'not measured'
+
+
+def fmt(value):
+    """Format one number the way every table of the report does.
+
+    Integers print as they are; floats with three significant digits (no exponent between
+    1e-3 and 100), whole numbers of 100 and above without decimals; None, NaN and infinities
+    as ``n/a``, ``inf``, ``-inf``; booleans as ``yes``/``no``.
+    """
+    if value is None:
+        return 'n/a'
+    if isinstance(value, bool):
+        return 'yes' if value else 'no'
+    if isinstance(value, int):
+        return str(value)
+    value = float(value)
+    if math.isnan(value):
+        return 'n/a'
+    if math.isinf(value):
+        return 'inf' if value > 0 else '-inf'
+    if abs(value) >= 100.0:
+        return f'{value:.0f}'
+    if value == 0.0 or abs(value) >= 1e-3:
+        return f'{value:.3g}'
+    return f'{value:.2e}'
+
+
+def measured(section):
+    """Return True if ``section`` (a dict or None) holds measurements."""
+    return isinstance(section, dict) and section.get('status', 'measured') != NOT_MEASURED
+
+
+def not_measured_text(section):
+    """Return ``not measured: <reason>`` for a section that was not measured."""
+    if not isinstance(section, dict):
+        return f'{NOT_MEASURED}: no data'
+    return f'{NOT_MEASURED}: {section.get("reason", "no reason given")}'
+
+
+def _table(header, rows):
+    lines = ['| ' + ' | '.join(header) + ' |', '|' + ' --- |' * len(header)]
+    for row in rows:
+        cells = [str(cell) for cell in row]
+        cells += [''] * (len(header) - len(cells))
+        lines.append('| ' + ' | '.join(cells) + ' |')
+    return lines
+
+
+def _verdict(check):
+    """Return (target text, PASS/MISS) for a check dict {'target', 'op', 'pass'}."""
+    if not isinstance(check, dict):
+        return '', ''
+    target = f'{check["op"]} {fmt(check["target"])}'
+    return target, ('PASS' if check['pass'] else 'MISS')
+
+
+_MACHINE_ROWS = (('cpu_model', 'CPU (/proc/cpuinfo)'), ('cores', 'cores (os.cpu_count)'),
+                 ('python', 'Python'), ('numpy', 'numpy'), ('rclpy', 'rclpy'),
+                 ('matplotlib', 'matplotlib'), ('platform', 'platform'), ('date', 'date'),
+                 ('commit', 'git commit'))
+
+
+def _machine(data):
+    machine = data.get('machine', {})
+    rows = []
+    for key, label in _MACHINE_ROWS:
+        value = machine.get(key, 'n/a')
+        if isinstance(value, (int, float)):
+            value = fmt(value)
+        rows.append((label, f'`{value}`' if key == 'commit' else value))
+    lines = ['## Machine', '']
+    lines += _table(['item', 'value'], rows)
+    if machine.get('commit_dirty'):
+        lines += ['', 'The working tree had uncommitted changes when this ran (files: '
+                  + ', '.join(machine.get('dirty_files', [])) + ').']
+    return lines
+
+
+def _tick_lines(tick):
+    lines = ['### Controller tick', '']
+    if not measured(tick):
+        return lines + [not_measured_text(tick), '']
+    lines += [tick['what'], '']
+    rows = []
+    for row in tick['rows']:
+        if not measured(row):
+            rows.append((row['controller'], '', not_measured_text(row)))
+            continue
+        target, verdict = _verdict(row.get('check'))
+        rows.append((row['controller'], fmt(row['neurons']) if row['neurons'] else '-',
+                     fmt(row['median_us']), fmt(row['p99_us']), fmt(row['max_us']),
+                     fmt(row['samples']), target, verdict))
+    lines += _table(['controller', 'neurons', 'median [us]', 'p99 [us]', 'max [us]', 'ticks',
+                     'target median [us]', 'result'], rows)
+    if tick.get('ratios'):
+        lines += ['', 'Ratios of medians, measured in the same run (less sensitive to a noisy '
+                  'machine than the absolute figures):', '']
+        lines += _table(['ratio', 'value'],
+                        [(item['label'], fmt(item['value'])) for item in tick['ratios']])
+    return lines + ['']
+
+
+def _physics_lines(physics):
+    lines = ['### Physics step', '']
+    if not measured(physics):
+        return lines + [not_measured_text(physics), '']
+    lines += [physics['what'], '']
+    lines += _table(['plant', 'median [us]', 'p99 [us]', 'steps'],
+                    [(row['label'], fmt(row['median_us']), fmt(row['p99_us']),
+                      fmt(row['samples'])) for row in physics['rows']])
+    return lines + ['']
+
+
+def _offline_lines(offline):
+    lines = ['### Offline simulator', '']
+    if not measured(offline):
+        return lines + [not_measured_text(offline), '']
+    lines += [offline['what'], '']
+    target, verdict = _verdict(offline.get('check'))
+    lines += _table(['run', 'simulated [s]', 'runs', 'wall median [s]', 'wall min [s]',
+                     'real-time factor (median)', 'target real-time factor', 'result'],
+                    [(offline['label'], fmt(offline['duration_s']), fmt(offline['repeats']),
+                      fmt(offline['wall_s_median']), fmt(offline['wall_s_min']),
+                      fmt(offline['real_time_factor']), target, verdict)])
+    return lines + ['']
+
+
+def _latency_lines(latency):
+    lines = ['### State-in to setpoint-out latency', '']
+    if not measured(latency):
+        return lines + [not_measured_text(latency), '']
+    lines += [latency['what'], '']
+    rows = []
+    for row in latency['rows']:
+        if not measured(row):
+            rows.append((row['label'], not_measured_text(row)))
+            continue
+        target, verdict = _verdict(row.get('check'))
+        rows.append((row['label'], fmt(row['median_ms']), fmt(row['p99_ms']),
+                     fmt(row['max_ms']), fmt(row['samples']), fmt(row['lost']), target, verdict))
+    lines += _table(['path', 'median [ms]', 'p99 [ms]', 'max [ms]', 'samples', 'lost',
+                     'target median [ms]', 'result'], rows)
+    return lines + ['']
+
+
+def _sil_lines(sil):
+    lines = ['### Sim-in-the-loop real-time factor', '']
+    if not measured(sil):
+        return lines + [not_measured_text(sil), '']
+    lines += [sil['what'], '']
+    target, verdict = _verdict(sil.get('check'))
+    err = sil.get('max_error_cm', [None] * 3)
+    lines += _table(['run', 'simulated [s]', 'wall [s]', 'real-time factor', 'max error x / y '
+                     '/ z [cm]', 'target real-time factor', 'result'],
+                    [(sil['label'], fmt(sil['duration_s']), fmt(sil['wall_s']),
+                      fmt(sil['real_time_factor']), ' / '.join(fmt(v) for v in err),
+                      target, verdict)])
+    return lines + ['']
+
+
+def _compute(data):
+    compute = data.get('compute', {})
+    lines = ['## Compute', '']
+    if not measured(compute):
+        return lines + [not_measured_text(compute), '']
+    lines += _tick_lines(compute.get('tick'))
+    lines += _physics_lines(compute.get('physics_step'))
+    lines += _offline_lines(compute.get('offline_run'))
+    lines += _latency_lines(compute.get('latency'))
+    lines += _sil_lines(compute.get('sil'))
+    return lines
+
+
+_QUALITY_HEADER = ['controller', 'RMS x [cm]', 'RMS y [cm]', 'RMS z [cm]', 'max x [cm]',
+                   'max y [cm]', 'max z [cm]', 'steady RMS norm [cm]', 'u1 RMS [N]',
+                   'u2 RMS [N m]', 'u3 RMS [N m]', 'u4 RMS [N m]', 'diverged']
+
+
+def _quality_row(label, values):
+    cells = [fmt(v) for v in values['rms_error_cm']] + [fmt(v) for v in values['max_error_cm']]
+    cells.append(fmt(values['steady_rms_norm_cm']))
+    cells += [fmt(v) for v in values['u_rms']]
+    diverged = values.get('diverged')
+    cells.append(fmt(diverged) if diverged is not None else '')
+    return [label] + cells
+
+
+def _study_lines(study):
+    lines = [f'### {study["title"]}', '']
+    if study.get('note'):
+        lines += [study['note'], '']
+    rows = []
+    for kind, result in study['controllers'].items():
+        if measured(result):
+            rows.append(_quality_row(kind, result))
+        else:
+            rows.append([kind, not_measured_text(result)])
+    for label, ratio in study.get('ratios', {}).items():
+        if measured(ratio):
+            rows.append(_quality_row(label, ratio))
+        else:
+            rows.append([label, not_measured_text(ratio)])
+    if study.get('paper_hardware'):
+        rows.append([PAPER_ROW_LABEL, '', '', '']
+                    + [f'{v:g}' for v in PAPER_HARDWARE['max_error_cm']])
+    lines += _table(_QUALITY_HEADER, rows)
+    return lines + ['']
+
+
+def _quality(data):
+    quality = data.get('quality', {})
+    lines = ['## Control quality', '']
+    if not measured(quality):
+        return lines + [not_measured_text(quality), '']
+    lines += [quality['what'], '']
+    for study in quality['studies']:
+        lines += _study_lines(study)
+    return lines
+
+
+def _flatten(prefix, value, rows):
+    if isinstance(value, dict):
+        for key, item in value.items():
+            _flatten(f'{prefix}.{key}' if prefix else str(key), item, rows)
+    elif isinstance(value, (list, tuple)) and value and all(
+            isinstance(v, (int, float)) for v in value):
+        rows.append((prefix, ' / '.join(fmt(v) for v in value)))
+    elif isinstance(value, (list, tuple)):
+        for index, item in enumerate(value):
+            _flatten(f'{prefix}[{index}]', item, rows)
+    elif isinstance(value, (int, float)):
+        rows.append((prefix, fmt(value)))
+    elif value is not None:
+        rows.append((prefix, str(value)))
+
+
+def _robustness(data):
+    robustness = data.get('robustness', {})
+    lines = ['## Robustness (Monte Carlo fault campaign)', '']
+    if not measured(robustness):
+        return lines + [not_measured_text(robustness), '']
+    lines += [robustness['what'], '']
+    rows = []
+    _flatten('', robustness['summary'], rows)
+    lines += _table(['quantity', 'value'], rows)
+    return lines + ['']
+
+
+def _figures(data, report_dir):
+    figures = data.get('figures', {})
+    lines = ['## Figures', '']
+    if not measured(figures):
+        return lines + [not_measured_text(figures), '']
+    lines += [figures['what'], '']
+    for item in figures['files']:
+        path = item['path']
+        if report_dir is not None:
+            path = os.path.relpath(path, report_dir)
+        lines += [f'**{item["title"]}**', '', f'![{item["title"]}]({path})', '']
+    return lines
+
+
+def render(data, report_dir=None):
+    """Return the report for measurement dict ``data`` as Markdown text.
+
+    Args:
+        data: the dict of one bench run (see :func:`quadrnn_ros.bench.run_bench`).
+        report_dir: folder the report will be written to; figure links are made relative to
+            it (None: the paths as stored).
+    """
+    machine = data.get('machine', {})
+    config = data.get('config', {})
+    mode = 'quick (short) configuration' if config.get('quick') else 'full configuration'
+    lines = ['# Results', '',
+             f'Generated by `{data.get("command", "python -m quadrnn_ros bench")}` ({mode}) on '
+             f'{machine.get("date", "an unknown date")}, commit `{machine.get("commit", "?")}`, '
+             f'machine: {machine.get("cpu_model", "unknown CPU")}, '
+             f'{machine.get("cores", "?")} cores.',
+             '',
+             'Every figure below was measured in that run and is stored in '
+             f'`{data.get("json_name", "results.json")}` (the same values, unrounded); nothing is '
+             'typed in except the targets of issues 2 and 3 (stored with the results) and the '
+             "paper's hardware figures, which are quoted and labelled so. All our flights are "
+             'simulated: the offline simulator (numpy, RK4 at 1 kHz) or the ROS '
+             'sim-in-the-loop; none is a flight of a real vehicle.',
+             '']
+    if data.get('wall_s') is not None:
+        lines += [f'The whole run took {fmt(data["wall_s"])} s of wall time.', '']
+    lines += _machine(data) + ['']
+    lines += _compute(data)
+    lines += _quality(data)
+    lines += _robustness(data)
+    lines += _figures(data, report_dir)
+    return '\n'.join(lines).rstrip('\n') + '\n'
+
+
+def write_report(data, path):
+    """Render ``data`` and write it to ``path`` (folders created); return the path."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    with open(path, 'w', encoding='utf-8') as stream:
+        stream.write(render(data, report_dir=folder))
+    return path

@@ -1,0 +1,193 @@
+"""The benchmark report: generated from one run's measurements, nothing typed in.
+
+One ``bench --quick`` run (module-scoped, a few seconds to tens of seconds) feeds every test:
+the report exists and names the machine and commit, every number in its tables is a value of
+that run's JSON formatted the way the report formats numbers, the quoted paper figures appear
+only on their labelled row, and a section that was not measured says so.
+"""
+
+import copy
+import json
+import math
+import re
+
+import pytest
+
+from quadrnn_ros import bench, report
+
+# A number as the report prints it: not part of a word, a version string or a hash.
+NUMBER = re.compile(r'(?<![\w.])-?\d+(?:\.\d+)?(?:e[+-]?\d+)?(?![\w.])')
+
+
+@pytest.fixture(scope='module')
+def quick_run(tmp_path_factory):
+    """Run ``bench --quick`` once into a temporary folder; return (markdown, data, paths)."""
+    folder = tmp_path_factory.mktemp('bench')
+    paths = {'out': folder / 'results.md', 'json': folder / 'results.json',
+             'figures': folder / 'figures'}
+    status = bench.main(['--quick', '--out', str(paths['out']), '--json', str(paths['json']),
+                         '--figures', str(paths['figures'])])
+    assert status == 0
+    with open(paths['json'], encoding='utf-8') as stream:
+        data = json.load(stream)
+    return paths['out'].read_text(encoding='utf-8'), data, paths
+
+
+def json_values(data, skip=('paper_quoted',)):
+    """Return (formatted numbers, strings) of every value in ``data``, except keys in skip."""
+    numbers, strings = set(), set()
+
+    def walk(value):
+        if isinstance(value, dict):
+            for key, item in value.items():
+                if key not in skip:
+                    walk(item)
+        elif isinstance(value, list):
+            for item in value:
+                walk(item)
+        elif isinstance(value, bool):
+            strings.add(report.fmt(value))
+        elif isinstance(value, (int, float)):
+            numbers.add(report.fmt(value))
+        elif isinstance(value, str):
+            strings.add(value)
+
+    walk(data)
+    return numbers, strings
+
+
+def table_rows(markdown):
+    """Yield the data rows of every Markdown table as lists of cells (headers skipped)."""
+    lines = markdown.splitlines()
+    for index, line in enumerate(lines):
+        if not line.startswith('|') or re.fullmatch(r'\|( --- \|)+', line):
+            continue
+        if index + 1 < len(lines) and re.fullmatch(r'\|( --- \|)+', lines[index + 1]):
+            continue  # header row
+        yield [cell.strip() for cell in line.strip('|').split(' | ')]
+
+
+def stray_numbers(markdown, data):
+    """Return the table numbers of ``markdown`` that are not values of ``data``.
+
+    The first cell of a row is its label and is skipped; a cell that is a string of the data
+    (a CPU name, a version) is accepted whole. The row of the paper's quoted figures must
+    hold exactly those figures.
+    """
+    numbers, strings = json_values(data)
+    quoted = {f'{v:g}' for v in report.PAPER_HARDWARE['max_error_cm']}
+    stray = []
+    for cells in table_rows(markdown):
+        allowed = quoted if '(quoted' in cells[0] else numbers
+        for cell in cells[1:]:
+            if cell.strip('`') in strings:
+                continue
+            stray += [(cells[0], token) for token in NUMBER.findall(cell)
+                      if token not in allowed]
+    return stray
+
+
+def test_report_names_machine_commit_and_date(quick_run):
+    markdown, data, paths = quick_run
+    assert paths['out'].is_file() and paths['json'].is_file()
+    machine = data['machine']
+    assert machine['cpu_model'] and machine['cpu_model'] in markdown
+    assert re.fullmatch(r'[0-9a-f]{40}', machine['commit'])
+    assert machine['commit'] in markdown
+    assert machine['date'] in markdown
+    assert 'quick' in markdown
+    assert data['config']['quick'] is True
+
+
+def test_every_table_number_comes_from_the_json(quick_run):
+    markdown, data, _ = quick_run
+    rows = list(table_rows(markdown))
+    assert len(rows) > 20
+    assert stray_numbers(markdown, data) == []
+    # The tables are not empty of numbers: the headline figures are there.
+    tick = {(r['controller'], r['neurons']): r for r in data['compute']['tick']['rows']}
+    assert report.fmt(tick[('rnn', 5)]['median_us']) in markdown
+    rnn = data['quality']['studies'][0]['controllers']['rnn']
+    assert all(report.fmt(v) in markdown for v in rnn['max_error_cm'])
+
+
+def test_the_number_check_can_fail(quick_run):
+    markdown, data, _ = quick_run
+    # A number typed into the report that the run did not measure is caught ...
+    forged = markdown.replace('| rnn | 5 |', '| rnn | 7 |', 1)
+    assert '| rnn | 7 |' in forged
+    assert ('rnn', '7') in stray_numbers(forged, data)
+    # ... and so is a report number whose measurement changed in the JSON.
+    changed = copy.deepcopy(data)
+    row = next(r for r in changed['compute']['tick']['rows'] if r['neurons'] == 5)
+    old = report.fmt(row['median_us'])
+    row['median_us'] = 123456.0
+    if old not in json_values(changed)[0]:  # unless another value prints the same
+        assert ('rnn', old) in stray_numbers(markdown, changed)
+
+
+def test_quoted_paper_figures_only_on_their_row(quick_run):
+    markdown, data, _ = quick_run
+    quoted_rows = [cells for cells in table_rows(markdown) if '(quoted' in cells[0]]
+    assert len(quoted_rows) == 1
+    assert [c for c in quoted_rows[0][1:] if c] == [
+        f'{v:g}' for v in report.PAPER_HARDWARE['max_error_cm']]
+    assert 'simulated' in markdown
+    study = next(s for s in data['quality']['studies'] if s.get('paper_hardware'))
+    assert math.isclose(study['wind_speed_mps'], report.PAPER_HARDWARE['wind_speed_mps'])
+
+
+def test_ratios_are_measured_in_the_same_run(quick_run):
+    _, data, _ = quick_run
+    for study in data['quality']['studies']:
+        rnn = study['controllers']['rnn']
+        for other in ('classical', 'pid'):
+            if not report.measured(study['controllers'][other]):
+                assert not report.measured(study['ratios'][f'rnn/{other}'])
+                continue
+            ratios = study['ratios'][f'rnn/{other}']
+            for axis in range(3):
+                expected = rnn['max_error_cm'][axis] / \
+                    study['controllers'][other]['max_error_cm'][axis]
+                assert math.isclose(ratios['max_error_cm'][axis], expected)
+
+
+def test_missing_sections_say_not_measured(quick_run):
+    markdown, data, _ = quick_run
+    # Whatever this run could not measure (a module not written yet) is reported as such.
+    parts = [data['robustness'], data['figures'], *data['compute'].values()]
+    for part in parts:
+        if not report.measured(part):
+            assert report.not_measured_text(part) in markdown
+            assert part['reason']
+    # And a section whose module is missing renders as "not measured: <module> missing".
+    missing = copy.deepcopy(data)
+    missing['robustness'] = bench.module_missing('quadrnn_ros.no_such_module')
+    missing['compute']['sil'] = bench.module_missing('quadrnn_ros.no_such_sil')
+    text = report.render(missing)
+    assert 'not measured: quadrnn_ros.no_such_module missing' in text
+    assert 'not measured: quadrnn_ros.no_such_sil missing' in text
+    assert bench.module_missing('quadrnn_ros.report') is None
+
+
+def test_figures_are_written(quick_run):
+    markdown, data, paths = quick_run
+    if not report.measured(data['figures']):
+        pytest.fail(report.not_measured_text(data['figures']))
+    files = data['figures']['files']
+    assert files
+    for item in files:
+        with open(item['path'], 'rb') as stream:
+            assert stream.read(8) == b'\x89PNG\r\n\x1a\n'
+        assert 'figures/' in markdown
+
+
+def test_format_is_stable():
+    assert report.fmt(79.46) == '79.5'
+    assert report.fmt(1874.4) == '1874'
+    assert report.fmt(0.0) == '0'
+    assert report.fmt(2.4e-17) == '2.40e-17'
+    assert report.fmt(7) == '7'
+    assert report.fmt(None) == 'n/a'
+    assert report.fmt(float('nan')) == 'n/a'
+    assert report.fmt(True) == 'yes'

@@ -1,0 +1,281 @@
+"""Cascaded PID baseline of the kind flight stacks fly (PX4's multicopter structure).
+
+The cascade, per tick (ENU world frame, ZYX Euler angles, SI units)::
+
+    v_sp  = clamp(Kp_pos (p_ref - p)) + v_ref                   position P + velocity FF
+    a_sp  = a_ref + Kp_vel (v_sp - v) + I_vel - Kd_vel a_meas    velocity PID + accel FF
+    u_p   = m_nom (a_sp + G e_z)                                 thrust vector, nominal mass
+    u1, phi_d, theta_d = thrust_vector_to_attitude(u_p, yaw, limits)   eq. 48-50, limits
+    w_sp  = clamp(Katt wrap(zeta_d - zeta)) (+ yaw-rate FF)      attitude P (no command filter)
+    alpha = Kp_rate (w_sp - w) + I_rate - Kd_rate w_dot_meas     rate PID
+    u2..4 = clip(J_nom alpha, torque_max)                        nominal inertia
+
+* Velocity loop (as PX4's ``PositionControl``): the D term acts on the measured
+  acceleration (a filtered finite difference of the velocity, cut-off ``vel_d_cutoff``), not
+  on the error, so a step in the setpoint gives no kick; the integrator ``I_vel`` (m/s^2)
+  integrates ``Ki_vel (v_sp - v)``, is clamped to ``vel_i_limit`` per axis (PX4 clamps the
+  vertical one to G) and is frozen on every tick where a thrust or tilt limit is active
+  (conditional integration; PX4 uses tracking anti-windup horizontally, same purpose).
+  There is no hover-thrust estimator: the vertical integrator absorbs the mass error.
+* Attitude loop: P on the wrapped Euler-angle error to a rate setpoint, limited to
+  ``max_rate``; the reference yaw rate is fed forward. No command filter and no derivative
+  of the desired angles (PX4's attitude controller does not differentiate its setpoint).
+  Euler angles stand in for PX4's quaternion error; at the tilts flown here the two agree.
+* Rate loop: on the Euler-angle rates (the model's rate states, which the paper uses as body
+  rates). PID with the D term on the measured angular acceleration (filtered finite
+  difference, cut-off ``rate_d_cutoff``), integrator clamped to ``rate_i_limit`` and frozen
+  while a torque limit is active. Gains are angular accelerations per rad/s of error; the
+  torque is that times the nominal inertia. No gyroscopic or damping compensation.
+
+Gains and where they come from: ``docs/baselines.md``.
+"""
+
+from dataclasses import dataclass, fields
+import math
+
+import numpy as np
+
+from quadrnn_ros.core.control import (Controller, ControlOutput, Limits,
+                                      thrust_vector_to_attitude, validate_inputs)
+from quadrnn_ros.core.rotations import wrap_angle
+
+#: Field groups of :class:`PIDGains` by the check they get.
+_POSITIVE_VECTORS = ('pos_p', 'vel_p', 'att_p', 'max_rate', 'rate_p')
+_NONNEG_VECTORS = ('vel_i', 'vel_d', 'vel_i_limit', 'rate_i', 'rate_d', 'rate_i_limit')
+_POSITIVE_SCALARS = ('max_velocity_xy', 'max_velocity_up', 'max_velocity_down',
+                     'vel_d_cutoff', 'rate_d_cutoff')
+
+
+def _vector(name, value, positive):
+    try:
+        arr = np.broadcast_to(np.asarray(value, dtype=float), (3,))
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be one number or 3 numbers, got {value!r}') from None
+    bad = (arr <= 0.0) if positive else (arr < 0.0)
+    if not np.all(np.isfinite(arr)) or bad.any():
+        kind = 'positive' if positive else 'non-negative'
+        raise ValueError(f'{name} must be finite and {kind}, got {arr.tolist()}')
+    return tuple(float(v) for v in arr)
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """Gains of :class:`CascadedPID`; vectors are per ENU axis (x, y, z) or per Euler angle.
+
+    Defaults: PX4 multicopter defaults for the position, velocity and attitude loops; rate
+    loop converted from PX4's normalised gains for the M100 (see ``docs/baselines.md``).
+
+    Attributes:
+        pos_p: position P [1/s] (m/s of velocity setpoint per m of error). MPC_XY_P, MPC_Z_P.
+        vel_p: velocity P [1/s] (m/s^2 per m/s). MPC_XY_VEL_P_ACC, MPC_Z_VEL_P_ACC.
+        vel_i: velocity I [1/s^2] (m/s^2 per m of integrated velocity error).
+            MPC_XY_VEL_I_ACC, MPC_Z_VEL_I_ACC.
+        vel_d: velocity D [-] (m/s^2 per m/s^2 of measured acceleration). MPC_XY_VEL_D_ACC,
+            MPC_Z_VEL_D_ACC.
+        vel_i_limit: clamp of the velocity integrator [m/s^2] per axis.
+        vel_d_cutoff: low-pass cut-off of the measured acceleration [Hz]. MPC_VELD_LP.
+        max_velocity_xy: horizontal velocity setpoint limit [m/s]. MPC_XY_VEL_MAX.
+        max_velocity_up, max_velocity_down: vertical setpoint limits [m/s], both positive.
+            MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN.
+        att_p: attitude P [1/s] (rad/s per rad), roll, pitch, yaw. MC_ROLL_P, MC_PITCH_P,
+            MC_YAW_P.
+        max_rate: rate setpoint limits [rad/s]. MC_ROLLRATE_MAX, MC_PITCHRATE_MAX,
+            MC_YAWRATE_MAX.
+        rate_p: rate P [1/s] (rad/s^2 per rad/s).
+        rate_i: rate I [1/s^2] (rad/s^2 per rad of integrated rate error).
+        rate_d: rate D [-] (rad/s^2 per rad/s^2 of measured angular acceleration).
+        rate_i_limit: clamp of the rate integrator [rad/s^2].
+        rate_d_cutoff: low-pass cut-off of the measured angular acceleration [Hz].
+            IMU_DGYRO_CUTOFF.
+    """
+
+    pos_p: tuple = (0.95, 0.95, 1.0)
+    vel_p: tuple = (1.8, 1.8, 4.0)
+    vel_i: tuple = (0.4, 0.4, 2.0)
+    vel_d: tuple = (0.2, 0.2, 0.0)
+    vel_i_limit: tuple = (3.0, 3.0, 9.81)
+    vel_d_cutoff: float = 5.0
+    max_velocity_xy: float = 12.0
+    max_velocity_up: float = 3.0
+    max_velocity_down: float = 1.0
+    att_p: tuple = (6.5, 6.5, 2.8)
+    max_rate: tuple = (math.radians(220.0), math.radians(220.0), math.radians(200.0))
+    rate_p: tuple = (17.0, 17.0, 7.4)
+    rate_i: tuple = (23.0, 23.0, 3.7)
+    rate_d: tuple = (0.34, 0.34, 0.0)
+    rate_i_limit: tuple = (34.0, 34.0, 0.9)
+    rate_d_cutoff: float = 20.0
+
+    def __post_init__(self):
+        """Validate every field; raise ValueError naming the first bad one."""
+        for name in _POSITIVE_VECTORS:
+            object.__setattr__(self, name, _vector(name, getattr(self, name), True))
+        for name in _NONNEG_VECTORS:
+            object.__setattr__(self, name, _vector(name, getattr(self, name), False))
+        for name in _POSITIVE_SCALARS:
+            value = getattr(self, name)
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f'{name} must be a finite positive number, got '
+                                 f'{value!r}') from None
+            if not math.isfinite(value) or value <= 0.0:
+                raise ValueError(f'{name} must be a finite positive number, got {value}')
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def from_dict(cls, data):
+        """Build from a mapping of field names; unknown names raise ValueError."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f'unknown PID gain(s): {", ".join(unknown)}')
+        return cls(**data)
+
+
+def _lowpass_alpha(cutoff_hz, dt):
+    """Return the smoothing factor of a first-order low-pass at ``cutoff_hz`` over ``dt`` s."""
+    return 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt)
+
+
+class CascadedPID(Controller):
+    """Position P / velocity PID / attitude P / rate PID cascade (see the module docstring).
+
+    Implements the :class:`~quadrnn_ros.core.control.Controller` contract: ``update(t,
+    state, ref)`` with t [s], a State (ENU, ZYX Euler) and a Reference returns a
+    ControlOutput (u1 [N], u2..u4 [N m], desired roll, pitch, yaw [rad]).
+    """
+
+    name = 'pid'
+
+    def __init__(self, nominal, gains=None, limits=None, max_dt=0.1):
+        """Build the controller.
+
+        Args:
+            nominal: the controller's model (VehicleParams): its mass [kg] scales the thrust,
+                its inertia [kg m^2] the torques, its gravity [m/s^2] the feed-forward.
+            gains: :class:`PIDGains`, a mapping of its fields, or None (defaults).
+            limits: :class:`~quadrnn_ros.core.control.Limits` (thrust, tilt, torque);
+                None gives ``Limits.for_vehicle(nominal)``.
+            max_dt: longest step [s] the integrators and filters take at once.
+        """
+        if gains is None:
+            gains = PIDGains()
+        elif not isinstance(gains, PIDGains):
+            gains = PIDGains.from_dict(dict(gains))
+        if not math.isfinite(max_dt) or max_dt <= 0.0:
+            raise ValueError(f'max_dt must be finite and positive, got {max_dt}')
+        self.nominal = nominal
+        self.gains = gains
+        self.limits = limits if limits is not None else Limits.for_vehicle(nominal)
+        self.max_dt = float(max_dt)
+        g = gains
+        self._pos_p = np.array(g.pos_p)
+        self._vel_p = np.array(g.vel_p)
+        self._vel_i = np.array(g.vel_i)
+        self._vel_d = np.array(g.vel_d)
+        self._vel_i_limit = np.array(g.vel_i_limit)
+        self._att_p = np.array(g.att_p)
+        self._max_rate = np.array(g.max_rate)
+        self._rate_p = np.array(g.rate_p)
+        self._rate_i = np.array(g.rate_i)
+        self._rate_d = np.array(g.rate_d)
+        self._rate_i_limit = np.array(g.rate_i_limit)
+        self._inertia = np.array(nominal.inertia)
+        self._torque_max = np.array(self.limits.torque_max)
+        self._gravity = np.array([0.0, 0.0, nominal.gravity])
+        self._mass = float(nominal.mass)
+        self.reset()
+
+    def reset(self):
+        """Zero the integrators and the derivative filters; forget the last time."""
+        self.velocity_integral = np.zeros(3)
+        self.rate_integral = np.zeros(3)
+        self._accel = np.zeros(3)
+        self._angular_accel = np.zeros(3)
+        self._last_velocity = None
+        self._last_rate = None
+        self._last_t = None
+
+    def _step(self, t):
+        if self._last_t is None:
+            self._last_t = t
+            return 0.0
+        dt = min(max(t - self._last_t, 0.0), self.max_dt)
+        self._last_t = max(self._last_t, t)
+        return dt
+
+    def _velocity_setpoint(self, position, ref):
+        g = self.gains
+        v_sp = self._pos_p * (ref.position - position)
+        horizontal = math.hypot(v_sp[0], v_sp[1])
+        if horizontal > g.max_velocity_xy:
+            v_sp[:2] *= g.max_velocity_xy / horizontal
+        v_sp[2] = min(max(v_sp[2], -g.max_velocity_down), g.max_velocity_up)
+        return v_sp + ref.velocity
+
+    def _thrust_vector(self, a_sp):
+        """Thrust vector [N], ENU, for acceleration setpoint ``a_sp`` [m/s^2] (PX4's way).
+
+        The tilt comes from the horizontal acceleration against gravity and the collective
+        from the vertical one with the nominal mass: ``u_p = m (G + a_z)/G (a_x, a_y, G)``,
+        so the horizontal force scales with the vertical thrust that the vertical
+        integrator corrects for a wrong mass. ``G + a_z`` is kept above the thrust floor.
+        """
+        g = self.nominal.gravity
+        floor = self.limits.thrust_min * math.cos(self.limits.tilt_max) / self._mass
+        specific = max(g + float(a_sp[2]), floor)
+        scale = self._mass * specific / g
+        return np.array([scale * a_sp[0], scale * a_sp[1], self._mass * specific])
+
+    def update(self, t, state, ref):
+        """Run the cascade for time ``t`` [s]; see :class:`~quadrnn_ros.core.control.Controller`.
+
+        Raises ValueError naming the field if ``t``, the state or the reference is not finite.
+        """
+        validate_inputs(t, state, ref)
+        dt = self._step(t)
+        velocity = np.asarray(state.velocity, dtype=float)
+        rate = np.asarray(state.euler_rate, dtype=float)
+        if dt > 0.0:
+            a = _lowpass_alpha(self.gains.vel_d_cutoff, dt)
+            self._accel += a * ((velocity - self._last_velocity) / dt - self._accel)
+            a = _lowpass_alpha(self.gains.rate_d_cutoff, dt)
+            self._angular_accel += a * ((rate - self._last_rate) / dt - self._angular_accel)
+        self._last_velocity, self._last_rate = velocity.copy(), rate.copy()
+
+        # Position P -> velocity PID -> acceleration -> thrust vector (nominal mass).
+        v_sp = self._velocity_setpoint(np.asarray(state.position, dtype=float), ref)
+        v_err = v_sp - velocity
+        a_sp = (ref.acceleration + self._vel_p * v_err + self.velocity_integral
+                - self._vel_d * self._accel)
+        yaw = float(state.euler[2])
+        u1, roll_d, pitch_d, u_p, saturated = thrust_vector_to_attitude(
+            self._thrust_vector(a_sp), yaw, self.limits)
+        if dt > 0.0 and not saturated:
+            self.velocity_integral = np.clip(self.velocity_integral + self._vel_i * v_err * dt,
+                                             -self._vel_i_limit, self._vel_i_limit)
+
+        # Attitude P -> rate PID -> torques (nominal inertia).
+        desired = np.array([roll_d, pitch_d, float(ref.yaw)])
+        rate_sp = self._att_p * wrap_angle(desired - np.asarray(state.euler, dtype=float))
+        rate_sp[2] += float(ref.yaw_rate)
+        rate_sp = np.clip(rate_sp, -self._max_rate, self._max_rate)
+        rate_err = rate_sp - rate
+        alpha = (self._rate_p * rate_err + self.rate_integral
+                 - self._rate_d * self._angular_accel)
+        torque = self._inertia * alpha
+        clipped = np.clip(torque, -self._torque_max, self._torque_max)
+        torque_saturated = bool((clipped != torque).any())
+        if dt > 0.0 and not torque_saturated:
+            self.rate_integral = np.clip(self.rate_integral + self._rate_i * rate_err * dt,
+                                         -self._rate_i_limit, self._rate_i_limit)
+        u = np.array([u1, clipped[0], clipped[1], clipped[2]])
+        info = {'velocity_setpoint': v_sp, 'acceleration_setpoint': a_sp, 'u_p': u_p,
+                'velocity_integral': self.velocity_integral.copy(), 'rate_setpoint': rate_sp,
+                'rate_integral': self.rate_integral.copy(), 'saturated': saturated,
+                'torque_saturated': torque_saturated}
+        return ControlOutput(u, roll_d, pitch_d, float(ref.yaw), info)
+
+
+__all__ = ['CascadedPID', 'PIDGains']

@@ -1,0 +1,235 @@
+"""The paper's figures from offline runs, as PNG files (matplotlib, Agg, no display needed).
+
+Regulation (section V): position and attitude against the reference (figs. 4-9), the inputs
+u1..u4 (figs. 10-13) and the evolution of the RNN weights (fig. 14). Lemniscate (section
+VI): 3D path against the reference (fig. 17), Euler-angle tracking errors (fig. 18), the
+inputs (fig. 19) and the weights (fig. 20), plus the position errors over time.
+
+Every function takes ``results``: a mapping controller name ('rnn', 'classical', 'pid') ->
+:class:`~quadrnn_ros.core.sim.SimResult`, in the order to draw them, and an output folder;
+it returns the paths of the files it wrote. Weight figures are drawn only for results that
+carry weights (the adaptive controller); with none, they are skipped. Frames and units: ENU
+world positions [m], ZYX Euler angles [rad] shown in degrees, u1 [N], u2..u4 [N m].
+"""
+
+import os
+
+import numpy as np
+
+from quadrnn_ros.core.model import ATT, POS
+from quadrnn_ros.core.rotations import wrap_angle
+
+#: Line colour per controller; the reference is black and dashed.
+COLOURS = {'rnn': 'tab:blue', 'classical': 'tab:orange', 'pid': 'tab:green'}
+LABELS = {'rnn': 'RNN adaptive backstepping', 'classical': 'classical backstepping',
+          'pid': 'cascaded PID'}
+_REF_STYLE = {'color': 'black', 'linestyle': '--', 'linewidth': 1.0}
+_WEIGHT_KEYS = ('v', 'b', 'c', 'w', 'delta')
+_WEIGHT_LABELS = {'v': '||V|| (output)', 'b': '||b|| (widths)', 'c': '||c|| (centres)',
+                  'w': '||w|| (self-feedback)', 'delta': '||Delta_hat|| (robust bound)'}
+_DPI = 110
+
+
+def _figure(rows, cols, width=10.0, height_per_row=2.4, **kwargs):
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(width, max(3.0, height_per_row * rows)), layout='constrained')
+    axes = fig.subplots(rows, cols, squeeze=False, **kwargs)
+    return fig, axes
+
+
+def _save(fig, out_dir, name):
+    path = os.path.join(out_dir, name)
+    fig.savefig(path, dpi=_DPI)
+    return path
+
+
+def _colour(name):
+    return COLOURS.get(name, None)
+
+
+def _label(name):
+    return LABELS.get(name, name)
+
+
+def _legend(fig, axes):
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc='outside lower center', ncols=min(4, len(handles)),
+                   fontsize='small')
+
+
+def _first(results):
+    return next(iter(results.values()))
+
+
+def states_figure(results, out_dir, prefix):
+    """Position x, y, z [m] and roll, pitch, yaw [deg] against the reference (figs. 4-9).
+
+    Roll and pitch have no user reference: each controller's own commanded angle is drawn
+    dotted in its colour; yaw is drawn against the reference yaw.
+    """
+    fig, axes = _figure(3, 2, height_per_row=2.6, sharex=True)
+    ref = _first(results)
+    for i, axis in enumerate('xyz'):
+        ax = axes[i, 0]
+        for name, res in results.items():
+            ax.plot(res.time, res.state[:, POS][:, i], color=_colour(name), label=_label(name))
+        ax.plot(ref.time, ref.ref_position[:, i], label='reference', **_REF_STYLE)
+        ax.set_ylabel(f'{axis} [m]')
+        ax.set_title(f'Fig. {4 + i}: position {axis}', fontsize='medium')
+    for i, angle in enumerate(('roll', 'pitch', 'yaw')):
+        ax = axes[i, 1]
+        for name, res in results.items():
+            ax.plot(res.time, np.degrees(res.state[:, ATT][:, i]), color=_colour(name))
+            if angle != 'yaw':
+                ax.plot(res.time, np.degrees(res.desired_euler[:, i]), color=_colour(name),
+                        linestyle=':', linewidth=1.0)
+        if angle == 'yaw':
+            ax.plot(ref.time, np.degrees(ref.ref_yaw), **_REF_STYLE)
+        ax.set_ylabel(f'{angle} [deg]')
+        note = '' if angle == 'yaw' else ' (dotted: commanded)'
+        ax.set_title(f'Fig. {7 + i}: {angle}{note}', fontsize='medium')
+    for ax in axes[-1]:
+        ax.set_xlabel('time [s]')
+    _legend(fig, axes)
+    return _save(fig, out_dir, f'{prefix}_states.png')
+
+
+def inputs_figure(results, out_dir, prefix, first_figure):
+    """u1 [N] and u2, u3, u4 [N m] over time (figs. 10-13 or 19)."""
+    fig, axes = _figure(4, 1, width=9.0, height_per_row=2.0, sharex=True)
+    names = ('u1 thrust [N]', 'u2 roll torque [N m]', 'u3 pitch torque [N m]',
+             'u4 yaw torque [N m]')
+    for i, ylabel in enumerate(names):
+        ax = axes[i, 0]
+        for name, res in results.items():
+            ax.plot(res.time, res.inputs[:, i], color=_colour(name), label=_label(name),
+                    linewidth=1.0)
+        ax.set_ylabel(ylabel, fontsize='small')
+        number = f'Fig. {first_figure + i}: ' if first_figure is not None else ''
+        ax.set_title(f'{number}u{i + 1}', fontsize='medium')
+    axes[-1, 0].set_xlabel('time [s]')
+    _legend(fig, axes)
+    return _save(fig, out_dir, f'{prefix}_inputs.png')
+
+
+def weights_figure(results, out_dir, prefix, title):
+    """Norms of the RNN weights and of the robust bound over time (figs. 14 and 20).
+
+    Returns None when no result carries weights.
+    """
+    adaptive = {name: res for name, res in results.items() if res.weights}
+    if not adaptive:
+        return None
+    fig, axes = _figure(len(_WEIGHT_KEYS), 2, height_per_row=1.9, sharex=True)
+    for col, law in enumerate(('position', 'attitude')):
+        for row, key in enumerate(_WEIGHT_KEYS):
+            ax = axes[row, col]
+            for name, res in adaptive.items():
+                series = res.weights.get(f'{law}_{key}')
+                if series is not None:
+                    ax.plot(res.time, series, color=_colour(name), label=_label(name))
+            ax.set_ylabel(_WEIGHT_LABELS[key], fontsize='small')
+            if row == 0:
+                ax.set_title(f'{law} subsystem', fontsize='medium')
+        axes[-1, col].set_xlabel('time [s]')
+    fig.suptitle(title)
+    return _save(fig, out_dir, f'{prefix}_weights.png')
+
+
+def path_figure(results, out_dir, prefix):
+    """3D path of each controller against the reference path (fig. 17)."""
+    from matplotlib.figure import Figure
+    import mpl_toolkits.mplot3d  # noqa: F401 - registers the 3d projection
+    fig = Figure(figsize=(8.0, 6.5), layout='constrained')
+    ax = fig.add_subplot(projection='3d')
+    ref = _first(results)
+    for name, res in results.items():
+        p = res.state[:, POS]
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=_colour(name), label=_label(name),
+                linewidth=1.2)
+    ax.plot(ref.ref_position[:, 0], ref.ref_position[:, 1], ref.ref_position[:, 2],
+            label='reference', **_REF_STYLE)
+    ax.set_xlabel('x (east) [m]')
+    ax.set_ylabel('y (north) [m]')
+    ax.set_zlabel('z (up) [m]')
+    ax.set_title('Fig. 17: 3D trajectory')
+    ax.legend(fontsize='small')
+    return _save(fig, out_dir, f'{prefix}_path3d.png')
+
+
+def euler_errors_figure(results, out_dir, prefix):
+    """Euler-angle tracking errors actual - commanded [deg] (fig. 18)."""
+    fig, axes = _figure(3, 1, width=9.0, sharex=True)
+    for i, angle in enumerate(('roll', 'pitch', 'yaw')):
+        ax = axes[i, 0]
+        for name, res in results.items():
+            err = wrap_angle(res.state[:, ATT][:, i] - res.desired_euler[:, i])
+            ax.plot(res.time, np.degrees(err), color=_colour(name), label=_label(name),
+                    linewidth=1.0)
+        ax.set_ylabel(f'{angle} error [deg]')
+    axes[0, 0].set_title('Fig. 18: Euler-angle tracking error (actual - commanded)')
+    axes[-1, 0].set_xlabel('time [s]')
+    _legend(fig, axes)
+    return _save(fig, out_dir, f'{prefix}_euler_errors.png')
+
+
+def position_errors_figure(results, out_dir, prefix):
+    """Position error actual - reference [cm] per ENU axis over time."""
+    fig, axes = _figure(3, 1, width=9.0, sharex=True)
+    for i, axis in enumerate('xyz'):
+        ax = axes[i, 0]
+        for name, res in results.items():
+            err = 100.0 * (res.state[:, POS][:, i] - res.ref_position[:, i])
+            ax.plot(res.time, err, color=_colour(name), label=_label(name), linewidth=1.0)
+        ax.set_ylabel(f'e{axis} [cm]')
+    axes[0, 0].set_title('Position tracking error (actual - reference)')
+    axes[-1, 0].set_xlabel('time [s]')
+    _legend(fig, axes)
+    return _save(fig, out_dir, f'{prefix}_position_errors.png')
+
+
+def regulation_figures(results, out_dir, prefix='regulation'):
+    """Figs. 4-14 for the regulation study; return the PNG paths written."""
+    paths = [states_figure(results, out_dir, prefix),
+             inputs_figure(results, out_dir, prefix, first_figure=10),
+             weights_figure(results, out_dir, prefix,
+                            'Fig. 14: weight evolution (norms of the RNN weights)')]
+    return [p for p in paths if p is not None]
+
+
+def lemniscate_figures(results, out_dir, prefix='lemniscate'):
+    """Figs. 17-20 (and the position errors) for the lemniscate; return the PNG paths."""
+    paths = [path_figure(results, out_dir, prefix),
+             euler_errors_figure(results, out_dir, prefix),
+             inputs_figure(results, out_dir, prefix, first_figure=None),
+             weights_figure(results, out_dir, prefix,
+                            'Fig. 20: weight evolution (norms of the RNN weights)'),
+             position_errors_figure(results, out_dir, prefix)]
+    return [p for p in paths if p is not None]
+
+
+def scenario_figures(scenario_name, results, out_dir):
+    """Draw the figures of ``scenario_name`` ('regulation' or 'lemniscate') into out_dir.
+
+    The folder is created if missing. Any other scenario name gets the generic set
+    (states, inputs, position errors, weights). Returns the list of PNG paths.
+    """
+    if not results:
+        raise ValueError('results must hold at least one run')
+    os.makedirs(out_dir, exist_ok=True)
+    if scenario_name == 'regulation':
+        return regulation_figures(results, out_dir)
+    if scenario_name == 'lemniscate':
+        return lemniscate_figures(results, out_dir)
+    prefix = scenario_name if scenario_name else 'run'
+    paths = [states_figure(results, out_dir, prefix),
+             inputs_figure(results, out_dir, prefix, first_figure=None),
+             position_errors_figure(results, out_dir, prefix),
+             weights_figure(results, out_dir, prefix, 'Weight evolution')]
+    return [p for p in paths if p is not None]
+
+
+__all__ = ['COLOURS', 'LABELS', 'euler_errors_figure', 'inputs_figure', 'lemniscate_figures',
+           'path_figure', 'position_errors_figure', 'regulation_figures', 'scenario_figures',
+           'states_figure', 'weights_figure']

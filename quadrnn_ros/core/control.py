@@ -37,15 +37,23 @@ from quadrnn_ros.core.rnn import RNNObserver
 from quadrnn_ros.core.rotations import wrap_angle
 
 
+def _as_vector3(name, value):
+    """Return ``value`` (a scalar or 3 numbers) as a (3,) float array; ValueError names it."""
+    try:
+        return np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a number or 3 numbers, got {value!r}') from None
+
+
 def _gain(name, value):
-    arr = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
+    arr = _as_vector3(name, value)
     if not np.all(np.isfinite(arr)) or (arr <= 0.0).any():
         raise ValueError(f'{name} must be finite and positive, got {arr.tolist()}')
     return arr
 
 
 def _nonneg_gain(name, value):
-    arr = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
+    arr = _as_vector3(name, value)
     if not np.all(np.isfinite(arr)) or (arr < 0.0).any():
         raise ValueError(f'{name} must be finite and non-negative, got {arr.tolist()}')
     return arr
@@ -146,7 +154,7 @@ class Limits:
                              f'{self.thrust_max}')
         if not 0.0 < self.tilt_max < math.radians(80.0):
             raise ValueError(f'tilt_max must be in (0, 80 deg), got {self.tilt_max} rad')
-        torque = np.broadcast_to(np.asarray(self.torque_max, dtype=float), (3,))
+        torque = _as_vector3('torque_max', self.torque_max)
         if np.isnan(torque).any() or (torque <= 0.0).any():
             raise ValueError(f'torque_max must be positive, got {torque.tolist()}')
         object.__setattr__(self, 'torque_max', tuple(float(v) for v in torque))
@@ -160,7 +168,7 @@ class PositionCommand:
         thrust: collective thrust u1 [N], along body +z.
         roll: desired roll phi_d [rad].
         pitch: desired pitch theta_d [rad].
-        yaw: desired yaw psi_d [rad] (ENU).
+        yaw: heading [rad] (ENU) for which roll and pitch were computed (the measured yaw).
         u_p: virtual control (ux, uy, uz) [N], ENU, after the limits.
         e1: position error x1 - x1d [m], ENU.
         e2: velocity error x2 - Omega [m/s], ENU.
@@ -433,6 +441,20 @@ def validate_inputs(t, state, ref):
         raise ValueError(f'ref.yaw must be finite, got {ref.yaw}')
 
 
+def _check_finite(t, state, ref):
+    """Cheap finiteness test of every input; on failure raise the named ValueError.
+
+    A single sum over the inputs is finite exactly when every input is (NaN and inf
+    propagate), so the usual case costs one concatenation; the slow path names the field.
+    """
+    total = t + ref.yaw + float(np.concatenate(
+        (state.position, state.velocity, state.euler, state.euler_rate, ref.position,
+         ref.velocity, ref.acceleration)).sum())
+    if not math.isfinite(total):
+        validate_inputs(t, state, ref)
+        raise ValueError('inputs must be finite')
+
+
 class _Clock:
     """Turn absolute times into non-negative steps, capped at ``max_dt`` [s]."""
 
@@ -493,13 +515,14 @@ class BacksteppingController(Controller):
 
     def update(self, t, state, ref):
         """Run both laws for time ``t`` [s]; see :class:`Controller`."""
+        _check_finite(t, state, ref)
         dt = self._clock.step(t)
         cmd = self.position.update(dt, state.position, state.velocity, ref.position,
                                    ref.velocity, ref.acceleration, float(state.euler[2]))
         desired = np.array([cmd.roll, cmd.pitch, ref.yaw])
         torque, att = self.attitude.update(dt, state.euler, state.euler_rate, desired)
         u = np.array([cmd.thrust, torque[0], torque[1], torque[2]])
-        return ControlOutput(u, cmd.roll, cmd.pitch, cmd.yaw,
+        return ControlOutput(u, cmd.roll, cmd.pitch, float(ref.yaw),
                              {'position': cmd, 'attitude': att})
 
     def weights_max_abs(self):

@@ -39,15 +39,28 @@ def config_dir():
                      + ', '.join(candidates))
 
 
+def _number(name, value):
+    """Return ``value`` as a float or raise ValueError naming the field."""
+    if isinstance(value, bool):
+        raise ValueError(f'{name} must be a number, got {value!r}')
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a number, got {value!r}') from None
+
+
 def _positive(name, value):
-    value = float(value)
+    value = _number(name, value)
     if not math.isfinite(value) or value <= 0.0:
         raise ValueError(f'{name} must be a finite positive number, got {value}')
     return value
 
 
 def _vector(name, value, allow_zero=False):
-    arr = np.asarray(value, dtype=float).reshape(-1)
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be 3 numbers, got {value!r}') from None
     if arr.shape != (3,):
         raise ValueError(f'{name} must have 3 entries, got {arr.shape[0]}')
     if not np.all(np.isfinite(arr)):
@@ -98,7 +111,7 @@ class VehicleParams:
                      'rotor_speed_max', 'gravity'):
             object.__setattr__(self, name, _positive(name, getattr(self, name)))
         for name in ('rotor_inertia', 'rotor_speed_min'):
-            value = float(getattr(self, name))
+            value = _number(name, getattr(self, name))
             if not math.isfinite(value) or value < 0.0:
                 raise ValueError(f'{name} must be finite and non-negative, got {value}')
             object.__setattr__(self, name, value)

@@ -68,8 +68,9 @@ class RNNConfig:
 
     def __post_init__(self):
         """Validate every field; raise ValueError naming the offending one."""
-        if isinstance(self.neurons, bool) or int(self.neurons) != self.neurons \
-                or self.neurons < 1:
+        neurons = self.neurons
+        if isinstance(neurons, bool) or not isinstance(neurons, (int, float, np.integer)) \
+                or not math.isfinite(neurons) or int(neurons) != neurons or neurons < 1:
             raise ValueError(f'neurons must be an integer >= 1, got {self.neurons}')
         for name in ('eta_v', 'eta_b', 'eta_c', 'eta_w', 'eta_delta', 'sigma', 'init_range'):
             value = getattr(self, name)

@@ -21,11 +21,14 @@ from quadrnn_ros.core.disturbance import (DrydenTurbulence, PAPER_WIND_BLOWING_T
                                           PAPER_WIND_SPEED_MPS, SinusoidalDisturbance, Wind,
                                           wind_from_speed_direction)
 from quadrnn_ros.core.metrics import tracking_metrics
+from quadrnn_ros.core.model import ATT, POS, State
 from quadrnn_ros.core.params import load_vehicle
 from quadrnn_ros.core.rnn import RNNConfig
 from quadrnn_ros.core.sim import simulate
-from quadrnn_ros.core.trajectory import Hover, Lemniscate
+from quadrnn_ros.core.trajectory import Hover, make_trajectory
 
+#: Index of yaw within the Euler angles (roll, pitch, yaw).
+YAW = 2
 CONTROLLERS = ('rnn', 'classical', 'pid')
 
 
@@ -116,7 +119,6 @@ def environment(scenario, seed=0):
 
 def run(scenario, kind, duration=None, seed=0, progress=None):
     """Run ``scenario`` with controller ``kind``; return (metrics dict, SimResult)."""
-    from quadrnn_ros.core.trajectory import make_trajectory
     plant = load_vehicle(scenario.vehicle)
     controller = build_controller(kind, scenario, seed)
     trajectory = make_trajectory(scenario.trajectory)
@@ -124,13 +126,12 @@ def run(scenario, kind, duration=None, seed=0, progress=None):
     duration = scenario.duration if duration is None else float(duration)
     initial = None
     if isinstance(trajectory, Hover):
-        from quadrnn_ros.core.model import State
         initial = State.hover((0.0, 0.0, 0.0), 0.0)
     result = simulate(plant, controller, trajectory, duration, scenario.dt,
                       scenario.control_dt, initial, disturbance, wind, scenario.rotor_limits,
                       progress=progress)
-    metrics = tracking_metrics(result.time, result.state[:, 0:3], result.ref_position,
-                               result.state[:, 8], result.ref_yaw, result.inputs,
+    metrics = tracking_metrics(result.time, result.state[:, POS], result.ref_position,
+                               result.state[:, ATT][:, YAW], result.ref_yaw, result.inputs,
                                result.weights_max_abs)
     metrics = {'scenario': scenario.name, 'controller': kind,
                'duration_s': float(result.time[-1]), **metrics}
@@ -138,4 +139,4 @@ def run(scenario, kind, duration=None, seed=0, progress=None):
 
 
 __all__ = ['CONTROLLERS', 'LEMNISCATE', 'REGULATION', 'SCENARIOS', 'Scenario',
-           'build_controller', 'environment', 'run', 'Lemniscate']
+           'build_controller', 'environment', 'run']

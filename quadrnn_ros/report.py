@@ -122,12 +122,17 @@ def _tick_lines(tick):
                      fmt(row['samples']), target, verdict))
     lines += _table(['controller', 'neurons', 'median [us]', 'p99 [us]', 'max [us]', 'ticks',
                      'target median [us]', 'result'], rows)
-    if tick.get('ratios'):
-        lines += ['', 'Ratios of medians, measured in the same run (less sensitive to a noisy '
-                  'machine than the absolute figures):', '']
-        lines += _table(['ratio', 'value'],
-                        [(item['label'], fmt(item['value'])) for item in tick['ratios']])
+    lines += _ratio_lines(tick.get('ratios'))
     return lines + ['']
+
+
+def _ratio_lines(ratios):
+    if not ratios:
+        return []
+    lines = ['', 'Ratios of medians, measured in the same run (less sensitive to a noisy '
+             'machine than the absolute figures):', '']
+    return lines + _table(['ratio', 'value'],
+                          [(item['label'], fmt(item['value'])) for item in ratios])
 
 
 def _physics_lines(physics):
@@ -167,9 +172,11 @@ def _latency_lines(latency):
             continue
         target, verdict = _verdict(row.get('check'))
         rows.append((row['label'], fmt(row['median_ms']), fmt(row['p99_ms']),
-                     fmt(row['max_ms']), fmt(row['samples']), fmt(row['lost']), target, verdict))
-    lines += _table(['path', 'median [ms]', 'p99 [ms]', 'max [ms]', 'samples', 'lost',
-                     'target median [ms]', 'result'], rows)
+                     fmt(row['max_ms']), fmt(row['samples']), fmt(row['stale']),
+                     fmt(row['lost']), target, verdict))
+    lines += _table(['path', 'median [ms]', 'p99 [ms]', 'max [ms]', 'ticks timed',
+                     'stale (brake)', 'lost', 'target median [ms]', 'result'], rows)
+    lines += _ratio_lines(latency.get('ratios'))
     return lines + ['']
 
 

@@ -1,0 +1,49 @@
+# Parameters of the 'controller' node (quadrnn_ros/nodes/controller_node.py); every one is
+# described in docs/interfaces.md and by `ros2 param describe /controller <name>`.
+#   ros2 run quadrnn_ros controller --ros-args --params-file config/controller.yaml
+# These values are the sim-in-the-loop setup of the paper's section VI study (launch/sil.launch.py
+# reads this file): the controller's nominal model 20 % below the vehicle, enabled at start.
+# On the real drone set model_error: 0.0 and auto_enable: false, and enable through the
+# /controller/enable service once dji_sdk has granted control authority.
+controller:
+  ros__parameters:
+    control_rate: 50.0            # Hz (DJI's recommended maximum)
+    controller: rnn               # rnn | classical
+    k1: [2.0, 2.0, 2.0]           # 1/s, per ENU axis x, y, z
+    k2: [3.0, 3.0, 3.0]           # 1/s
+    chi: [1.0, 1.0, 1.0]          # 1/s (rnn only)
+    rnn:
+      neurons: 5
+      eta_v: 5.0
+      eta_b: 0.05
+      eta_c: 0.05
+      eta_w: 0.05
+      eta_delta: 10.0
+      b_init: 2.0                 # m/s
+      b_min: 0.2                  # m/s
+      sigma: 0.0                  # 1/s, 0 = paper-faithful update laws
+      weight_bound: 50.0          # projection bound on every weight
+      init_range: 1.0             # initial weights uniform in [-1, 1] (the paper's)
+      seed: 0
+    thrust_map:                   # percent = offset + slope * newtons (M100, ETH identification)
+      offset_percent: 8.945
+      slope: 0.7389               # %/N
+      min_percent: 10.0
+      max_percent: 100.0
+    thrust_max_fraction: 0.9
+    tilt_max_deg: 30.0
+    yaw_rate_max_deg: 100.0       # deg/s, YAW_RATE flag only
+    yaw_gain: 1.0                 # 1/s, YAW_RATE flag only
+    state_timeout: 0.0            # s; 0 = 3 control periods
+    reference_timeout: 0.5        # s
+    max_reference_jump: 0.5       # m
+    ramp_speed: 0.5               # m/s
+    max_position: 10000.0         # m
+    max_speed: 50.0               # m/s
+    setpoint_flag: 34             # 0x22 = VERTICAL_THRUST | HORIZONTAL_ANGLE | YAW_ANGLE | BODY
+    require_in_air: true
+    auto_enable: true             # sim-in-the-loop only
+    use_odometry: false
+    odometry_topic: /quadrnn/odometry
+    vehicle: m100
+    model_error: -0.2

@@ -1,0 +1,458 @@
+"""Controller node 'controller': the position law with its RNN observer, in the dji_sdk layout.
+
+Thin glue around :class:`~quadrnn_ros.core.supervisor.OffboardSupervisor`: subscription
+callbacks store the latest measurements (ENU position and velocity, FLU -> ENU attitude, FLU body
+rates, flight status) with their header stamps; a timer on the node clock (so /clock under
+use_sim_time) calls the supervisor once per control period and publishes the setpoint it returns
+as ``sensor_msgs/Joy`` on ``/dji_sdk/flight_control_setpoint_generic`` (stamped with the tick
+time), then the tuning topics. See docs/interfaces.md for every topic, unit and parameter.
+
+    ros2 run quadrnn_ros controller --ros-args --params-file config/controller.yaml
+"""
+
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+import numpy as np
+from quadrnn_ros import dji
+from quadrnn_ros.core.control import PositionGains
+from quadrnn_ros.core.params import load_vehicle
+from quadrnn_ros.core.rnn import RNNConfig
+from quadrnn_ros.core.supervisor import (CONTROLLER_KINDS, Measurements, MODE_ACTIVE,
+                                         MODE_FAILSAFE, OffboardSupervisor, Sample,
+                                         SupervisorConfig)
+from quadrnn_ros.nodes import conversions
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, Joy
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, UInt8
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+NODE_NAME = 'controller'
+#: frame_id of the tuning topics (ENU world frame of dji_sdk's local position).
+WORLD_FRAME = 'world'
+#: /diagnostics publication period [s].
+DIAGNOSTICS_PERIOD = 1.0
+#: Period [s] of the throttled warnings about stale state or a failsafe.
+WARN_PERIOD = 1.0
+
+_DOUBLE = Parameter.Type.DOUBLE
+_DOUBLE_ARRAY = Parameter.Type.DOUBLE_ARRAY
+_INTEGER = Parameter.Type.INTEGER
+_BOOL = Parameter.Type.BOOL
+_STRING = Parameter.Type.STRING
+
+# name -> (default, description, (min, max) or None, read_only). Ranges are enforced by the
+# descriptor for scalars and by the on-set callback for arrays; cross-field checks are done by
+# building the supervisor's configuration (SupervisorConfig, ThrustMap, RNNConfig, PositionGains
+# raise ValueError with a reason).
+PARAMETERS = {
+    'control_rate': (50.0, 'control and setpoint rate [Hz] (DJI recommends 50, its maximum)',
+                     (1.0, 100.0), True),
+    'controller': ('rnn', "position law: 'rnn' (adaptive, RNN observer) or 'classical'",
+                   None, False),
+    'k1': ([2.0, 2.0, 2.0], 'position gain K1 [1/s] per ENU axis x, y, z', (0.01, 50.0), False),
+    'k2': ([3.0, 3.0, 3.0], 'velocity-error gain K2 [1/s] per ENU axis', (0.01, 50.0), False),
+    'chi': ([1.0, 1.0, 1.0], 'robust gain chi [1/s] per ENU axis (rnn only)', (0.0, 50.0),
+            False),
+    'rnn.neurons': (5, 'hidden neurons of the RNN observer', (1, 50), False),
+    'rnn.eta_v': (5.0, 'learning rate of the output weights v', (0.0, 1000.0), False),
+    'rnn.eta_b': (0.05, 'learning rate of the widths b', (0.0, 100.0), False),
+    'rnn.eta_c': (0.05, 'learning rate of the centres c', (0.0, 100.0), False),
+    'rnn.eta_w': (0.05, 'learning rate of the self-feedback weights w', (0.0, 100.0), False),
+    'rnn.eta_delta': (10.0, 'learning rate of the robust bound Delta [1/s^2 per m/s]',
+                      (0.0, 1000.0), False),
+    'rnn.b_init': (2.0, 'initial Gaussian width [m/s]', (0.01, 100.0), False),
+    'rnn.b_min': (0.2, 'floor on the widths [m/s]', (0.001, 100.0), False),
+    'rnn.sigma': (0.0, 'sigma-modification leak [1/s] (0 = paper-faithful)', (0.0, 100.0),
+                  False),
+    'rnn.weight_bound': (50.0, 'projection bound on every weight and on Delta',
+                         (1.0, 1.0e6), False),
+    'rnn.init_range': (1.0, 'initial v, c, w uniform in +-init_range', (0.0, 100.0), False),
+    'rnn.seed': (0, 'seed of the initial weights', (0, 2 ** 31 - 1), False),
+    'thrust_map.offset_percent': (8.945, 'thrust command at zero thrust [%]', (-100.0, 100.0),
+                                  False),
+    'thrust_map.slope': (0.7389, 'thrust command per newton [%/N]', (0.001, 100.0), False),
+    'thrust_map.min_percent': (10.0, 'lowest thrust command [%] (DJI advises >= 10)',
+                               (0.0, 100.0), False),
+    'thrust_map.max_percent': (100.0, 'highest thrust command [%]', (0.0, 100.0), False),
+    'thrust_max_fraction': (0.9, "law's thrust ceiling as a fraction of the rotors' maximum",
+                            (0.1, 1.0), False),
+    'tilt_max_deg': (30.0, 'largest commanded tilt [deg] (DJI M100: 30-35)', (1.0, 45.0),
+                     False),
+    'yaw_rate_max_deg': (100.0, 'largest yaw-rate command [deg/s] (YAW_RATE flag only)',
+                         (1.0, 300.0), False),
+    'yaw_gain': (1.0, 'yaw-error gain [1/s] of the YAW_RATE command', (0.01, 20.0), False),
+    'state_timeout': (0.0, 'largest state age [s] before braking; 0 = 3 control periods',
+                      (0.0, 5.0), False),
+    'reference_timeout': (0.5, 'reference age [s] after which its last point is held',
+                          (0.01, 60.0), False),
+    'max_reference_jump': (0.5, 'reference step [m] above which the step is ramped',
+                           (0.01, 100.0), False),
+    'ramp_speed': (0.5, 'speed [m/s] of the ramp after enabling, resuming or a jump',
+                   (0.01, 10.0), False),
+    'max_position': (1.0e4, 'largest plausible |position| per axis [m]', (1.0, 1.0e6), False),
+    'max_speed': (50.0, 'largest plausible |velocity| per axis [m/s]', (0.1, 1000.0), False),
+    'setpoint_flag': (dji.DEFAULT_FLAG, 'dji_sdk flag; must be HORIZONTAL_ANGLE | '
+                      'VERTICAL_THRUST (0x22 default: + YAW_ANGLE | HORIZONTAL_BODY)', (0, 255),
+                      False),
+    'require_in_air': (True, 'publish only while /dji_sdk/flight_status is 3 (in air)', None,
+                       False),
+    'auto_enable': (False, 'enable at start (for sim-in-the-loop); else call ~/enable', None,
+                    True),
+    'use_odometry': (False, 'read position, velocity, attitude and rates from odometry_topic '
+                     '(nav_msgs/Odometry, REP-105) instead of the dji_sdk topics', None, True),
+    'odometry_topic': (dji.TOPIC_ODOMETRY, 'Odometry topic used when use_odometry is true',
+                       None, True),
+    'vehicle': ('m100', "vehicle parameter set: 'm100', 'literature' or a YAML path", None,
+                True),
+    'model_error': (0.0, "relative error of the controller's m, J, damping against the "
+                    'vehicle (-0.2: nominal 20 % below it)', (-0.9, 1.0), True),
+}
+
+
+def _descriptor(name, default, description, value_range, read_only):
+    descriptor = ParameterDescriptor(name=name, description=description, read_only=read_only)
+    if value_range is not None and not isinstance(default, (bool, list)):
+        if isinstance(default, int):
+            descriptor.integer_range = [IntegerRange(from_value=value_range[0],
+                                                     to_value=value_range[1], step=1)]
+        else:
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=float(value_range[0]), to_value=float(value_range[1]), step=0.0)]
+    return descriptor
+
+
+def check_array_ranges(values):
+    """Return the reason an array parameter is out of range or mis-sized, or None."""
+    for name, (_, _, value_range, _) in PARAMETERS.items():
+        if not isinstance(PARAMETERS[name][0], list) or name not in values:
+            continue
+        array = list(values[name])
+        if len(array) != 3:
+            return f'{name} must have 3 entries (x, y, z), got {len(array)}'
+        low, high = value_range
+        for value in array:
+            if not (math.isfinite(value) and low <= value <= high):
+                return f'{name} entries must be in [{low}, {high}], got {array}'
+    return None
+
+
+def build_supervisor_config(values):
+    """Return the SupervisorConfig of a mapping of parameter values (raises ValueError)."""
+    reason = check_array_ranges(values)
+    if reason is not None:
+        raise ValueError(reason)
+    if values['controller'] not in CONTROLLER_KINDS:
+        raise ValueError(f'controller must be one of {CONTROLLER_KINDS}, got '
+                         f"{values['controller']!r}")
+    rnn = RNNConfig(**{key: values['rnn.' + key] for key in (
+        'neurons', 'eta_v', 'eta_b', 'eta_c', 'eta_w', 'eta_delta', 'b_init', 'b_min', 'sigma',
+        'weight_bound', 'init_range', 'seed')})
+    thrust_map = dji.ThrustMap(**{key: values['thrust_map.' + key] for key in (
+        'offset_percent', 'slope', 'min_percent', 'max_percent')})
+    timeout = values['state_timeout']
+    return SupervisorConfig(
+        control_rate=values['control_rate'], controller=values['controller'],
+        gains=PositionGains(k1=tuple(values['k1']), k2=tuple(values['k2']),
+                            chi=tuple(values['chi'])),
+        rnn=rnn, thrust_map=thrust_map, tilt_max=math.radians(values['tilt_max_deg']),
+        thrust_max_fraction=values['thrust_max_fraction'],
+        yaw_rate_max=math.radians(values['yaw_rate_max_deg']), yaw_gain=values['yaw_gain'],
+        state_timeout=timeout if timeout > 0.0 else None,
+        reference_timeout=values['reference_timeout'],
+        max_reference_jump=values['max_reference_jump'], ramp_speed=values['ramp_speed'],
+        require_in_air=values['require_in_air'], flag=values['setpoint_flag'],
+        max_position=values['max_position'], max_speed=values['max_speed'])
+
+
+def build_nominal(values):
+    """Return the controller's nominal vehicle: the vehicle scaled by model_error (m, J, rho)."""
+    error = values['model_error']
+    return load_vehicle(values['vehicle']).scaled(error, error, error)
+
+
+def _vector3_stamped(values, stamp_msg):
+    msg = Vector3Stamped()
+    msg.header.stamp = stamp_msg
+    msg.header.frame_id = WORLD_FRAME
+    msg.vector = conversions.array_to_vector3(values)
+    return msg
+
+
+class ControllerNode(Node):
+    """The 'controller' node (see the module docstring and docs/interfaces.md)."""
+
+    def __init__(self, **kwargs):
+        """Declare parameters, build the supervisor, create the interfaces."""
+        super().__init__(NODE_NAME, **kwargs)
+        for name, (default, description, value_range, read_only) in PARAMETERS.items():
+            self.declare_parameter(name, default,
+                                   _descriptor(name, default, description, value_range,
+                                               read_only))
+        self._values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self._nominal = build_nominal(self._values)
+        self.supervisor = OffboardSupervisor(self._nominal,
+                                             build_supervisor_config(self._values))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+
+        self.measurements = Measurements()
+        self.reference = None
+        self._last_result = None
+        self._ticks = 0
+        self._published = 0
+        self._compute_seconds = 0.0
+        self._compute_max = 0.0
+        self._saturated_ticks = 0
+        self._last_warn = -math.inf
+
+        sensor_qos = qos_profile_sensor_data
+        if self._values['use_odometry']:
+            self.create_subscription(Odometry, self._values['odometry_topic'],
+                                     self._on_odometry, sensor_qos)
+        else:
+            self.create_subscription(PointStamped, dji.TOPIC_LOCAL_POSITION,
+                                     self._on_position, sensor_qos)
+            self.create_subscription(Vector3Stamped, dji.TOPIC_VELOCITY, self._on_velocity,
+                                     sensor_qos)
+            self.create_subscription(QuaternionStamped, dji.TOPIC_ATTITUDE, self._on_attitude,
+                                     sensor_qos)
+            self.create_subscription(Imu, dji.TOPIC_IMU, self._on_imu, sensor_qos)
+        # flight_status has no header: it is stamped with the node clock on arrival.
+        self.create_subscription(UInt8, dji.TOPIC_FLIGHT_STATUS, self._on_flight_status,
+                                 sensor_qos)
+        self.create_subscription(MultiDOFJointTrajectory, dji.TOPIC_REFERENCE,
+                                 self._on_reference,
+                                 QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
+
+        command_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.setpoint_pub = self.create_publisher(Joy, dji.TOPIC_SETPOINT, command_qos)
+        self.error_pub = self.create_publisher(Vector3Stamped, dji.TOPIC_POSITION_ERROR, 10)
+        self.estimate_pub = self.create_publisher(Vector3Stamped,
+                                                  dji.TOPIC_UNCERTAINTY_ESTIMATE, 10)
+        self.robust_pub = self.create_publisher(Vector3Stamped, dji.TOPIC_ROBUST_TERM, 10)
+        self.thrust_pub = self.create_publisher(Vector3Stamped, dji.TOPIC_THRUST_VECTOR, 10)
+        self.weights_pub = self.create_publisher(Float64MultiArray, dji.TOPIC_WEIGHT_NORMS, 10)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+
+        self.create_service(SetBool, '~/enable', self._on_enable)
+        self.create_service(Trigger, '~/reset_observer', self._on_reset_observer)
+
+        period = 1.0 / self._values['control_rate']
+        self.timer = self.create_timer(period, self._on_tick)
+        self.diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD, self._on_diagnostics)
+        if self._values['auto_enable']:
+            self.supervisor.enable(True)
+        self.get_logger().info(
+            f"controller '{self._values['controller']}' at {self._values['control_rate']:g} Hz, "
+            f'nominal {self._nominal.name}, flag 0x{self.supervisor.config.flag:02X}, '
+            f"{'enabled' if self.supervisor.enabled else 'disabled (call ~/enable)'}")
+
+    # -- parameters -------------------------------------------------------------------------------
+    def _on_set_parameters(self, parameters):
+        """Refuse out-of-range or cross-field-invalid values, and changes while enabled."""
+        values = dict(self._values)
+        for parameter in parameters:
+            if parameter.name not in PARAMETERS:
+                continue
+            if self.supervisor.enabled:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f'{parameter.name}: disable the controller (~/enable false) before '
+                           'changing gains or limits')
+            values[parameter.name] = parameter.value
+        try:
+            OffboardSupervisor(self._nominal, build_supervisor_config(values))
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, parameters):
+        """Rebuild the supervisor (and its observer) from the accepted values."""
+        changed = [p for p in parameters if p.name in PARAMETERS]
+        if not changed:
+            return
+        for parameter in changed:
+            self._values[parameter.name] = parameter.value
+        self.supervisor = OffboardSupervisor(self._nominal,
+                                             build_supervisor_config(self._values))
+        self.get_logger().info('parameters changed ({}); supervisor rebuilt'.format(
+            ', '.join(p.name for p in changed)))
+
+    # -- subscriptions ----------------------------------------------------------------------------
+    def _on_position(self, msg):
+        self.measurements.position = Sample(conversions.vector3_to_array(msg.point),
+                                            conversions.stamp_to_seconds(msg.header.stamp))
+
+    def _on_velocity(self, msg):
+        self.measurements.velocity = Sample(conversions.vector3_to_array(msg.vector),
+                                            conversions.stamp_to_seconds(msg.header.stamp))
+
+    def _on_attitude(self, msg):
+        try:
+            euler = np.array(conversions.quaternion_to_euler(msg.quaternion))
+        except ValueError:
+            euler = np.full(3, math.nan)  # the supervisor brakes on it
+        self.measurements.euler = Sample(euler, conversions.stamp_to_seconds(msg.header.stamp))
+
+    def _on_imu(self, msg):
+        attitude = self.measurements.euler
+        if attitude is None:
+            return
+        rates = conversions.angular_velocity_to_euler_rates(msg.angular_velocity,
+                                                            attitude.value)
+        self.measurements.euler_rate = Sample(rates,
+                                              conversions.stamp_to_seconds(msg.header.stamp))
+
+    def _on_odometry(self, msg):
+        stamp = conversions.stamp_to_seconds(msg.header.stamp)
+        try:
+            position, velocity, euler, euler_rate = conversions.odometry_to_state(msg)
+        except ValueError:
+            position = velocity = euler = euler_rate = np.full(3, math.nan)
+        self.measurements.position = Sample(position, stamp)
+        self.measurements.velocity = Sample(velocity, stamp)
+        self.measurements.euler = Sample(euler, stamp)
+        self.measurements.euler_rate = Sample(euler_rate, stamp)
+
+    def _on_flight_status(self, msg):
+        self.measurements.flight_status = Sample(int(msg.data), self._now())
+
+    def _on_reference(self, msg):
+        try:
+            self.reference = Sample(*conversions.msg_to_reference(msg))
+        except ValueError as error:
+            self._warn(f'reference refused: {error}')
+
+    # -- services ---------------------------------------------------------------------------------
+    def _on_enable(self, request, response):
+        self.supervisor.enable(request.data)
+        response.success = True
+        response.message = 'enabled' if request.data else 'disabled'
+        self.get_logger().info(f'controller {response.message}')
+        return response
+
+    def _on_reset_observer(self, request, response):
+        if self.supervisor.observer is None:
+            response.success = False
+            response.message = 'the classical law has no observer'
+            return response
+        self.supervisor.reset_observer()
+        response.success = True
+        response.message = 'observer reset to its initial weights'
+        return response
+
+    # -- the control tick -------------------------------------------------------------------------
+    def _now(self):
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_tick(self):
+        now = self.get_clock().now()
+        t = now.nanoseconds * 1e-9
+        start = time.perf_counter()
+        result = self.supervisor.step(t, self.measurements, self.reference)
+        stamp = now.to_msg()
+        if result.setpoint is not None:
+            joy = Joy(axes=result.setpoint.to_axes())
+            joy.header.stamp = stamp
+            self.setpoint_pub.publish(joy)
+            self._published += 1
+        elapsed = time.perf_counter() - start
+        self._ticks += 1
+        self._compute_seconds += elapsed
+        self._compute_max = max(self._compute_max, elapsed)
+        self._last_result = result
+        diag = result.diagnostics
+        if diag.mode == MODE_ACTIVE:
+            self._saturated_ticks += int(diag.saturated)
+            self._publish_tuning(diag, stamp)
+        elif diag.mode == MODE_FAILSAFE:
+            self._warn(f'failsafe (brake): {diag.reason}')
+
+    def _publish_tuning(self, diag, stamp):
+        self.error_pub.publish(_vector3_stamped(diag.position_error, stamp))
+        self.estimate_pub.publish(_vector3_stamped(diag.uncertainty_estimate, stamp))
+        self.robust_pub.publish(_vector3_stamped(diag.robust_term, stamp))
+        self.thrust_pub.publish(_vector3_stamped(diag.thrust_vector, stamp))
+        if diag.weight_norms:
+            msg = Float64MultiArray(data=[float(diag.weight_norms[key])
+                                          for key in dji.WEIGHT_NORMS_LAYOUT])
+            msg.layout.dim = [MultiArrayDimension(label=','.join(dji.WEIGHT_NORMS_LAYOUT),
+                                                  size=len(dji.WEIGHT_NORMS_LAYOUT),
+                                                  stride=len(dji.WEIGHT_NORMS_LAYOUT))]
+            self.weights_pub.publish(msg)
+
+    def _warn(self, text):
+        now = time.monotonic()
+        if now - self._last_warn >= WARN_PERIOD:
+            self._last_warn = now
+            self.get_logger().warning(text)
+
+    # -- diagnostics ------------------------------------------------------------------------------
+    def diagnostic_status(self):
+        """Return the DiagnosticStatus of the controller (level by mode, key values)."""
+        result = self._last_result
+        mode = self.supervisor.mode if result is None else result.diagnostics.mode
+        reason = 'no tick yet' if result is None else result.diagnostics.reason
+        level = {MODE_ACTIVE: DiagnosticStatus.OK,
+                 MODE_FAILSAFE: DiagnosticStatus.ERROR}.get(mode, DiagnosticStatus.WARN)
+        values = {
+            'mode': mode,
+            'reason': reason,
+            'controller': self._values['controller'],
+            'enabled': str(self.supervisor.enabled),
+            'ticks': str(self._ticks),
+            'setpoints_published': str(self._published),
+            'saturated_ticks': str(self._saturated_ticks),
+            'failsafe_activations': str(self.supervisor.failsafe_activations),
+            'nonfinite_rejected': str(self.supervisor.nonfinite_rejected),
+            'compute_mean_ms': f'{1e3 * self._compute_seconds / max(self._ticks, 1):.3f}',
+            'compute_max_ms': f'{1e3 * self._compute_max:.3f}',
+        }
+        if result is not None:
+            for name, age in result.diagnostics.state_ages.items():
+                values[f'age_{name}_s'] = f'{age:.3f}'
+            values['reference_age_s'] = f'{result.diagnostics.reference_age:.3f}'
+            values['reference_source'] = result.diagnostics.reference_source
+            norms = result.diagnostics.weight_norms
+            if norms:
+                values['weights_max_abs'] = f"{norms['max_abs']:.4f}"
+        status = DiagnosticStatus(level=level, name=f'{self.get_name()}: offboard supervisor',
+                                  message=f'{mode}: {reason}',
+                                  hardware_id=self._values['vehicle'])
+        status.values = [KeyValue(key=key, value=value) for key, value in values.items()]
+        return status
+
+    def _on_diagnostics(self):
+        msg = DiagnosticArray(status=[self.diagnostic_status()])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(msg)
+
+
+def main(argv=None):
+    """Run the controller node until shutdown (``ros2 run quadrnn_ros controller``)."""
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = ControllerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

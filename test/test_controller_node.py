@@ -1,0 +1,359 @@
+"""The controller node through its real topics, services and parameter services (real rclpy).
+
+A test node in the same executor plays the drone and the trajectory node: it publishes /clock
+(the controller runs on use_sim_time, so the test is deterministic and faster than real time),
+dji_sdk telemetry stamped with that clock at 100 Hz, and a hover reference, and it records the
+Joy setpoints. Each simulated step publishes the telemetry first and waits until the controller
+has received it, then advances /clock.
+"""
+
+import math
+import time
+
+from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from quadrnn_ros import dji
+from quadrnn_ros.core.trajectory import Hover
+from quadrnn_ros.nodes import conversions
+from quadrnn_ros.nodes.controller_node import ControllerNode
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, Joy
+from std_msgs.msg import Float64MultiArray, UInt8
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+PERIOD = 0.02           # s, the controller's default 50 Hz
+STEP_NS = 10_000_000    # simulated step: 10 ms (telemetry at 100 Hz)
+TILT_MAX_DEG = 25.0
+REFERENCE_YAW = 0.4     # rad
+POSITION = (0.3, -0.2, 2.0)
+
+
+class Drone(Node):
+    """Publishes /clock, dji_sdk telemetry of a vehicle at ``position`` and a hover reference."""
+
+    def __init__(self, context, odometry_topic=None):
+        super().__init__('fake_drone', context=context)
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.odometry_topic = odometry_topic
+        self.clock_pub = self.create_publisher(Clock, '/clock', 10)
+        if odometry_topic is None:
+            self.position_pub = self.create_publisher(PointStamped, dji.TOPIC_LOCAL_POSITION,
+                                                      reliable)
+            self.velocity_pub = self.create_publisher(Vector3Stamped, dji.TOPIC_VELOCITY,
+                                                      reliable)
+            self.attitude_pub = self.create_publisher(QuaternionStamped, dji.TOPIC_ATTITUDE,
+                                                      reliable)
+            self.imu_pub = self.create_publisher(Imu, dji.TOPIC_IMU, reliable)
+        else:
+            self.odometry_pub = self.create_publisher(Odometry, odometry_topic, reliable)
+        self.status_pub = self.create_publisher(UInt8, dji.TOPIC_FLIGHT_STATUS, reliable)
+        self.reference_pub = self.create_publisher(MultiDOFJointTrajectory, dji.TOPIC_REFERENCE,
+                                                   reliable)
+        self.joys = []
+        self.weight_norms = []
+        self.create_subscription(Joy, dji.TOPIC_SETPOINT, self._on_joy, reliable)
+        self.create_subscription(Float64MultiArray, dji.TOPIC_WEIGHT_NORMS,
+                                 self.weight_norms.append, 10)
+        self.streaming = True
+        self.status = dji.STATUS_IN_AIR
+        self.position = np.array(POSITION)
+        self.reference = Hover(POSITION, REFERENCE_YAW).sample(0.0)
+        self.last_state_stamp = None
+        self.clock_ns = 0
+
+    @property
+    def t(self):
+        """Simulated time [s]."""
+        return self.clock_ns * 1e-9
+
+    def _on_joy(self, msg):
+        self.joys.append((conversions.stamp_to_seconds(msg.header.stamp), list(msg.axes)))
+
+    def publish_telemetry(self):
+        """Publish status, reference and (while streaming) the state, stamped with the clock."""
+        t = self.t
+        self.status_pub.publish(UInt8(data=self.status))
+        self.reference_pub.publish(conversions.reference_to_msg(self.reference, t))
+        if not self.streaming:
+            return
+        header = conversions.make_header(t, 'world')
+        euler = (0.0, 0.0, REFERENCE_YAW)
+        if self.odometry_topic is None:
+            self.position_pub.publish(PointStamped(
+                header=header, point=conversions.array_to_point(self.position)))
+            self.velocity_pub.publish(Vector3Stamped(
+                header=header, vector=conversions.array_to_vector3([0.0] * 3)))
+            self.attitude_pub.publish(QuaternionStamped(
+                header=header, quaternion=conversions.euler_to_quaternion(*euler)))
+            self.imu_pub.publish(Imu(header=header))
+        else:
+            self.odometry_pub.publish(conversions.state_to_odometry(
+                self.position, np.zeros(3), euler, np.zeros(3), t))
+        self.last_state_stamp = t
+
+    def publish_clock(self):
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(self.clock_ns, 1_000_000_000)
+        self.clock_pub.publish(msg)
+
+
+class Rig:
+    """The controller and the drone in one executor, stepped in simulated time."""
+
+    def __init__(self, context, overrides=(), odometry_topic=None):
+        parameters = [Parameter('use_sim_time', value=True),
+                      Parameter('auto_enable', value=True),
+                      Parameter('tilt_max_deg', value=TILT_MAX_DEG),
+                      Parameter('model_error', value=-0.2)] + list(overrides)
+        self.controller = ControllerNode(context=context, parameter_overrides=parameters)
+        self.drone = Drone(context, odometry_topic)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.controller)
+        self.executor.add_node(self.drone)
+        # Wait until the controller hears the clock and the telemetry.
+        self.drone.publish_clock()
+        assert spin_until(self.executor, self._connected), 'discovery did not complete'
+
+    def _connected(self):
+        self.drone.publish_telemetry()
+        self.drone.publish_clock()
+        for _ in range(20):
+            self.executor.spin_once(timeout_sec=0.001)
+        measurements = self.controller.measurements
+        return (self.controller.reference is not None
+                and measurements.flight_status is not None
+                and (measurements.position is not None and measurements.euler is not None
+                     or not self.drone.streaming or self.drone.odometry_topic is not None)
+                and self.drone.count_subscribers('/clock') >= 1
+                and self.drone.count_publishers(dji.TOPIC_SETPOINT) >= 1)
+
+    def _received(self):
+        measurements = self.controller.measurements
+        t = self.drone.t
+        if self.drone.streaming:
+            latest = measurements.position if measurements.position is not None else None
+            return latest is not None and abs(latest.stamp - t) < 1e-9
+        return self.controller.reference is not None \
+            and abs(self.controller.reference.stamp - t) < 1e-9
+
+    def step(self, steps=1):
+        """Advance simulated time by ``steps`` x 10 ms, lockstep with the controller."""
+        for _ in range(steps):
+            self.drone.clock_ns += STEP_NS
+            self.drone.publish_telemetry()
+            assert spin_until(self.executor, self._received, timeout=2.0), 'telemetry lost'
+            self.drone.publish_clock()
+            if self.drone.clock_ns % (2 * STEP_NS) == 0:
+                # A control tick is due at this time; wait for the controller's clock to move.
+                spin_until(self.executor, lambda: self.controller.get_clock().now().nanoseconds
+                           >= self.drone.clock_ns, timeout=2.0)
+                for _ in range(3):
+                    self.executor.spin_once(timeout_sec=0.0)
+
+    def run_until(self, condition, max_steps=500):
+        for _ in range(max_steps):
+            self.step()
+            if condition():
+                return True
+        return False
+
+    def close(self):
+        self.executor.shutdown()
+        self.controller.destroy_node()
+        self.drone.destroy_node()
+
+
+@pytest.fixture
+def rig(ros_context):
+    """Return a factory of Rigs (the controller enabled at start unless overridden)."""
+    made = []
+
+    def make(overrides=(), odometry_topic=None):
+        made.append(Rig(ros_context, overrides, odometry_topic))
+        return made[-1]
+
+    yield make
+    for item in made:
+        item.close()
+
+
+def spin_until(executor, condition, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        executor.spin_once(timeout_sec=0.002)
+    return condition()
+
+
+def call(rig, service_type, name, request, timeout=5.0):
+    node, executor = rig.drone, rig.executor
+    client = node.create_client(service_type, name)
+    assert spin_until(executor, client.service_is_ready, timeout), f'{name} not available'
+    future = client.call_async(request)
+    assert spin_until(executor, future.done, timeout), f'{name} did not answer'
+    node.destroy_client(client)
+    return future.result()
+
+
+def assert_flying_setpoint(axes, flag=dji.DEFAULT_FLAG):
+    assert len(axes) == 5 and all(math.isfinite(value) for value in axes)
+    setpoint = dji.Setpoint.from_axes(axes)
+    assert setpoint.flag == flag
+    assert 10.0 <= setpoint.z <= 100.0
+    tilt = math.degrees(math.acos(math.cos(setpoint.roll) * math.cos(setpoint.pitch)))
+    assert tilt <= TILT_MAX_DEG + 1e-3
+    assert setpoint.yaw == pytest.approx(REFERENCE_YAW, abs=1e-6)
+    return setpoint
+
+
+def test_setpoints_on_the_real_topics(rig):
+    rig = rig()
+    drone, controller = rig.drone, rig.controller
+    assert rig.run_until(lambda: len(drone.joys) >= 25)
+    for _, axes in drone.joys:
+        setpoint = assert_flying_setpoint(axes)
+    # Hovering on the reference: near hover thrust of the nominal (-20 %) model, nearly level.
+    hover = dji.ThrustMap().to_percent(controller.supervisor.nominal.hover_thrust)
+    assert setpoint.z == pytest.approx(hover, abs=5.0)
+    stamps = np.array([stamp for stamp, _ in drone.joys])
+    # One Joy per control period, stamped with the (simulated) tick time.
+    np.testing.assert_allclose(np.diff(stamps), PERIOD, atol=1e-6)
+    assert rig.run_until(lambda: len(drone.weight_norms) > 0, max_steps=10)
+    assert len(drone.weight_norms[-1].data) == len(dji.WEIGHT_NORMS_LAYOUT)
+    assert drone.weight_norms[-1].layout.dim[0].label == ','.join(dji.WEIGHT_NORMS_LAYOUT)
+
+
+def test_tilt_inside_the_limit_and_custom_flag(rig):
+    flag = dji.VERTICAL_THRUST | dji.HORIZONTAL_ANGLE | dji.YAW_ANGLE | dji.HORIZONTAL_GROUND
+    rig = rig([Parameter('setpoint_flag', value=flag)])
+    drone = rig.drone
+    # A reference 0.45 m away (below the 0.5 m jump limit): strong correction, tilt limited.
+    drone.reference = Hover((0.75, -0.2, 2.0), REFERENCE_YAW).sample(0.0)
+    assert rig.run_until(lambda: len(drone.joys) >= 10)
+    tilts = []
+    for _, axes in drone.joys:
+        setpoint = assert_flying_setpoint(axes, flag)
+        tilts.append(math.degrees(math.acos(math.cos(setpoint.roll) * math.cos(setpoint.pitch))))
+    assert max(tilts) == pytest.approx(TILT_MAX_DEG, abs=1e-3)  # saturates at the limit
+
+
+def test_odometry_input(rig):
+    rig = rig([Parameter('use_odometry', value=True),
+               Parameter('odometry_topic', value='/test/odometry')],
+              odometry_topic='/test/odometry')
+    assert rig.run_until(lambda: len(rig.drone.joys) >= 10)
+    for _, axes in rig.drone.joys:
+        assert_flying_setpoint(axes)
+
+
+def test_not_in_air_publishes_nothing(rig):
+    rig = rig()
+    drone = rig.drone
+    drone.status = dji.STATUS_ON_GROUND
+    rig.step(20)
+    assert drone.joys == []
+    status = rig.controller.diagnostic_status()
+    assert status.values[0].value == 'waiting' and 'not in air' in status.message
+    drone.status = dji.STATUS_IN_AIR
+    assert rig.run_until(lambda: len(drone.joys) >= 3, max_steps=10)
+
+
+def test_stale_state_brakes_within_three_periods_and_resumes(rig):
+    rig = rig()
+    drone, controller = rig.drone, rig.controller
+    assert rig.run_until(lambda: len(drone.joys) >= 10)
+    drone.streaming = False  # state stops for 100 ms (status and reference continue)
+    last_state = drone.last_state_stamp
+    rig.step(10)
+    brakes = [stamp for stamp, axes in drone.joys if dji.Setpoint.from_axes(axes).is_brake]
+    assert brakes, 'no brake setpoint'
+    # state_timeout = 3 control periods: the brake is the Joy 3 periods after the last state.
+    assert brakes[0] - last_state == pytest.approx(3 * PERIOD, abs=1e-6)
+    assert controller.supervisor.failsafe_activations == 1
+    for stamp, axes in drone.joys:
+        if stamp > brakes[0]:
+            assert dji.Setpoint.from_axes(axes).is_brake
+    # Fresh state again: flying setpoints within 1 s, tilt inside the limit.
+    drone.streaming = True
+    count = len(drone.joys)
+    rig.step(100)
+    resumed = [(stamp, axes) for stamp, axes in drone.joys[count:]
+               if not dji.Setpoint.from_axes(axes).is_brake]
+    assert resumed and resumed[0][0] - drone.joys[count][0] <= 1.0
+    assert not dji.Setpoint.from_axes(drone.joys[-1][1]).is_brake
+    for _, axes in resumed:
+        assert_flying_setpoint(axes)
+
+
+def test_invalid_parameters_refused_with_a_reason(rig):
+    rig = rig()
+    executor, controller = rig.executor, rig.controller
+    client = AsyncParameterClient(rig.drone, 'controller')
+    assert spin_until(executor, client.services_are_ready)
+
+    def set_parameters(parameters):
+        future = client.set_parameters(parameters)
+        assert spin_until(executor, future.done)
+        return future.result().results
+
+    # Enabled: gains cannot change.
+    result, = set_parameters([Parameter('k1', value=[1.0, 1.0, 1.0])])
+    assert not result.successful and 'disable' in result.reason
+    # Read-only model parameters.
+    result, = set_parameters([Parameter('model_error', value=0.0)])
+    assert not result.successful and 'read-only' in result.reason
+    assert call(rig, SetBool, '/controller/enable', SetBool.Request(data=False)).success
+    # Disabled: out-of-range and cross-field-invalid values are still refused, with the reason.
+    result, = set_parameters([Parameter('tilt_max_deg', value=70.0)])
+    assert not result.successful and 'out of range' in result.reason
+    result, = set_parameters([Parameter('k2', value=[1.0, -1.0, 1.0])])
+    assert not result.successful and 'k2' in result.reason
+    result, = set_parameters([Parameter('setpoint_flag', value=dji.BRAKE_FLAG)])
+    assert not result.successful and 'HORIZONTAL_ANGLE' in result.reason
+    result, = set_parameters([Parameter('thrust_map.max_percent', value=5.0)])
+    assert not result.successful and 'min_percent < max_percent' in result.reason
+    future = client.set_parameters_atomically([Parameter('thrust_map.min_percent', value=60.0),
+                                               Parameter('thrust_map.max_percent', value=50.0)])
+    assert spin_until(executor, future.done)
+    result = future.result().result
+    assert not result.successful and 'min_percent < max_percent' in result.reason
+    assert controller.get_parameter('thrust_map.min_percent').value == 10.0
+    assert controller.get_parameter('thrust_map.max_percent').value == 100.0
+    # A valid change is applied.
+    result, = set_parameters([Parameter('k1', value=[1.5, 1.5, 2.5])])
+    assert result.successful
+    assert controller.supervisor.config.gains.k1 == (1.5, 1.5, 2.5)
+
+
+def test_enable_and_reset_observer_services(rig):
+    rig = rig([Parameter('auto_enable', value=False)])
+    drone, controller = rig.drone, rig.controller
+    rig.step(10)
+    assert drone.joys == []
+    response = call(rig, SetBool, '/controller/enable', SetBool.Request(data=True))
+    assert response.success and controller.supervisor.enabled
+    # Away from the reference, so the observer adapts.
+    drone.position = np.array([0.3, -0.2, 1.8])
+    assert rig.run_until(lambda: len(drone.joys) >= 10)
+    observer = controller.supervisor.observer
+    initial = type(observer)(observer.config)
+    assert not np.array_equal(observer.v, initial.v)
+    response = call(rig, SetBool, '/controller/enable', SetBool.Request(data=False))
+    assert response.success and not controller.supervisor.enabled
+    count = len(drone.joys)
+    rig.step(10)
+    assert len(drone.joys) == count
+    # Disabled, so no tick adapts after the reset: the weights are exactly the initial ones.
+    response = call(rig, Trigger, '/controller/reset_observer', Trigger.Request())
+    assert response.success and response.message
+    np.testing.assert_array_equal(observer.v, initial.v)
+    np.testing.assert_array_equal(observer.delta, np.zeros(3))

@@ -193,6 +193,7 @@ def measure_machine(own_outputs=()):
         'platform': platform.platform(),
         'date': datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'),
         'commit': _git('rev-parse', 'HEAD') or 'unknown',
+        'load_average_1min_at_start': os.getloadavg()[0],
         'commit_dirty': bool(dirty),
         'dirty_files': dirty,
     }
@@ -894,6 +895,7 @@ def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=N
         data['figures'] = not_measured('no quality runs to draw (quality section not run)')
     else:
         data['figures'] = draw_figures(kept, figures_dir, progress)
+    data['machine']['load_average_1min_at_end'] = os.getloadavg()[0]
     data['wall_s'] = time.perf_counter() - started
     os.makedirs(os.path.dirname(os.path.abspath(json_path)), exist_ok=True)
     with open(json_path, 'w', encoding='utf-8') as stream:

@@ -87,7 +87,9 @@ def _verdict(check):
 _MACHINE_ROWS = (('cpu_model', 'CPU (/proc/cpuinfo)'), ('cores', 'cores (os.cpu_count)'),
                  ('python', 'Python'), ('numpy', 'numpy'), ('rclpy', 'rclpy'),
                  ('matplotlib', 'matplotlib'), ('platform', 'platform'), ('date', 'date'),
-                 ('commit', 'git commit'))
+                 ('commit', 'git commit'),
+                 ('load_average_1min_at_start', 'load average (1 min) at the start'),
+                 ('load_average_1min_at_end', 'load average (1 min) at the end'))
 
 
 def _machine(data):
@@ -100,6 +102,8 @@ def _machine(data):
         rows.append((label, f'`{value}`' if key == 'commit' else value))
     lines = ['## Machine', '']
     lines += _table(['item', 'value'], rows)
+    lines += ['', 'A load average above the number of cores means other work shared the CPU '
+              'during the run: the absolute times are then pessimistic, the ratios less so.']
     if machine.get('commit_dirty'):
         lines += ['', 'The working tree had uncommitted changes when this ran (files: '
                   + ', '.join(machine.get('dirty_files', [])) + ').']

@@ -1,0 +1,19 @@
+# Parameters of the 'trajectory' node (quadrnn_ros/nodes/trajectory_node.py); see
+# docs/interfaces.md. These are the paper's section VI lemniscate: 2 m amplitude, 20 s period,
+# 2 m altitude, yaw held at 0, starting from hover at the centre after 2 s of clock time.
+#   ros2 run quadrnn_ros trajectory --ros-args --params-file config/trajectory.yaml
+trajectory:
+  ros__parameters:
+    shape: lemniscate         # lemniscate | hover
+    amplitude: 2.0            # m, half-width in x (y half-width is amplitude / 2)
+    period: 20.0              # s
+    altitude: 2.0             # m, ENU z
+    centre: [0.0, 0.0]        # m, ENU x east, y north
+    position: [0.0, 0.0, 2.0] # m, hover point (shape: hover)
+    yaw: 0.0                  # rad, ENU
+    start_time: 2.0           # s of node-clock time (simulated time under use_sim_time)
+    ramp_time: 5.0            # s
+    relative_start: false     # true: start_time counts from the first tick (wall-clock use)
+    rate: 50.0                # Hz, >= 50
+    frame_id: world
+    path_points: 200

@@ -1,0 +1,208 @@
+"""Trajectory node 'trajectory': the reference of the core's Lemniscate or Hover, on topics.
+
+A timer at ``rate`` on the node clock (so /clock under use_sim_time) samples the trajectory at
+the tick time t [s] and publishes it as a ``trajectory_msgs/MultiDOFJointTrajectory`` with one
+point stamped t on ``/quadrnn/reference`` (layout in
+:func:`quadrnn_ros.nodes.conversions.reference_to_msg`; ENU, frame ``frame_id``). The whole path
+is published once, and again after every accepted parameter change, as a latched
+(transient_local) ``nav_msgs/Path`` on ``/quadrnn/path``. See docs/interfaces.md.
+
+Time base: the trajectory's time is the node clock in seconds, so ``start_time`` is a clock
+time (under use_sim_time, seconds of simulated time). With ``relative_start`` true it is counted
+from the node's first tick instead (for wall-clock use, where the clock reads ~1.7e9 s).
+
+    ros2 run quadrnn_ros trajectory --ros-args --params-file config/trajectory.yaml
+"""
+
+import math
+
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from quadrnn_ros import dji
+from quadrnn_ros.core.trajectory import make_trajectory
+from quadrnn_ros.nodes import conversions
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+NODE_NAME = 'trajectory'
+SHAPES = ('lemniscate', 'hover')
+
+# name -> (default, description, (min, max) or None, read_only).
+PARAMETERS = {
+    'shape': ('lemniscate', "'lemniscate' (Gerono figure-eight) or 'hover' (fixed point)", None,
+              False),
+    'amplitude': (2.0, 'lemniscate half-width A in x [m] (y half-width A/2)', (0.01, 100.0),
+                  False),
+    'period': (20.0, 'time of one lemniscate loop at full speed [s]', (1.0, 3600.0), False),
+    'altitude': (2.0, 'lemniscate altitude [m], ENU z', (-100.0, 1000.0), False),
+    'centre': ([0.0, 0.0], 'lemniscate centre (x east, y north) [m], ENU', (-1.0e4, 1.0e4),
+               False),
+    'position': ([0.0, 0.0, 2.0], "hover point (x, y, z) [m], ENU (shape 'hover')",
+                 (-1.0e4, 1.0e4), False),
+    'yaw': (0.0, 'yaw to hold [rad], ENU (0 = east, counter-clockwise)', (-math.pi, math.pi),
+            False),
+    'start_time': (0.0, 'clock time [s] at which the lemniscate starts from its centre',
+                   (0.0, 1.0e10), False),
+    'ramp_time': (5.0, 'duration [s] of the smooth speed ramp at the start', (0.0, 600.0),
+                  False),
+    'relative_start': (False, 'count start_time from the first tick instead of clock zero',
+                       None, True),
+    'rate': (50.0, 'reference publication rate [Hz] (>= 50: the controller rate)',
+             (50.0, 1000.0), True),
+    'frame_id': ('world', 'ENU world frame of the reference and the path', None, True),
+    'path_points': (200, 'number of poses of the published Path', (2, 10000), False),
+}
+
+_SHAPE_PARAMETERS = {
+    'lemniscate': ('amplitude', 'period', 'altitude', 'centre', 'yaw', 'start_time',
+                   'ramp_time'),
+    'hover': ('position', 'yaw'),
+}
+
+
+def _descriptor(name, default, description, value_range, read_only):
+    descriptor = ParameterDescriptor(name=name, description=description, read_only=read_only)
+    if value_range is not None and not isinstance(default, (bool, list)):
+        if isinstance(default, int):
+            descriptor.integer_range = [IntegerRange(from_value=value_range[0],
+                                                     to_value=value_range[1], step=1)]
+        else:
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=float(value_range[0]), to_value=float(value_range[1]), step=0.0)]
+    return descriptor
+
+
+def build_trajectory(values):
+    """Return the core trajectory of a mapping of parameter values (raises ValueError)."""
+    shape = values['shape']
+    if shape not in SHAPES:
+        raise ValueError(f'shape must be one of {SHAPES}, got {shape!r}')
+    for name, size in (('centre', 2), ('position', 3)):
+        array = list(values[name])
+        low, high = PARAMETERS[name][2]
+        if len(array) != size:
+            raise ValueError(f'{name} must have {size} entries, got {len(array)}')
+        if not all(math.isfinite(v) and low <= v <= high for v in array):
+            raise ValueError(f'{name} entries must be in [{low}, {high}], got {array}')
+    config = {'shape': shape}
+    for name in _SHAPE_PARAMETERS[shape]:
+        value = values[name]
+        config[name] = list(value) if name in ('centre', 'position') else value
+    return make_trajectory(config)
+
+
+class TrajectoryNode(Node):
+    """The 'trajectory' node (see the module docstring and docs/interfaces.md)."""
+
+    def __init__(self, **kwargs):
+        """Declare parameters, build the trajectory, create the publishers and the timer."""
+        super().__init__(NODE_NAME, **kwargs)
+        for name, (default, description, value_range, read_only) in PARAMETERS.items():
+            self.declare_parameter(name, default,
+                                   _descriptor(name, default, description, value_range,
+                                               read_only))
+        self._values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self.trajectory = build_trajectory(self._values)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self.frame_id = self._values['frame_id']
+        self._epoch = None  # clock time [s] of the first tick, with relative_start
+
+        self.reference_pub = self.create_publisher(
+            MultiDOFJointTrajectory, dji.TOPIC_REFERENCE,
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.path_pub = self.create_publisher(
+            Path, dji.TOPIC_PATH,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.timer = self.create_timer(1.0 / self._values['rate'], self._on_tick)
+        self.publish_path()
+        self.get_logger().info(f'{self.trajectory!r} at {self._values["rate"]:g} Hz in frame '
+                               f"'{self.frame_id}'")
+
+    # -- parameters -------------------------------------------------------------------------
+    def _on_set_parameters(self, parameters):
+        """Refuse values that do not make a valid trajectory, with the core's reason."""
+        values = dict(self._values)
+        for parameter in parameters:
+            if parameter.name in PARAMETERS:
+                values[parameter.name] = parameter.value
+        try:
+            build_trajectory(values)
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, parameters):
+        changed = [p for p in parameters if p.name in PARAMETERS]
+        if not changed:
+            return
+        for parameter in changed:
+            self._values[parameter.name] = parameter.value
+        self.trajectory = build_trajectory(self._values)
+        self.publish_path()
+        self.get_logger().info(f'trajectory changed: {self.trajectory!r}')
+
+    # -- publication ------------------------------------------------------------------------
+    def trajectory_time(self, clock_seconds):
+        """Return the trajectory time [s] of a node-clock time [s] (see relative_start)."""
+        if not self._values['relative_start']:
+            return clock_seconds
+        if self._epoch is None:
+            self._epoch = clock_seconds
+        return clock_seconds - self._epoch
+
+    def path_msg(self):
+        """Return the nav_msgs/Path of the whole trajectory (ENU, frame_id, yaw as orientation)."""
+        stamp = self.get_clock().now().to_msg()
+        msg = Path()
+        msg.header.stamp = stamp
+        msg.header.frame_id = self.frame_id
+        if hasattr(self.trajectory, 'path'):
+            points = self.trajectory.path(int(self._values['path_points']))
+        else:
+            points = [self.trajectory.position]
+        orientation = conversions.yaw_to_quaternion(self._values['yaw'])
+        for point in points:
+            pose = PoseStamped()
+            pose.header = msg.header
+            pose.pose.position = conversions.array_to_point(point)
+            pose.pose.orientation = orientation
+            msg.poses.append(pose)
+        return msg
+
+    def publish_path(self):
+        """Publish the latched Path (called at start and after every parameter change)."""
+        self.path_pub.publish(self.path_msg())
+
+    def _on_tick(self):
+        now = self.get_clock().now()
+        t = now.nanoseconds * 1e-9
+        reference = self.trajectory.sample(self.trajectory_time(t))
+        msg = conversions.reference_to_msg(reference, 0.0, self.frame_id)
+        msg.header.stamp = now.to_msg()
+        self.reference_pub.publish(msg)
+
+
+def main(argv=None):
+    """Run the trajectory node until shutdown (``ros2 run quadrnn_ros trajectory``)."""
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = TrajectoryNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -243,6 +243,16 @@ class Diagnostics:
     observer_resets: int = 0
 
 
+class _Target(NamedTuple):
+    """A reference point at the tick time: (3,) m, m/s, m/s^2 ENU; yaw rad, yaw_rate rad/s."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    yaw: float
+    yaw_rate: float
+
+
 class StepResult(NamedTuple):
     """Output of one tick: the setpoint to publish (None: publish nothing) and diagnostics."""
 
@@ -286,6 +296,7 @@ class OffboardSupervisor:
         self.limits = self._limits(nominal, self.config)
         observer = RNNObserver(self.config.rnn) if self.config.controller == 'rnn' else None
         self.law = PositionBackstepping(nominal, self.config.gains, self.limits, observer)
+        self._yaw_angle_mode = dji.decode_flag(self.config.flag).yaw == 'angle'
         self.enabled = False
         self.failsafe_activations = 0
         self.nonfinite_rejected = 0
@@ -454,7 +465,7 @@ class OffboardSupervisor:
         return (position, velocity, euler), None
 
     def _target(self, t, reference):
-        """Return (Reference at t, source, age) from the latest reference sample."""
+        """Return (_Target at t, source, age) from the latest reference sample."""
         cfg = self.config
         if reference is not None and self._plausible(reference.value):
             stamp = _finite_stamp(reference)
@@ -466,21 +477,19 @@ class OffboardSupervisor:
                     position = ref.position + ref.velocity * dt + 0.5 * ref.acceleration * dt * dt
                     velocity = ref.velocity + ref.acceleration * dt
                     yaw = float(wrap_angle(ref.yaw + ref.yaw_rate * dt))
-                    live = Reference(position, velocity, ref.acceleration, ref.jerk, yaw,
-                                     ref.yaw_rate, ref.yaw_acceleration)
+                    live = _Target(position, velocity, ref.acceleration, yaw, ref.yaw_rate)
                     return live, 'live', age
-                held = Reference(ref.position, _ZERO3, _ZERO3, _ZERO3, ref.yaw)
-                return held, 'held', age
+                return _Target(ref.position, _ZERO3, _ZERO3, ref.yaw, 0.0), 'held', age
         position, yaw = self._hover
-        return Reference(position, _ZERO3, _ZERO3, _ZERO3, yaw), 'hover', math.nan
+        return _Target(position, _ZERO3, _ZERO3, yaw, 0.0), 'hover', math.nan
 
     def _plausible(self, ref):
         """Return True for a Reference inside max_position and max_speed."""
         cfg = self.config
         return (isinstance(ref, Reference)
-                and float(np.abs(ref.position).max()) <= cfg.max_position
-                and float(np.abs(ref.velocity).max()) <= cfg.max_speed
-                and float(np.abs(ref.acceleration).max()) <= _MAX_REFERENCE_ACCELERATION
+                and max(map(abs, ref.position.tolist())) <= cfg.max_position
+                and max(map(abs, ref.velocity.tolist())) <= cfg.max_speed
+                and max(map(abs, ref.acceleration.tolist())) <= _MAX_REFERENCE_ACCELERATION
                 and abs(ref.yaw_rate) <= _MAX_REFERENCE_YAW_RATE)
 
     def _engage(self, t, position, euler, reference):
@@ -523,8 +532,8 @@ class OffboardSupervisor:
         position = target.position + self._offset
         velocity = target.velocity + (ramp_velocity if ramping else 0.0)
         self._last_command = (t, position, velocity)
-        commanded = Reference(position, velocity, target.acceleration, target.jerk, target.yaw,
-                              target.yaw_rate, target.yaw_acceleration)
+        commanded = _Target(position, velocity, target.acceleration, target.yaw,
+                            target.yaw_rate)
         return commanded, source, age, ramping
 
     def _fly(self, t, position, velocity, euler, reference, diag):
@@ -535,7 +544,7 @@ class OffboardSupervisor:
         cmd = self.law.update(dt, position, velocity, ref.position, ref.velocity,
                               ref.acceleration, float(euler[2]))
         saturated = bool(cmd.saturated) or cfg.thrust_map.saturated(cmd.thrust)
-        if dji.decode_flag(cfg.flag).yaw == 'angle':
+        if self._yaw_angle_mode:
             yaw = float(wrap_angle(ref.yaw))
         else:
             error = float(wrap_angle(ref.yaw - euler[2]))
@@ -550,12 +559,14 @@ class OffboardSupervisor:
         diag.reference_age = ref_age
         observer = self.law.observer
         if observer is not None:
-            if not math.isfinite(observer.max_abs_weight()):
+            max_abs = observer.max_abs_weight()
+            if not math.isfinite(max_abs):
                 # Last line of defence; plausibility checks upstream should make it unreachable.
                 observer.reset()
                 self.observer_resets += 1
+                max_abs = observer.max_abs_weight()
             norms = observer.weight_norms()
-            norms['max_abs'] = observer.max_abs_weight()
+            norms['max_abs'] = max_abs
             diag.weight_norms = norms
         diag.observer_resets = self.observer_resets
         try:

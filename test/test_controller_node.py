@@ -357,3 +357,39 @@ def test_enable_and_reset_observer_services(rig):
     assert response.success and response.message
     np.testing.assert_array_equal(observer.v, initial.v)
     np.testing.assert_array_equal(observer.delta, np.zeros(3))
+
+
+def test_malformed_messages_never_crash_or_leak_nonfinite_setpoints(rig):
+    rig = rig()
+    drone, controller = rig.drone, rig.controller
+    assert rig.run_until(lambda: len(drone.joys) >= 5)
+    nan = math.nan
+    bad_reference = conversions.reference_to_msg(drone.reference, 0.0)
+    bad_reference.points[0].transforms[0].translation.x = nan
+    garbage = [
+        (drone.position_pub, PointStamped(point=conversions.array_to_point([nan, 0.0, 2.0]))),
+        (drone.velocity_pub,
+         Vector3Stamped(vector=conversions.array_to_vector3([0.0, math.inf, 0.0]))),
+        (drone.attitude_pub, QuaternionStamped()),  # zero quaternion
+        (drone.reference_pub, MultiDOFJointTrajectory()),  # no points
+        (drone.reference_pub, bad_reference),
+    ]
+    count = len(drone.joys)
+    for publisher, msg in garbage:
+        for _ in range(4):
+            drone.clock_ns += STEP_NS
+            msg.header.stamp = conversions.seconds_to_stamp(drone.t)
+            publisher.publish(msg)
+            drone.publish_clock()
+            spin_until(rig.executor, lambda: False, timeout=0.01)
+    new = drone.joys[count:]
+    assert len(new) >= 5
+    for _, axes in new:
+        setpoint = dji.Setpoint.from_axes(axes)  # raises on a non-finite axis or bad flag
+        if not setpoint.is_brake:
+            assert_flying_setpoint(axes)
+    assert any(dji.Setpoint.from_axes(axes).is_brake for _, axes in new)
+    assert controller.supervisor.failsafe_activations >= 1
+    # Good telemetry again: flying setpoints resume.
+    assert rig.run_until(lambda: not dji.Setpoint.from_axes(drone.joys[-1][1]).is_brake,
+                         max_steps=100)

@@ -6,6 +6,7 @@ drone's attitude loop emulated by the core's attitude backstepping law at 1 kHz.
 
 import math
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from quadrnn_ros import dji
@@ -399,3 +400,48 @@ def test_state_dropout_brakes_then_resumes_without_a_jump():
     # Flight resumes: back on the figure within the last seconds.
     error = plant.state.position - trajectory.sample(plant.t).position
     assert np.abs(error).max() < 0.1
+
+
+# -- property-based: arbitrary measurement streams -----------------------------------------------
+_FLOATS = st.floats(allow_nan=True, allow_infinity=True, width=64)
+_VECTORS = st.lists(_FLOATS, min_size=3, max_size=3)
+_STAMP_OFFSETS = st.sampled_from([0.0, 0.005, 0.03, 0.059, 0.06, 0.2, -0.07, math.nan, math.inf])
+_TICK = st.fixed_dictionaries({
+    'position': st.one_of(st.none(), _VECTORS),
+    'velocity': st.one_of(st.none(), _VECTORS),
+    'euler': st.one_of(st.none(), _VECTORS),
+    'status': st.one_of(st.none(), st.integers(-5, 300)),
+    'age': _STAMP_OFFSETS,
+    'reference': st.one_of(st.none(), _VECTORS),
+    'reference_age': _STAMP_OFFSETS,
+})
+
+
+@settings(max_examples=60, deadline=None)
+@given(ticks=st.lists(_TICK, min_size=1, max_size=40), controller=st.sampled_from(['rnn',
+                                                                                  'classical']))
+def test_arbitrary_measurements_never_give_an_invalid_setpoint(ticks, controller):
+    supervisor = make(controller=controller)
+    supervisor.enable()
+    for k, tick in enumerate(ticks):
+        t = 10.0 + k * PERIOD
+        stamp = t - tick['age']
+
+        def sample(value, stamp=stamp):
+            return None if value is None else Sample(np.array(value), stamp)
+
+        state = Measurements(position=sample(tick['position']),
+                             velocity=sample(tick['velocity']), euler=sample(tick['euler']),
+                             flight_status=None if tick['status'] is None
+                             else Sample(tick['status'], stamp))
+        reference = None
+        if tick['reference'] is not None and all(map(math.isfinite, tick['reference'])):
+            reference = Sample(Hover(tick['reference'], 0.0).sample(0.0),
+                               t - tick['reference_age'])
+        result = supervisor.step(t, state, reference)
+        if result.setpoint is not None:
+            assert_valid(result.setpoint, supervisor)
+        for value in (result.diagnostics.position_error, result.diagnostics.thrust_vector):
+            assert value.shape == (3,)
+    if supervisor.observer is not None:
+        assert math.isfinite(supervisor.observer.max_abs_weight())

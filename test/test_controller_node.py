@@ -10,7 +10,7 @@ has received it, then advances /clock.
 import math
 import time
 
-from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped
+from geometry_msgs.msg import PointStamped, Quaternion, QuaternionStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
@@ -370,7 +370,8 @@ def test_malformed_messages_never_crash_or_leak_nonfinite_setpoints(rig):
         (drone.position_pub, PointStamped(point=conversions.array_to_point([nan, 0.0, 2.0]))),
         (drone.velocity_pub,
          Vector3Stamped(vector=conversions.array_to_vector3([0.0, math.inf, 0.0]))),
-        (drone.attitude_pub, QuaternionStamped()),  # zero quaternion
+        (drone.attitude_pub, QuaternionStamped(quaternion=Quaternion(x=0.0, y=0.0, z=0.0,
+                                                                     w=0.0))),
         (drone.reference_pub, MultiDOFJointTrajectory()),  # no points
         (drone.reference_pub, bad_reference),
     ]
@@ -393,3 +394,51 @@ def test_malformed_messages_never_crash_or_leak_nonfinite_setpoints(rig):
     # Good telemetry again: flying setpoints resume.
     assert rig.run_until(lambda: not dji.Setpoint.from_axes(drone.joys[-1][1]).is_brake,
                          max_steps=100)
+
+
+# -- the conversions the node relies on (plain functions, no ROS graph) ---------------------------
+def test_quaternion_convention_body_flu_to_world_enu():
+    # Yaw 90 deg (facing north): body x (forward) maps to world +y.
+    q = conversions.euler_to_quaternion(0.0, 0.0, math.pi / 2)
+    assert (q.x, q.y, q.z, q.w) == pytest.approx((0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)))
+    roll, pitch, yaw = 0.2, -0.3, 2.5
+    back = conversions.quaternion_to_euler(conversions.euler_to_quaternion(roll, pitch, yaw))
+    assert back == pytest.approx((roll, pitch, yaw))
+    with pytest.raises(ValueError):
+        conversions.quaternion_to_euler(Quaternion(x=0.0, y=0.0, z=0.0, w=0.0))
+
+
+def test_odometry_twist_is_body_frame_and_rates_are_euler_rates():
+    euler = (0.1, -0.2, math.pi / 2)
+    velocity = np.array([1.0, 2.0, -0.5])   # ENU
+    euler_rate = np.array([0.3, -0.1, 0.2])
+    msg = conversions.state_to_odometry([1.0, 2.0, 3.0], velocity, euler, euler_rate, 12.5)
+    assert conversions.stamp_to_seconds(msg.header.stamp) == pytest.approx(12.5)
+    assert (msg.header.frame_id, msg.child_frame_id) == ('world', 'base_link')
+    # Level and facing north, ENU +y would be body +x; with this attitude, check the round trip.
+    position, velocity_back, euler_back, rate_back = conversions.odometry_to_state(msg)
+    np.testing.assert_allclose(position, [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(velocity_back, velocity, atol=1e-12)
+    np.testing.assert_allclose(euler_back, euler, atol=1e-12)
+    np.testing.assert_allclose(rate_back, euler_rate, atol=1e-12)
+    level = conversions.state_to_odometry([0, 0, 0], [0.0, 1.0, 0.0], (0.0, 0.0, math.pi / 2),
+                                          [0.0, 0.0, 0.0], 0.0)
+    body = conversions.vector3_to_array(level.twist.twist.linear)
+    np.testing.assert_allclose(body, [1.0, 0.0, 0.0], atol=1e-12)  # north = forward
+
+
+def test_reference_message_round_trip_and_setpoint_joy():
+    from quadrnn_ros.core.trajectory import Lemniscate
+    reference = Lemniscate().sample(7.25)
+    msg = conversions.reference_to_msg(reference, 7.25, 'map')
+    back, stamp = conversions.msg_to_reference(msg)
+    assert stamp == pytest.approx(7.25) and msg.header.frame_id == 'map'
+    for name in ('position', 'velocity', 'acceleration'):
+        np.testing.assert_allclose(getattr(back, name), getattr(reference, name), atol=1e-12)
+    with pytest.raises(ValueError, match='no points'):
+        conversions.msg_to_reference(MultiDOFJointTrajectory())
+    joy = conversions.setpoint_to_joy(dji.Setpoint(0.1, -0.1, 30.0, 0.5), 3.0)
+    assert len(joy.axes) == 5 and joy.axes[4] == 34.0
+    assert conversions.joy_to_setpoint(joy).z == pytest.approx(30.0)
+    with pytest.raises(ValueError, match='5 entries'):
+        conversions.joy_to_setpoint(Joy(axes=[0.0, 0.0, 30.0]))

@@ -48,7 +48,6 @@ import numpy as np
 from quadrnn_ros import dji
 from quadrnn_ros.core.control import Limits, PositionBackstepping, PositionGains
 from quadrnn_ros.core.rnn import RNNConfig, RNNObserver
-from quadrnn_ros.core.rotations import wrap_angle
 from quadrnn_ros.core.trajectory import Reference
 
 #: Position-law kinds the supervisor can run.
@@ -66,8 +65,22 @@ _STAMP_TOLERANCE = 1e-6
 _MAX_REFERENCE_ACCELERATION = 100.0
 _MAX_REFERENCE_YAW_RATE = 100.0
 
+# Shared read-only defaults (never written to).
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
+_NAN3 = np.full(3, math.nan)
+_NAN3.flags.writeable = False
+_TWO_PI = 2.0 * math.pi
+
+
+def _wrap(angle):
+    """Wrap a scalar angle [rad] into [-pi, pi)."""
+    return (angle + math.pi) % _TWO_PI - math.pi
+
+
+def _norm(vector):
+    """Euclidean norm of a (3,) array."""
+    return math.sqrt(float(vector @ vector))
 
 
 class Sample(NamedTuple):
@@ -229,12 +242,12 @@ class Diagnostics:
     ramping: bool = False
     saturated: bool = False
     thrust_newtons: float = math.nan
-    position_error: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
-    velocity_error: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
-    uncertainty_estimate: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    robust_term: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    thrust_vector: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    reference_position: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
+    position_error: np.ndarray = field(default_factory=lambda: _NAN3)
+    velocity_error: np.ndarray = field(default_factory=lambda: _NAN3)
+    uncertainty_estimate: np.ndarray = field(default_factory=lambda: _ZERO3)
+    robust_term: np.ndarray = field(default_factory=lambda: _ZERO3)
+    thrust_vector: np.ndarray = field(default_factory=lambda: _ZERO3)
+    reference_position: np.ndarray = field(default_factory=lambda: _NAN3)
     weight_norms: dict = field(default_factory=dict)
     state_ages: dict = field(default_factory=dict)
     reference_age: float = math.nan
@@ -476,7 +489,7 @@ class OffboardSupervisor:
                     dt = age
                     position = ref.position + ref.velocity * dt + 0.5 * ref.acceleration * dt * dt
                     velocity = ref.velocity + ref.acceleration * dt
-                    yaw = float(wrap_angle(ref.yaw + ref.yaw_rate * dt))
+                    yaw = _wrap(ref.yaw + ref.yaw_rate * dt)
                     live = _Target(position, velocity, ref.acceleration, yaw, ref.yaw_rate)
                     return live, 'live', age
                 return _Target(ref.position, _ZERO3, _ZERO3, ref.yaw, 0.0), 'held', age
@@ -510,12 +523,12 @@ class OffboardSupervisor:
             last_t, last_position, last_velocity = self._last_command
             dt = max(0.0, t - last_t)
             expected = last_position + last_velocity * dt
-            jump = np.linalg.norm(target.position + self._offset - expected)
+            jump = _norm(target.position + self._offset - expected)
             if jump > cfg.max_reference_jump:
                 # Absorb the jump: continue from where the command was, then ramp.
                 self._offset = expected - target.position
             # Decay the offset towards zero at ramp_speed [m/s].
-            norm = float(np.linalg.norm(self._offset))
+            norm = _norm(self._offset)
             step = cfg.ramp_speed * dt
             ramp_velocity = np.zeros(3)
             if norm > 0.0:
@@ -545,9 +558,9 @@ class OffboardSupervisor:
                               ref.acceleration, float(euler[2]))
         saturated = bool(cmd.saturated) or cfg.thrust_map.saturated(cmd.thrust)
         if self._yaw_angle_mode:
-            yaw = float(wrap_angle(ref.yaw))
+            yaw = _wrap(float(ref.yaw))
         else:
-            error = float(wrap_angle(ref.yaw - euler[2]))
+            error = _wrap(float(ref.yaw - euler[2]))
             yaw = min(cfg.yaw_rate_max, max(-cfg.yaw_rate_max,
                                             ref.yaw_rate + cfg.yaw_gain * error))
         diag.mode, diag.reason = MODE_ACTIVE, 'flying'

@@ -69,14 +69,14 @@ def vector3_to_array(vector):
 
 def array_to_vector3(values):
     """Return a (3,) sequence as a geometry_msgs/Vector3 (units of the values)."""
-    x, y, z = (float(value) for value in values)
-    return Vector3(x=x, y=y, z=z)
+    x, y, z = values
+    return Vector3(x=float(x), y=float(y), z=float(z))
 
 
 def array_to_point(values):
     """Return a (3,) sequence [m] as a geometry_msgs/Point [m]."""
-    x, y, z = (float(value) for value in values)
-    return Point(x=x, y=y, z=z)
+    x, y, z = values
+    return Point(x=float(x), y=float(y), z=float(z))
 
 
 def quaternion_to_euler(quaternion):

@@ -1,0 +1,335 @@
+"""Telemetry channels of the simulated M100: sampling, noise, drops, latency and sensor faults.
+
+ROS-free and clock-free: time is counted in integer physics ticks (``tick * dt`` seconds of
+simulated time), so sampling instants never drift and every run is reproducible from its seeds.
+
+A :class:`TelemetryChannel` stands for one dji_sdk topic. It samples the vehicle every
+``period_ticks`` ticks (tick 0 included); each sample is then, in this order,
+
+1. dropped with ``drop_probability`` (it never arrives),
+2. replaced by the value held since the start of a *freeze* window (a stuck sensor keeps
+   sending its last value, with fresh stamps),
+3. replaced by NaN in every float field during a *NaN burst* window,
+4. perturbed by zero-mean Gaussian noise (standard deviation ``noise`` in the channel's own
+   units, see :data:`NOISE_UNITS`) unless frozen or NaN,
+5. delayed by ``latency + U(0, jitter)`` seconds, rounded to whole ticks, first in first out
+   (a later sample never overtakes an earlier one, as on DJI's serial link).
+
+The random draws of a channel come from its own generator (seeded from the run's seed and the
+channel's index), and every sample draws the same numbers whatever the configuration, so
+enabling noise on one topic does not change the drops of another.
+
+Sample payloads are dicts of named float tuples, in ENU world / FLU body frames (see
+:data:`FIELDS`): the autopilot fills them, the sim node turns them into messages.
+"""
+
+from collections import deque
+from dataclasses import dataclass
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from quadrnn_ros import dji
+from quadrnn_ros.core.rotations import euler_to_quaternion
+
+#: The telemetry topics of the M100 that the sim publishes (short names, see TOPIC_NAMES).
+TELEMETRY_TOPICS = ('attitude', 'imu', 'local_position', 'velocity', 'height_above_takeoff',
+                    'flight_status')
+#: The sim's own truth channel (no noise, no delay, no faults).
+GROUND_TRUTH = 'ground_truth'
+
+#: Short name -> ROS topic name.
+TOPIC_NAMES = {
+    'attitude': dji.TOPIC_ATTITUDE,
+    'imu': dji.TOPIC_IMU,
+    'local_position': dji.TOPIC_LOCAL_POSITION,
+    'velocity': dji.TOPIC_VELOCITY,
+    'height_above_takeoff': dji.TOPIC_HEIGHT,
+    'flight_status': dji.TOPIC_FLIGHT_STATUS,
+    GROUND_TRUTH: dji.TOPIC_SIM_GROUND_TRUTH,
+}
+
+#: Short name -> M100 broadcast rate [Hz].
+RATES_HZ = {
+    'attitude': dji.RATE_ATTITUDE_HZ,
+    'imu': dji.RATE_IMU_HZ,
+    'local_position': dji.RATE_LOCAL_POSITION_HZ,
+    'velocity': dji.RATE_VELOCITY_HZ,
+    'height_above_takeoff': dji.RATE_HEIGHT_HZ,
+    'flight_status': dji.RATE_FLIGHT_STATUS_HZ,
+}
+
+#: Short name -> payload fields (name, size) of its samples:
+#: quaternion (x, y, z, w) body FLU -> world ENU; angular_velocity (p, q, r) [rad/s] body FLU;
+#: linear_acceleration [m/s^2] body FLU, specific force (reads +g on z at hover, as an IMU);
+#: position [m] ENU; velocity [m/s] ENU; height [m] above the take-off point (z = 0);
+#: status: M100 flight status code. Ground truth: position, velocity (ENU), euler (roll,
+#: pitch, yaw) [rad], euler_rate [rad/s], wind [m/s] ENU, inputs (u1 [N], u2, u3, u4 [N m]).
+FIELDS = {
+    'attitude': (('quaternion', 4),),
+    'imu': (('quaternion', 4), ('angular_velocity', 3), ('linear_acceleration', 3)),
+    'local_position': (('position', 3),),
+    'velocity': (('velocity', 3),),
+    'height_above_takeoff': (('height', 1),),
+    'flight_status': (('status', 1),),
+    GROUND_TRUTH: (('position', 3), ('velocity', 3), ('euler', 3), ('euler_rate', 3),
+                   ('wind', 3), ('inputs', 4)),
+}
+
+#: What the ``noise`` of each channel is the standard deviation of.
+NOISE_UNITS = {
+    'attitude': 'rad, added to each Euler angle before the quaternion is formed',
+    'imu': 'rad/s, added to each body rate (the accelerometer has accel_noise [m/s^2])',
+    'local_position': 'm, per ENU axis',
+    'velocity': 'm/s, per ENU axis',
+    'height_above_takeoff': 'm',
+    'flight_status': 'unused (a status code carries no noise)',
+}
+
+# Random numbers drawn per sample: drop, delay, then up to 6 normals (imu: 3 gyro + 3 accel).
+_NORMALS_PER_SAMPLE = 6
+
+
+def _finite(name, value):
+    """Return ``value`` as a finite float or raise ValueError naming ``name``."""
+    if isinstance(value, bool):
+        raise ValueError(f'{name} must be a finite number, got {value!r}')
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a finite number, got {value!r}') from None
+    if not math.isfinite(value):
+        raise ValueError(f'{name} must be a finite number, got {value!r}')
+    return value
+
+
+def _non_negative(name, value):
+    """Return ``value`` as a finite float >= 0 or raise ValueError naming ``name``."""
+    value = _finite(name, value)
+    if value < 0.0:
+        raise ValueError(f'{name} must be >= 0, got {value}')
+    return value
+
+
+@dataclass(frozen=True)
+class ChannelConfig:
+    """Imperfections of one telemetry topic.
+
+    Attributes:
+        noise: standard deviation of the additive Gaussian noise (units per
+            :data:`NOISE_UNITS`), >= 0.
+        accel_noise: imu only: standard deviation on the linear acceleration [m/s^2], >= 0.
+        latency: fixed delay from sampling to arrival [s], >= 0.
+        jitter: extra delay drawn uniformly in [0, jitter] per sample [s], >= 0.
+        drop_probability: probability that a sample never arrives, in [0, 1).
+    """
+
+    noise: float = 0.0
+    accel_noise: float = 0.0
+    latency: float = 0.0
+    jitter: float = 0.0
+    drop_probability: float = 0.0
+
+    def __post_init__(self):
+        """Validate the fields; raise ValueError naming the offending one."""
+        for name in ('noise', 'accel_noise', 'latency', 'jitter'):
+            object.__setattr__(self, name, _non_negative(name, getattr(self, name)))
+        p = _finite('drop_probability', self.drop_probability)
+        if not 0.0 <= p < 1.0:
+            raise ValueError(f'drop_probability must be in [0, 1), got {p}')
+        object.__setattr__(self, 'drop_probability', p)
+
+
+@dataclass(frozen=True)
+class FaultWindow:
+    """A time window [start, start + duration) of simulated time [s] on one topic.
+
+    Attributes:
+        topic: short telemetry topic name (:data:`TELEMETRY_TOPICS`), or '' for none.
+        start: window start [s] of simulated time.
+        duration: window length [s], >= 0 (inf: until the end of the run).
+    """
+
+    topic: str = ''
+    start: float = 0.0
+    duration: float = 0.0
+
+    def __post_init__(self):
+        """Validate the fields; raise ValueError naming the offending one."""
+        if self.topic not in ('',) + TELEMETRY_TOPICS:
+            raise ValueError(f'fault topic must be one of {list(TELEMETRY_TOPICS)} or empty, '
+                             f'got {self.topic!r}')
+        object.__setattr__(self, 'start', _finite('start', self.start))
+        duration = float(self.duration)
+        if math.isnan(duration) or duration < 0.0:
+            raise ValueError(f'duration must be >= 0 s, got {self.duration!r}')
+        object.__setattr__(self, 'duration', duration)
+
+    @property
+    def active(self):
+        """True if this window can ever apply (a topic and a positive duration)."""
+        return bool(self.topic) and self.duration > 0.0
+
+    def contains(self, t):
+        """Return True if simulated time ``t`` [s] lies inside the window."""
+        return self.active and self.start <= t < self.start + self.duration
+
+
+class TelemetrySample(NamedTuple):
+    """One sample of one topic, ready to publish.
+
+    Attributes:
+        topic: short topic name.
+        sample_time: simulated time [s] at which the vehicle was measured.
+        arrival_time: simulated time [s] at which it reaches the companion computer (what
+            dji_sdk stamps its messages with).
+        data: field name -> tuple of floats (see :data:`FIELDS`).
+    """
+
+    topic: str
+    sample_time: float
+    arrival_time: float
+    data: dict
+
+
+class TelemetryChannel:
+    """Sampling schedule and imperfections of one topic (see the module docstring)."""
+
+    def __init__(self, topic, period_ticks, dt, config=None, seed=0, index=0):
+        """Create the channel.
+
+        Args:
+            topic: short name (:data:`FIELDS` key).
+            period_ticks: sampling period in physics ticks (>= 1).
+            dt: physics tick [s].
+            config: :class:`ChannelConfig` (None: a perfect channel).
+            seed: run seed (int >= 0); with ``index`` it seeds this channel's generator.
+            index: channel index, to give each channel its own random stream.
+        """
+        if topic not in FIELDS:
+            raise ValueError(f'unknown telemetry topic {topic!r}')
+        if isinstance(period_ticks, bool) or int(period_ticks) != period_ticks \
+                or period_ticks < 1:
+            raise ValueError(f'period_ticks must be an integer >= 1, got {period_ticks!r}')
+        self.topic = topic
+        self.period_ticks = int(period_ticks)
+        self.dt = float(dt)
+        self.config = config if config is not None else ChannelConfig()
+        self._rng = np.random.default_rng([int(seed), int(index)])
+        self.nan_window = FaultWindow()
+        self.freeze_window = FaultWindow()
+        self._frozen = None
+        self._queue = deque()
+        self._last_arrival = -1
+        self.next_tick = 0
+        self.sampled = 0
+        self.dropped = 0
+        self._draw()
+
+    def configure(self, config=None, nan_window=None, freeze_window=None):
+        """Change the imperfections from the next sample on (None keeps the current one)."""
+        if config is not None:
+            self.config = config
+        if nan_window is not None:
+            self.nan_window = nan_window
+        if freeze_window is not None:
+            self.freeze_window = freeze_window
+            self._frozen = None
+
+    def _draw(self):
+        """Draw the fate of the next sample: dropped?, delay [ticks], noise normals."""
+        uniforms = self._rng.random(2)
+        self._normals = self._rng.standard_normal(_NORMALS_PER_SAMPLE)
+        cfg = self.config
+        self._next_dropped = bool(uniforms[0] < cfg.drop_probability)
+        delay = cfg.latency + cfg.jitter * float(uniforms[1])
+        self._next_delay = int(round(delay / self.dt))
+
+    def next_arrival_tick(self):
+        """Return the earliest tick at which a sample of this channel can arrive (int)."""
+        candidates = []
+        if self._queue:
+            candidates.append(self._queue[0][0])
+        if not self._next_dropped:
+            candidates.append(max(self.next_tick + self._next_delay, self._last_arrival))
+        else:
+            candidates.append(self.next_tick)
+        return min(candidates)
+
+    def sample(self, tick, data):
+        """Take the sample due at ``tick`` (== :attr:`next_tick`) from clean ``data``."""
+        t = tick * self.dt
+        self.next_tick = tick + self.period_ticks
+        self.sampled += 1
+        dropped, delay, normals = self._next_dropped, self._next_delay, self._normals
+        self._draw()
+        if self.freeze_window.contains(t):
+            if self._frozen is None:
+                self._frozen = self._finish(data, normals)
+            data = self._frozen
+        else:
+            self._frozen = None
+            data = self._finish(data, normals)
+            if self.nan_window.contains(t):
+                data = _nan_like(data)
+        if dropped:
+            self.dropped += 1
+            return
+        arrival = max(tick + delay, self._last_arrival)
+        self._last_arrival = arrival
+        self._queue.append((arrival, t, data))
+
+    def _finish(self, data, normals):
+        """Return the published payload of clean ``data`` with this channel's noise added.
+
+        The attitude channel gets ``euler`` (roll, pitch, yaw) [rad] and publishes the
+        quaternion (x, y, z, w) of the noisy angles; other payloads keep their fields.
+        """
+        cfg = self.config
+        topic = self.topic
+        if topic == 'attitude':
+            roll, pitch, yaw = data['euler']
+            if cfg.noise > 0.0:
+                roll += cfg.noise * normals[0]
+                pitch += cfg.noise * normals[1]
+                yaw += cfg.noise * normals[2]
+            return {'quaternion': _quaternion(roll, pitch, yaw)}
+        if cfg.noise == 0.0 and cfg.accel_noise == 0.0:
+            return data
+        out = dict(data)
+        if topic == 'imu':
+            out['angular_velocity'] = tuple(
+                v + cfg.noise * n for v, n in zip(data['angular_velocity'], normals[0:3]))
+            out['linear_acceleration'] = tuple(
+                v + cfg.accel_noise * n
+                for v, n in zip(data['linear_acceleration'], normals[3:6]))
+        elif topic in ('local_position', 'velocity', 'height_above_takeoff'):
+            name = FIELDS[topic][0][0]
+            out[name] = tuple(v + cfg.noise * n for v, n in zip(data[name], normals))
+        return out
+
+    def pop(self, tick):
+        """Remove and return ``(arrival_tick, sample_time, data)`` items arrived by ``tick``."""
+        out = []
+        queue = self._queue
+        while queue and queue[0][0] <= tick:
+            out.append(queue.popleft())
+        return out
+
+    @property
+    def pending(self):
+        """Number of samples taken but not yet arrived."""
+        return len(self._queue)
+
+
+def _quaternion(roll, pitch, yaw):
+    """Return the quaternion (x, y, z, w) of ZYX Euler angles [rad] (body FLU -> world ENU)."""
+    return tuple(float(v) for v in euler_to_quaternion(roll, pitch, yaw))
+
+
+def _nan_like(data):
+    """Return a copy of a payload with every float field replaced by NaN (status kept)."""
+    nan = math.nan
+    return {name: (values if name == 'status' else tuple(nan for _ in values))
+            for name, values in data.items()}

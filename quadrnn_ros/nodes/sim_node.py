@@ -1,0 +1,449 @@
+"""The sim node ('sim'): a simulated DJI Matrice 100 on the dji_sdk topics, and /clock.
+
+Thin glue around :class:`quadrnn_ros.core.autopilot.Autopilot` (plant, environment, emulated
+onboard autopilot, telemetry imperfections and faults). It publishes every M100 topic the
+controller reads (names, types and rates of :mod:`quadrnn_ros.dji`), ``/clock``, the ground truth
+(nav_msgs/Odometry, REP-105: ENU pose, FLU twist), the applied wind (Vector3Stamped, ENU) and the
+rotor inputs it applied (WrenchStamped, body FLU: force.z = u1 [N], torque = (u2, u3, u4) [N m]
+about the roll, pitch and yaw axes), and it flies the setpoints of
+``/dji_sdk/flight_control_setpoint_generic`` (sensor_msgs/Joy). The node runs on wall time
+(``use_sim_time`` must stay false: it owns ``/clock``).
+
+Lockstep (``lockstep: true``, deterministic, faster than real time). Simulated time advances in
+chunks of ``lockstep_period`` (one control period). Inside a chunk the physics is stepped from one
+telemetry instant to the next; at each instant the samples that arrive then are published with
+their stamps and then ``/clock``, and the node yields to the executor (a guard condition resumes
+it on the next executor turn), so no topic ever has more than one new message per executor turn.
+After publishing the telemetry and ``/clock`` for the chunk's end T, it waits, without blocking
+(the executor keeps spinning the other nodes), for a setpoint stamped after ``T - period`` (for a
+controller ticking on the same grid: stamped T). That setpoint is applied from T and the next
+chunk is advanced at once, from the setpoint callback. A wall timer checks the wait: after
+``lockstep_timeout`` wall seconds without an answer it warns (throttled) and advances holding the
+last command. The first chunk is not waited for (no controller can answer before time starts).
+In lockstep the node first waits up to ``wait_for_controller`` wall seconds for a setpoint
+publisher and a /clock subscriber, so the first telemetry is not lost to discovery.
+
+Real time (``lockstep: false``): a wall timer advances simulated time by
+``real_time_factor`` x the wall time elapsed, publishing the telemetry as it falls due; setpoints
+apply when they arrive.
+
+Stamps: ``stamp_source: arrival`` (default) stamps a message with the simulated time it reaches
+the companion computer, as dji_sdk stamps with ``ros::Time::now()`` on reception (latency is
+then invisible in the stamp); ``sample`` stamps with the time the vehicle was measured.
+"""
+
+import math
+import time
+
+from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from quadrnn_ros import dji
+from quadrnn_ros.core import autopilot as ap_core
+from quadrnn_ros.core import sensors
+from quadrnn_ros.nodes import conversions
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+import rclpy
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, Joy
+from std_msgs.msg import Float32, UInt8
+
+#: geometry_msgs/WrenchStamped of the inputs the rotors produced (see the module docstring).
+TOPIC_SIM_INPUTS = '/quadrnn/sim/inputs'
+#: Frame ids as dji_sdk writes them.
+FRAME_BODY = 'body_FLU'
+FRAME_GROUND = 'ground_ENU'
+
+_NANO = 1_000_000_000
+
+#: Settings of the node itself (the autopilot's are in core.autopilot.PARAMETERS).
+NODE_PARAMETERS = (
+    ap_core.ParamSpec('lockstep', True,
+                      'advance simulated time only once the controller answered the latest '
+                      'state (deterministic, faster than real time); false: real time'),
+    ap_core.ParamSpec('lockstep_period', 0.02,
+                      'simulated time [s] of one lockstep chunk (the control period)',
+                      0.001, 1.0),
+    ap_core.ParamSpec('lockstep_timeout', 1.0,
+                      'wall time [s] to wait for an answer before advancing anyway',
+                      0.001, 600.0, True),
+    ap_core.ParamSpec('autostart', True,
+                      'start simulating by itself (false: the owner calls start(), as the SIL '
+                      'runner does once the graph is matched)'),
+    ap_core.ParamSpec('wait_for_controller', 10.0,
+                      'lockstep: wall time [s] to wait at start for a setpoint publisher and '
+                      'a /clock subscriber (0: start at once)', 0.0, 600.0),
+    ap_core.ParamSpec('real_time_factor', 1.0,
+                      'real-time mode: simulated seconds per wall second', 0.01, 100.0, True),
+    ap_core.ParamSpec('real_time_step', 0.002,
+                      'real-time mode: wall period [s] of the stepping timer', 0.0005, 0.1),
+    ap_core.ParamSpec('stamp_source', 'arrival',
+                      "header stamps: 'arrival' (as dji_sdk, time of reception) or 'sample' "
+                      '(time of measurement)', None, None, True),
+)
+_NODE_SPECS = {spec.name: spec for spec in NODE_PARAMETERS}
+_STAMP_SOURCES = ('arrival', 'sample')
+
+
+def _descriptor(spec):
+    """Return the ParameterDescriptor of a ParamSpec (ranges for scalar numbers)."""
+    descriptor = ParameterDescriptor(description=spec.description, read_only=not spec.runtime)
+    default = spec.default
+    if spec.minimum is not None and not isinstance(default, (bool, list, str)):
+        if isinstance(default, int):
+            descriptor.integer_range = [IntegerRange(from_value=int(spec.minimum),
+                                                     to_value=int(spec.maximum), step=0)]
+        else:
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]
+    elif isinstance(default, list) and spec.minimum is not None:
+        descriptor.additional_constraints = (
+            f'{len(default)} entries, each in [{spec.minimum}, {spec.maximum}]')
+    return descriptor
+
+
+def _set_stamp(stamp, seconds):
+    """Write float seconds (>= 0) into a builtin_interfaces/Time in place."""
+    nanoseconds = int(round(seconds * _NANO))
+    stamp.sec = nanoseconds // _NANO
+    stamp.nanosec = nanoseconds % _NANO
+
+
+def _vector(vector, values):
+    vector.x, vector.y, vector.z = float(values[0]), float(values[1]), float(values[2])
+
+
+class SimNode(Node):
+    """A simulated M100 on the dji_sdk topics (see the module docstring)."""
+
+    def __init__(self, node_name='sim', **kwargs):
+        """Declare the parameters, build the vehicle and start (lockstep or real time).
+
+        Keyword arguments go to :class:`rclpy.node.Node` (e.g. ``context``,
+        ``parameter_overrides``).
+
+        Raises:
+            ValueError: if the parameters do not make a valid vehicle (the reason is given).
+        """
+        super().__init__(node_name, **kwargs)
+        for spec in ap_core.PARAMETERS + NODE_PARAMETERS:
+            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        if self.get_parameter('use_sim_time').value:
+            raise ValueError('the sim owns /clock: use_sim_time must be false')
+        self._node_params = {spec.name: self.get_parameter(spec.name).value
+                             for spec in NODE_PARAMETERS}
+        self._check_node_params(self._node_params)
+        self._params = {spec.name: self.get_parameter(spec.name).value
+                        for spec in ap_core.PARAMETERS}
+        self.autopilot = ap_core.Autopilot(ap_core.config_from_params(self._params))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        dt = self.autopilot.dt
+        period_ticks = self._node_params['lockstep_period'] / dt
+        if abs(period_ticks - round(period_ticks)) > 1e-6:
+            raise ValueError(f'lockstep_period ({self._node_params["lockstep_period"]} s) must '
+                             f'be a whole multiple of the physics step ({dt} s)')
+        self._period_ticks = int(round(period_ticks))
+        self._dt_ns = int(round(dt * _NANO))
+
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+        def publisher(msg_type, topic):
+            # No QoS event handlers on the publishers: each would be one more waitable in
+            # every executor turn (lockstep speed); subscribers report QoS mismatches.
+            return self.create_publisher(
+                msg_type, topic, qos,
+                event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+
+        self._pub = {
+            'attitude': publisher(QuaternionStamped, dji.TOPIC_ATTITUDE),
+            'imu': publisher(Imu, dji.TOPIC_IMU),
+            'local_position': publisher(PointStamped, dji.TOPIC_LOCAL_POSITION),
+            'velocity': publisher(Vector3Stamped, dji.TOPIC_VELOCITY),
+            'height_above_takeoff': publisher(Float32, dji.TOPIC_HEIGHT),
+            'flight_status': publisher(UInt8, dji.TOPIC_FLIGHT_STATUS),
+        }
+        self._truth_pub = publisher(Odometry, dji.TOPIC_SIM_GROUND_TRUTH)
+        self._wind_pub = publisher(Vector3Stamped, dji.TOPIC_SIM_WIND)
+        self._inputs_pub = publisher(WrenchStamped, TOPIC_SIM_INPUTS)
+        self._clock_pub = publisher(Clock, '/clock')
+        self._msg = {
+            'attitude': QuaternionStamped(), 'imu': Imu(), 'local_position': PointStamped(),
+            'velocity': Vector3Stamped(), 'height_above_takeoff': Float32(),
+            'flight_status': UInt8(),
+        }
+        for topic in ('attitude', 'imu'):
+            self._msg[topic].header.frame_id = FRAME_BODY
+        for topic in ('local_position', 'velocity'):
+            self._msg[topic].header.frame_id = FRAME_GROUND
+        self._wind_msg = Vector3Stamped()
+        self._wind_msg.header.frame_id = FRAME_GROUND
+        self._inputs_msg = WrenchStamped()
+        self._inputs_msg.header.frame_id = FRAME_BODY
+        self._clock_msg = Clock()
+        self._setpoint_sub = self.create_subscription(Joy, dji.TOPIC_SETPOINT, self._on_setpoint,
+                                                      qos)
+
+        self.published = dict.fromkeys(sensors.TELEMETRY_TOPICS + (sensors.GROUND_TRUTH,), 0)
+        self.lockstep_timeouts = 0
+        self.wall_started = None
+        self._latest_stamp_ns = -1
+        self._future_warned = False
+        self._state = 'starting'
+        self._chunk_end_tick = 0
+        self._wait_started = 0.0
+        self._created = time.monotonic()
+        self._continue = self.create_guard_condition(self._advance)
+        if self._node_params['lockstep']:
+            timeout = self._node_params['lockstep_timeout']
+            self._watchdog = self.create_timer(min(0.05, max(timeout / 4.0, 0.001)),
+                                               self._on_watchdog)
+        else:
+            self._rt_wall0 = None
+            self._rt_tick0 = 0
+            self._watchdog = self.create_timer(self._node_params['real_time_step'],
+                                               self._on_real_time)
+        if self._node_params['lockstep']:
+            timing = f'lockstep {self._node_params["lockstep_period"]} s'
+        else:
+            timing = f'real time x{self._node_params["real_time_factor"]}'
+        self.get_logger().info(f'sim ready: vehicle {self._params["vehicle"]}, attitude '
+                               f'{self._params["attitude_emulation"]}, {timing}')
+
+    # -- parameters ------------------------------------------------------------------------------
+    @staticmethod
+    def _check_node_params(values):
+        if values['stamp_source'] not in _STAMP_SOURCES:
+            raise ValueError(f'stamp_source must be one of {list(_STAMP_SOURCES)}, got '
+                             f'{values["stamp_source"]!r}')
+
+    def _on_set_parameters(self, parameters):
+        """Refuse invalid changes with a reason; apply valid ones to the running vehicle."""
+        params = dict(self._params)
+        node_params = dict(self._node_params)
+        for parameter in parameters:
+            if parameter.name == 'use_sim_time' and parameter.value:
+                return SetParametersResult(
+                    successful=False, reason='the sim owns /clock: use_sim_time must be false')
+            if parameter.name in ap_core.PARAMETER_SPECS:
+                params[parameter.name] = parameter.value
+            elif parameter.name in _NODE_SPECS:
+                node_params[parameter.name] = parameter.value
+        try:
+            self._check_node_params(node_params)
+            config = ap_core.config_from_params(params)
+            if params != self._params:
+                self.autopilot.reconfigure(config)
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        self._params, self._node_params = params, node_params
+        return SetParametersResult(successful=True)
+
+    # -- setpoints -------------------------------------------------------------------------------
+    def _on_setpoint(self, msg):
+        """Fly a Joy setpoint (validated by the autopilot) and release a lockstep wait."""
+        try:
+            result = self.autopilot.command(msg.axes)
+        except Exception as error:  # noqa: BLE001 - a message must never stop the sim
+            self.get_logger().warn(f'setpoint ignored: {error!r}', throttle_duration_sec=2.0)
+            return
+        if not result.accepted:
+            self.get_logger().warn(f'setpoint rejected, holding the last valid one: '
+                                   f'{result.reason}', throttle_duration_sec=2.0)
+        stamp = msg.header.stamp
+        stamp_ns = stamp.sec * _NANO + stamp.nanosec
+        self._latest_stamp_ns = max(self._latest_stamp_ns, stamp_ns)
+        if self._state == 'waiting':
+            self._try_release()
+
+    def _try_release(self, defer=False):
+        """Start the next chunk if the controller answered the state at the chunk end.
+
+        With ``defer`` the chunk starts on the next executor turn (from the guard condition)
+        instead of inside this call.
+        """
+        end_ns = self._chunk_end_tick * self._dt_ns
+        period_ns = self._period_ticks * self._dt_ns
+        if self._latest_stamp_ns >= end_ns - period_ns + self._dt_ns:
+            if self._latest_stamp_ns > end_ns + _NANO and not self._future_warned:
+                self._future_warned = True
+                self.get_logger().warn(
+                    'setpoint stamps are ahead of simulated time: does the controller run '
+                    'with use_sim_time? Lockstep is not held.')
+            self._start_chunk(defer)
+
+    # -- lockstep --------------------------------------------------------------------------------
+    def _on_watchdog(self):
+        """Wall timer: start-up handshake and the lockstep timeout."""
+        now = time.monotonic()
+        if self._state == 'starting':
+            if not self._node_params['autostart']:
+                return
+            wait = self._node_params['wait_for_controller']
+            ready = (self._setpoint_sub.get_publisher_count() > 0
+                     and self._clock_pub.get_subscription_count() > 0)
+            if ready or now - self._created >= wait:
+                if not ready:
+                    self.get_logger().warn(f'no controller after {wait} s; starting anyway')
+                self._begin()
+            return
+        if self._state == 'waiting' and now - self._wait_started > \
+                self._node_params['lockstep_timeout']:
+            self.lockstep_timeouts += 1
+            self.get_logger().warn(
+                f'no setpoint stamped {self._chunk_end_tick * self.autopilot.dt:.3f} s within '
+                f'{self._node_params["lockstep_timeout"]} s (wall); advancing with the last '
+                'command', throttle_duration_sec=2.0)
+            self._start_chunk()
+
+    def start(self):
+        """Start simulating now (lockstep: publish time 0 and run); no-op once started."""
+        if self._state == 'starting' and self._node_params['lockstep']:
+            self._begin()
+
+    def _begin(self):
+        """Publish the telemetry of time 0; the first chunk follows without waiting."""
+        self.wall_started = time.monotonic()
+        self._publish(self.autopilot.pop_telemetry())
+        self._publish_clock()
+        self._start_chunk(defer=True)
+
+    def _start_chunk(self, defer=False):
+        """Make the next lockstep_period of simulated time the current chunk and advance it."""
+        self._chunk_end_tick = self.autopilot.tick + self._period_ticks
+        self._state = 'running'
+        if defer:
+            self._continue.trigger()
+        else:
+            self._advance()
+
+    def _advance(self):
+        """Step to the next telemetry instant of the chunk, publish it and yield."""
+        if self._state != 'running':
+            return
+        autopilot = self.autopilot
+        end = self._chunk_end_tick
+        while autopilot.tick < end:
+            target = min(max(autopilot.next_event_tick(), autopilot.tick + 1), end)
+            autopilot.step_ticks(target - autopilot.tick)
+            samples = autopilot.pop_telemetry()
+            if autopilot.tick == end:
+                self._publish(samples)
+                self._publish_clock()
+            elif samples:
+                self._publish(samples)
+                self._continue.trigger()
+                return
+        self._state = 'waiting'
+        self._wait_started = time.monotonic()
+        self._try_release(defer=True)
+
+    # -- real time -------------------------------------------------------------------------------
+    def _on_real_time(self):
+        """Wall timer: advance simulated time by real_time_factor x the wall time elapsed."""
+        now = time.monotonic()
+        autopilot = self.autopilot
+        if self._rt_wall0 is None:
+            self.wall_started = now
+            self._rt_wall0, self._rt_tick0 = now, autopilot.tick
+            self._state = 'real_time'
+            self._publish(autopilot.pop_telemetry())
+            self._publish_clock()
+            return
+        rtf = self._node_params['real_time_factor']
+        target = self._rt_tick0 + int((now - self._rt_wall0) * rtf / autopilot.dt)
+        behind = target - autopilot.tick
+        if behind * autopilot.dt > 0.25:
+            self.get_logger().warn(f'real time: {behind * autopilot.dt:.2f} s behind; '
+                                   'skipping ahead', throttle_duration_sec=2.0)
+            self._rt_wall0, self._rt_tick0 = now, autopilot.tick
+            target = autopilot.tick + 1
+        while autopilot.tick < target:
+            step_to = min(max(autopilot.next_event_tick(), autopilot.tick + 1), target)
+            autopilot.step_ticks(step_to - autopilot.tick)
+            self._publish(autopilot.pop_telemetry())
+        self._publish_clock()
+
+    # -- publishing -------------------------------------------------------------------------------
+    def _publish_clock(self):
+        _set_stamp(self._clock_msg.clock, self.autopilot.time)
+        self._clock_pub.publish(self._clock_msg)
+
+    def _publish(self, samples):
+        """Turn telemetry samples into dji_sdk messages and publish them."""
+        use_arrival = self._node_params['stamp_source'] == 'arrival'
+        for sample in samples:
+            topic, data = sample.topic, sample.data
+            stamp = sample.arrival_time if use_arrival else sample.sample_time
+            self.published[topic] += 1
+            if topic == sensors.GROUND_TRUTH:
+                self._publish_truth(sample.sample_time, data)
+                continue
+            msg = self._msg[topic]
+            if topic == 'attitude':
+                _set_stamp(msg.header.stamp, stamp)
+                q = data['quaternion']
+                o = msg.quaternion
+                o.x, o.y, o.z, o.w = q
+            elif topic == 'imu':
+                _set_stamp(msg.header.stamp, stamp)
+                q = data['quaternion']
+                o = msg.orientation
+                o.x, o.y, o.z, o.w = q
+                _vector(msg.angular_velocity, data['angular_velocity'])
+                _vector(msg.linear_acceleration, data['linear_acceleration'])
+            elif topic == 'local_position':
+                _set_stamp(msg.header.stamp, stamp)
+                _vector(msg.point, data['position'])
+            elif topic == 'velocity':
+                _set_stamp(msg.header.stamp, stamp)
+                _vector(msg.vector, data['velocity'])
+            elif topic == 'height_above_takeoff':
+                msg.data = float(data['height'][0])
+            else:
+                msg.data = int(data['status'][0])
+            self._pub[topic].publish(msg)
+
+    def _publish_truth(self, stamp, data):
+        euler = data['euler']
+        if not all(math.isfinite(v) for v in data['position'] + euler):
+            return
+        self._truth_pub.publish(conversions.state_to_odometry(
+            data['position'], data['velocity'], euler, data['euler_rate'], stamp,
+            frame_id=FRAME_GROUND, child_frame_id=FRAME_BODY))
+        _set_stamp(self._wind_msg.header.stamp, stamp)
+        _vector(self._wind_msg.vector, data['wind'])
+        self._wind_pub.publish(self._wind_msg)
+        _set_stamp(self._inputs_msg.header.stamp, stamp)
+        u1, u2, u3, u4 = data['inputs']
+        wrench = self._inputs_msg.wrench
+        wrench.force.x, wrench.force.y, wrench.force.z = 0.0, 0.0, float(u1)
+        _vector(wrench.torque, (u2, u3, u4))
+        self._inputs_pub.publish(self._inputs_msg)
+
+
+def main(argv=None):
+    """Run the sim node: ``ros2 run quadrnn_ros sim [--ros-args --params-file sim.yaml]``."""
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = SimNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as error:
+        rclpy.logging.get_logger('sim').error(str(error))
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

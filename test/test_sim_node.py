@@ -1,0 +1,239 @@
+"""Tests of the sim node through its real topics, services and parameters (real rclpy)."""
+
+import math
+import time
+
+from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped
+import numpy as np
+import pytest
+from quadrnn_ros import dji
+from quadrnn_ros.core.rotations import euler_to_matrix
+from quadrnn_ros.nodes.sim_node import SimNode
+from rcl_interfaces.srv import SetParameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, Joy
+from std_msgs.msg import Float32, UInt8
+
+pytestmark = pytest.mark.ros
+
+CALM = [Parameter('wind.speed', value=0.0), Parameter('wind.turbulence', value=0.0)]
+PITCH = 0.1
+HOVER_PERCENT = 8.945 + 0.7389 * 2.355 * 9.81 / math.cos(PITCH)
+NORTH = math.pi / 2
+
+
+class Responder(Node):
+    """Stands in for a controller: answers each /clock with a Joy stamped at that time.
+
+    It counts every telemetry message by its header stamp and keeps the last of each.
+    ``axes_for(t)`` gives the axes to send at simulated time t [s].
+    """
+
+    def __init__(self, context, axes_for):
+        super().__init__('responder', context=context)
+        self.axes_for = axes_for
+        self.stamps = {}
+        self.last = {}
+        self.clock = 0.0
+        self.clocks = 0
+        self.joy = self.create_publisher(Joy, dji.TOPIC_SETPOINT, 10)
+        self.create_subscription(Clock, '/clock', self._on_clock, 10)
+        for msg_type, topic in ((QuaternionStamped, dji.TOPIC_ATTITUDE), (Imu, dji.TOPIC_IMU),
+                                (PointStamped, dji.TOPIC_LOCAL_POSITION),
+                                (Vector3Stamped, dji.TOPIC_VELOCITY),
+                                (Float32, dji.TOPIC_HEIGHT), (UInt8, dji.TOPIC_FLIGHT_STATUS)):
+            self.stamps[topic] = []
+            self.create_subscription(msg_type, topic,
+                                     lambda msg, topic=topic: self._on_telemetry(topic, msg), 10)
+
+    def _on_telemetry(self, topic, msg):
+        stamp = msg.header.stamp if hasattr(msg, 'header') else None
+        self.stamps[topic].append(self.clock if stamp is None
+                                  else stamp.sec + stamp.nanosec * 1e-9)
+        self.last[topic] = msg
+
+    def _on_clock(self, msg):
+        self.clock = msg.clock.sec + msg.clock.nanosec * 1e-9
+        self.clocks += 1
+        joy = Joy(axes=[float(v) for v in self.axes_for(self.clock)])
+        joy.header.stamp = msg.clock
+        self.joy.publish(joy)
+
+
+def spin_until(executor, condition, timeout):
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, 'timed out'
+        executor.spin_once(timeout_sec=0.05)
+
+
+def make_sim(context, *parameters):
+    return SimNode(context=context, parameter_overrides=CALM + [
+        Parameter('wait_for_controller', value=5.0), Parameter('lockstep_timeout', value=3.0),
+        *parameters])
+
+
+def forward_north(_t):
+    return [0.0, PITCH, HOVER_PERCENT, NORTH, dji.DEFAULT_FLAG]
+
+
+def test_a_joy_in_gives_telemetry_at_the_m100_rates_and_conventions(ros_context):
+    sim = make_sim(ros_context, Parameter('initial_yaw', value=NORTH))
+    responder = Responder(ros_context, forward_north)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(sim)
+    executor.add_node(responder)
+    started = time.monotonic()
+    spin_until(executor, lambda: sim.autopilot.time >= 3.0, timeout=30.0)
+    wall = time.monotonic() - started
+    for _ in range(5):
+        executor.spin_once(timeout_sec=0.01)
+    assert sim.lockstep_timeouts == 0
+    assert sim.autopilot.stats['accepted'] >= 149 and sim.autopilot.stats['rejected'] == 0
+    # Messages per simulated second, counted by stamp over [1, 3) s.
+    expected = {dji.TOPIC_ATTITUDE: 100, dji.TOPIC_IMU: 100, dji.TOPIC_LOCAL_POSITION: 50,
+                dji.TOPIC_VELOCITY: 50, dji.TOPIC_HEIGHT: 50, dji.TOPIC_FLIGHT_STATUS: 50}
+    for topic, rate in expected.items():
+        stamps = np.array(responder.stamps[topic])
+        count = np.count_nonzero((stamps >= 1.0 - 1e-9) & (stamps < 3.0 - 1e-9))
+        assert count == pytest.approx(2 * rate, abs=1 if topic in (
+            dji.TOPIC_HEIGHT, dji.TOPIC_FLIGHT_STATUS) else 0), topic
+    # One /clock per 20 ms lockstep chunk (plus time 0).
+    assert responder.clocks == pytest.approx(151, abs=1)
+    assert wall < 3.0  # faster than real time
+    # Attitude: body FLU -> world ENU, pitched nose-down, facing north.
+    q = responder.last[dji.TOPIC_ATTITUDE].quaternion
+    x, y, z, w = q.x, q.y, q.z, q.w
+    body_x = np.array([1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w)])
+    np.testing.assert_allclose(body_x, euler_to_matrix(0.0, PITCH, NORTH)[:, 0], atol=0.01)
+    assert body_x[2] < -0.09  # the nose points down
+    assert responder.last[dji.TOPIC_ATTITUDE].header.frame_id == 'body_FLU'
+    # Velocity and position in ENU: flying forward when facing north is +y.
+    velocity = responder.last[dji.TOPIC_VELOCITY].vector
+    position = responder.last[dji.TOPIC_LOCAL_POSITION].point
+    assert velocity.y > 1.0 and abs(velocity.x) < 0.1 and abs(velocity.z) < 0.2
+    assert position.y > 1.0 and abs(position.x) < 0.1
+    assert responder.last[dji.TOPIC_HEIGHT].data == pytest.approx(position.z, abs=0.01)
+    assert responder.last[dji.TOPIC_FLIGHT_STATUS].data == dji.STATUS_IN_AIR
+    imu = responder.last[dji.TOPIC_IMU]
+    assert imu.linear_acceleration.z == pytest.approx(9.81 * math.cos(PITCH), abs=0.3)
+    sim.destroy_node()
+    responder.destroy_node()
+
+
+MALFORMED = [
+    [],
+    [0.0, 0.0, 30.0],
+    [0.0, 0.0, 30.0, 0.0, 34.0, 1.0, 2.0],
+    [math.nan, 0.0, 30.0, 0.0, 34.0],
+    [0.0, math.inf, 30.0, 0.0, 34.0],
+    [0.0, 0.0, -math.inf, 0.0, 34.0],
+    [0.0, 0.0, 30.0, 0.0, math.nan],
+    [0.0, 0.0, 30.0, 0.0, 0x80],
+    [0.0, 0.0, 30.0, 0.0, 0xC2],
+    [0.0, 0.0, 30.0, 0.0, 3.5],
+    [0.0, 0.0, 500.0, 0.0, 34.0],
+    [1.2, 0.0, 30.0, 0.0, 34.0],
+    [3.0e38, -3.0e38, 30.0, 0.0, 34.0],
+]
+
+
+def test_malformed_joys_never_stop_the_sim(ros_context):
+    def axes_for(t):
+        k = int(round(t / 0.02))
+        return forward_north(t) if k < 10 or k % 2 else MALFORMED[(k // 2) % len(MALFORMED)]
+
+    sim = make_sim(ros_context, Parameter('initial_yaw', value=NORTH))
+    responder = Responder(ros_context, axes_for)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(sim)
+    executor.add_node(responder)
+    spin_until(executor, lambda: sim.autopilot.time >= 2.0, timeout=30.0)
+    stats = sim.autopilot.stats
+    assert sim.lockstep_timeouts == 0
+    assert stats['rejected'] >= 40
+    assert stats['rejected_by_reason']['nonfinite'] > 0
+    assert stats['rejected_by_reason']['axes_count'] > 0
+    assert stats['rejected_by_reason']['tilt'] > 0
+    state = sim.autopilot.state
+    assert np.all(np.isfinite(state.to_vector()))
+    assert state.euler[1] == pytest.approx(PITCH, abs=0.01)  # still flying the valid command
+    assert sim.published['attitude'] >= 200
+    sim.destroy_node()
+    responder.destroy_node()
+
+
+def test_invalid_parameters_are_refused_with_a_reason(ros_context):
+    sim = make_sim(ros_context, Parameter('autostart', value=False))
+    client_node = Node('param_client', context=ros_context)
+    client = client_node.create_client(SetParameters, '/sim/set_parameters')
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(sim)
+    executor.add_node(client_node)
+    spin_until(executor, client.service_is_ready, timeout=10.0)
+
+    def set_parameter(name, value):
+        future = client.call_async(SetParameters.Request(
+            parameters=[Parameter(name, value=value).to_parameter_msg()]))
+        spin_until(executor, future.done, timeout=10.0)
+        return future.result().results[0]
+
+    cases = [
+        ('wind.speed', -1.0, 'wind.speed'),
+        ('faults.nan.topic', 'gps', 'faults.nan.topic must be one of'),
+        ('faults.motor.index', 3, 'faults.motor.fraction must be in (0, 1]'),
+        ('stamp_source', 'never', 'stamp_source'),
+        ('vehicle', 'literature', 'read-only'),
+        ('use_sim_time', True, 'owns /clock'),
+        ('thrust_map.slope', 5.0, 'not more than'),
+    ]
+    for name, value, words in cases:
+        result = set_parameter(name, value)
+        assert not result.successful, name
+        assert words in result.reason, (name, result.reason)
+    assert sim.autopilot.config.environment.wind_speed == 0.0
+    result = set_parameter('wind.speed', 4.0)
+    assert result.successful
+    assert sim.autopilot.config.environment.wind_speed == 4.0
+    result = set_parameter('faults.motor.fraction', 0.3)
+    assert result.successful and set_parameter('faults.motor.index', 3).successful
+    assert sim.autopilot.config.faults.motor_index == 3
+    sim.destroy_node()
+    client_node.destroy_node()
+
+
+@pytest.mark.parametrize('parameter, words', [
+    (Parameter('attitude_emulation', value='magic'), 'attitude_emulation'),
+    (Parameter('use_sim_time', value=True), 'owns /clock'),
+    (Parameter('lockstep_period', value=0.0105), 'whole multiple'),
+])
+def test_an_invalid_start_configuration_is_refused(ros_context, parameter, words):
+    with pytest.raises(ValueError, match=words):
+        SimNode(context=ros_context, parameter_overrides=[parameter])
+
+
+def test_real_time_mode_follows_the_wall_clock(ros_context):
+    sim = SimNode(context=ros_context, parameter_overrides=CALM + [
+        Parameter('lockstep', value=False), Parameter('real_time_factor', value=2.0)])
+    counter = Node('counter', context=ros_context)
+    clocks = []
+    counter.create_subscription(Clock, '/clock', lambda msg: clocks.append(
+        msg.clock.sec + msg.clock.nanosec * 1e-9), 10)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(sim)
+    executor.add_node(counter)
+    spin_until(executor, lambda: sim.wall_started is not None, timeout=5.0)
+    started = time.monotonic()
+    while time.monotonic() - started < 1.0:
+        executor.spin_once(timeout_sec=0.01)
+    elapsed = time.monotonic() - started
+    assert sim.autopilot.time == pytest.approx(2.0 * elapsed, abs=0.25)
+    assert clocks and clocks == sorted(clocks)
+    # With no setpoint at all the autopilot brakes and hovers where it started.
+    assert sim.autopilot.mode == 'brake'
+    assert abs(sim.autopilot.state.position[2] - 2.0) < 0.05
+    sim.destroy_node()
+    counter.destroy_node()

@@ -28,6 +28,7 @@ from quadrnn_ros.nodes import conversions
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -216,34 +217,47 @@ class ControllerNode(Node):
         self._saturated_ticks = 0
         self._last_warn = -math.inf
 
+        # No QoS event handlers (rclpy's default incompatible-QoS/-type loggers) except on the
+        # reference subscription, the one QoS a publisher can get wrong (it must be reliable):
+        # every handler is re-added to the wait set on every executor iteration, about 10 us
+        # each here, and the state-to-setpoint latency pays for them several times per tick.
+        # The sensor-data subscriptions accept any publisher, the reliable volatile publishers
+        # any subscriber.
+        sub_events = {'event_callbacks': SubscriptionEventCallbacks(use_default_callbacks=False)}
+        pub_events = {'event_callbacks': PublisherEventCallbacks(use_default_callbacks=False)}
         sensor_qos = qos_profile_sensor_data
         if self._values['use_odometry']:
             self.create_subscription(Odometry, self._values['odometry_topic'],
-                                     self._on_odometry, sensor_qos)
+                                     self._on_odometry, sensor_qos, **sub_events)
         else:
             self.create_subscription(PointStamped, dji.TOPIC_LOCAL_POSITION,
-                                     self._on_position, sensor_qos)
+                                     self._on_position, sensor_qos, **sub_events)
             self.create_subscription(Vector3Stamped, dji.TOPIC_VELOCITY, self._on_velocity,
-                                     sensor_qos)
+                                     sensor_qos, **sub_events)
             self.create_subscription(QuaternionStamped, dji.TOPIC_ATTITUDE, self._on_attitude,
-                                     sensor_qos)
-            self.create_subscription(Imu, dji.TOPIC_IMU, self._on_imu, sensor_qos)
+                                     sensor_qos, **sub_events)
+            self.create_subscription(Imu, dji.TOPIC_IMU, self._on_imu, sensor_qos, **sub_events)
         # flight_status has no header: it is stamped with the node clock on arrival.
         self.create_subscription(UInt8, dji.TOPIC_FLIGHT_STATUS, self._on_flight_status,
-                                 sensor_qos)
+                                 sensor_qos, **sub_events)
         self.create_subscription(MultiDOFJointTrajectory, dji.TOPIC_REFERENCE,
                                  self._on_reference,
                                  QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
 
         command_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.setpoint_pub = self.create_publisher(Joy, dji.TOPIC_SETPOINT, command_qos)
-        self.error_pub = self.create_publisher(Vector3Stamped, dji.TOPIC_POSITION_ERROR, 10)
-        self.estimate_pub = self.create_publisher(Vector3Stamped,
-                                                  dji.TOPIC_UNCERTAINTY_ESTIMATE, 10)
-        self.robust_pub = self.create_publisher(Vector3Stamped, dji.TOPIC_ROBUST_TERM, 10)
-        self.thrust_pub = self.create_publisher(Vector3Stamped, dji.TOPIC_THRUST_VECTOR, 10)
-        self.weights_pub = self.create_publisher(Float64MultiArray, dji.TOPIC_WEIGHT_NORMS, 10)
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.setpoint_pub = self.create_publisher(Joy, dji.TOPIC_SETPOINT, command_qos,
+                                                  **pub_events)
+        tuning = {name: self.create_publisher(Vector3Stamped, topic, 10, **pub_events)
+                  for name, topic in (('error', dji.TOPIC_POSITION_ERROR),
+                                      ('estimate', dji.TOPIC_UNCERTAINTY_ESTIMATE),
+                                      ('robust', dji.TOPIC_ROBUST_TERM),
+                                      ('thrust', dji.TOPIC_THRUST_VECTOR))}
+        self.error_pub, self.estimate_pub = tuning['error'], tuning['estimate']
+        self.robust_pub, self.thrust_pub = tuning['robust'], tuning['thrust']
+        self.weights_pub = self.create_publisher(Float64MultiArray, dji.TOPIC_WEIGHT_NORMS, 10,
+                                                 **pub_events)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
+                                                     **pub_events)
 
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.create_service(Trigger, '~/reset_observer', self._on_reset_observer)

@@ -24,6 +24,7 @@ from quadrnn_ros.nodes import conversions
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -113,13 +114,19 @@ class TrajectoryNode(Node):
         self.frame_id = self._values['frame_id']
         self._epoch = None  # clock time [s] of the first tick, with relative_start
 
+        # No QoS event handlers: a reliable publisher (volatile or transient_local) is compatible
+        # with every subscriber, and each handler costs time on every executor iteration (the
+        # sim-in-the-loop runs all nodes in one executor).
+        no_events = PublisherEventCallbacks(use_default_callbacks=False)
         self.reference_pub = self.create_publisher(
             MultiDOFJointTrajectory, dji.TOPIC_REFERENCE,
-            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+            event_callbacks=no_events)
         self.path_pub = self.create_publisher(
             Path, dji.TOPIC_PATH,
             QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL),
+            event_callbacks=no_events)
         self.timer = self.create_timer(1.0 / self._values['rate'], self._on_tick)
         self.publish_path()
         self.get_logger().info(f'{self.trajectory!r} at {self._values["rate"]:g} Hz in frame '

@@ -285,7 +285,9 @@ class SimNode(Node):
                 return
             wait = self._node_params['wait_for_controller']
             ready = (self._setpoint_sub.get_publisher_count() > 0
-                     and self._clock_pub.get_subscription_count() > 0)
+                     and self._clock_pub.get_subscription_count() > 0
+                     and all(pub.get_subscription_count() >= self.count_subscribers(
+                         pub.topic_name) for pub in self._pub.values()))
             if ready or now - self._created >= wait:
                 if not ready:
                     self.get_logger().warn(f'no controller after {wait} s; starting anyway')

@@ -1,0 +1,654 @@
+"""Sim in the loop: the sim, trajectory and controller nodes in one process, lockstep.
+
+``python -m quadrnn_ros sil [--duration S] [--json FILE] [--plot DIR] [--record FILE.mcap]
+[--params-file FILE] [--controller rnn|classical] [--seed N]``
+
+The three nodes run in ONE process on one rclpy ``SingleThreadedExecutor`` (measured faster
+than the ``MultiThreadedExecutor`` on two cores, see docs/interfaces.md), with the parameters of
+``config/sim.yaml``, ``config/trajectory.yaml`` and ``config/controller.yaml`` (what
+``launch/sil.launch.py`` uses), then ``--params-file``, then what the run needs: the sim in
+lockstep (it owns /clock), the controller and trajectory on ``use_sim_time`` with the
+controller enabled at start, and the seed. The defaults fly the paper's section VI study: the
+M100 plant, the controller's and the emulated attitude law's nominal model 20 % below it, the
+lemniscate (2 m, 20 s, 2 m altitude, start at 2 s), and 2.85 m/s of wind towards the south-west
+with light Dryden turbulence.
+
+A passive recorder node keeps the ground truth (``/quadrnn/sim/ground_truth``), the applied
+inputs, the reference (``/quadrnn/reference``), the setpoints and the observer's weight norms.
+The metrics pair the ground truth with the reference of the same stamp (every 20 ms) and are the
+keys of ``evaluate`` (:func:`quadrnn_ros.core.metrics.tracking_metrics`) plus ``wall_s`` and
+``real_time_factor`` and the sim's counters.
+
+:func:`run_sil` is the same flight as a plain function of its case (configuration dict and
+seed) returning that dict: for tests and the campaign. It creates its own rclpy context, so it
+can run in any process (with ``ROS_AUTOMATIC_DISCOVERY_RANGE`` and ``ROS_DOMAIN_ID`` set).
+"""
+
+import argparse
+from dataclasses import dataclass, field
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+#: Nodes of the flight and the package config file each one reads first.
+NODE_NAMES = ('sim', 'trajectory', 'controller')
+DEFAULT_DURATION = 30.0
+#: Wall seconds allowed per simulated second before a run is declared stuck.
+WALL_LIMIT_PER_SIM_S = 5.0
+#: Stop early once the position error exceeds this [m] (a diverged run).
+STOP_ERROR_M = 10.0
+_NANO = 1_000_000_000
+
+
+def _setup_environment():
+    """Keep DDS on this machine and on a domain of its own (must precede rclpy.init)."""
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if not os.environ.get('ROS_DOMAIN_ID', '').strip():
+        os.environ['ROS_DOMAIN_ID'] = str(os.getpid() % 90 + 10)
+
+
+def _node_defaults():
+    """Return {node: {parameter: default}} of the three nodes (for type coercion)."""
+    from quadrnn_ros.core import autopilot
+    from quadrnn_ros.nodes import controller_node, sim_node, trajectory_node
+    sim = {spec.name: spec.default for spec in autopilot.PARAMETERS + sim_node.NODE_PARAMETERS}
+    return {'sim': sim,
+            'trajectory': {k: v[0] for k, v in trajectory_node.PARAMETERS.items()},
+            'controller': {k: v[0] for k, v in controller_node.PARAMETERS.items()}}
+
+
+def _coerce(default, value):
+    """Give ``value`` the type of ``default`` where that loses nothing (int -> float)."""
+    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(default, list) and default and isinstance(default[0], float) \
+            and isinstance(value, (list, tuple)):
+        return [float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+                for v in value]
+    return value
+
+
+def run_overrides(config, seed, controller=None):
+    """Return {node: {name: value}} of the parameters a SIL run sets on each node.
+
+    Args:
+        config: ``{'sim': {...}, 'trajectory': {...}, 'controller': {...}}`` flat parameter
+            values (any node may be missing); applied over the package YAML files.
+        seed: run seed: the sim's ``seed`` (turbulence, sensors, its attitude RNN) and the
+            controller's ``rnn.seed``, unless ``config`` sets them.
+        controller: 'rnn' or 'classical' to override the controller kind, or None.
+
+    Raises:
+        ValueError: for an unknown node or parameter name.
+    """
+    config = dict(config or {})
+    unknown = sorted(set(config) - set(NODE_NAMES))
+    if unknown:
+        raise ValueError(f'unknown node(s) in the SIL configuration: {", ".join(unknown)}')
+    defaults = _node_defaults()
+    out = {}
+    for node in NODE_NAMES:
+        values = dict(config.get(node) or {})
+        bad = sorted(set(values) - set(defaults[node]) - {'use_sim_time'})
+        if bad:
+            raise ValueError(f'unknown {node} parameter(s): {", ".join(bad)}')
+        out[node] = {name: _coerce(defaults[node].get(name), value)
+                     for name, value in values.items()}
+    out['sim'].setdefault('seed', int(seed))
+    out['sim'].update({'lockstep': True, 'autostart': False, 'use_sim_time': False})
+    out['controller'].setdefault('rnn.seed', int(seed))
+    out['controller'].update({'auto_enable': True, 'use_sim_time': True})
+    if controller is not None:
+        out['controller']['controller'] = controller
+    out['trajectory']['use_sim_time'] = True
+    return out
+
+
+def _package_params_files(node):
+    from quadrnn_ros.core.params import config_dir
+    try:
+        path = os.path.join(config_dir(), node + '.yaml')
+    except ValueError:
+        return []
+    return [path] if os.path.isfile(path) else []
+
+
+@dataclass
+class Flight:
+    """Time histories and results of one SIL flight.
+
+    Attributes:
+        time: (N,) [s] ground-truth stamps paired with a reference.
+        position, ref_position: (N, 3) [m] ENU. velocity: (N, 3) [m/s] ENU.
+        euler: (N, 3) true (roll, pitch, yaw) [rad]; ref_yaw: (N,) [rad].
+        inputs: (N, 4) applied u1 [N], u2..u4 [N m].
+        setpoint_time: (M,) [s]; setpoints: (M, 5) Joy axes [roll rad, pitch rad, thrust %,
+            yaw rad, flag].
+        metrics: the result dict (see :func:`run_sil`).
+    """
+
+    time: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    euler: np.ndarray
+    ref_position: np.ndarray
+    ref_yaw: np.ndarray
+    inputs: np.ndarray
+    setpoint_time: np.ndarray
+    setpoints: np.ndarray
+    metrics: dict = field(default_factory=dict)
+
+
+class _Recorder:
+    """Subscriptions of a passive node that keep what the metrics and plots need."""
+
+    def __init__(self, node):
+        from geometry_msgs.msg import WrenchStamped
+        from nav_msgs.msg import Odometry
+        from quadrnn_ros import dji
+        from quadrnn_ros.nodes.sim_node import TOPIC_SIM_INPUTS
+        from rclpy.event_handler import SubscriptionEventCallbacks
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import Joy
+        from std_msgs.msg import Float64MultiArray
+        from trajectory_msgs.msg import MultiDOFJointTrajectory
+        qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        self.truth = {}
+        self.reference = {}
+        self.inputs = {}
+        self.setpoints = []
+        self.weights_max_abs = 0.0
+        self.max_error = 0.0
+        self._max_abs_index = dji.WEIGHT_NORMS_LAYOUT.index('max_abs')
+        quiet = SubscriptionEventCallbacks(use_default_callbacks=False)
+        for msg_type, topic, callback in (
+                (Odometry, dji.TOPIC_SIM_GROUND_TRUTH, self._on_truth),
+                (MultiDOFJointTrajectory, dji.TOPIC_REFERENCE, self._on_reference),
+                (WrenchStamped, TOPIC_SIM_INPUTS, self._on_inputs),
+                (Joy, dji.TOPIC_SETPOINT, self._on_setpoint),
+                (Float64MultiArray, dji.TOPIC_WEIGHT_NORMS, self._on_weights)):
+            # A passive recorder: no QoS event handlers (each is a waitable in every turn).
+            node.create_subscription(msg_type, topic, callback, qos, event_callbacks=quiet)
+
+    @staticmethod
+    def _ns(stamp):
+        return stamp.sec * _NANO + stamp.nanosec
+
+    def _on_truth(self, msg):
+        from quadrnn_ros.nodes import conversions
+        position, velocity, euler, _ = conversions.odometry_to_state(msg)
+        key = self._ns(msg.header.stamp)
+        self.truth[key] = (position, velocity, euler)
+        ref = self.reference.get(key)
+        if ref is not None:
+            self.max_error = max(self.max_error, float(np.linalg.norm(position - ref[0])))
+
+    def _on_reference(self, msg):
+        from quadrnn_ros.nodes import conversions
+        reference, stamp = conversions.msg_to_reference(msg)
+        key = int(round(stamp * _NANO))
+        self.reference[key] = (np.array(reference.position), reference.yaw)
+        truth = self.truth.get(key)
+        if truth is not None:
+            self.max_error = max(self.max_error,
+                                 float(np.linalg.norm(truth[0] - reference.position)))
+
+    def _on_inputs(self, msg):
+        w = msg.wrench
+        self.inputs[self._ns(msg.header.stamp)] = (w.force.z, w.torque.x, w.torque.y,
+                                                   w.torque.z)
+
+    def _on_setpoint(self, msg):
+        axes = list(msg.axes)
+        if len(axes) == 5:
+            self.setpoints.append((self._ns(msg.header.stamp) / _NANO, axes))
+
+    def _on_weights(self, msg):
+        if len(msg.data) > self._max_abs_index:
+            value = float(msg.data[self._max_abs_index])
+            self.weights_max_abs = max(self.weights_max_abs, value) \
+                if math.isfinite(value) else math.inf
+
+    def flight(self, until_ns=None):
+        """Return a :class:`Flight` of the samples that have both truth and reference.
+
+        ``until_ns``: keep the samples stamped at or before this time [ns] only.
+        """
+        keys = sorted(k for k in set(self.truth) & set(self.reference)
+                      if until_ns is None or k <= until_ns)
+        zero4 = (0.0, 0.0, 0.0, 0.0)
+        limit = math.inf if until_ns is None else until_ns / _NANO + 1e-9
+        kept = [(t, a) for t, a in self.setpoints if t <= limit]
+        setpoint_time = np.array([t for t, _ in kept])
+        setpoints = np.array([a for _, a in kept]).reshape(-1, 5)
+        return Flight(
+            time=np.array([k / _NANO for k in keys]),
+            position=np.array([self.truth[k][0] for k in keys]).reshape(-1, 3),
+            velocity=np.array([self.truth[k][1] for k in keys]).reshape(-1, 3),
+            euler=np.array([self.truth[k][2] for k in keys]).reshape(-1, 3),
+            ref_position=np.array([self.reference[k][0] for k in keys]).reshape(-1, 3),
+            ref_yaw=np.array([self.reference[k][1] for k in keys]),
+            inputs=np.array([self.inputs.get(k, zero4) for k in keys]).reshape(-1, 4),
+            setpoint_time=setpoint_time, setpoints=setpoints)
+
+
+class _BagRecorder:
+    """Raw (serialized) subscriptions to every topic, written to one rosbag2 MCAP file.
+
+    rosbags writes a rosbag2 directory (``<name>/<name>.mcap`` + ``metadata.yaml``) into a
+    temporary folder; :meth:`close` moves the MCAP file to the requested path (one self-contained
+    file: Foxglove, PlotJuggler and ``ros2 bag info`` read it without the metadata).
+    Timestamps are simulated time [ns].
+    """
+
+    def __init__(self, node, path, now_ns):
+        import tempfile
+        from rclpy.event_handler import SubscriptionEventCallbacks
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import get_typestore, Stores
+        if os.path.exists(path):
+            raise ValueError(f'{path} exists; the recorder does not overwrite files')
+        folder = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(folder):
+            raise ValueError(f'cannot record to {path}: folder {folder} does not exist')
+        self._temporary = tempfile.mkdtemp(prefix='quadrnn_sil_bag_', dir=folder)
+        self._bag = os.path.join(self._temporary, 'flight')
+        self._typestore = get_typestore(Stores.ROS2_JAZZY)
+        self._writer = Writer(self._bag, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self._quiet = SubscriptionEventCallbacks(use_default_callbacks=False)
+        self._node = node
+        self._now_ns = now_ns
+        self._connections = {}
+        self._qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self._latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.messages = 0
+        self.path = path
+
+    def subscribe_all(self):
+        """Subscribe (raw) to every topic currently in the graph; return their names."""
+        import importlib
+        names = []
+        for topic, types in self._node.get_topic_names_and_types():
+            if topic in self._connections or topic.startswith('/parameter_events') \
+                    or topic == '/rosout':
+                continue
+            msgtype = types[0]
+            if msgtype not in self._typestore.fielddefs:
+                raise ValueError(f'cannot record {topic}: rosbags does not know {msgtype}')
+            connection = self._writer.add_connection(topic, msgtype, typestore=self._typestore)
+            self._connections[topic] = connection
+            qos = self._latched if topic.endswith('/path') else self._qos
+            package, kind, name = msgtype.split('/')
+            msg_class = getattr(importlib.import_module(f'{package}.{kind}'), name)
+            self._node.create_subscription(
+                msg_class, topic,
+                lambda data, c=connection: self._write(c, data), qos, raw=True,
+                event_callbacks=self._quiet)
+            names.append(topic)
+        return names
+
+    def _write(self, connection, data):
+        try:
+            self._writer.write(connection, self._now_ns(), data)
+        except Exception as error:  # noqa: BLE001 - any writer failure ends the run clearly
+            raise RuntimeError(f'recording {connection.topic} to {self.path} failed: '
+                               f'{error!r}') from error
+        self.messages += 1
+
+    def close(self, keep=True):
+        """Finish the MCAP file and move it to :attr:`path` (``keep=False``: discard it).
+
+        Raises:
+            RuntimeError: if the file cannot be finished or moved.
+        """
+        import shutil
+        try:
+            self._writer.close()
+            if keep:
+                os.replace(os.path.join(self._bag, 'flight.mcap'), self.path)
+        except Exception as error:  # noqa: BLE001 - report any writer failure clearly
+            if keep:
+                raise RuntimeError(f'writing {self.path} failed: {error!r}') from error
+        finally:
+            shutil.rmtree(self._temporary, ignore_errors=True)
+
+
+def _detach_event_handlers(node):
+    """Take a node's QoS event handlers out of the executor's wait set.
+
+    rclpy gives every publisher and subscription default handlers that only log a QoS or type
+    mismatch; each is one more waitable in every executor turn (about 7 us per handler per turn
+    here, a third of a lockstep run's wall time with the controller's 30). The SIL graph is
+    fixed and checked by :func:`_wait_for_graph`, so they are not needed; they stay owned by
+    their publisher or subscription and are destroyed with it.
+    """
+    from rclpy.event_handler import EventHandler
+    detached = [waitable for waitable in node.waitables if isinstance(waitable, EventHandler)]
+    for waitable in detached:
+        node.remove_waitable(waitable)
+    return detached
+
+
+def _destroy(node, detached):
+    """Destroy a node after giving back its detached handlers (rclpy removes them again)."""
+    for waitable in detached:
+        node.add_waitable(waitable)
+    node.destroy_node()
+
+
+def _wait_for_graph(executor, sim, nodes, timeout=10.0):
+    """Spin until every publisher the flight needs is matched (in-process discovery)."""
+    from quadrnn_ros import dji
+    deadline = time.monotonic() + timeout
+    controller = nodes['controller']
+    while time.monotonic() < deadline:
+        ready = (sim._setpoint_sub.get_publisher_count() > 0
+                 and sim._clock_pub.get_subscription_count() >= 2
+                 and all(pub.get_subscription_count() >= sim.count_subscribers(pub.topic_name)
+                         for pub in sim._pub.values())
+                 and controller.count_publishers(dji.TOPIC_REFERENCE) > 0
+                 and nodes['trajectory'].reference_pub.get_subscription_count() > 0)
+        if ready:
+            return
+        executor.spin_once(timeout_sec=0.01)
+    raise RuntimeError('SIL nodes did not discover each other within '
+                       f'{timeout} s (is ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST set?)')
+
+
+def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_file=None,
+        record=None, progress=None, executor_kind='single'):
+    """Fly one SIL run and return its :class:`Flight` (metrics in ``flight.metrics``).
+
+    Args:
+        config: per-node parameter values (see :func:`run_overrides`).
+        duration: simulated time [s] to fly.
+        seed: run seed (see :func:`run_overrides`).
+        controller: 'rnn' | 'classical' | None (the configuration's).
+        params_file: optional ROS parameter YAML applied over the package's config files.
+        record: optional path of a rosbag2 MCAP file to write with every topic.
+        progress: optional callable(sim_time [s], duration [s], wall [s]) called ~20 times.
+        executor_kind: 'single' (SingleThreadedExecutor) or 'multi' (MultiThreadedExecutor).
+
+    Raises:
+        ValueError: for an invalid configuration (the node's reason).
+        RuntimeError: if the flight does not progress (discovery or a stuck lockstep).
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from quadrnn_ros.core.metrics import tracking_metrics
+    from quadrnn_ros.nodes.controller_node import ControllerNode
+    from quadrnn_ros.nodes.sim_node import SimNode
+    from quadrnn_ros.nodes.trajectory_node import TrajectoryNode
+
+    duration = float(duration)
+    if not math.isfinite(duration) or duration <= 0.0:
+        raise ValueError(f'duration must be a positive number of seconds, got {duration}')
+    if params_file is not None and not os.path.isfile(params_file):
+        raise ValueError(f'params file not found: {params_file}')
+    overrides = run_overrides(config, seed, controller)
+    _setup_environment()
+    context = Context()
+    rclpy.init(context=context, args=[])
+    nodes = {}
+    detached = {}
+    bag = None
+    executor = None
+    try:
+        classes = {'sim': SimNode, 'trajectory': TrajectoryNode, 'controller': ControllerNode}
+        for name in NODE_NAMES:
+            files = _package_params_files(name) + ([params_file] if params_file else [])
+            cli_args = ['--ros-args'] + [arg for path in files
+                                         for arg in ('--params-file', path)]
+            parameters = [Parameter(key, value=value) for key, value in overrides[name].items()]
+            try:
+                nodes[name] = classes[name](context=context, cli_args=cli_args,
+                                            parameter_overrides=parameters)
+            except Exception as error:  # noqa: BLE001 - report any refusal as a config error
+                raise ValueError(f'{name} node refused its parameters: {error}') from error
+        recorder_node = rclpy.create_node('sil_recorder', context=context,
+                                          start_parameter_services=False)
+        nodes['recorder'] = recorder_node
+        recorder = _Recorder(recorder_node)
+        sim = nodes['sim']
+        for name, node in nodes.items():
+            detached[name] = _detach_event_handlers(node)
+        if executor_kind == 'multi':
+            executor = MultiThreadedExecutor(num_threads=2, context=context)
+        else:
+            executor = SingleThreadedExecutor(context=context)
+        for name in NODE_NAMES + ('recorder',):
+            executor.add_node(nodes[name])
+        _wait_for_graph(executor, sim, nodes)
+        if record is not None:
+            bag = _BagRecorder(recorder_node, record, lambda: sim.autopilot.tick * sim._dt_ns)
+            bag.subscribe_all()
+            for _ in range(20):
+                executor.spin_once(timeout_sec=0.005)
+        sim.start()
+        end_tick = int(round(duration / sim.autopilot.dt))
+        wall_limit = WALL_LIMIT_PER_SIM_S * duration + 30.0
+        started = time.monotonic()
+        next_report = 0.0
+        diverged_early = False
+        while sim.autopilot.tick < end_tick:
+            executor.spin_once(timeout_sec=0.1)
+            now = time.monotonic()
+            if progress is not None and sim.autopilot.time >= next_report:
+                progress(sim.autopilot.time, duration, now - started)
+                next_report += duration / 20.0
+            if recorder.max_error > STOP_ERROR_M:
+                diverged_early = True
+                break
+            if now - started > wall_limit:
+                raise RuntimeError(f'SIL stuck: {sim.autopilot.time:.2f} s of {duration} s '
+                                   f'simulated after {now - started:.1f} s wall')
+        end_ns = end_tick * sim._dt_ns
+        for _ in range(20):  # until the reference of the last instant reaches the recorder
+            if end_ns in recorder.reference or diverged_early:
+                break
+            executor.spin_once(timeout_sec=0.05)
+        wall = time.monotonic() - started
+        if progress is not None:
+            progress(min(sim.autopilot.time, duration), duration, wall)
+        flight = recorder.flight(until_ns=end_ns)
+        if len(flight.time) < 2:
+            raise RuntimeError('SIL recorded no paired ground truth and reference')
+        metrics = tracking_metrics(flight.time, flight.position, flight.ref_position,
+                                   flight.euler[:, 2], flight.ref_yaw, flight.inputs,
+                                   recorder.weights_max_abs)
+        stats = sim.autopilot.stats
+        flown = min(sim.autopilot.time, duration)
+        controller_values = nodes['controller']._values
+        flight.metrics = {
+            'scenario': 'sil_lemniscate' if nodes['trajectory']._values['shape'] == 'lemniscate'
+            else 'sil_' + str(nodes['trajectory']._values['shape']),
+            'controller': controller_values['controller'],
+            'duration_s': float(flight.time[-1]),
+            **metrics,
+            'diverged': bool(metrics['diverged'] or diverged_early),
+            'wall_s': wall,
+            'real_time_factor': flown / wall if wall > 0.0 else math.inf,
+            'seed': int(seed),
+            'failsafe_activations': int(stats['controller_brakes']),
+            'nonfinite_setpoints': int(stats['rejected_by_reason']['nonfinite']),
+            'setpoints_received': int(stats['received']),
+            'setpoints_rejected': int(stats['rejected']),
+            'autopilot_timeout_brakes': int(stats['timeout_brakes']),
+            'lockstep_timeouts': int(sim.lockstep_timeouts),
+        }
+        if bag is not None:
+            flight.metrics['bag_messages'] = bag.messages
+            bag.close()
+            bag = None
+        return flight
+    finally:
+        if bag is not None:
+            bag.close(keep=False)
+        if executor is not None:
+            executor.shutdown()
+        for name, node in nodes.items():
+            _destroy(node, detached.get(name, ()))
+        context.try_shutdown()
+
+
+def run_sil(config=None, duration=DEFAULT_DURATION, seed=0):
+    """Fly one SIL case and return its metrics dict (a pure function of config and seed).
+
+    Args:
+        config: ``{'sim': {...}, 'trajectory': {...}, 'controller': {...}}`` parameter values
+            over the package config files (see :func:`run_overrides`); None for the defaults.
+        duration: simulated seconds [s].
+        seed: the run's seed.
+
+    Returns:
+        dict with ``scenario``, ``controller``, ``duration_s``, ``rms_error_m`` [x, y, z],
+        ``max_error_m``, ``steady_rms_error_m`` (m, ENU), ``yaw_rms_error_rad``, ``u_rms``
+        [u1 N, u2..u4 N m], ``weights_max_abs``, ``diverged``, ``wall_s``,
+        ``real_time_factor``, ``seed``, ``failsafe_activations`` (brake setpoints the
+        controller began to send), ``nonfinite_setpoints`` (setpoints with a NaN/inf axis the
+        sim refused), ``setpoints_received``, ``setpoints_rejected``,
+        ``autopilot_timeout_brakes``, ``lockstep_timeouts``. The tracking figures do not depend
+        on the machine; ``wall_s`` and ``real_time_factor`` do.
+    """
+    return fly(config, duration, seed).metrics
+
+
+# -- plots ---------------------------------------------------------------------------------------
+def plot_flight(flight, directory):
+    """Write PNGs of a :class:`Flight` into ``directory``; return their paths.
+
+    path_3d.png (path vs reference, ENU), errors.png (per-axis error [m]), euler.png (true roll,
+    pitch, yaw [deg]), setpoints.png (Joy roll/pitch [deg], thrust [%], yaw [deg]).
+    """
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    os.makedirs(directory, exist_ok=True)
+    paths = []
+
+    def save(fig, name):
+        path = os.path.join(directory, name)
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection='3d')
+    ax.plot(*flight.ref_position.T, 'k--', label='reference')
+    ax.plot(*flight.position.T, 'C0', label='ground truth')
+    ax.set_xlabel('x east [m]')
+    ax.set_ylabel('y north [m]')
+    ax.set_zlabel('z up [m]')
+    ax.legend()
+    ax.set_title('SIL flight (ENU)')
+    save(fig, 'path_3d.png')
+
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 6))
+    error = flight.position - flight.ref_position
+    for i, name in enumerate('xyz'):
+        axes[i].plot(flight.time, 100.0 * error[:, i])
+        axes[i].set_ylabel(f'e_{name} [cm]')
+        axes[i].grid(True)
+    axes[-1].set_xlabel('time [s]')
+    save(fig, 'errors.png')
+
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 6))
+    for i, name in enumerate(('roll', 'pitch', 'yaw')):
+        axes[i].plot(flight.time, np.degrees(flight.euler[:, i]))
+        axes[i].set_ylabel(f'{name} [deg]')
+        axes[i].grid(True)
+    axes[-1].set_xlabel('time [s]')
+    save(fig, 'euler.png')
+
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 7))
+    labels = ('roll [deg]', 'pitch [deg]', 'thrust [%]', 'yaw [deg]')
+    for i, label in enumerate(labels):
+        values = flight.setpoints[:, i] if len(flight.setpoints) else np.zeros(0)
+        if i != 2:
+            values = np.degrees(values)
+        axes[i].plot(flight.setpoint_time, values, drawstyle='steps-post')
+        axes[i].set_ylabel(label)
+        axes[i].grid(True)
+    axes[-1].set_xlabel('time [s]')
+    axes[0].set_title('setpoints on /dji_sdk/flight_control_setpoint_generic')
+    save(fig, 'setpoints.png')
+    return paths
+
+
+# -- command line --------------------------------------------------------------------------------
+def _summary(metrics):
+    lines = [f"SIL {metrics['scenario']} with controller {metrics['controller']}, "
+             f"{metrics['duration_s']:.1f} s simulated"]
+    for key, label in (('rms_error_m', 'RMS error'), ('max_error_m', 'max error')):
+        values = ', '.join(f'{axis} {100.0 * v:.2f}' for axis, v in zip('xyz', metrics[key]))
+        lines.append(f'  {label:<10} [cm]: {values}')
+    lines.append(f"  diverged: {metrics['diverged']}, weights max |w| "
+                 f"{metrics['weights_max_abs']:.3g}, failsafe activations "
+                 f"{metrics['failsafe_activations']}, lockstep timeouts "
+                 f"{metrics['lockstep_timeouts']}")
+    lines.append(f"  wall {metrics['wall_s']:.2f} s, real-time factor "
+                 f"{metrics['real_time_factor']:.2f}")
+    return '\n'.join(lines)
+
+
+def main(argv=None):
+    """Run ``python -m quadrnn_ros sil``; return the exit status."""
+    parser = argparse.ArgumentParser(prog='quadrnn_ros sil', description=__doc__.split('\n')[0])
+    parser.add_argument('--duration', type=float, default=DEFAULT_DURATION,
+                        help='simulated seconds (default %(default)s)')
+    parser.add_argument('--json', metavar='FILE', help='write the metrics as JSON')
+    parser.add_argument('--plot', metavar='DIR', help='write PNG plots into DIR')
+    parser.add_argument('--record', metavar='FILE.mcap',
+                        help='write a rosbag2 (MCAP) of every topic')
+    parser.add_argument('--params-file', metavar='FILE',
+                        help='ROS parameter YAML applied over config/{sim,trajectory,'
+                             'controller}.yaml')
+    parser.add_argument('--controller', choices=('rnn', 'classical'),
+                        help="position law (default: the configuration's, rnn)")
+    parser.add_argument('--seed', type=int, default=0, help='run seed (default 0)')
+    parser.add_argument('--quiet', action='store_true', help='no progress output')
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    _setup_environment()
+
+    def progress(sim_time, duration, wall):
+        rtf = sim_time / wall if wall > 0.0 else 0.0
+        print(f'\r  {sim_time:6.1f} / {duration:.1f} s simulated, {wall:6.1f} s wall, '
+              f'x{rtf:.1f} real time', end='', file=sys.stderr, flush=True)
+
+    try:
+        flight = fly(duration=args.duration, seed=args.seed, controller=args.controller,
+                     params_file=args.params_file, record=args.record,
+                     progress=None if args.quiet else progress)
+    except (ValueError, RuntimeError) as error:
+        print(f'\nquadrnn_ros sil: {error}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    if not args.quiet:
+        print(file=sys.stderr)
+    metrics = flight.metrics
+    print(_summary(metrics))
+    if args.record:
+        print(f'  recorded {metrics.get("bag_messages", 0)} messages to {args.record}')
+    if args.json:
+        with open(args.json, 'w', encoding='utf-8') as stream:
+            json.dump(metrics, stream, indent=2)
+            stream.write('\n')
+    if args.plot:
+        for path in plot_flight(flight, args.plot):
+            print(f'  wrote {path}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -354,9 +354,10 @@ def test_weights_stay_inside_the_projection_bound():
     assert supervisor.observer.max_abs_weight() <= 2.5 + 1e-12
 
 
-def test_closed_loop_hover_with_model_error_converges():
+@pytest.mark.parametrize('controller', ['rnn', 'pid'])
+def test_closed_loop_hover_with_model_error_converges(controller):
     plant = Plant()
-    supervisor = make(require_in_air=False)
+    supervisor = make(require_in_air=False, controller=controller)
     supervisor.enable()
     ref = hover_reference((0.5, -0.5, 2.5), yaw=0.3)
     for k in range(500):

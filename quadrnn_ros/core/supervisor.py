@@ -31,9 +31,10 @@ What it does, in order, on each tick:
    own velocity) is not stepped: the ramp offset absorbs the jump and decays at ``ramp_speed``.
 5. Law. :class:`~quadrnn_ros.core.control.PositionBackstepping` (``'rnn'``: with an
    :class:`~quadrnn_ros.core.rnn.RNNObserver`, projection bound ``rnn.weight_bound``;
-   ``'classical'``: without) gives thrust [N], roll and pitch [rad] for the measured yaw, within
-   the tilt limit and the thrust range that the thrust map can express; the core freezes the
-   observer while thrust or tilt saturates.
+   ``'classical'``: without; ``'pid'``: the flight-stack baseline :class:`PIDPositionLaw`)
+   gives thrust [N], roll and pitch [rad] for the measured yaw, within the tilt limit and the
+   thrust range that the thrust map can express; the core freezes the observer (and the PID
+   its integrator) while thrust or tilt saturates.
 6. Setpoint. Thrust [N] -> percent through :class:`~quadrnn_ros.dji.ThrustMap` (clamped), yaw
    = the reference yaw (YAW_ANGLE) or a clipped yaw rate (YAW_RATE). A final guard turns
    anything non-finite or outside the limits into the brake setpoint: a NaN or inf never leaves.
@@ -46,12 +47,14 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from quadrnn_ros import dji
-from quadrnn_ros.core.control import Limits, PositionBackstepping, PositionGains
+from quadrnn_ros.core.control import Limits, PositionBackstepping, PositionCommand, PositionGains
+from quadrnn_ros.core.model import State
+from quadrnn_ros.core.pid import CascadedPID
 from quadrnn_ros.core.rnn import RNNConfig, RNNObserver
 from quadrnn_ros.core.trajectory import Reference
 
 #: Position-law kinds the supervisor can run.
-CONTROLLER_KINDS = ('rnn', 'classical')
+CONTROLLER_KINDS = ('rnn', 'classical', 'pid')
 
 MODE_DISABLED = 'disabled'
 MODE_WAITING = 'waiting'
@@ -123,7 +126,8 @@ class SupervisorConfig:
 
     Attributes:
         control_rate: tick rate [Hz] the node calls step() at, in (0, 50] for DJI.
-        controller: 'rnn' (adaptive, the paper's) or 'classical' (no observer, no robust term).
+        controller: 'rnn' (adaptive, the paper's), 'classical' (no observer, no robust term)
+            or 'pid' (the core's cascaded PID position loops, PIDGains defaults; gains unused).
         gains: position gains K1, K2, chi [1/s].
         rnn: observer configuration (its weight_bound is the projection bound).
         thrust_map: thrust [N] -> DJI thrust command [%].
@@ -292,6 +296,43 @@ def _finite_stamp(sample):
     return stamp if math.isfinite(stamp) else None
 
 
+class PIDPositionLaw:
+    """The position half of the core's CascadedPID behind PositionBackstepping's interface.
+
+    Position P, velocity PID with acceleration feed-forward and conditional integration, thrust
+    vector with the nominal mass, then the same thrust and tilt limits (eq. 48-50): the
+    flight-stack baseline (``controller: pid``, gains :class:`~quadrnn_ros.core.pid.PIDGains`
+    defaults, see docs/baselines.md). Its attitude and rate loops are not used: the drone's
+    autopilot flies the angles. The integrator advances only on ticks it is called with
+    ``dt > 0``, so a brake interval (law not called) and a resume (dt = 0) leave it as it was.
+    """
+
+    observer = None
+    adapt = True
+
+    def __init__(self, nominal, limits, gains=None):
+        """Build the cascade for the nominal vehicle (VehicleParams) and the Limits."""
+        self.pid = CascadedPID(nominal, gains, limits)
+        self._t = 0.0
+
+    def reset(self):
+        """Zero the integrators and filters."""
+        self.pid.reset()
+
+    def update(self, dt, position, velocity, ref_position, ref_velocity, ref_acceleration,
+               yaw):
+        """Return a PositionCommand (thrust N, roll, pitch rad; e1 [m], e2 = velocity error)."""
+        self._t += max(0.0, float(dt))
+        state = State(np.asarray(position, dtype=float), np.asarray(velocity, dtype=float),
+                      np.array([0.0, 0.0, yaw]), np.zeros(3))
+        ref = Reference(ref_position, ref_velocity, ref_acceleration, _ZERO3, yaw)
+        out = self.pid.update(self._t, state, ref)
+        info = out.info
+        return PositionCommand(float(out.u[0]), out.roll, out.pitch, yaw, info['u_p'],
+                               state.position - ref.position, state.velocity - ref.velocity,
+                               _ZERO3, _ZERO3, bool(info['saturated']))
+
+
 class OffboardSupervisor:
     """The controller node's logic: engagement, failsafe, reference handling and the law.
 
@@ -307,8 +348,11 @@ class OffboardSupervisor:
         self.config = config if config is not None else SupervisorConfig()
         self.nominal = nominal
         self.limits = self._limits(nominal, self.config)
-        observer = RNNObserver(self.config.rnn) if self.config.controller == 'rnn' else None
-        self.law = PositionBackstepping(nominal, self.config.gains, self.limits, observer)
+        if self.config.controller == 'pid':
+            self.law = PIDPositionLaw(nominal, self.limits)
+        else:
+            observer = RNNObserver(self.config.rnn) if self.config.controller == 'rnn' else None
+            self.law = PositionBackstepping(nominal, self.config.gains, self.limits, observer)
         self._yaw_angle_mode = dji.decode_flag(self.config.flag).yaw == 'angle'
         self.enabled = False
         self.failsafe_activations = 0

@@ -59,7 +59,8 @@ _STRING = Parameter.Type.STRING
 PARAMETERS = {
     'control_rate': (50.0, 'control and setpoint rate [Hz] (DJI recommends 50, its maximum)',
                      (1.0, 100.0), True),
-    'controller': ('rnn', "position law: 'rnn' (adaptive, RNN observer) or 'classical'",
+    'controller': ('rnn', "position law: 'rnn' (adaptive, RNN observer), 'classical' (same "
+                   "law without observer) or 'pid' (flight-stack baseline; k1, k2, chi unused)",
                    None, False),
     'k1': ([2.0, 2.0, 2.0], 'position gain K1 [1/s] per ENU axis x, y, z', (0.01, 50.0), False),
     'k2': ([3.0, 3.0, 3.0], 'velocity-error gain K2 [1/s] per ENU axis', (0.01, 50.0), False),
@@ -359,7 +360,7 @@ class ControllerNode(Node):
     def _on_reset_observer(self, request, response):
         if self.supervisor.observer is None:
             response.success = False
-            response.message = 'the classical law has no observer'
+            response.message = f"the {self._values['controller']} law has no observer"
             return response
         self.supervisor.reset_observer()
         response.success = True

@@ -8,7 +8,7 @@
 controller:
   ros__parameters:
     control_rate: 50.0            # Hz (DJI's recommended maximum)
-    controller: rnn               # rnn | classical
+    controller: rnn               # rnn | classical | pid
     k1: [2.0, 2.0, 2.0]           # 1/s, per ENU axis x, y, z
     k2: [3.0, 3.0, 3.0]           # 1/s
     chi: [1.0, 1.0, 1.0]          # 1/s (rnn only)

@@ -39,6 +39,8 @@ NODE_NAMES = ('sim', 'trajectory', 'controller')
 DEFAULT_DURATION = 30.0
 #: Wall seconds allowed per simulated second before a run is declared stuck.
 WALL_LIMIT_PER_SIM_S = 5.0
+#: Check every this many physics ticks (1 s) that no other graph joined the domain.
+ALONE_CHECK_TICKS = 1000
 #: Stop early once the position error exceeds this [m] (a diverged run).
 STOP_ERROR_M = 10.0
 _NANO = 1_000_000_000
@@ -343,12 +345,30 @@ def _destroy(node, detached):
     node.destroy_node()
 
 
+def _check_alone(sim):
+    """Raise RuntimeError if another ROS graph shares this run's domain.
+
+    Another simulator (a second /clock publisher) or controller (a second setpoint publisher)
+    on the same ``ROS_DOMAIN_ID`` would feed this run its messages: the results would be
+    meaningless (seen in practice as lockstep timeouts and failsafe brakes).
+    """
+    from quadrnn_ros import dji
+    clocks = sim.count_publishers('/clock')
+    setpoints = sim.count_publishers(dji.TOPIC_SETPOINT)
+    if clocks > 1 or setpoints > 1:  # this run's sim and controller only
+        raise RuntimeError(
+            f'another ROS graph shares ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID")} '
+            f'({clocks} /clock and {setpoints} setpoint publishers): run with a distinct '
+            'ROS_DOMAIN_ID (e.g. one per worker)')
+
+
 def _wait_for_graph(executor, sim, nodes, timeout=10.0):
     """Spin until every publisher the flight needs is matched (in-process discovery)."""
     from quadrnn_ros import dji
     deadline = time.monotonic() + timeout
     controller = nodes['controller']
     while time.monotonic() < deadline:
+        _check_alone(sim)
         ready = (sim._setpoint_sub.get_publisher_count() > 0
                  and sim._clock_pub.get_subscription_count() >= 2
                  and all(pub.get_subscription_count() >= sim.count_subscribers(pub.topic_name)
@@ -363,7 +383,7 @@ def _wait_for_graph(executor, sim, nodes, timeout=10.0):
 
 
 def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_file=None,
-        record=None, progress=None, executor_kind='single'):
+        record=None, progress=None, executor_kind='single', domain_id=None):
     """Fly one SIL run and return its :class:`Flight` (metrics in ``flight.metrics``).
 
     Args:
@@ -374,7 +394,10 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         params_file: optional ROS parameter YAML applied over the package's config files.
         record: optional path of a rosbag2 MCAP file to write with every topic.
         progress: optional callable(sim_time [s], duration [s], wall [s]) called ~20 times.
-        executor_kind: 'single' (SingleThreadedExecutor) or 'multi' (MultiThreadedExecutor).
+        executor_kind: 'single' (SingleThreadedExecutor, the default) or 'multi'
+            (MultiThreadedExecutor, 2 threads: about half as fast here; for measurements).
+        domain_id: ROS domain of this run's private context (None: ``ROS_DOMAIN_ID``). Runs in
+            parallel processes need distinct domains.
 
     Raises:
         ValueError: for an invalid configuration (the node's reason).
@@ -397,7 +420,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
     overrides = run_overrides(config, seed, controller)
     _setup_environment()
     context = Context()
-    rclpy.init(context=context, args=[])
+    rclpy.init(context=context, args=[], domain_id=domain_id)
     nodes = {}
     detached = {}
     bag = None
@@ -448,6 +471,8 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
             if recorder.max_error > STOP_ERROR_M:
                 diverged_early = True
                 break
+            if sim.autopilot.tick % ALONE_CHECK_TICKS == 0:
+                _check_alone(sim)
             if now - started > wall_limit:
                 raise RuntimeError(f'SIL stuck: {sim.autopilot.time:.2f} s of {duration} s '
                                    f'simulated after {now - started:.1f} s wall')
@@ -500,7 +525,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         context.try_shutdown()
 
 
-def run_sil(config=None, duration=DEFAULT_DURATION, seed=0):
+def run_sil(config=None, duration=DEFAULT_DURATION, seed=0, domain_id=None):
     """Fly one SIL case and return its metrics dict (a pure function of config and seed).
 
     Args:
@@ -508,6 +533,9 @@ def run_sil(config=None, duration=DEFAULT_DURATION, seed=0):
             over the package config files (see :func:`run_overrides`); None for the defaults.
         duration: simulated seconds [s].
         seed: the run's seed.
+        domain_id: ROS domain of the run (None: ``ROS_DOMAIN_ID``); parallel runs (campaign
+            workers) need distinct ones, else they feed each other messages (the run then
+            raises RuntimeError).
 
     Returns:
         dict with ``scenario``, ``controller``, ``duration_s``, ``rms_error_m`` [x, y, z],
@@ -519,7 +547,7 @@ def run_sil(config=None, duration=DEFAULT_DURATION, seed=0):
         ``autopilot_timeout_brakes``, ``lockstep_timeouts``. The tracking figures do not depend
         on the machine; ``wall_s`` and ``real_time_factor`` do.
     """
-    return fly(config, duration, seed).metrics
+    return fly(config, duration, seed, domain_id=domain_id).metrics
 
 
 # -- plots ---------------------------------------------------------------------------------------

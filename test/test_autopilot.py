@@ -248,7 +248,7 @@ def test_telemetry_rates_and_stamps():
 
 
 def test_drop_probability_drops_that_fraction():
-    autopilot = make(local_position__drop_probability=0.5)
+    autopilot = make(local_position__drop_probability=0.5, attitude_emulation='first_order')
     samples = fly(autopilot, dji.Setpoint.brake().to_axes(), 10.0)
     arrived = len(of(samples, 'local_position'))
     sampled, dropped, _ = autopilot.channel_counts()['local_position']
@@ -258,7 +258,8 @@ def test_drop_probability_drops_that_fraction():
 
 
 def test_latency_and_jitter_delay_in_order():
-    autopilot = make(telemetry__latency=0.03, velocity__latency=0.02, velocity__jitter=0.01)
+    autopilot = make(telemetry__latency=0.03, velocity__latency=0.02, velocity__jitter=0.01,
+                     attitude_emulation='first_order')
     samples = fly(autopilot, dji.Setpoint.brake().to_axes(), 3.0)
     delays = [s.arrival_time - s.sample_time for s in of(samples, 'velocity')]
     assert min(delays) >= 0.05 - 1e-9 and max(delays) <= 0.06 + 1e-9
@@ -300,7 +301,7 @@ def test_frozen_sensor_repeats_its_value_with_fresh_stamps():
 
 
 def test_sensor_noise_has_the_configured_spread():
-    autopilot = make(local_position__noise=0.02, seed=5)
+    autopilot = make(local_position__noise=0.02, seed=5, attitude_emulation='first_order')
     samples = fly(autopilot, dji.Setpoint.brake().to_axes(), 10.0)
     measured = np.array([s.data['position'] for s in of(samples, 'local_position')])
     truth = np.array([s.data['position'] for s in of(samples, 'ground_truth')])

@@ -197,6 +197,7 @@ class SimNode(Node):
         self._chunk_end_tick = 0
         self._wait_started = 0.0
         self._created = time.monotonic()
+        self._watchdog_calls = 0
         self._continue = self.create_guard_condition(self._advance)
         if self._node_params['lockstep']:
             timeout = self._node_params['lockstep_timeout']
@@ -293,6 +294,9 @@ class SimNode(Node):
                     self.get_logger().warn(f'no controller after {wait} s; starting anyway')
                 self._begin()
             return
+        self._watchdog_calls += 1
+        if self._watchdog_calls % 100 == 0:
+            self._warn_if_not_alone()
         if self._state == 'waiting' and now - self._wait_started > \
                 self._node_params['lockstep_timeout']:
             self.lockstep_timeouts += 1
@@ -307,8 +311,18 @@ class SimNode(Node):
         if self._state == 'starting' and self._node_params['lockstep']:
             self._begin()
 
+    def _warn_if_not_alone(self):
+        """Warn (throttled) if another node publishes /clock: two sims on one domain."""
+        others = self.count_publishers('/clock') - 1
+        if others > 0:
+            self.get_logger().warn(
+                f'{others} other /clock publisher(s) on this ROS domain: another simulator '
+                'shares it and the runs will disturb each other (set a distinct ROS_DOMAIN_ID)',
+                throttle_duration_sec=10.0)
+
     def _begin(self):
         """Publish the telemetry of time 0; the first chunk follows without waiting."""
+        self._warn_if_not_alone()
         self.wall_started = time.monotonic()
         self._publish(self.autopilot.pop_telemetry())
         self._publish_clock()

@@ -40,6 +40,8 @@ controller:
     ramp_speed: 0.5               # m/s
     max_position: 10000.0         # m
     max_speed: 50.0               # m/s
+    measurement_delay: 0.0        # s of telemetry delay the stamps do not show (0: trust them)
+    acceleration_filter_gain: 0.3 # low-pass gain of the acceleration used for the prediction
     setpoint_flag: 34             # 0x22 = VERTICAL_THRUST | HORIZONTAL_ANGLE | YAW_ANGLE | BODY
     require_in_air: true
     auto_enable: true             # sim-in-the-loop only

@@ -446,3 +446,60 @@ def test_arbitrary_measurements_never_give_an_invalid_setpoint(ticks, controller
             assert value.shape == (3,)
     if supervisor.observer is not None:
         assert math.isfinite(supervisor.observer.max_abs_weight())
+
+
+def test_state_prediction_uses_velocity_differences_and_the_known_delay():
+    supervisor = make(require_in_air=False, state_timeout=0.2, measurement_delay=0.05,
+                      max_reference_jump=100.0)
+    supervisor.enable()
+    # Constant acceleration 2 m/s^2 east: x = t^2, v = 2 t. Samples every 20 ms.
+    for k in range(30):
+        t = k * PERIOD
+        state = measurements(t, position=(t * t, 0.0, 2.0), velocity=(2.0 * t, 0.0, 0.0))
+        supervisor.step(t, state, Sample(hover_reference((0.0, 0.0, 2.0)), t))
+    # The last sample is 40 ms old at the tick; 50 ms more of transport delay: h = 90 ms.
+    stamp = 29 * PERIOD
+    t = stamp + 0.04
+    state = measurements(t, position=(stamp * stamp, 0.0, 2.0), velocity=(2.0 * stamp, 0, 0),
+                         stamp=stamp)
+    result = supervisor.step(t, state, Sample(hover_reference((0.0, 0.0, 2.0)), t))
+    expected = (t + 0.05) ** 2
+    assert result.diagnostics.position_error[0] == pytest.approx(expected, rel=1e-3)
+    k1 = GAINS.k1[0]
+    assert result.diagnostics.velocity_error[0] == pytest.approx(2.0 * (t + 0.05)
+                                                                 + k1 * expected, rel=1e-3)
+    with pytest.raises(ValueError, match='acceleration_filter_gain'):
+        SupervisorConfig(acceleration_filter_gain=1.5)
+    with pytest.raises(ValueError, match='measurement_delay'):
+        SupervisorConfig(measurement_delay=-0.1)
+
+
+def _fly_delayed(measurement_delay, delay_ticks=3, duration=12.0):
+    """Fly the lemniscate on telemetry that arrives delay_ticks periods late, stamped on arrival.
+
+    Return the largest horizontal error [m] after the first 4 s.
+    """
+    plant = Plant(position=(0.0, 0.0, 2.0))
+    supervisor = make(require_in_air=False, measurement_delay=measurement_delay)
+    supervisor.enable()
+    trajectory = Lemniscate(amplitude=2.0, period=10.0, altitude=2.0, ramp_time=2.0)
+    queue, worst = [], 0.0
+    for _ in range(int(duration / PERIOD)):
+        t = plant.t
+        queue.append(plant.state)
+        state = queue.pop(0) if len(queue) > delay_ticks else queue[0]
+        sample = measurements(t, state.position, state.velocity, state.euler)  # arrival stamp
+        result = supervisor.step(t, sample, Sample(trajectory.sample(t), t))
+        assert_valid(result.setpoint, supervisor)
+        plant.fly(result.setpoint, PERIOD)
+        if t > 4.0:
+            error = plant.state.position - trajectory.sample(plant.t).position
+            worst = max(worst, float(np.abs(error[:2]).max()))
+    return worst
+
+
+def test_known_measurement_delay_is_compensated():
+    compensated = _fly_delayed(measurement_delay=3 * PERIOD)
+    uncompensated = _fly_delayed(measurement_delay=0.0)
+    assert compensated < 0.05
+    assert compensated < 0.5 * uncompensated

@@ -21,8 +21,10 @@ What it does, in order, on each tick:
    (``mode='failsafe'``), the law is not run (so its adaptation is frozen), and when valid
    state returns the reference ramp restarts from the measured position and the law's first
    step has dt = 0: no jump.
-3. Measurement age. The position is extrapolated to ``t`` by ``velocity * age`` with the age
-   clipped to ``[0, state_timeout]``; the attitude is used as measured.
+3. Measurement age. Position and velocity are predicted to ``t`` over their age (clipped to
+   ``[0, state_timeout]``) plus ``measurement_delay``: ``p + v h + a h^2 / 2``, ``v + a h``,
+   with ``a`` a low-pass estimate from successive velocity samples; the attitude is used as
+   measured. With telemetry latency this prediction is what keeps the loop's phase margin.
 4. Reference. The latest reference is extrapolated to ``t`` with its velocity and acceleration
    (age clipped to ``[-reference_timeout, reference_timeout]``). A reference older than
    ``reference_timeout`` is held: its position and yaw with zero velocity and acceleration. With
@@ -67,6 +69,8 @@ _STAMP_TOLERANCE = 1e-6
 # Reference acceleration [m/s^2] and yaw rate [rad/s] beyond which a reference is implausible.
 _MAX_REFERENCE_ACCELERATION = 100.0
 _MAX_REFERENCE_YAW_RATE = 100.0
+# Bound [m/s^2] of the acceleration estimate used to predict the state over its age.
+_MAX_ESTIMATED_ACCELERATION = 20.0
 
 # Shared read-only defaults (never written to).
 _ZERO3 = np.zeros(3)
@@ -148,6 +152,12 @@ class SupervisorConfig:
         max_position: largest plausible |position| and |reference position| [m] per axis;
             beyond it a measurement counts as invalid (brake) and a reference as missing.
         max_speed: largest plausible |velocity| [m/s] per axis (measured or reference).
+        measurement_delay: transport delay [s] of the telemetry that its stamps do not show
+            (dji_sdk stamps on reception); added to each measurement's age for the prediction.
+            0 = trust the stamps.
+        acceleration_filter_gain: low-pass gain in [0, 1] of the acceleration estimate (finite
+            differences of the velocity samples) that predicts the velocity and position over
+            their age; 0 = predict the position with the velocity only.
 
     """
 
@@ -169,6 +179,8 @@ class SupervisorConfig:
     max_dt: float = 0.1
     max_position: float = 1.0e4
     max_speed: float = 50.0
+    measurement_delay: float = 0.0
+    acceleration_filter_gain: float = 0.3
 
     def __post_init__(self):
         """Validate every field; raise ValueError naming the offending one."""
@@ -194,6 +206,14 @@ class SupervisorConfig:
             raise ValueError(f'state_timeout must be >= one control period ({1.0 / rate} s), '
                              f'got {timeout}')
         object.__setattr__(self, 'state_timeout', timeout)
+        delay = float(self.measurement_delay)
+        if not 0.0 <= delay <= 1.0:
+            raise ValueError(f'measurement_delay must be in [0, 1] s, got {delay}')
+        object.__setattr__(self, 'measurement_delay', delay)
+        gain = float(self.acceleration_filter_gain)
+        if not 0.0 <= gain <= 1.0:
+            raise ValueError(f'acceleration_filter_gain must be in [0, 1], got {gain}')
+        object.__setattr__(self, 'acceleration_filter_gain', gain)
         modes = dji.decode_flag(self.flag)
         if modes.horizontal != 'angle' or modes.vertical != 'thrust':
             raise ValueError(f'flag 0x{int(self.flag):02X} must select HORIZONTAL_ANGLE and '
@@ -364,6 +384,8 @@ class OffboardSupervisor:
         self._offset = np.zeros(3)
         self._last_command = None       # (t, position, velocity) of the last commanded ref
         self._hover = None              # (position, yaw) held without any reference
+        self._accel = np.zeros(3)       # filtered acceleration estimate [m/s^2], ENU
+        self._last_velocity = None      # (velocity, stamp) of the last new velocity sample
 
     @staticmethod
     def _limits(nominal, config):
@@ -515,11 +537,41 @@ class OffboardSupervisor:
                 return None, f'{name} implausible ({value.tolist()}, bound {bounds[name]})'
             values[name] = (value, max(0.0, t - float(sample.stamp)))
         position, position_age = values['position']
-        velocity = values['velocity'][0]
+        velocity, velocity_age = values['velocity']
         euler = values['euler'][0]
-        # Measurement-age compensation (age clipped to [0, state_timeout] above).
-        position = position + velocity * position_age
+        delay = self.config.measurement_delay
+        accel = self._acceleration(velocity, measurements.velocity.stamp)
+        # Measurement-age compensation (age clipped to [0, state_timeout] above), plus the
+        # known transport delay the stamps do not show.
+        horizon = position_age + delay
+        position = position + velocity * horizon + 0.5 * accel * horizon * horizon
+        velocity = velocity + accel * (velocity_age + delay)
         return (position, velocity, euler), None
+
+    def _acceleration(self, velocity, stamp):
+        """Return the filtered acceleration [m/s^2] ENU from successive velocity samples.
+
+        A first-order low-pass of the finite difference of each new velocity sample (by stamp),
+        gain ``acceleration_filter_gain`` per sample, clipped to +-20 m/s^2; restarts after a
+        gap longer than ``state_timeout``. Zero when the gain is 0.
+        """
+        gain = self.config.acceleration_filter_gain
+        if gain <= 0.0:
+            return _ZERO3
+        last = self._last_velocity
+        stamp = float(stamp)
+        if last is None or stamp < last[1]:
+            self._last_velocity = (velocity, stamp)
+            self._accel = np.zeros(3)
+        elif stamp > last[1]:
+            dt = stamp - last[1]
+            raw = (velocity - last[0]) / dt
+            if np.isfinite(raw).all() and dt <= self.config.state_timeout:
+                accel = self._accel + gain * (raw - self._accel)
+                self._accel = np.clip(accel, -_MAX_ESTIMATED_ACCELERATION,
+                                      _MAX_ESTIMATED_ACCELERATION)
+            self._last_velocity = (velocity, stamp)
+        return self._accel
 
     def _target(self, t, reference):
         """Return (_Target at t, source, age) from the latest reference sample."""

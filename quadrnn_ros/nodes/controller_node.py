@@ -104,6 +104,12 @@ PARAMETERS = {
                    (0.01, 10.0), False),
     'max_position': (1.0e4, 'largest plausible |position| per axis [m]', (1.0, 1.0e6), False),
     'max_speed': (50.0, 'largest plausible |velocity| per axis [m/s]', (0.1, 1000.0), False),
+    'measurement_delay': (0.0, 'telemetry transport delay [s] the stamps do not show (dji_sdk '
+                          'stamps on reception); added to the age for the state prediction',
+                          (0.0, 1.0), False),
+    'acceleration_filter_gain': (0.3, 'low-pass gain of the acceleration estimate (velocity '
+                                 'differences) that predicts the state over its age; 0 = off',
+                                 (0.0, 1.0), False),
     'setpoint_flag': (dji.DEFAULT_FLAG, 'dji_sdk flag; must be HORIZONTAL_ANGLE | '
                       'VERTICAL_THRUST (0x22 default: + YAW_ANGLE | HORIZONTAL_BODY)', (0, 255),
                       False),
@@ -174,7 +180,9 @@ def build_supervisor_config(values):
         reference_timeout=values['reference_timeout'],
         max_reference_jump=values['max_reference_jump'], ramp_speed=values['ramp_speed'],
         require_in_air=values['require_in_air'], flag=values['setpoint_flag'],
-        max_position=values['max_position'], max_speed=values['max_speed'])
+        max_position=values['max_position'], max_speed=values['max_speed'],
+        measurement_delay=values['measurement_delay'],
+        acceleration_filter_gain=values['acceleration_filter_gain'])
 
 
 def build_nominal(values):

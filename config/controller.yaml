@@ -25,6 +25,7 @@ controller:
       weight_bound: 50.0          # projection bound on every weight
       init_range: 1.0             # initial weights uniform in [-1, 1] (the paper's)
       seed: 0
+      zero_output_init: true      # v starts at zero: no tilt kick from the untrained network
     thrust_map:                   # percent = offset + slope * newtons (M100, ETH identification)
       offset_percent: 8.945
       slope: 0.7389               # %/N

@@ -435,3 +435,14 @@ def test_observer_in_an_error_loop_removes_a_constant_disturbance(seed):
     assert obs.max_abs_weight() < 10.0
     wrong_e, _, _ = run(-1.0)
     assert np.linalg.norm(wrong_e) > 100.0 * np.linalg.norm(frozen_e)
+
+
+def test_zero_output_init_gives_a_zero_first_estimate_and_keeps_the_rest_random():
+    """zero_output_init starts v at zero (no tilt kick on engagement); c and w stay seeded."""
+    cfg = RNNConfig(neurons=5, seed=3, zero_output_init=True)
+    observer = RNNObserver(cfg)
+    paper = RNNObserver(RNNConfig(neurons=5, seed=3))
+    assert np.array_equal(observer.v, np.zeros((5, 3)))
+    assert np.array_equal(observer.c, paper.c) and np.array_equal(observer.w, paper.w)
+    assert np.array_equal(observer.estimate(np.array([0.3, -0.2, 0.1])), np.zeros(3))
+    assert np.abs(paper.estimate(np.array([0.3, -0.2, 0.1]))).max() > 1e-3

@@ -50,6 +50,9 @@ class RNNConfig:
         sigma: sigma-modification leak [1/s]; 0 disables it (paper-faithful).
         weight_bound: projection bound on |v|, |c|, |w|, |Delta|, b; inf disables it.
         init_range: v, c and w start uniform in [-init_range, init_range] (paper: 1).
+        zero_output_init: start the output weights v at zero instead (c and w stay random),
+            so the estimate is zero on the first tick: engaging then commands no tilt from
+            the untrained network. Off by default (the paper draws v at random too).
         seed: seed of the initialisation (numpy default_rng).
     """
 
@@ -65,6 +68,7 @@ class RNNConfig:
     weight_bound: float = math.inf
     init_range: float = 1.0
     seed: int = 0
+    zero_output_init: bool = False
 
     def __post_init__(self):
         """Validate every field; raise ValueError naming the offending one."""
@@ -105,6 +109,8 @@ class RNNObserver:
         n, m = cfg.neurons, self.inputs
         r = cfg.init_range
         self.v = rng.uniform(-r, r, size=(n, self.outputs))
+        if cfg.zero_output_init:
+            self.v[:] = 0.0
         self.c = rng.uniform(-r, r, size=(n, m))
         self.w = rng.uniform(-r, r, size=m)
         self.b = np.full((n, m), cfg.b_init)

@@ -81,6 +81,9 @@ PARAMETERS = {
                          (1.0, 1.0e6), False),
     'rnn.init_range': (1.0, 'initial v, c, w uniform in +-init_range', (0.0, 100.0), False),
     'rnn.seed': (0, 'seed of the initial weights', (0, 2 ** 31 - 1), False),
+    'rnn.zero_output_init': (True, 'start the output weights v at zero, so engaging commands '
+                             'no tilt from the untrained network (false: the paper, v random)',
+                             None, False),
     'thrust_map.offset_percent': (8.945, 'thrust command at zero thrust [%]', (-100.0, 100.0),
                                   False),
     'thrust_map.slope': (0.7389, 'thrust command per newton [%/N]', (0.001, 100.0), False),
@@ -165,7 +168,7 @@ def build_supervisor_config(values):
                          f"{values['controller']!r}")
     rnn = RNNConfig(**{key: values['rnn.' + key] for key in (
         'neurons', 'eta_v', 'eta_b', 'eta_c', 'eta_w', 'eta_delta', 'b_init', 'b_min', 'sigma',
-        'weight_bound', 'init_range', 'seed')})
+        'weight_bound', 'init_range', 'seed', 'zero_output_init')})
     thrust_map = dji.ThrustMap(**{key: values['thrust_map.' + key] for key in (
         'offset_percent', 'slope', 'min_percent', 'max_percent')})
     timeout = values['state_timeout']

@@ -39,6 +39,8 @@ NODE_NAMES = ('sim', 'trajectory', 'controller')
 DEFAULT_DURATION = 30.0
 #: Wall seconds allowed per simulated second before a run is declared stuck.
 WALL_LIMIT_PER_SIM_S = 5.0
+#: Wall time [s] without any ready callback after which the SIL executor counts as idle.
+IDLE_S = 0.005
 #: Check every this many physics ticks (1 s) that no other graph joined the domain.
 ALONE_CHECK_TICKS = 1000
 #: Stop early once the position error exceeds this [m] (a diverged run).
@@ -377,13 +379,36 @@ def _wait_for_graph(executor, sim, nodes, timeout=10.0):
                  and nodes['trajectory'].reference_pub.get_subscription_count() > 0)
         if ready:
             return
-        executor.spin_once(timeout_sec=0.01)
+        _turn(executor)
     raise RuntimeError('SIL nodes did not discover each other within '
                        f'{timeout} s (is ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST set?)')
 
 
+def _run_one(executor, timeout):
+    """Run one ready callback within ``timeout`` [s]; return False on rclpy's timeout."""
+    from rclpy.executors import TimeoutException
+    try:
+        handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=timeout)
+    except TimeoutException:
+        return False
+    handler()
+    if handler.exception() is not None:
+        raise handler.exception()
+    return True
+
+
+def _turn(executor):
+    """Run one ready callback; return False only if the executor is really idle.
+
+    rclpy reports a timeout also after it has yielded work (when its timeout timer expired
+    while the wait set was built or the callbacks ran), so a timeout is confirmed by polls
+    without timeout: the second one is a fresh wait that must find nothing ready.
+    """
+    return _run_one(executor, IDLE_S) or _run_one(executor, 0.0) or _run_one(executor, 0.0)
+
+
 def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_file=None,
-        record=None, progress=None, executor_kind='single', domain_id=None):
+        record=None, progress=None, domain_id=None):
     """Fly one SIL run and return its :class:`Flight` (metrics in ``flight.metrics``).
 
     Args:
@@ -394,8 +419,6 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         params_file: optional ROS parameter YAML applied over the package's config files.
         record: optional path of a rosbag2 MCAP file to write with every topic.
         progress: optional callable(sim_time [s], duration [s], wall [s]) called ~20 times.
-        executor_kind: 'single' (SingleThreadedExecutor, the default) or 'multi'
-            (MultiThreadedExecutor, 2 threads: about half as fast here; for measurements).
         domain_id: ROS domain of this run's private context (None: ``ROS_DOMAIN_ID``). Runs in
             parallel processes need distinct domains.
 
@@ -405,7 +428,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
     """
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from quadrnn_ros.core.metrics import tracking_metrics
     from quadrnn_ros.nodes.controller_node import ControllerNode
@@ -444,10 +467,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         sim = nodes['sim']
         for name, node in nodes.items():
             detached[name] = _detach_event_handlers(node)
-        if executor_kind == 'multi':
-            executor = MultiThreadedExecutor(num_threads=2, context=context)
-        else:
-            executor = SingleThreadedExecutor(context=context)
+        executor = SingleThreadedExecutor(context=context)
         for name in NODE_NAMES + ('recorder',):
             executor.add_node(nodes[name])
         _wait_for_graph(executor, sim, nodes)
@@ -455,7 +475,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
             bag = _BagRecorder(recorder_node, record, lambda: sim.autopilot.tick * sim._dt_ns)
             bag.subscribe_all()
             for _ in range(20):
-                executor.spin_once(timeout_sec=0.005)
+                _turn(executor)
         sim.start()
         end_tick = int(round(duration / sim.autopilot.dt))
         wall_limit = WALL_LIMIT_PER_SIM_S * duration + 30.0
@@ -463,7 +483,11 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         next_report = 0.0
         diverged_early = False
         while sim.autopilot.tick < end_tick:
-            executor.spin_once(timeout_sec=0.1)
+            if not _turn(executor) and sim.waiting:
+                # Every node is in this executor and delivery is synchronous: an idle executor
+                # means the controller decided not to answer (disabled, waiting for in-air
+                # status, ...). Advance at once instead of after the wall-clock timeout.
+                sim.advance_unanswered()
             now = time.monotonic()
             if progress is not None and sim.autopilot.time >= next_report:
                 progress(sim.autopilot.time, duration, now - started)
@@ -480,7 +504,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         for _ in range(20):  # until the reference of the last instant reaches the recorder
             if end_ns in recorder.reference or diverged_early:
                 break
-            executor.spin_once(timeout_sec=0.05)
+            _turn(executor)
         wall = time.monotonic() - started
         if progress is not None:
             progress(min(sim.autopilot.time, duration), duration, wall)
@@ -509,6 +533,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
             'setpoints_rejected': int(stats['rejected']),
             'autopilot_timeout_brakes': int(stats['timeout_brakes']),
             'lockstep_timeouts': int(sim.lockstep_timeouts),
+            'unanswered_chunks': int(sim.unanswered_chunks),
         }
         if bag is not None:
             flight.metrics['bag_messages'] = bag.messages
@@ -544,8 +569,10 @@ def run_sil(config=None, duration=DEFAULT_DURATION, seed=0, domain_id=None):
         ``real_time_factor``, ``seed``, ``failsafe_activations`` (brake setpoints the
         controller began to send), ``nonfinite_setpoints`` (setpoints with a NaN/inf axis the
         sim refused), ``setpoints_received``, ``setpoints_rejected``,
-        ``autopilot_timeout_brakes``, ``lockstep_timeouts``. The tracking figures do not depend
-        on the machine; ``wall_s`` and ``real_time_factor`` do.
+        ``autopilot_timeout_brakes``, ``lockstep_timeouts`` (waits that ran into the wall-clock
+        timeout), ``unanswered_chunks`` (chunks the controller chose not to answer, advanced
+        at once). The tracking figures do not depend on the machine; ``wall_s`` and
+        ``real_time_factor`` do.
     """
     return fly(config, duration, seed, domain_id=domain_id).metrics
 

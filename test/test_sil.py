@@ -38,7 +38,7 @@ def test_sil_lemniscate_in_the_section_vi_wind_meets_the_thresholds():
     assert not metrics['diverged']
     assert max(metrics['max_error_m']) <= 0.10
     assert max(metrics['rms_error_m']) <= 0.05
-    assert metrics['lockstep_timeouts'] == 0
+    assert metrics['lockstep_timeouts'] == 0 and metrics['unanswered_chunks'] == 0
     assert metrics['nonfinite_setpoints'] == 0 and metrics['setpoints_rejected'] == 0
     assert metrics['failsafe_activations'] == 0 and metrics['autopilot_timeout_brakes'] == 0
     assert metrics['setpoints_received'] >= 1499
@@ -53,6 +53,20 @@ def test_sil_is_deterministic():
     again = sil.run_sil(duration=2.0, seed=3)
     for key in EVALUATE_KEYS:
         assert first[key] == again[key], key
+
+
+def test_a_controller_that_does_not_answer_does_not_stall_the_run():
+    # Stamped at sampling time, 60 ms old data never counts as fresh for the controller's
+    # 60 ms state timeout: it waits and publishes nothing. The idle executor lets the sim go
+    # on at once (no wall-clock timeouts); its own autopilot brakes and hovers.
+    started = time.monotonic()
+    metrics = sil.run_sil({'sim': {'telemetry.latency': 0.06, 'stamp_source': 'sample'}},
+                          duration=2.0)
+    assert time.monotonic() - started < 20.0
+    assert metrics['setpoints_received'] == 0 and metrics['lockstep_timeouts'] == 0
+    assert metrics['unanswered_chunks'] == pytest.approx(99, abs=1)
+    assert metrics['autopilot_timeout_brakes'] == 0  # it never had a setpoint to time out
+    assert max(metrics['max_error_m']) < 0.2  # braking and holding in the wind
 
 
 def test_sim_in_another_process_still_closes_the_loop(ros_context):

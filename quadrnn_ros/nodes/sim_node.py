@@ -190,6 +190,7 @@ class SimNode(Node):
 
         self.published = dict.fromkeys(sensors.TELEMETRY_TOPICS + (sensors.GROUND_TRUTH,), 0)
         self.lockstep_timeouts = 0
+        self.unanswered_chunks = 0
         self.wall_started = None
         self._latest_stamp_ns = -1
         self._future_warned = False
@@ -304,6 +305,21 @@ class SimNode(Node):
                 f'no setpoint stamped {self._chunk_end_tick * self.autopilot.dt:.3f} s within '
                 f'{self._node_params["lockstep_timeout"]} s (wall); advancing with the last '
                 'command', throttle_duration_sec=2.0)
+            self._start_chunk()
+
+    @property
+    def waiting(self):
+        """True while lockstep waits for the controller's answer to the latest state."""
+        return self._state == 'waiting'
+
+    def advance_unanswered(self):
+        """Advance the next chunk now, holding the last command (no answer will come).
+
+        For an owner that knows the controller chose not to answer (the SIL runner, when its
+        single-process executor has nothing left to run); counted in ``unanswered_chunks``.
+        """
+        if self._state == 'waiting':
+            self.unanswered_chunks += 1
             self._start_chunk()
 
     def start(self):

@@ -175,7 +175,7 @@ PARAMETERS = tuple([
     ParamSpec('sinusoid.omega', 0.6, 'sinusoid angular frequency [rad/s]', 0.0, 100.0, True),
 ] + _sensor_specs() + [
     ParamSpec('faults.nan.topic', '',
-              'telemetry topic whose float fields turn NaN during the burst ('' = none)',
+              "telemetry topic whose float fields turn NaN during the burst ('' = none)",
               None, None, True),
     ParamSpec('faults.nan.start', 0.0, 'NaN burst start [s] of simulated time',
               0.0, 1.0e6, True),

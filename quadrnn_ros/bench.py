@@ -690,11 +690,13 @@ def _guarded(function, config, progress):
 
 def measure_compute(config, progress):
     """Run every compute benchmark; return their dicts by name."""
+    # sil before latency: a sil run refuses to share its ROS domain with another graph, and
+    # the latency benchmark's nodes (and its controller process) are on that domain.
     return {'tick': _guarded(measure_tick, config, progress),
             'physics_step': _guarded(measure_physics, config, progress),
             'offline_run': _guarded(measure_offline, config, progress),
-            'latency': _guarded(measure_latency, config, progress),
-            'sil': _guarded(measure_sil, config, progress)}
+            'sil': _guarded(measure_sil, config, progress),
+            'latency': _guarded(measure_latency, config, progress)}
 
 
 # --- control quality -----------------------------------------------------------------------------
@@ -807,22 +809,47 @@ def measure_quality(config, progress):
 # --- robustness ----------------------------------------------------------------------------------
 
 
+def _cm(values):
+    return [None if v is None or not math.isfinite(v) else 100.0 * v for v in values]
+
+
 def measure_robustness(config, progress):
-    """Summary of the Monte Carlo fault campaign (:mod:`quadrnn_ros.campaign`)."""
+    """Summary of the Monte Carlo fault campaign (``quadrnn_ros.campaign.run_campaign``).
+
+    The campaign's own summary is kept as it is under ``summary``; the errors in it [m] are
+    also given in centimetres for the report.
+    """
     missing = module_missing('quadrnn_ros.campaign')
     if missing:
         return missing
     campaign = importlib.import_module('quadrnn_ros.campaign')
     if not hasattr(campaign, 'run_campaign'):
         return not_measured('quadrnn_ros.campaign has no run_campaign()')
-    progress('robustness: campaign')
-    kwargs = {}
+    kwargs = {'seed': config.seed, 'progress': False}
     if config.campaign_runs is not None:
         kwargs['runs'] = config.campaign_runs
     if config.campaign_duration is not None:
         kwargs['duration'] = config.campaign_duration
+    progress('robustness: campaign ({} runs of {} s, one per CPU in parallel)'.format(
+        kwargs.get('runs', 'default'), kwargs.get('duration', 'default')))
     summary = campaign.run_campaign(**kwargs)
-    return {'what': '`quadrnn_ros.campaign.run_campaign()` summary.', 'summary': summary}
+    derived = {
+        'worst_max_error_cm': _cm(summary['worst_max_error_m']),
+        'worst_max_error_from_start_cm': _cm(summary['worst_max_error_from_start_m']),
+        'bounds_cm': {key: 100.0 * value for key, value in summary['bounds'].items()},
+        'per_fault': {kind: {'runs': item['runs'],
+                             'worst_max_error_cm': _cm(item['worst_max_error_m']),
+                             'failsafe_activations': item['failsafe_activations'],
+                             'out_of_bounds': item['out_of_bounds']}
+                      for kind, item in summary['per_fault'].items()},
+    }
+    what = ('`quadrnn_ros.campaign.run_campaign(runs, seed, duration)`: lockstep '
+            'sim-in-the-loop flights of the lemniscate, in parallel worker processes, with '
+            'random mean wind (with turbulence), model error and one injected fault per run in '
+            'turn (see `quadrnn_ros/campaign.py`). Errors are measured on the ground truth '
+            f'after the first {report.fmt(summary["transient_s"])} s (engagement transient); '
+            '"from the start" includes it.')
+    return {'what': what, 'summary': summary, 'derived': derived}
 
 
 # --- figures -------------------------------------------------------------------------------------
@@ -862,6 +889,17 @@ def draw_figures(kept, figures_dir, progress):
 # --- the whole run -------------------------------------------------------------------------------
 
 
+def json_safe(value):
+    """Return ``value`` with tuples as lists and NaN/inf as None, recursively (strict JSON)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {str(key): json_safe(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(item) for item in value]
+    return value
+
+
 def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=None):
     """Measure the chosen sections, write the JSON and the report; return the dict.
 
@@ -897,9 +935,10 @@ def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=N
         data['figures'] = draw_figures(kept, figures_dir, progress)
     data['machine']['load_average_1min_at_end'] = os.getloadavg()[0]
     data['wall_s'] = time.perf_counter() - started
+    data = json_safe(data)
     os.makedirs(os.path.dirname(os.path.abspath(json_path)), exist_ok=True)
     with open(json_path, 'w', encoding='utf-8') as stream:
-        json.dump(data, stream, indent=1, allow_nan=True)
+        json.dump(data, stream, indent=1, allow_nan=False)
         stream.write('\n')
     report.write_report(data, out)
     return data

@@ -194,7 +194,7 @@ def _sil_lines(sil):
     lines += _table(['run', 'simulated [s]', 'wall [s]', 'real-time factor', 'max error x / y '
                      '/ z [cm]', 'target real-time factor', 'result'],
                     [(sil['label'], fmt(sil['duration_s']), fmt(sil['wall_s']),
-                      fmt(sil['real_time_factor']), ' / '.join(fmt(v) for v in err),
+                      fmt(sil['real_time_factor']), _vector(err),
                       target, verdict)])
     return lines + ['']
 
@@ -259,20 +259,8 @@ def _quality(data):
     return lines
 
 
-def _flatten(prefix, value, rows):
-    if isinstance(value, dict):
-        for key, item in value.items():
-            _flatten(f'{prefix}.{key}' if prefix else str(key), item, rows)
-    elif isinstance(value, (list, tuple)) and value and all(
-            isinstance(v, (int, float)) for v in value):
-        rows.append((prefix, ' / '.join(fmt(v) for v in value)))
-    elif isinstance(value, (list, tuple)):
-        for index, item in enumerate(value):
-            _flatten(f'{prefix}[{index}]', item, rows)
-    elif isinstance(value, (int, float)):
-        rows.append((prefix, fmt(value)))
-    elif value is not None:
-        rows.append((prefix, str(value)))
+def _vector(values):
+    return ' / '.join(fmt(v) for v in values)
 
 
 def _robustness(data):
@@ -281,9 +269,34 @@ def _robustness(data):
     if not measured(robustness):
         return lines + [not_measured_text(robustness), '']
     lines += [robustness['what'], '']
-    rows = []
-    _flatten('', robustness['summary'], rows)
+    summary, derived = robustness['summary'], robustness['derived']
+    bounds = derived['bounds_cm']
+    rows = [('runs', fmt(summary['runs'])),
+            ('simulated time per run [s]', fmt(summary['duration_s'])),
+            ('worker processes', fmt(summary.get('jobs'))),
+            ('wall time [s]', fmt(summary.get('wall_s'))),
+            ('divergences', fmt(summary['divergences'])),
+            ('non-finite setpoints', fmt(summary['nonfinite_setpoints'])),
+            ('runs that could not be flown', fmt(summary['failed_runs'])),
+            ('failsafe activations (total)', fmt(summary['failsafe_activations'])),
+            ('worst max error x / y / z [cm]', _vector(derived['worst_max_error_cm'])),
+            ('worst case', summary['worst_case']),
+            ('worst max error from the start x / y / z [cm]',
+             _vector(derived['worst_max_error_from_start_cm'])),
+            ('largest absolute weight', fmt(summary['weights_max_abs'])),
+            ('largest tilt [deg]', fmt(summary['tilt_max_deg'])),
+            ('bound: max error per axis [cm]', fmt(bounds['max_error_m'])),
+            ('bound: max error of telemetry-fault runs [cm]',
+             fmt(bounds['telemetry_max_error_m'])),
+            ('runs out of bounds', fmt(summary['out_of_bounds'])),
+            ('every bound held', fmt(summary['passed']))]
     lines += _table(['quantity', 'value'], rows)
+    lines += ['']
+    lines += _table(['fault', 'runs', 'worst max error x / y / z [cm]', 'failsafe activations',
+                     'out of bounds'],
+                    [(kind, fmt(item['runs']), _vector(item['worst_max_error_cm']),
+                      fmt(item['failsafe_activations']), fmt(item['out_of_bounds']))
+                     for kind, item in derived['per_fault'].items()])
     return lines + ['']
 
 

@@ -179,8 +179,8 @@ def measure_machine(own_outputs=()):
         own_outputs: paths this run writes; left out of the list of uncommitted files.
     """
     status = _git('status', '--porcelain') or ''
-    own = tuple(os.path.relpath(p, _git('rev-parse', '--show-toplevel') or '.')
-                for p in own_outputs)
+    root = _git('rev-parse', '--show-toplevel') or '.'
+    own = tuple(os.path.relpath(path, root) for path in own_outputs)
     dirty = [line[3:] for line in status.splitlines()
              if line[3:] and not any(line[3:].startswith(o.rstrip('/')) for o in own)]
     return {

@@ -50,6 +50,7 @@ sim:
     faults:
       nan: {topic: '', start: 0.0, duration: 0.0}     # NaN burst on one telemetry topic
       freeze: {topic: '', start: 0.0, duration: 0.0}  # stuck sensor: repeats its last value
+      blackout: {topic: '', start: 0.0, duration: 0.0}  # telemetry stopped (topic or 'all')
       gust: {start: 0.0, velocity: [0.0, 0.0, 0.0]}   # wind step [m/s], ENU
       motor: {index: 0, start: 0.0, fraction: 0.0}    # rotor 1..4 loses a thrust fraction
       payload: {start: 0.0, mass: 0.0}                # kg added to the plant

@@ -371,6 +371,7 @@ def test_reconfigure_changes_runtime_settings_and_refuses_fixed_ones():
     ({'initial_position': [0.0, 1.0]}, '3 entries'),
     ({'attitude_emulation': 'magic'}, 'attitude_emulation'),
     ({'faults.nan.topic': 'gps'}, 'faults.nan.topic'),
+    ({'faults.blackout.topic': 'everything'}, 'faults.blackout.topic'),
     ({'faults.motor.index': 2}, 'faults.motor.fraction'),
     ({'physics_rate_hz': 1234.0}, 'whole multiple'),
     ({'thrust_map.slope': 5.0}, 'not more than'),
@@ -400,3 +401,21 @@ def test_any_axes_never_raise_and_never_reach_the_vehicle_non_finite(axes):
     autopilot.step(0.002)
     assert np.all(np.isfinite(autopilot.state.to_vector()))
     assert np.all(np.isfinite(autopilot.applied_inputs))
+
+
+def test_blackout_stops_telemetry_and_all_applies_to_every_topic():
+    autopilot = make(faults__blackout__topic='all', faults__blackout__start=1.0,
+                     faults__blackout__duration=0.1, attitude_emulation='first_order')
+    samples = fly(autopilot, dji.Setpoint.brake().to_axes(), 2.0)
+    for topic in sensors.TELEMETRY_TOPICS:
+        arrivals = [s.arrival_time for s in of(samples, topic)]
+        assert not any(1.0 - 1e-9 <= t < 1.1 - 1e-9 for t in arrivals), topic
+        assert any(1.1 - 1e-9 <= t < 1.2 for t in arrivals), topic  # and it comes back
+    assert len(of(samples, 'ground_truth')) == 101  # the truth is never stopped (t = 0..2 s)
+    velocity_only = make(faults__nan__topic='all', faults__nan__start=0.5,
+                         faults__nan__duration=0.05)
+    samples = fly(velocity_only, dji.Setpoint.brake().to_axes(), 1.0)
+    assert all(math.isnan(s.data['position'][0]) for s in of(samples, 'local_position')
+               if 0.5 <= s.sample_time < 0.55 - 1e-9)
+    assert all(math.isnan(s.data['quaternion'][3]) for s in of(samples, 'attitude')
+               if 0.5 <= s.sample_time < 0.55 - 1e-9)

@@ -36,7 +36,8 @@ What it emulates
 * **Telemetry** at the M100 rates through :class:`~quadrnn_ros.core.sensors.TelemetryChannel`
   (noise, drops, latency with jitter, NaN bursts, frozen sensor), plus a perfect ground-truth
   channel.
-* **Faults** (:class:`FaultConfig`): NaN burst and frozen sensor on one topic, a wind gust step,
+* **Faults** (:class:`FaultConfig`): NaN burst, frozen sensor and blackout (telemetry stopped)
+  on one telemetry topic or all of them, a wind gust step,
   one rotor's thrust reduced by a fraction (scaled in the mixer output), a payload mass step.
 
 Parameters
@@ -175,16 +176,23 @@ PARAMETERS = tuple([
     ParamSpec('sinusoid.omega', 0.6, 'sinusoid angular frequency [rad/s]', 0.0, 100.0, True),
 ] + _sensor_specs() + [
     ParamSpec('faults.nan.topic', '',
-              "telemetry topic whose float fields turn NaN during the burst ('' = none)",
+              "telemetry topic whose float fields turn NaN during the burst ('all' = every "
+              "telemetry topic, '' = none)",
               None, None, True),
     ParamSpec('faults.nan.start', 0.0, 'NaN burst start [s] of simulated time',
               0.0, 1.0e6, True),
     ParamSpec('faults.nan.duration', 0.0, 'NaN burst length [s]', 0.0, 1.0e6, True),
     ParamSpec('faults.freeze.topic', '',
               'telemetry topic that repeats its last value during the window (stuck sensor; '
-              "'' = none)", None, None, True),
+              "'all' = every telemetry topic, '' = none)", None, None, True),
     ParamSpec('faults.freeze.start', 0.0, 'frozen-sensor start [s]', 0.0, 1.0e6, True),
     ParamSpec('faults.freeze.duration', 0.0, 'frozen-sensor length [s]', 0.0, 1.0e6, True),
+    ParamSpec('faults.blackout.topic', '',
+              'telemetry topic whose samples arriving in the window are lost (telemetry '
+              "stopped; 'all' = every telemetry topic, '' = none)", None, None, True),
+    ParamSpec('faults.blackout.start', 0.0, 'telemetry blackout start [s]', 0.0, 1.0e6, True),
+    ParamSpec('faults.blackout.duration', 0.0, 'telemetry blackout length [s]', 0.0, 1.0e6,
+              True),
     ParamSpec('faults.gust.start', 0.0, 'wind gust step onset [s]', 0.0, 1.0e6, True),
     ParamSpec('faults.gust.velocity', [0.0, 0.0, 0.0],
               'wind added from the onset on [m/s], ENU', -30.0, 30.0, True),
@@ -243,6 +251,7 @@ class FaultConfig:
     Attributes:
         nan: :class:`~quadrnn_ros.core.sensors.FaultWindow` of a NaN burst.
         freeze: window of a frozen (stuck) sensor.
+        blackout: window in which arriving samples are lost (telemetry stopped).
         gust_start: gust onset [s]; gust_velocity: (3,) added wind [m/s] ENU.
         motor_index: 1..4 (rotor numbering of core.model), 0 = none; motor_start [s];
             motor_fraction: thrust fraction lost, 0..1.
@@ -251,6 +260,7 @@ class FaultConfig:
 
     nan: sensors.FaultWindow = field(default_factory=sensors.FaultWindow)
     freeze: sensors.FaultWindow = field(default_factory=sensors.FaultWindow)
+    blackout: sensors.FaultWindow = field(default_factory=sensors.FaultWindow)
     gust_start: float = 0.0
     gust_velocity: tuple = (0.0, 0.0, 0.0)
     motor_index: int = 0
@@ -409,11 +419,12 @@ def config_from_params(params):
             latency=p['telemetry.latency'] + p[f'{topic}.latency'],
             jitter=p['telemetry.jitter'] + p[f'{topic}.jitter'],
             drop_probability=p_drop)))
-    for kind in ('nan', 'freeze'):
+    for kind in ('nan', 'freeze', 'blackout'):
         topic = p[f'faults.{kind}.topic']
-        if topic not in ('',) + sensors.TELEMETRY_TOPICS:
+        if topic not in ('', sensors.ALL_TOPICS) + sensors.TELEMETRY_TOPICS:
             raise ValueError(f'faults.{kind}.topic must be one of '
-                             f'{list(sensors.TELEMETRY_TOPICS)} or empty, got {topic!r}')
+                             f'{list(sensors.TELEMETRY_TOPICS)}, {sensors.ALL_TOPICS!r} or '
+                             f'empty, got {topic!r}')
     if p['faults.motor.index'] and not 0.0 < p['faults.motor.fraction'] <= 1.0:
         raise ValueError('faults.motor.fraction must be in (0, 1] when faults.motor.index is '
                          f'set, got {p["faults.motor.fraction"]}')
@@ -425,6 +436,8 @@ def config_from_params(params):
                                 p['faults.nan.duration']),
         freeze=sensors.FaultWindow(p['faults.freeze.topic'], p['faults.freeze.start'],
                                    p['faults.freeze.duration']),
+        blackout=sensors.FaultWindow(p['faults.blackout.topic'], p['faults.blackout.start'],
+                                     p['faults.blackout.duration']),
         gust_start=p['faults.gust.start'], gust_velocity=tuple(p['faults.gust.velocity']),
         motor_index=p['faults.motor.index'], motor_start=p['faults.motor.start'],
         motor_fraction=p['faults.motor.fraction'], payload_start=p['faults.payload.start'],
@@ -570,11 +583,9 @@ class Autopilot:
         for channel in self._channels:
             if channel.topic == sensors.GROUND_TRUTH:
                 continue
-            faults = cfg.faults
-            nan = faults.nan if faults.nan.topic == channel.topic else sensors.FaultWindow()
-            freeze = (faults.freeze if faults.freeze.topic == channel.topic
-                      else sensors.FaultWindow())
-            channel.configure(cfg.channel(channel.topic), nan, freeze)
+            windows = [window if window.applies_to(channel.topic) else sensors.FaultWindow()
+                       for window in (cfg.faults.nan, cfg.faults.freeze, cfg.faults.blackout)]
+            channel.configure(cfg.channel(channel.topic), *windows)
 
     def reconfigure(self, config):
         """Apply a new :class:`AutopilotConfig` while running.

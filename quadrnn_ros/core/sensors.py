@@ -6,7 +6,8 @@ simulated time), so sampling instants never drift and every run is reproducible 
 A :class:`TelemetryChannel` stands for one dji_sdk topic. It samples the vehicle every
 ``period_ticks`` ticks (tick 0 included); each sample is then, in this order,
 
-1. dropped with ``drop_probability`` (it never arrives),
+1. dropped with ``drop_probability``, or when it would arrive inside a *blackout* window
+   (telemetry stopped), so it never arrives,
 2. replaced by the value held since the start of a *freeze* window (a stuck sensor keeps
    sending its last value, with fresh stamps),
 3. replaced by NaN in every float field during a *NaN burst* window,
@@ -36,6 +37,8 @@ from quadrnn_ros.core.rotations import euler_to_quaternion
 #: The telemetry topics of the M100 that the sim publishes (short names, see TOPIC_NAMES).
 TELEMETRY_TOPICS = ('attitude', 'imu', 'local_position', 'velocity', 'height_above_takeoff',
                     'flight_status')
+#: Fault topic meaning every telemetry topic.
+ALL_TOPICS = 'all'
 #: The sim's own truth channel (no noise, no delay, no faults).
 GROUND_TRUTH = 'ground_truth'
 
@@ -146,7 +149,8 @@ class FaultWindow:
     """A time window [start, start + duration) of simulated time [s] on one topic.
 
     Attributes:
-        topic: short telemetry topic name (:data:`TELEMETRY_TOPICS`), or '' for none.
+        topic: short telemetry topic name (:data:`TELEMETRY_TOPICS`), ``'all'`` for every
+            telemetry topic, or '' for none.
         start: window start [s] of simulated time.
         duration: window length [s], >= 0 (inf: until the end of the run).
     """
@@ -157,9 +161,9 @@ class FaultWindow:
 
     def __post_init__(self):
         """Validate the fields; raise ValueError naming the offending one."""
-        if self.topic not in ('',) + TELEMETRY_TOPICS:
-            raise ValueError(f'fault topic must be one of {list(TELEMETRY_TOPICS)} or empty, '
-                             f'got {self.topic!r}')
+        if self.topic not in ('', ALL_TOPICS) + TELEMETRY_TOPICS:
+            raise ValueError(f'fault topic must be one of {list(TELEMETRY_TOPICS)}, '
+                             f'{ALL_TOPICS!r} or empty, got {self.topic!r}')
         object.__setattr__(self, 'start', _finite('start', self.start))
         duration = float(self.duration)
         if math.isnan(duration) or duration < 0.0:
@@ -173,7 +177,11 @@ class FaultWindow:
 
     def contains(self, t):
         """Return True if simulated time ``t`` [s] lies inside the window."""
-        return self.active and self.start <= t < self.start + self.duration
+        return self.active and self.start - 1e-9 <= t < self.start + self.duration - 1e-9
+
+    def applies_to(self, topic):
+        """Return True if this window concerns telemetry ``topic`` (short name)."""
+        return self.topic in (topic, ALL_TOPICS) and topic in TELEMETRY_TOPICS
 
 
 class TelemetrySample(NamedTuple):
@@ -219,6 +227,7 @@ class TelemetryChannel:
         self._rng = np.random.default_rng([int(seed), int(index)])
         self.nan_window = FaultWindow()
         self.freeze_window = FaultWindow()
+        self.blackout_window = FaultWindow()
         self._frozen = None
         self._queue = deque()
         self._last_arrival = -1
@@ -227,10 +236,13 @@ class TelemetryChannel:
         self.dropped = 0
         self._draw()
 
-    def configure(self, config=None, nan_window=None, freeze_window=None):
+    def configure(self, config=None, nan_window=None, freeze_window=None,
+                  blackout_window=None):
         """Change the imperfections from the next sample on (None keeps the current one)."""
         if config is not None:
             self.config = config
+        if blackout_window is not None:
+            self.blackout_window = blackout_window
         if nan_window is not None:
             self.nan_window = nan_window
         if freeze_window is not None:
@@ -273,10 +285,10 @@ class TelemetryChannel:
             data = self._finish(data, normals)
             if self.nan_window.contains(t):
                 data = _nan_like(data)
-        if dropped:
+        arrival = max(tick + delay, self._last_arrival)
+        if dropped or self.blackout_window.contains(arrival * self.dt):
             self.dropped += 1
             return
-        arrival = max(tick + delay, self._last_arrival)
         self._last_arrival = arrival
         self._queue.append((arrival, t, data))
 

@@ -34,7 +34,6 @@ import math
 import numpy as np
 
 from quadrnn_ros.core.rnn import RNNObserver
-from quadrnn_ros.core.rotations import wrap_angle
 
 
 def _as_vector3(name, value):
@@ -325,24 +324,31 @@ class CommandFilter:
             self.xd = np.zeros_like(self.x)
 
     def update(self, target, dt):
-        """Advance by ``dt`` [s] towards ``target``; return (x, x_dot, x_ddot)."""
-        target = np.asarray(target, dtype=float)
+        """Advance by ``dt`` [s] towards ``target``; return (x, x_dot, x_ddot) as arrays.
+
+        Written with plain floats per axis: it runs at the physics rate in the simulator.
+        """
+        target = [float(v) for v in target]
         if not self.initialised:
-            self.x, self.xd, self.initialised = target.copy(), np.zeros_like(target), True
-        elif dt <= 0.0:
-            return self.x, self.xd, self.wn * self.wn * wrap_angle(target - self.x) \
-                - 2.0 * self.wn * self.xd
-        r = self.x + wrap_angle(target - self.x)
+            self.x, self.xd, self.initialised = np.array(target), np.zeros(len(target)), True
         wn = self.wn
+        x, xd = self.x.tolist(), self.xd.tolist()
+        two_pi = 2.0 * math.pi
         if dt > 0.0:
             decay = math.exp(-wn * dt)
-            err, xd = self.x - r, self.xd
-            new_err = decay * ((1.0 + wn * dt) * err + dt * xd)
-            self.xd = decay * (-wn * wn * dt * err + (1.0 - wn * dt) * xd)
-            self.x = r + new_err
-        xdd = wn * wn * (r - self.x) - 2.0 * wn * self.xd
+            a, b = (1.0 + wn * dt) * decay, dt * decay
+            c, d = -wn * wn * dt * decay, (1.0 - wn * dt) * decay
+        else:
+            a, b, c, d = 1.0, 0.0, 0.0, 1.0
+        xdd = []
+        for i, goal in enumerate(target):
+            r = x[i] + ((goal - x[i] + math.pi) % two_pi - math.pi)
+            err = x[i] - r
+            x[i], xd[i] = r + a * err + b * xd[i], c * err + d * xd[i]
+            xdd.append(wn * wn * (r - x[i]) - 2.0 * wn * xd[i])
+        self.x, self.xd = np.array(x), np.array(xd)
         # self.x and self.xd are rebound (never modified in place), so no copies are needed.
-        return self.x, self.xd, xdd
+        return self.x, self.xd, np.array(xdd)
 
 
 class AttitudeBackstepping:
@@ -362,6 +368,14 @@ class AttitudeBackstepping:
         self._j = np.array(nominal.inertia)
         self._rho = np.array(nominal.damping_rotational)
         self._torque_max = np.array(self.limits.torque_max)
+        # Plain-float copies for the per-axis loop of update() (it runs at the physics rate).
+        self._jf = tuple(float(v) for v in nominal.inertia)
+        self._m1f = tuple(float(v) for v in self.gains.m1)
+        self._m2f = tuple(float(v) for v in self.gains.m2)
+        self._betaf = tuple(float(v) for v in self.gains.beta)
+        self._rho_over_j = tuple(float(r) / j for r, j in zip(nominal.damping_rotational,
+                                                              nominal.inertia))
+        self._torque_maxf = tuple(float(v) for v in self.limits.torque_max)
         self.adapt = True
 
     def reset(self):
@@ -384,28 +398,40 @@ class AttitudeBackstepping:
         if not self.filter.initialised:
             self.filter.reset(euler)
         zd, zd_dot, zd_ddot = self.filter.update(desired, dt)
-        jx, jy, jz = self._j
-        dphi, dtheta, dpsi = euler_rate
-        e3 = wrap_angle(euler - zd)
-        e3_dot = euler_rate - zd_dot
-        e4 = e3_dot + self._m1 * e3
-        f_a = np.array([(jy - jz) / jx * dtheta * dpsi, (jz - jx) / jy * dphi * dpsi,
-                        (jx - jy) / jz * dphi * dtheta]) - self._rho * euler_rate / self._j
+        jx, jy, jz = self._jf
+        phi, theta, psi = (float(v) for v in euler)
+        dphi, dtheta, dpsi = (float(v) for v in euler_rate)
+        two_pi = 2.0 * math.pi
+        rates = (dphi, dtheta, dpsi)
+        e3 = [((a - b + math.pi) % two_pi) - math.pi for a, b in zip((phi, theta, psi), zd)]
+        e3_dot = [a - b for a, b in zip(rates, zd_dot)]
+        e4 = [ed + m1 * e for ed, m1, e in zip(e3_dot, self._m1f, e3)]
+        f_a = ((jy - jz) / jx * dtheta * dpsi - self._rho_over_j[0] * dphi,
+               (jz - jx) / jy * dphi * dpsi - self._rho_over_j[1] * dtheta,
+               (jx - jy) / jz * dphi * dtheta - self._rho_over_j[2] * dpsi)
+        e4_arr = np.array(e4)
         if self.observer is not None:
-            d_hat = self.observer.estimate(e4)
+            d_hat = self.observer.estimate(e4_arr)
+            compensation = (d_hat + self.observer.delta).tolist() if self.robust \
+                else d_hat.tolist()
         else:
             d_hat = np.zeros(3)
-        accel = -self._m2 * e4 - e3 - f_a - d_hat - self._m1 * e3_dot + zd_ddot
-        if self.robust:
-            accel = accel - (self.observer.delta + self._beta * e4)
-        torque = self._j * accel
-        clipped = np.clip(torque, -self._torque_max, self._torque_max)
-        saturated = bool((clipped != torque).any())
+            compensation = (0.0, 0.0, 0.0)
+        beta = self._betaf if self.robust else (0.0, 0.0, 0.0)
+        torque, saturated = [], False
+        for i in range(3):
+            accel = (-self._m2f[i] * e4[i] - e3[i] - f_a[i] - compensation[i]
+                     - self._m1f[i] * e3_dot[i] + zd_ddot[i] - beta[i] * e4[i])
+            value = self._jf[i] * accel
+            limit = self._torque_maxf[i]
+            if value > limit or value < -limit:
+                value, saturated = (limit if value > 0.0 else -limit), True
+            torque.append(value)
         delta = np.zeros(3)
         if self.observer is not None:
-            delta = self.observer.update(e4, dt, adapt=self.adapt and not saturated).copy()
-        return clipped, {'e3': e3, 'e4': e4, 'd_hat': d_hat, 'delta': delta,
-                         'saturated': saturated, 'desired': zd}
+            delta = self.observer.update(e4_arr, dt, adapt=self.adapt and not saturated).copy()
+        return np.array(torque), {'e3': np.array(e3), 'e4': e4_arr, 'd_hat': d_hat,
+                                  'delta': delta, 'saturated': saturated, 'desired': zd}
 
 
 class Controller(abc.ABC):

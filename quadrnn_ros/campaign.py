@@ -20,7 +20,8 @@ trajectory and controller nodes in one process, the package's config files) with
   (a topic repeats its last value with fresh stamps for 0.1-0.5 s; both take the position,
   velocity, attitude and imu topics in turn); a wind gust step (2-6 m/s
   horizontal, up to 1 m/s vertical); one rotor losing 10-30 % of its thrust; a payload mass
-  step of 10-20 % of the vehicle's mass, added or dropped. Faults begin at half the flight.
+  step of 10-20 % of the vehicle's mass, added or dropped; a blackout (every telemetry topic
+  stopped for 0.05-0.2 s, so the controller brakes). Faults begin at half the flight.
 
 A run is a pure function of its case (:func:`cases` makes them, :func:`run_case` flies one),
 so the same cases can be mapped onto a cluster scheduler. Here they are spread over J worker
@@ -52,8 +53,9 @@ import sys
 import tempfile
 import time
 
-#: Fault kinds, assigned to the cases in turn (case i gets FAULT_KINDS[i % 7]).
-FAULT_KINDS = ('none', 'telemetry', 'nan_burst', 'stuck_sensor', 'gust', 'motor', 'payload')
+#: Fault kinds, assigned to the cases in turn (case i gets FAULT_KINDS[i % 8]).
+FAULT_KINDS = ('none', 'telemetry', 'nan_burst', 'stuck_sensor', 'gust', 'motor', 'payload',
+               'blackout')
 #: Simulated seconds of one run (one 20 s lemniscate period, 2 s of hover and a 5 s ramp).
 DEFAULT_DURATION = 20.0
 DEFAULT_RUNS = 50
@@ -80,6 +82,9 @@ STUCK_TOPICS = ('local_position', 'velocity', 'attitude', 'imu')  # taken in tur
 STUCK_DURATION_RANGE_S = (0.1, 0.5)
 GUST_HORIZONTAL_RANGE_MPS = (2.0, 6.0)
 GUST_VERTICAL_MAX_MPS = 1.0
+#: Telemetry stopped (every topic): the controller brakes, so the vehicle stops while the
+#: reference moves on; longer blackouts grow the tracking error by design (see docs/safety.md).
+BLACKOUT_DURATION_RANGE_S = (0.05, 0.2)
 MOTOR_FRACTION_RANGE = (0.1, 0.3)
 PAYLOAD_FRACTION_RANGE = (0.1, 0.2)
 #: Fault onset as a fraction of the flight's duration.
@@ -135,6 +140,11 @@ def _fault(kind, rng, onset, vehicle_mass, occurrence):
         info = {'topic': topic, 'start_s': onset, 'duration_s': duration}
         return info, {f'faults.{key}.topic': topic, f'faults.{key}.start': onset,
                       f'faults.{key}.duration': duration}
+    if kind == 'blackout':
+        duration = round(_uniform(rng, BLACKOUT_DURATION_RANGE_S), 3)
+        return ({'topic': 'all', 'start_s': onset, 'duration_s': duration},
+                {'faults.blackout.topic': 'all', 'faults.blackout.start': onset,
+                 'faults.blackout.duration': duration})
     if kind == 'gust':
         speed = _uniform(rng, GUST_HORIZONTAL_RANGE_MPS)
         heading = 2.0 * math.pi * rng.random()

@@ -18,8 +18,8 @@ def test_cases_are_deterministic_json_and_cover_every_fault_and_range():
     assert [c['index'] for c in cases] == list(range(50))
     assert len({c['case'] for c in cases}) == 50 and len({c['seed'] for c in cases}) == 50
     kinds = [c['fault'] for c in cases]
-    assert kinds == [campaign.FAULT_KINDS[i % 7] for i in range(50)]
-    assert all(kinds.count(kind) >= 7 for kind in campaign.FAULT_KINDS)
+    assert kinds == [campaign.FAULT_KINDS[i % 8] for i in range(50)]
+    assert all(kinds.count(kind) >= 6 for kind in campaign.FAULT_KINDS)
     # Stratified draws: the whole of each range is covered, nothing outside it.
     speeds = [c['wind_speed_mps'] for c in cases]
     errors = [c['model_error'] for c in cases]
@@ -61,6 +61,9 @@ def test_fault_parameters_stay_in_their_ranges():
         elif kind == 'gust':
             vx, vy, vz = sim['faults.gust.velocity']
             assert 2.0 - 1e-3 <= math.hypot(vx, vy) <= 6.0 + 1e-3 and abs(vz) <= 1.0
+        elif kind == 'blackout':
+            assert sim['faults.blackout.topic'] == 'all' and sim['faults.blackout.start'] == 6.0
+            assert 0.05 <= sim['faults.blackout.duration'] <= 0.2
         elif kind == 'motor':
             assert sim['faults.motor.index'] in (1, 2, 3, 4)
             assert 0.1 <= sim['faults.motor.fraction'] <= 0.3
@@ -92,7 +95,7 @@ def _result(case, max_error, diverged=False, nonfinite=0, error=None):
 
 
 def test_summary_judges_each_run_against_its_bound():
-    cases = campaign.cases(7, duration=6.0)
+    cases = campaign.cases(8, duration=6.0)
     none, telemetry = cases[0], cases[1]
     assert (none['fault'], telemetry['fault']) == ('none', 'telemetry')
     results = [_result(none, (0.25, 0.1, 0.1)), _result(telemetry, (0.1, 0.25, 0.0))]
@@ -106,7 +109,7 @@ def test_summary_judges_each_run_against_its_bound():
     assert summary['worst_max_error_m'] == [0.25, 0.25, 0.1]
     assert summary['worst_case'] == none['case']
     assert summary['per_fault']['telemetry']['out_of_bounds'] == 1
-    assert summary['failsafe_activations'] == 7
+    assert summary['failsafe_activations'] == 8
     results[1] = _result(telemetry, (0.1, 0.1, 0.1))
     bad = [_result(cases[2], (0.01,) * 3, diverged=True),
            _result(cases[3], (0.01,) * 3, nonfinite=1),

@@ -20,8 +20,6 @@ from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
 from quadrnn_ros import campaign, dji, sil
-from quadrnn_ros.core import autopilot as autopilot_module
-from quadrnn_ros.core import sensors
 from quadrnn_ros.core.trajectory import Hover
 from quadrnn_ros.nodes import conversions
 from quadrnn_ros.nodes.controller_node import ControllerNode
@@ -185,25 +183,10 @@ def test_payload_step_rnn_adapts_where_the_classical_law_does_not():
 
 
 # -- state stopped --------------------------------------------------------------------------------
-def _blackout_autopilot(start, end):
-    """Return an Autopilot class that loses the telemetry arriving in [start, end) [s].
-
-    The ground truth still arrives (the errors are measured on it).
-    """
-
-    class BlackoutAutopilot(autopilot_module.Autopilot):
-
-        def pop_telemetry(self):
-            return [sample for sample in super().pop_telemetry()
-                    if sample.topic == sensors.GROUND_TRUTH
-                    or not start - 1e-9 <= sample.arrival_time < end - 1e-9]
-    return BlackoutAutopilot
-
-
-def test_state_stopped_for_100_ms_brakes_within_3_periods_and_resumes(monkeypatch):
+def test_state_stopped_for_100_ms_brakes_within_3_periods_and_resumes():
     start, end = 5.0, 5.1
-    monkeypatch.setattr(autopilot_module, 'Autopilot', _blackout_autopilot(start, end))
-    flight = fly(duration=7.0)
+    flight = fly({'faults.blackout.topic': 'all', 'faults.blackout.start': start,
+                  'faults.blackout.duration': end - start}, duration=7.0)
     assert_setpoints_safe(flight)
     brakes = brake_stamps(flight)
     assert len(brakes) > 0

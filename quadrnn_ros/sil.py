@@ -668,7 +668,7 @@ def main(argv=None):
     parser.add_argument('--params-file', metavar='FILE',
                         help='ROS parameter YAML applied over config/{sim,trajectory,'
                              'controller}.yaml')
-    parser.add_argument('--controller', choices=('rnn', 'classical'),
+    parser.add_argument('--controller', choices=('rnn', 'classical', 'pid'),
                         help="position law (default: the configuration's, rnn)")
     parser.add_argument('--seed', type=int, default=0, help='run seed (default 0)')
     parser.add_argument('--quiet', action='store_true', help='no progress output')

@@ -641,12 +641,26 @@ def plot_flight(flight, directory):
 
 
 # -- command line --------------------------------------------------------------------------------
+#: Maximum tracking error of the paper's hardware run (section VI, DJI M100 outdoors, 2.85 m/s
+#: wind), quoted from the paper [cm] for comparison; never a measurement of this package.
+PAPER_HARDWARE_MAX_ERROR_CM = (18.32, 23.22, 17.14)
+
+
 def _summary(metrics):
     lines = [f"SIL {metrics['scenario']} with controller {metrics['controller']}, "
-             f"{metrics['duration_s']:.1f} s simulated"]
-    for key, label in (('rms_error_m', 'RMS error'), ('max_error_m', 'max error')):
-        values = ', '.join(f'{axis} {100.0 * v:.2f}' for axis, v in zip('xyz', metrics[key]))
-        lines.append(f'  {label:<10} [cm]: {values}')
+             f"{metrics['duration_s']:.1f} s simulated",
+             '',
+             '  axis   RMS [cm]   max [cm]   steady RMS [cm]   paper hardware max [cm]',
+             '  ----   --------   --------   ---------------   -----------------------']
+    for i, axis in enumerate('xyz'):
+        lines.append(f"  {axis:<4}   {100.0 * metrics['rms_error_m'][i]:8.2f}   "
+                     f"{100.0 * metrics['max_error_m'][i]:8.2f}   "
+                     f"{100.0 * metrics['steady_rms_error_m'][i]:15.2f}   "
+                     f'{PAPER_HARDWARE_MAX_ERROR_CM[i]:23.2f}')
+    lines.append("  (ours: simulated M100 in the loop; the paper's: its real M100 outdoors)")
+    lines.append('')
+    lines.append('  RMS effort u1..u4 [N, N m]: '
+                 + ', '.join(f'{v:.3g}' for v in metrics['u_rms']))
     lines.append(f"  diverged: {metrics['diverged']}, weights max |w| "
                  f"{metrics['weights_max_abs']:.3g}, failsafe activations "
                  f"{metrics['failsafe_activations']}, lockstep timeouts "

@@ -130,7 +130,8 @@ def test_command_line_writes_json_plots_and_an_mcap_recording(tmp_path):
          str(params), '--controller', 'classical', '--quiet'],
         capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stdout + result.stderr
-    assert 'RMS error' in result.stdout and 'real-time factor' in result.stdout
+    assert 'RMS [cm]' in result.stdout and 'max [cm]' in result.stdout
+    assert 'paper hardware max [cm]' in result.stdout and 'real-time factor' in result.stdout
     metrics = json.loads(out.read_text())
     assert metrics['scenario'] == 'sil_hover' and metrics['controller'] == 'classical'
     for key in EVALUATE_KEYS + ('wall_s', 'real_time_factor'):

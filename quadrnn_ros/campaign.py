@@ -14,8 +14,8 @@ trajectory and controller nodes in one process, the package's config files) with
   damping;
 * one injected fault per run, in turn (:data:`FAULT_KINDS`): none; telemetry (30 % of every
   telemetry message dropped, 50 ms latency plus up to 10 ms jitter, the whole flight; the
-  controller is set up for such a link as docs/interfaces.md prescribes: told the 50 ms nominal
-  latency (``measurement_delay``) and given a 200 ms ``state_timeout``, see
+  controller is set up for such a link as docs/interfaces.md prescribes: told the link's 55 ms
+  mean delay (``measurement_delay``) and given a 200 ms ``state_timeout``, see
   :data:`TELEMETRY_CONTROLLER`); a NaN burst (0.05-0.5 s) on one state topic; a stuck sensor
   (a topic repeats its last value with fresh stamps for 0.1-0.5 s; both take the position,
   velocity, attitude and imu topics in turn); a wind gust step (2-6 m/s
@@ -73,9 +73,11 @@ TELEMETRY_DROP_PROBABILITY = 0.3
 TELEMETRY_LATENCY_S = 0.05
 TELEMETRY_JITTER_S = 0.01
 #: Controller settings of a telemetry run, for a lossy, delayed link (docs/interfaces.md): the
-#: known transport delay, and a state timeout of 10 periods instead of 3 (with the default
-#: 60 ms, 30 % drops make three missing samples in a row, hence a brake, about 5 times a second).
-TELEMETRY_CONTROLLER = {'measurement_delay': TELEMETRY_LATENCY_S, 'state_timeout': 0.2}
+#: link's mean transport delay (what identifying it would measure: latency + jitter / 2), and a
+#: state timeout of 10 periods instead of 3 (with the default 60 ms, 30 % drops make three
+#: missing samples in a row, hence a brake, about 5 times a second).
+TELEMETRY_CONTROLLER = {'measurement_delay': TELEMETRY_LATENCY_S + 0.5 * TELEMETRY_JITTER_S,
+                        'state_timeout': 0.2}
 NAN_TOPICS = ('local_position', 'velocity', 'attitude', 'imu')  # taken in turn
 NAN_DURATION_RANGE_S = (0.05, 0.5)
 STUCK_TOPICS = ('local_position', 'velocity', 'attitude', 'imu')  # taken in turn

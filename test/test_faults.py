@@ -91,9 +91,9 @@ LOSSY = {'telemetry.drop_probability': 0.3, 'telemetry.latency': 0.05}
 
 def test_telemetry_drops_and_latency_keep_the_lemniscate_within_20_cm():
     # Issue 4: 30 % of every telemetry topic dropped and 50 ms latency. The controller is set
-    # up for such a link as docs/interfaces.md prescribes (campaign.TELEMETRY_CONTROLLER): told
-    # the 50 ms (dji_sdk's stamps do not show it) and a 200 ms state timeout.
-    flight = fly(LOSSY, campaign.TELEMETRY_CONTROLLER, duration=12.0)
+    # up for such a link as docs/interfaces.md prescribes: told the 50 ms (dji_sdk's stamps do
+    # not show it) and given a 200 ms state timeout (10 periods; the default is 3).
+    flight = fly(LOSSY, {'measurement_delay': 0.05, 'state_timeout': 0.2}, duration=12.0)
     assert_setpoints_safe(flight)
     worst = errors(flight).max(axis=0)
     assert (worst <= 0.20).all(), f'max error {np.round(100 * worst, 1)} cm'

@@ -31,11 +31,13 @@ demo: venv
 	mkdir -p out
 	$(VPY) -m quadrnn_ros sil --duration 40 --json out/demo.json --plot out/demo
 
+# The whole suite except the `long` flights (the 10-minute soak), which `make bench` runs.
 test: venv
-	$(VPY) -m pytest -q test
+	$(VPY) -m pytest -q -m 'not long' test
 
 bench: venv
 	$(VPY) -m quadrnn_ros bench
+	$(VPY) -m pytest -q -m long test
 
 lint: venv
 	$(VPY) -m flake8 setup.py quadrnn_ros launch test

@@ -7,8 +7,8 @@ runner keeps every sample for its plots, which grows by design), so the resident
 process measures the nodes. Resident set size (psutil) is read after a warm-up and at the end,
 each after a garbage collection.
 
-``make test`` runs every test, the ``slow`` ones included (setup.cfg only registers the marker);
-``pytest -m 'not slow'`` leaves out the 10-minute soak.
+``make test`` runs the two-minute soak; the 10-minute soak is marked ``long`` and runs with
+``make bench`` (``pytest -m long``), as long flights belong in the benchmarks.
 """
 
 import gc
@@ -206,6 +206,6 @@ def test_soak_two_minutes(ros_context):
     check_soak(ros_context, duration=120.0, warm_up=20.0)
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_soak_ten_minutes(ros_context):
     check_soak(ros_context, duration=600.0, warm_up=60.0)

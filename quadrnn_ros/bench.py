@@ -149,7 +149,7 @@ def _git(*args):
                               timeout=10, check=True)
     except (OSError, subprocess.SubprocessError):
         return None
-    return done.stdout.strip()
+    return done.stdout.rstrip('\n')  # keep the leading blanks of `git status --porcelain`
 
 
 def _version(*distributions):
@@ -863,8 +863,12 @@ def compact_png(path, colours=64):
     palette.save(path, optimize=True)
 
 
-def draw_figures(kept, figures_dir, progress):
-    """Draw the paper's figures from the quality runs with :mod:`quadrnn_ros.plotting`."""
+def draw_figures(kept, figures_dir, report_dir, progress):
+    """Draw the paper's figures from the quality runs with :mod:`quadrnn_ros.plotting`.
+
+    Each file is listed with its ``path`` (as written) and its ``link`` (relative to
+    ``report_dir``, the folder of the report).
+    """
     missing = module_missing('quadrnn_ros.plotting')
     if missing:
         return missing
@@ -879,7 +883,8 @@ def draw_figures(kept, figures_dir, progress):
         for path in plotting.scenario_figures(name, results, figures_dir):
             compact_png(path)
             stem = os.path.splitext(os.path.basename(path))[0]
-            files.append({'path': path, 'title': stem.replace('_', ' ')})
+            files.append({'path': path, 'link': os.path.relpath(path, report_dir),
+                          'title': stem.replace('_', ' ')})
     return {'what': ('Drawn by `quadrnn_ros.plotting.scenario_figures` from the runs of the '
                      'control-quality section: the regulation study, and the lemniscate at the '
                      'wind closest to that of the paper; saved as palette PNGs of 64 colours.'),
@@ -932,7 +937,8 @@ def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=N
     elif not kept:
         data['figures'] = not_measured('no quality runs to draw (quality section not run)')
     else:
-        data['figures'] = draw_figures(kept, figures_dir, progress)
+        data['figures'] = draw_figures(kept, figures_dir, os.path.dirname(os.path.abspath(out)),
+                                       progress)
     data['machine']['load_average_1min_at_end'] = os.getloadavg()[0]
     data['wall_s'] = time.perf_counter() - started
     data = json_safe(data)

@@ -300,27 +300,23 @@ def _robustness(data):
     return lines + ['']
 
 
-def _figures(data, report_dir):
+def _figures(data):
     figures = data.get('figures', {})
     lines = ['## Figures', '']
     if not measured(figures):
         return lines + [not_measured_text(figures), '']
     lines += [figures['what'], '']
     for item in figures['files']:
-        path = item['path']
-        if report_dir is not None:
-            path = os.path.relpath(path, report_dir)
-        lines += [f'**{item["title"]}**', '', f'![{item["title"]}]({path})', '']
+        lines += [f'**{item["title"]}**', '', f'![{item["title"]}]({item["link"]})', '']
     return lines
 
 
-def render(data, report_dir=None):
+def render(data):
     """Return the report for measurement dict ``data`` as Markdown text.
 
     Args:
-        data: the dict of one bench run (see :func:`quadrnn_ros.bench.run_bench`).
-        report_dir: folder the report will be written to; figure links are made relative to
-            it (None: the paths as stored).
+        data: the dict of one bench run (see :func:`quadrnn_ros.bench.run_bench`); figure
+            links (``figures.files[].link``) are relative to the report's folder.
     """
     machine = data.get('machine', {})
     config = data.get('config', {})
@@ -344,14 +340,13 @@ def render(data, report_dir=None):
     lines += _compute(data)
     lines += _quality(data)
     lines += _robustness(data)
-    lines += _figures(data, report_dir)
+    lines += _figures(data)
     return '\n'.join(lines).rstrip('\n') + '\n'
 
 
 def write_report(data, path):
     """Render ``data`` and write it to ``path`` (folders created); return the path."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path, 'w', encoding='utf-8') as stream:
-        stream.write(render(data, report_dir=folder))
+        stream.write(render(data))
     return path

@@ -177,9 +177,9 @@ def test_figures_are_written(quick_run):
     files = data['figures']['files']
     assert files
     for item in files:
-        with open(item['path'], 'rb') as stream:
+        with open(paths['out'].parent / item['link'], 'rb') as stream:
             assert stream.read(8) == b'\x89PNG\r\n\x1a\n'
-        assert 'figures/' in markdown
+        assert f'({item["link"]})' in markdown
 
 
 def test_format_is_stable():

@@ -136,19 +136,35 @@ def test_nan_burst_on_the_rates_needs_no_brake():
 
 
 # -- stuck sensor ---------------------------------------------------------------------------------
-@pytest.mark.parametrize('topic, bound', [('local_position', 0.20), ('velocity', 0.15)])
-def test_stuck_sensor_with_fresh_stamps_is_not_detected_but_the_error_stays_bounded(topic, bound):
-    # A sensor that repeats its last value with fresh stamps looks valid to the controller
-    # (stamps, finiteness and plausibility are all it checks), so it does not brake: the
-    # error grows while the value is stuck and the bound is on that growth (0.5 s at 0.9 m/s).
-    stuck = 0.5
+@pytest.mark.parametrize('topic, stuck, bound', [('local_position', 0.5, 0.10),
+                                                  ('velocity', 0.5, 0.10),
+                                                  ('local_position', 1.5, 0.70)])
+def test_stuck_sensor_is_detected_and_braked_until_it_moves_again(topic, stuck, bound):
+    # A sensor that repeats its last value with fresh stamps passes the age checks; the
+    # controller's frozen-value check (frozen_timeout 0.25 s while moving) catches it and brakes
+    # until the value changes. The error bound is on the braked vehicle against the reference,
+    # which moves on at about 0.9 m/s (1.5 s stuck: the vehicle stops, the reference does not).
     flight = fly({'faults.freeze.topic': topic, 'faults.freeze.start': FAULT_TIME,
                   'faults.freeze.duration': stuck})
     assert_setpoints_safe(flight)
-    assert len(brake_stamps(flight)) == 0
+    brakes = brake_stamps(flight) - FAULT_TIME
+    assert len(brakes) > 0
+    assert 0.25 - 1e-6 <= brakes.min() <= 0.25 + 2 * PERIOD + 1e-6
+    assert brakes.max() <= stuck + PERIOD + 1e-6    # flies again once the value moves
+    assert len(brakes) >= round((stuck - 0.25) / PERIOD) - 1   # braked throughout
     assert (window_max(flight, 0.0, FAULT_TIME) < 0.10).all()
     assert (window_max(flight, FAULT_TIME) < bound).all()
     assert (window_max(flight, FAULT_TIME + stuck + 2.5) < 0.05).all()  # recovered
+
+
+def test_attitude_stuck_during_slow_turns_is_not_braked_and_changes_nothing():
+    # On the lemniscate the Euler rates stay below frozen_rate (0.1 rad/s), so a repeated
+    # attitude is not evidence of a stuck sensor; the position law only uses the yaw from it.
+    flight = fly({'faults.freeze.topic': 'attitude', 'faults.freeze.start': FAULT_TIME,
+                  'faults.freeze.duration': 0.5})
+    assert_setpoints_safe(flight)
+    assert len(brake_stamps(flight)) == 0
+    assert (window_max(flight, FAULT_TIME) < 0.03).all()
 
 
 # -- environment and airframe faults --------------------------------------------------------------

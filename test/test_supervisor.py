@@ -503,3 +503,78 @@ def test_known_measurement_delay_is_compensated():
     uncompensated = _fly_delayed(measurement_delay=0.0)
     assert compensated < 0.05
     assert compensated < 0.5 * uncompensated
+
+
+def _moving(t, position, velocity=None, rates=(0.0, 0.0, 0.0)):
+    """Measurements at ``t`` with fresh stamps; ``position`` as given (maybe stuck).
+
+    The default velocity is about 1 m/s east and, like a live estimate, never repeats.
+    """
+    if velocity is None:
+        velocity = (1.0 + 1e-3 * math.sin(7.0 * t), 0.0, 0.0)
+    sample = measurements(t, position=position, velocity=velocity)
+    sample.euler_rate = Sample(np.array(rates, dtype=float), t)
+    return sample
+
+
+def test_a_position_stuck_while_moving_brakes_after_the_frozen_timeout():
+    supervisor = make(frozen_timeout=0.25)
+    supervisor.enable(True)
+    reference = Sample(hover_reference((0.0, 0.0, 2.0)), 0.0)
+    t = 0.0
+    for _ in range(10):   # moving at 1 m/s with a live position: flies
+        t += PERIOD
+        result = supervisor.step(t, _moving(t, (t, 0.0, 2.0)), reference)
+        assert supervisor.mode == MODE_ACTIVE
+    stuck_at, stuck = t, (t, 0.0, 2.0)
+    modes = []
+    while t < stuck_at + 0.5:
+        t += PERIOD
+        result = supervisor.step(t, _moving(t, stuck), reference)
+        assert_valid(result.setpoint, supervisor)
+        modes.append((t - stuck_at, supervisor.mode, result.setpoint.is_brake))
+    first_brake = min(age for age, mode, brake in modes if brake)
+    assert all(mode == MODE_ACTIVE for age, mode, _ in modes if age < 0.25 - 1e-9)
+    assert first_brake == pytest.approx(0.26, abs=PERIOD / 2)
+    assert 'frozen' in supervisor.step(t + PERIOD, _moving(t + PERIOD, stuck),
+                                       reference).diagnostics.reason
+    # Braking slows the vehicle: the frozen value must stay untrusted until it changes.
+    t += 2 * PERIOD
+    slow = supervisor.step(t, _moving(t, stuck, velocity=(0.0, 0.0, 0.0)), reference)
+    assert slow.setpoint.is_brake
+    t += PERIOD
+    live = supervisor.step(t, _moving(t, (stuck[0] + 0.01, 0.0, 2.0),
+                                      velocity=(0.0, 0.0, 0.0)), reference)
+    assert not live.setpoint.is_brake and supervisor.mode == MODE_ACTIVE
+
+
+def test_repeated_values_at_rest_are_not_a_stuck_sensor():
+    supervisor = make(frozen_timeout=0.1)
+    supervisor.enable(True)
+    reference = Sample(hover_reference((0.0, 0.0, 2.0)), 0.0)
+    for k in range(1, 60):
+        t = k * PERIOD
+        result = supervisor.step(t, _moving(t, (0.0, 0.0, 2.0), velocity=(0.05, 0.0, 0.0)),
+                                 reference)
+        assert not result.setpoint.is_brake
+
+
+def test_an_attitude_stuck_while_turning_brakes_and_zero_disables_the_check():
+    for timeout, expect_brake in ((0.1, True), (0.0, False)):
+        supervisor = make(frozen_timeout=timeout)
+        supervisor.enable(True)
+        reference = Sample(hover_reference((0.0, 0.0, 2.0)), 0.0)
+        brakes = 0
+        for k in range(1, 30):
+            t = k * PERIOD
+            sample = _moving(t, (0.0, 0.0, 2.0), velocity=(0.0, 0.0, 0.0), rates=(0.3, 0.0, 0.0))
+            result = supervisor.step(t, sample, reference)
+            brakes += result.setpoint.is_brake
+        assert (brakes > 0) == expect_brake
+
+
+@pytest.mark.parametrize('field, value', [('frozen_timeout', -0.1), ('frozen_timeout', 11.0),
+                                          ('frozen_speed', 0.0), ('frozen_rate', -1.0)])
+def test_frozen_settings_are_validated(field, value):
+    with pytest.raises(ValueError, match=field):
+        SupervisorConfig(**{field: value})

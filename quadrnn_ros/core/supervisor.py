@@ -21,6 +21,10 @@ What it does, in order, on each tick:
    (``mode='failsafe'``), the law is not run (so its adaptation is frozen), and when valid
    state returns the reference ramp restarts from the measured position and the law's first
    step has dt = 0: no jump.
+   A sensor that repeats its value bit for bit (with fresh stamps) for ``frozen_timeout`` s
+   while the vehicle moves (``|v| >= frozen_speed``; attitude: ``|euler rate| >= frozen_rate``)
+   is stuck, and counts as invalid state too: no real estimator repeats a float exactly while
+   the vehicle moves. Shorter freezes are flown through on the prediction below.
 3. Measurement age. Position and velocity are predicted to ``t`` over their age (clipped to
    ``[0, state_timeout]``) plus ``measurement_delay``: ``p + v h + a h^2 / 2``, ``v + a h``,
    with ``a`` a low-pass estimate from successive velocity samples; the attitude is used as
@@ -158,6 +162,10 @@ class SupervisorConfig:
         acceleration_filter_gain: low-pass gain in [0, 1] of the acceleration estimate (finite
             differences of the velocity samples) that predicts the velocity and position over
             their age; 0 = predict the position with the velocity only.
+        frozen_timeout: how long [s] a position, velocity or attitude may repeat its value
+            exactly while the vehicle moves before it counts as a stuck sensor; 0 disables.
+        frozen_speed: speed [m/s] above which a repeated position or velocity is suspect.
+        frozen_rate: Euler-angle rate [rad/s] above which a repeated attitude is suspect.
 
     """
 
@@ -181,6 +189,9 @@ class SupervisorConfig:
     max_speed: float = 50.0
     measurement_delay: float = 0.0
     acceleration_filter_gain: float = 0.3
+    frozen_timeout: float = 0.25
+    frozen_speed: float = 0.2
+    frozen_rate: float = 0.1
 
     def __post_init__(self):
         """Validate every field; raise ValueError naming the offending one."""
@@ -214,6 +225,12 @@ class SupervisorConfig:
         if not 0.0 <= gain <= 1.0:
             raise ValueError(f'acceleration_filter_gain must be in [0, 1], got {gain}')
         object.__setattr__(self, 'acceleration_filter_gain', gain)
+        frozen = float(self.frozen_timeout)
+        if not 0.0 <= frozen <= 10.0:
+            raise ValueError(f'frozen_timeout must be in [0, 10] s, got {frozen}')
+        object.__setattr__(self, 'frozen_timeout', frozen)
+        for name in ('frozen_speed', 'frozen_rate'):
+            object.__setattr__(self, name, _positive(name, getattr(self, name)))
         modes = dji.decode_flag(self.flag)
         if modes.horizontal != 'angle' or modes.vertical != 'thrust':
             raise ValueError(f'flag 0x{int(self.flag):02X} must select HORIZONTAL_ANGLE and '
@@ -386,6 +403,8 @@ class OffboardSupervisor:
         self._hover = None              # (position, yaw) held without any reference
         self._accel = np.zeros(3)       # filtered acceleration estimate [m/s^2], ENU
         self._last_velocity = None      # (velocity, stamp) of the last new velocity sample
+        # name -> (value tuple, stamp of the first sample with that value, stuck flag)
+        self._repeats = {}
 
     @staticmethod
     def _limits(nominal, config):
@@ -539,6 +558,9 @@ class OffboardSupervisor:
         position, position_age = values['position']
         velocity, velocity_age = values['velocity']
         euler = values['euler'][0]
+        problem = self._frozen_problem(measurements, velocity)
+        if problem is not None:
+            return None, problem
         delay = self.config.measurement_delay
         accel = self._acceleration(velocity, measurements.velocity.stamp)
         # Measurement-age compensation (age clipped to [0, state_timeout] above), plus the
@@ -547,6 +569,36 @@ class OffboardSupervisor:
         position = position + velocity * horizon + 0.5 * accel * horizon * horizon
         velocity = velocity + accel * (velocity_age + delay)
         return (position, velocity, euler), None
+
+    def _frozen_problem(self, measurements, velocity):
+        """Return why a measurement looks stuck (see the module docstring, 2.), or None."""
+        cfg = self.config
+        if cfg.frozen_timeout <= 0.0:
+            return None
+        moving = _norm(velocity) >= cfg.frozen_speed
+        rates = measurements.euler_rate
+        rate_value = None if rates is None else _finite_vector(rates.value)
+        turning = rate_value is not None and float(np.abs(rate_value).max()) >= cfg.frozen_rate
+        for name, suspect in (('position', moving), ('velocity', moving), ('euler', turning)):
+            sample = getattr(measurements, name)
+            value, stamp = tuple(np.asarray(sample.value, dtype=float).tolist()), sample.stamp
+            previous = self._repeats.get(name)
+            if previous is None or previous[0] != value:
+                self._repeats[name] = (value, stamp, False)
+                continue
+            _, first, stuck = previous
+            if not (stuck or suspect):
+                # Repeating while at rest proves nothing: restart the window.
+                self._repeats[name] = (value, stamp, False)
+                continue
+            # Once stuck, a sensor stays invalid until its value changes (braking slows the
+            # vehicle down, which must not make the frozen value trusted again).
+            stuck = stuck or stamp - first >= cfg.frozen_timeout - _STAMP_TOLERANCE
+            self._repeats[name] = (value, first, stuck)
+            if stuck:
+                return (f'{name} frozen: the same value for {(stamp - first) * 1e3:.0f} ms '
+                        'while moving (stuck sensor)')
+        return None
 
     def _acceleration(self, velocity, stamp):
         """Return the filtered acceleration [m/s^2] ENU from successive velocity samples.

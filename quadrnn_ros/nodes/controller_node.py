@@ -113,6 +113,9 @@ PARAMETERS = {
     'acceleration_filter_gain': (0.3, 'low-pass gain of the acceleration estimate (velocity '
                                  'differences) that predicts the state over its age; 0 = off',
                                  (0.0, 1.0), False),
+    'frozen_timeout': (0.25, 'how long [s] position, velocity or attitude may repeat exactly '
+                       'while moving before it counts as a stuck sensor (brake); 0 = off',
+                       (0.0, 10.0), False),
     'setpoint_flag': (dji.DEFAULT_FLAG, 'dji_sdk flag; must be HORIZONTAL_ANGLE | '
                       'VERTICAL_THRUST (0x22 default: + YAW_ANGLE | HORIZONTAL_BODY)', (0, 255),
                       False),
@@ -185,7 +188,8 @@ def build_supervisor_config(values):
         require_in_air=values['require_in_air'], flag=values['setpoint_flag'],
         max_position=values['max_position'], max_speed=values['max_speed'],
         measurement_delay=values['measurement_delay'],
-        acceleration_filter_gain=values['acceleration_filter_gain'])
+        acceleration_filter_gain=values['acceleration_filter_gain'],
+        frozen_timeout=values['frozen_timeout'])
 
 
 def build_nominal(values):

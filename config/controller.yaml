@@ -44,6 +44,7 @@ controller:
     measurement_delay: 0.0        # s of telemetry delay the stamps do not show (0: trust them)
     acceleration_filter_gain: 0.3 # low-pass gain of the acceleration used for the prediction
     frozen_timeout: 0.25          # s a value may repeat exactly while moving (stuck sensor)
+    status_timeout: 0.0           # s; 0 = the larger of 0.5 s and state_timeout
     setpoint_flag: 34             # 0x22 = VERTICAL_THRUST | HORIZONTAL_ANGLE | YAW_ANGLE | BODY
     require_in_air: true
     auto_enable: true             # sim-in-the-loop only

@@ -578,3 +578,22 @@ def test_an_attitude_stuck_while_turning_brakes_and_zero_disables_the_check():
 def test_frozen_settings_are_validated(field, value):
     with pytest.raises(ValueError, match=field):
         SupervisorConfig(**{field: value})
+
+
+def test_a_short_flight_status_gap_does_not_brake_but_a_long_one_does():
+    supervisor = make()
+    assert supervisor.config.status_timeout == pytest.approx(0.5)
+    supervisor.enable(True)
+    reference = Sample(hover_reference((0.0, 0.0, 2.0)), 0.0)
+    brakes = []
+    for k in range(1, 60):
+        t = k * PERIOD
+        sample = measurements(t, position=(0.0, 0.0, 2.0 + 1e-4 * k))
+        sample.flight_status = Sample(dji.STATUS_IN_AIR, min(t, 0.1))  # status stops at 0.1 s
+        result = supervisor.step(t, sample, reference)
+        brakes.append(result.setpoint.is_brake)
+    first = brakes.index(True)
+    assert (first + 1) * PERIOD == pytest.approx(0.6, abs=1e-9)  # 0.5 s after the last status
+    assert 'flight status' in result.diagnostics.reason
+    with pytest.raises(ValueError, match='status_timeout'):
+        SupervisorConfig(state_timeout=0.2, status_timeout=0.1)

@@ -164,6 +164,9 @@ class SupervisorConfig:
             their age; 0 = predict the position with the velocity only.
         frozen_timeout: how long [s] a position, velocity or attitude may repeat its value
             exactly while the vehicle moves before it counts as a stuck sensor; 0 disables.
+        status_timeout: largest age [s] of the flight status (it only gates engagement, so a
+            short gap in it must not brake like a stale position); >= state_timeout;
+            None = the larger of 0.5 s and state_timeout.
         frozen_speed: speed [m/s] above which a repeated position or velocity is suspect.
         frozen_rate: Euler-angle rate [rad/s] above which a repeated attitude is suspect.
 
@@ -190,6 +193,7 @@ class SupervisorConfig:
     measurement_delay: float = 0.0
     acceleration_filter_gain: float = 0.3
     frozen_timeout: float = 0.25
+    status_timeout: Optional[float] = None
     frozen_speed: float = 0.2
     frozen_rate: float = 0.1
 
@@ -225,6 +229,13 @@ class SupervisorConfig:
         if not 0.0 <= gain <= 1.0:
             raise ValueError(f'acceleration_filter_gain must be in [0, 1], got {gain}')
         object.__setattr__(self, 'acceleration_filter_gain', gain)
+        if self.status_timeout is None:
+            object.__setattr__(self, 'status_timeout', max(0.5, timeout))
+        status_timeout = _positive('status_timeout', self.status_timeout)
+        if status_timeout < timeout:
+            raise ValueError(f'status_timeout must be >= state_timeout ({timeout} s), got '
+                             f'{status_timeout}')
+        object.__setattr__(self, 'status_timeout', status_timeout)
         frozen = float(self.frozen_timeout)
         if not 0.0 <= frozen <= 10.0:
             raise ValueError(f'frozen_timeout must be in [0, 10] s, got {frozen}')
@@ -508,7 +519,7 @@ class OffboardSupervisor:
             ages[name] = math.nan if stamp is None else t - stamp
         return ages
 
-    def _age_problem(self, name, t, sample):
+    def _age_problem(self, name, t, sample, timeout=None):
         """Return why ``sample`` is unusable at ``t`` (missing, stale, ahead), or None.
 
         Stale means an age of ``state_timeout`` or more (to within 1 us): with the default of
@@ -520,7 +531,7 @@ class OffboardSupervisor:
         if stamp is None:
             return f'{name} stamp not finite'
         age = t - stamp
-        timeout = self.config.state_timeout
+        timeout = self.config.state_timeout if timeout is None else timeout
         if age >= timeout - _STAMP_TOLERANCE:
             return f'{name} stale ({age * 1e3:.0f} ms >= {timeout * 1e3:.0f} ms)'
         if age <= -timeout:
@@ -530,7 +541,8 @@ class OffboardSupervisor:
     def _status(self, t, measurements):
         """Return the fresh flight status as an int, or None if missing/stale/invalid."""
         sample = measurements.flight_status
-        if self._age_problem('flight_status', t, sample) is not None:
+        if self._age_problem('flight_status', t, sample,
+                             self.config.status_timeout) is not None:
             return None
         try:
             value = int(sample.value)

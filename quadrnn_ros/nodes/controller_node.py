@@ -113,6 +113,8 @@ PARAMETERS = {
     'acceleration_filter_gain': (0.3, 'low-pass gain of the acceleration estimate (velocity '
                                  'differences) that predicts the state over its age; 0 = off',
                                  (0.0, 1.0), False),
+    'status_timeout': (0.0, 'largest flight-status age [s] (it only gates engagement); '
+                       '0 = the larger of 0.5 s and state_timeout', (0.0, 10.0), False),
     'frozen_timeout': (0.25, 'how long [s] position, velocity or attitude may repeat exactly '
                        'while moving before it counts as a stuck sensor (brake); 0 = off',
                        (0.0, 10.0), False),
@@ -189,7 +191,8 @@ def build_supervisor_config(values):
         max_position=values['max_position'], max_speed=values['max_speed'],
         measurement_delay=values['measurement_delay'],
         acceleration_filter_gain=values['acceleration_filter_gain'],
-        frozen_timeout=values['frozen_timeout'])
+        frozen_timeout=values['frozen_timeout'],
+        status_timeout=values['status_timeout'] if values['status_timeout'] > 0.0 else None)
 
 
 def build_nominal(values):

@@ -9,6 +9,7 @@ only on their labelled row, and a section that was not measured says so.
 import copy
 import json
 import math
+import pathlib
 import re
 
 import pytest
@@ -180,6 +181,17 @@ def test_figures_are_written(quick_run):
         with open(paths['out'].parent / item['link'], 'rb') as stream:
             assert stream.read(8) == b'\x89PNG\r\n\x1a\n'
         assert f'({item["link"]})' in markdown
+
+
+def test_committed_report_comes_from_the_committed_json():
+    root = pathlib.Path(__file__).resolve().parent.parent / 'docs'
+    markdown = (root / 'results.md').read_text(encoding='utf-8')
+    with open(root / 'results.json', encoding='utf-8') as stream:
+        data = json.load(stream)
+    assert data['config']['quick'] is False
+    assert data['machine']['commit'] in markdown
+    assert stray_numbers(markdown, data) == []
+    assert report.render(data) == markdown
 
 
 def test_format_is_stable():

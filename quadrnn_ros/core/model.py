@@ -222,9 +222,10 @@ class QuadrotorModel:
         evaluated at each RK4 stage time.
         """
         x0 = tuple(np.asarray(x, dtype=float).tolist())
-        u = tuple(float(v) for v in u)
+        u = tuple(u.tolist()) if isinstance(u, np.ndarray) else tuple(float(v) for v in u)
         w_bar = float(w_bar)
-        wind = tuple(float(v) for v in wind)
+        wind = tuple(wind.tolist()) if isinstance(wind, np.ndarray) \
+            else tuple(float(v) for v in wind)
         f = self._derivative
         if disturbance is None:
             zero = (0.0, 0.0, 0.0)

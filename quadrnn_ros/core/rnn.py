@@ -122,7 +122,7 @@ class RNNObserver:
     # -- forward pass -------------------------------------------------------------------
     @staticmethod
     def _forward(x, b, c, w, exh, with_b2=False):
-        z = x + np.outer(exh, w) - c
+        z = x + exh[:, None] * w - c
         b2 = b * b
         h = np.exp(-(z * z / b2).sum(axis=1))
         return (z, h, b2) if with_b2 else (z, h)
@@ -182,7 +182,7 @@ class RNNObserver:
             db = cfg.eta_b * g * z / self.b
             dc = cfg.eta_c * g
             dw = -cfg.eta_w * (self.exh @ g)
-            dv = (dt * cfg.eta_v) * np.outer(h, e)
+            dv = ((dt * cfg.eta_v) * h)[:, None] * e
             dd = (dt * cfg.eta_delta) * e
             if cfg.sigma > 0.0:
                 v0, b0, c0, w0 = self._initial

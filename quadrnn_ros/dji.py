@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import math
 from typing import NamedTuple
 
+from quadrnn_ros.core.checks import finite_number as _finite
+
 # --- dji_sdk telemetry topics (M100 legacy broadcast) --------------------------------------------
 #: geometry_msgs/QuaternionStamped, rotation body FLU -> world ENU, 100 Hz.
 TOPIC_ATTITUDE = '/dji_sdk/attitude'
@@ -184,19 +186,6 @@ def decode_flag(flag):
         frame=_FRAME_NAMES[frame],
         stable=bool(bits & STABLE_MASK),
     )
-
-
-def _finite(name, value):
-    """Return ``value`` as a finite float or raise ValueError naming ``name``."""
-    if isinstance(value, bool):
-        raise ValueError(f'{name} must be a finite number, got {value!r}')
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a finite number, got {value!r}') from None
-    if not math.isfinite(value):
-        raise ValueError(f'{name} must be a finite number, got {value!r}')
-    return value
 
 
 @dataclass(frozen=True)

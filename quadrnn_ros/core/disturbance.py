@@ -21,6 +21,9 @@ import math
 
 import numpy as np
 
+from quadrnn_ros.core.checks import finite_number as _finite
+from quadrnn_ros.core.checks import finite_vector
+
 #: Wind of the paper's hardware run (section VI): 10.26 km/h, in m/s.
 PAPER_WIND_SPEED_MPS = 10.26 / 3.6
 #: Direction the paper's wind blew towards (south-west), ENU azimuth [deg] from east, CCW.
@@ -45,39 +48,12 @@ _SERIES_LIMIT = 0.5
 _MODEL_ERROR_KINDS = ('mass', 'inertia', 'damping')
 
 
-def _finite(name, value):
-    """Return ``value`` as a finite float or raise ValueError naming ``name``."""
-    if isinstance(value, bool):
-        raise ValueError(f'{name} must be a finite number, got {value!r}')
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a finite number, got {value!r}') from None
-    if not math.isfinite(value):
-        raise ValueError(f'{name} must be a finite number, got {value!r}')
-    return value
-
-
 def _positive(name, value):
     """Return ``value`` as a finite float > 0 or raise ValueError naming ``name``."""
     value = _finite(name, value)
     if value <= 0.0:
         raise ValueError(f'{name} must be > 0, got {value}')
     return value
-
-
-def _vector3(name, value):
-    """Return ``value`` as a read-only finite float array of shape (3,)."""
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be 3 finite numbers, got {value!r}') from None
-    if arr.shape != (3,):
-        raise ValueError(f'{name} must have shape (3,), got {arr.shape}')
-    if not all(map(math.isfinite, arr.tolist())):
-        raise ValueError(f'{name} must be finite, got {arr.tolist()}')
-    arr.flags.writeable = False
-    return arr
 
 
 def _floats3(name, value):
@@ -264,10 +240,10 @@ class DrydenTurbulence:
 
     def __init__(self, sigma, length_scale, airspeed_floor=1.0, seed=0, airspeed_rtol=0.01):
         """Validate the parameters and reset the state (see the class docstring)."""
-        self._sigma = _vector3('sigma', sigma)
+        self._sigma = finite_vector('sigma', sigma)
         if (self._sigma < 0.0).any():
             raise ValueError(f'sigma must be >= 0 m/s, got {self._sigma.tolist()}')
-        self._length_scale = _vector3('length_scale', length_scale)
+        self._length_scale = finite_vector('length_scale', length_scale)
         if (self._length_scale <= 0.0).any():
             raise ValueError(f'length_scale must be > 0 m, got {self._length_scale.tolist()}')
         self._airspeed_floor = _positive('airspeed_floor', airspeed_floor)
@@ -469,7 +445,7 @@ class Wind:
 
     def __init__(self, mean=(0.0, 0.0, 0.0), turbulence=None):
         """Validate and store the parameters (see the class docstring)."""
-        self._mean = _vector3('mean', mean)
+        self._mean = finite_vector('mean', mean)
         if turbulence is not None and not isinstance(turbulence, DrydenTurbulence):
             raise ValueError('turbulence must be a DrydenTurbulence or None, got '
                              f'{type(turbulence).__name__}')
@@ -529,7 +505,7 @@ class GustStep:
     def __init__(self, start_time, delta):
         """Validate and store the parameters (see the class docstring)."""
         self._start_time = _finite('start_time', start_time)
-        self._delta = _vector3('delta', delta)
+        self._delta = finite_vector('delta', delta)
 
     @property
     def start_time(self) -> float:

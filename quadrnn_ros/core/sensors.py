@@ -32,6 +32,7 @@ from typing import NamedTuple
 import numpy as np
 
 from quadrnn_ros import dji
+from quadrnn_ros.core.checks import finite_number as _finite
 from quadrnn_ros.core.rotations import euler_to_quaternion
 
 #: The telemetry topics of the M100 that the sim publishes (short names, see TOPIC_NAMES).
@@ -92,19 +93,6 @@ NOISE_UNITS = {
 
 # Random numbers drawn per sample: drop, delay, then up to 6 normals (imu: 3 gyro + 3 accel).
 _NORMALS_PER_SAMPLE = 6
-
-
-def _finite(name, value):
-    """Return ``value`` as a finite float or raise ValueError naming ``name``."""
-    if isinstance(value, bool):
-        raise ValueError(f'{name} must be a finite number, got {value!r}')
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a finite number, got {value!r}') from None
-    if not math.isfinite(value):
-        raise ValueError(f'{name} must be a finite number, got {value!r}')
-    return value
 
 
 def _non_negative(name, value):

@@ -27,35 +27,11 @@ import math
 
 import numpy as np
 
+from quadrnn_ros.core.checks import finite_number as _finite
+from quadrnn_ros.core.checks import finite_vector as _finite_vector
+
 _VECTOR_FIELDS = ('position', 'velocity', 'acceleration', 'jerk')
 _SCALAR_FIELDS = ('yaw', 'yaw_rate', 'yaw_acceleration')
-
-
-def _finite(name, value):
-    """Return ``value`` as a finite float or raise ValueError naming ``name``."""
-    if isinstance(value, bool):
-        raise ValueError(f'{name} must be a finite number, got {value!r}')
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a finite number, got {value!r}') from None
-    if not math.isfinite(value):
-        raise ValueError(f'{name} must be a finite number, got {value!r}')
-    return value
-
-
-def _finite_vector(name, value, size):
-    """Return ``value`` as a read-only float array of shape ``(size,)``."""
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be {size} finite numbers, got {value!r}') from None
-    if arr.shape != (size,):
-        raise ValueError(f'{name} must have shape ({size},), got {arr.shape}')
-    if not all(map(math.isfinite, arr.tolist())):
-        raise ValueError(f'{name} must be finite, got {arr.tolist()}')
-    arr.flags.writeable = False
-    return arr
 
 
 @dataclass(frozen=True, eq=False)

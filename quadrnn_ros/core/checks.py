@@ -1,0 +1,39 @@
+"""Input checks shared by the core and the DJI layer: every failure names the field.
+
+No ROS here. Each function returns the checked value in a canonical type or raises
+``ValueError`` whose message starts with the field's name.
+"""
+
+import math
+
+import numpy as np
+
+
+def finite_number(name, value):
+    """Return ``value`` as a finite float or raise ValueError naming ``name``.
+
+    Booleans are refused (``True`` is not a number of anything here).
+    """
+    if isinstance(value, bool):
+        raise ValueError(f'{name} must be a finite number, got {value!r}')
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a finite number, got {value!r}') from None
+    if not math.isfinite(value):
+        raise ValueError(f'{name} must be a finite number, got {value!r}')
+    return value
+
+
+def finite_vector(name, value, size=3):
+    """Return ``value`` as a read-only finite float array of shape ``(size,)``."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be {size} finite numbers, got {value!r}') from None
+    if arr.shape != (size,):
+        raise ValueError(f'{name} must have shape ({size},), got {arr.shape}')
+    if not all(map(math.isfinite, arr.tolist())):
+        raise ValueError(f'{name} must be finite, got {arr.tolist()}')
+    arr.flags.writeable = False
+    return arr

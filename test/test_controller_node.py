@@ -442,3 +442,32 @@ def test_reference_message_round_trip_and_setpoint_joy():
     assert conversions.joy_to_setpoint(joy).z == pytest.approx(30.0)
     with pytest.raises(ValueError, match='5 entries'):
         conversions.joy_to_setpoint(Joy(axes=[0.0, 0.0, 30.0]))
+
+
+def _flatten(mapping, prefix=''):
+    """ROS parameter-file nesting -> dotted parameter names."""
+    flat = {}
+    for key, value in mapping.items():
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f'{prefix}{key}.'))
+        else:
+            flat[prefix + key] = value
+    return flat
+
+
+@pytest.mark.parametrize('name', ['controller.yaml', 'controller_m100.yaml'])
+def test_shipped_parameter_files_are_valid_and_the_real_drone_file_never_auto_enables(name):
+    import yaml
+    from quadrnn_ros.core.params import config_dir
+    from quadrnn_ros.nodes import controller_node
+    with open(f'{config_dir()}/{name}', encoding='utf-8') as stream:
+        values = _flatten(yaml.safe_load(stream)['controller']['ros__parameters'])
+    unknown = set(values) - set(controller_node.PARAMETERS)
+    assert not unknown, f'{name}: unknown parameters {sorted(unknown)}'
+    merged = {key: spec[0] for key, spec in controller_node.PARAMETERS.items()}
+    merged.update(values)
+    config = controller_node.build_supervisor_config(merged)
+    assert config.flag == dji.DEFAULT_FLAG and config.require_in_air
+    controller_node.build_nominal(merged)
+    if name == 'controller_m100.yaml':
+        assert merged['auto_enable'] is False and merged['model_error'] == 0.0

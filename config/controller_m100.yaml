@@ -1,0 +1,54 @@
+# Parameters of the 'controller' node for the real DJI Matrice 100 (on its Manifold):
+#   ros2 run quadrnn_ros controller --ros-args --params-file \
+#       install/quadrnn_ros/share/quadrnn_ros/config/controller_m100.yaml
+# Same values as config/controller.yaml (the sim-in-the-loop file) except that the nominal model
+# is the M100 parameter set itself (model_error 0.0) and nothing flies until the
+# /controller/enable service is called (auto_enable false), after dji_sdk has granted control
+# authority and the drone is in the air (require_in_air).
+controller:
+  ros__parameters:
+    control_rate: 50.0            # Hz (DJI's recommended maximum)
+    controller: rnn               # rnn | classical | pid
+    k1: [2.0, 2.0, 2.0]           # 1/s, per ENU axis x, y, z
+    k2: [3.0, 3.0, 3.0]           # 1/s
+    chi: [1.0, 1.0, 1.0]          # 1/s (rnn only)
+    rnn:
+      neurons: 5
+      eta_v: 5.0
+      eta_b: 0.05
+      eta_c: 0.05
+      eta_w: 0.05
+      eta_delta: 10.0
+      b_init: 2.0                 # m/s
+      b_min: 0.2                  # m/s
+      sigma: 0.0                  # 1/s, 0 = paper-faithful update laws
+      weight_bound: 50.0          # projection bound on every weight
+      init_range: 1.0             # initial weights uniform in [-1, 1] (the paper's)
+      seed: 0
+      zero_output_init: true      # v starts at zero: no tilt kick from the untrained network
+    thrust_map:                   # percent = offset + slope * newtons (M100, ETH identification)
+      offset_percent: 8.945
+      slope: 0.7389               # %/N
+      min_percent: 10.0
+      max_percent: 100.0
+    thrust_max_fraction: 0.9
+    tilt_max_deg: 30.0
+    yaw_rate_max_deg: 100.0       # deg/s, YAW_RATE flag only
+    yaw_gain: 1.0                 # 1/s, YAW_RATE flag only
+    state_timeout: 0.0            # s; 0 = 3 control periods
+    reference_timeout: 0.5        # s
+    max_reference_jump: 0.5       # m
+    ramp_speed: 0.5               # m/s
+    max_position: 10000.0         # m
+    max_speed: 50.0               # m/s
+    measurement_delay: 0.0        # s of telemetry delay the stamps do not show (0: trust them)
+    acceleration_filter_gain: 0.3 # low-pass gain of the acceleration used for the prediction
+    frozen_timeout: 0.25          # s a value may repeat exactly while moving (stuck sensor)
+    status_timeout: 0.0           # s; 0 = the larger of 0.5 s and state_timeout
+    setpoint_flag: 34             # 0x22 = VERTICAL_THRUST | HORIZONTAL_ANGLE | YAW_ANGLE | BODY
+    require_in_air: true
+    auto_enable: false            # enable with the /controller/enable service
+    use_odometry: false
+    odometry_topic: /quadrnn/odometry
+    vehicle: m100
+    model_error: 0.0

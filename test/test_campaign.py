@@ -3,6 +3,7 @@
 import json
 import math
 
+import numpy as np
 import pytest
 from quadrnn_ros import campaign, sil
 from quadrnn_ros.core import autopilot
@@ -151,8 +152,15 @@ def test_run_case_returns_every_key_and_is_a_function_of_its_case():
     # Machine-dependent: the wall time, and whether the last setpoint (answering the final
     # instant) reaches the sim before the run stops.
     machine = ('wall_s', 'real_time_factor', 'setpoints_received')
-    assert {k: v for k, v in again.items() if k not in machine} == \
-        {k: v for k, v in result.items() if k not in machine}
+    assert set(again) == set(result)
+    for key in set(result) - set(machine):
+        if isinstance(result[key], float) or (isinstance(result[key], list) and result[key]
+                                              and isinstance(result[key][0], float)):
+            # Equal to 1e-6: a re-run was seen to differ at 1e-9 relative in an RMS (numpy's
+            # SIMD sums depend on memory alignment); counts and flags must match exactly.
+            assert np.allclose(again[key], result[key], rtol=1e-6, atol=1e-12), key
+        else:
+            assert again[key] == result[key], key
 
 
 def test_command_line_runs_in_parallel_and_writes_valid_json(tmp_path, capsys):

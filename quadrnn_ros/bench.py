@@ -352,6 +352,9 @@ def measure_offline(config, progress):
             'check': check(rtf, target_rtf, '>=')}
 
 
+#: Label of the in-node latency row (issue 3's "state message arriving -> setpoint published").
+IN_NODE_LABEL = ('controller node, one process, inside the node: state message arriving -> '
+                 'setpoint published')
 #: Controller parameters of the latency benchmark (see :func:`measure_latency`).
 LATENCY_CONTROLLER_PARAMETERS = {'use_sim_time': True, 'auto_enable': True,
                                  'require_in_air': False, 'reference_timeout': 60.0}
@@ -442,15 +445,22 @@ class LatencyDriver:
         return start
 
 
-def _latency_run(driver, spin_once, samples, period_ns):
-    """Drive ``samples`` timed ticks (after a warm-up); return the latency row's numbers."""
+def _latency_run(driver, spin_once, samples, period_ns, node=None):
+    """Drive ``samples`` timed ticks (after a warm-up); return the latency row's numbers.
+
+    With ``node`` (a controller node in this process) the row also gets ``in_node``: the
+    node's own ``last_state_to_setpoint_ns`` of each timed tick, from the callback of its
+    newest state message to the return of the setpoint's publish() call.
+    """
     t_ns = 100 * period_ns
-    latencies, stale, lost = [], 0, 0
+    latencies, stale, lost, in_node = [], 0, 0, []
     for k in range(LATENCY_WARMUP + samples):
         t_ns += period_ns
         timed = k >= LATENCY_WARMUP and k % LATENCY_REFERENCE_EVERY != 0
         if k % LATENCY_REFERENCE_EVERY == 0:
             driver.publish_reference(t_ns)
+        if node is not None:
+            node.last_state_to_setpoint_ns = None
         start = driver.tick(t_ns)
         deadline = time.perf_counter() + LATENCY_TIMEOUT_S
         while driver.arrival_ns is None and time.perf_counter() < deadline:
@@ -463,9 +473,18 @@ def _latency_run(driver, spin_once, samples, period_ns):
             stale += 1
         else:
             latencies.append(driver.arrival_ns - start)
+            if node is not None and node.last_state_to_setpoint_ns is not None:
+                in_node.append(node.last_state_to_setpoint_ns)
     if not latencies:
         raise RuntimeError(f'no setpoint answered a fresh state ({lost} lost, {stale} stale)')
     stats = timing_stats(latencies)
+    return {'median_ms': stats['median_us'] * 1e-3, 'p99_ms': stats['p99_us'] * 1e-3,
+            'max_ms': stats['max_us'] * 1e-3, 'samples': stats['samples'], 'lost': lost,
+            'stale': stale, **({'in_node': _ms_row(in_node, stale, lost)} if in_node else {})}
+
+
+def _ms_row(samples_ns, stale, lost):
+    stats = timing_stats(samples_ns)
     return {'median_ms': stats['median_us'] * 1e-3, 'p99_ms': stats['p99_us'] * 1e-3,
             'max_ms': stats['max_us'] * 1e-3, 'samples': stats['samples'], 'lost': lost,
             'stale': stale}
@@ -543,7 +562,8 @@ def _latency_one_process(samples, period_ns, make_node=_controller_node):
             executor.spin_once(timeout_sec=timeout)
 
         _wait_matched(driver, spin_once, 10.0)
-        return _latency_run(driver, spin_once, samples, period_ns)
+        node = nodes[0] if hasattr(nodes[0], 'last_state_to_setpoint_ns') else None
+        return _latency_run(driver, spin_once, samples, period_ns, node)
     finally:
         if executor is not None:
             executor.shutdown()
@@ -628,16 +648,23 @@ def measure_latency(config, progress):
             row = {'label': label, **function(config.latency_samples, period_ns)}
         except Exception as error:  # noqa: B902 - report it, measure the other paths
             row = {'label': label, **not_measured(f'failed: {type(error).__name__}: {error}')}
-        if index == 0 and report.measured(row):
-            row['check'] = check(row['median_ms'], TARGETS['latency_median_ms_one_process'],
-                                 '<=')
+        in_node = row.pop('in_node', None)
         rows.append(row)
+        if index == 0 and in_node is not None:
+            # The issue's definition: from a state message arriving to the setpoint being
+            # published, timed inside the node; the target applies to it.
+            in_node = {'label': IN_NODE_LABEL, **in_node}
+            in_node['check'] = check(in_node['median_ms'],
+                                     TARGETS['latency_median_ms_one_process'], '<=')
+            rows.append(in_node)
     ratios = []
-    if all(report.measured(row) for row in rows):
+    by_label = {row['label']: row for row in rows}
+    one, two, echo = (by_label.get(label) for label, _ in paths)
+    if all(row is not None and report.measured(row) for row in (one, two, echo)):
         ratios = [{'label': 'controller one process / echo one process (median)',
-                   'value': rows[0]['median_ms'] / rows[2]['median_ms']},
+                   'value': one['median_ms'] / echo['median_ms']},
                   {'label': 'controller two processes / one process (median)',
-                   'value': rows[1]['median_ms'] / rows[0]['median_ms']}]
+                   'value': two['median_ms'] / one['median_ms']}]
     settings = ', '.join(f'{k}={v}' for k, v in LATENCY_CONTROLLER_PARAMETERS.items())
     what = ('From the driver publishing the first state message of a tick (local_position, '
             'then velocity, attitude, imu, all stamped with the tick time, then the /clock '
@@ -654,7 +681,12 @@ def measure_latency(config, progress):
             '(which also carries a reference message) are not timed.')
     what += (' The echo node has the same subscriptions and answers each /clock message with a '
              'constant Joy at once: the part of the figure that is rclpy and DDS, not the '
-             'controller.')
+             'controller. The last row is the definition of issue 3, timed inside the node '
+             'in the one-process run: from the callback of the newest state message of the '
+             'tick to the return of the setpoint publish() (`ControllerNode.'
+             "last_state_to_setpoint_ns`); the issue's target applies to it. The rows above "
+             'it also count the driver publishing five messages and the setpoint transport '
+             'back: they are the stricter round trip.')
     return {'what': what, 'control_rate_hz': rate, 'warmup': LATENCY_WARMUP, 'rows': rows,
             'ratios': ratios}
 

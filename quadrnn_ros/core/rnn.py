@@ -199,11 +199,13 @@ class RNNObserver:
             self.delta += dd
             bound = cfg.weight_bound
             if math.isfinite(bound):
-                np.clip(self.v, -bound, bound, out=self.v)
-                np.clip(self.c, -bound, bound, out=self.c)
-                np.clip(self.w, -bound, bound, out=self.w)
-                np.clip(self.delta, -bound, bound, out=self.delta)
-                np.clip(self.b, cfg.b_min, bound, out=self.b)
+                # In-place minimum/maximum: the same projection as np.clip, at a third of
+                # its call overhead on these tiny arrays.
+                for array in (self.v, self.c, self.w, self.delta):
+                    np.minimum(array, bound, out=array)
+                    np.maximum(array, -bound, out=array)
+                np.minimum(self.b, bound, out=self.b)
+                np.maximum(self.b, cfg.b_min, out=self.b)
             else:
                 np.maximum(self.b, cfg.b_min, out=self.b)
         self.exh = h
@@ -216,6 +218,6 @@ class RNNObserver:
 
     def weight_norms(self):
         """Return a dict of Frobenius norms of v, b, c, w and Delta."""
-        return {'v': float(np.linalg.norm(self.v)), 'b': float(np.linalg.norm(self.b)),
-                'c': float(np.linalg.norm(self.c)), 'w': float(np.linalg.norm(self.w)),
-                'delta': float(np.linalg.norm(self.delta))}
+        return {name: math.sqrt(float(np.vdot(array, array))) for name, array in
+                (('v', self.v), ('b', self.b), ('c', self.c), ('w', self.w),
+                 ('delta', self.delta))}

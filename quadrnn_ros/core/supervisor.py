@@ -416,6 +416,7 @@ class OffboardSupervisor:
         self._last_velocity = None      # (velocity, stamp) of the last new velocity sample
         # name -> (value tuple, stamp of the first sample with that value, stuck flag)
         self._repeats = {}
+        self._plausible_cache = (None, False)   # (last Reference seen, its verdict)
 
     @staticmethod
     def _limits(nominal, config):
@@ -657,7 +658,18 @@ class OffboardSupervisor:
         return _Target(position, _ZERO3, _ZERO3, yaw, 0.0), 'hover', math.nan
 
     def _plausible(self, ref):
-        """Return True for a Reference inside max_position and max_speed."""
+        """Return True for a Reference inside max_position and max_speed.
+
+        The verdict is kept for the last Reference object seen: the node hands the same
+        (immutable) Reference to every tick until a new message arrives.
+        """
+        if ref is self._plausible_cache[0]:
+            return self._plausible_cache[1]
+        verdict = self._check_plausible(ref)
+        self._plausible_cache = (ref, verdict)
+        return verdict
+
+    def _check_plausible(self, ref):
         cfg = self.config
         return (isinstance(ref, Reference)
                 and max(map(abs, ref.position.tolist())) <= cfg.max_position

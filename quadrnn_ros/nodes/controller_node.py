@@ -231,6 +231,11 @@ class ControllerNode(Node):
         self._last_result = None
         self._ticks = 0
         self._published = 0
+        # perf_counter_ns() of the newest state message, and the time [ns] from it to the
+        # publication of the setpoint that used it (None until a tick has published one):
+        # the latency "state message arriving -> setpoint published" inside the node.
+        self._state_arrival_ns = None
+        self.last_state_to_setpoint_ns = None
         self._compute_seconds = 0.0
         self._compute_max = 0.0
         self._saturated_ticks = 0
@@ -324,14 +329,17 @@ class ControllerNode(Node):
 
     # -- subscriptions ----------------------------------------------------------------------------
     def _on_position(self, msg):
+        self._state_arrival_ns = time.perf_counter_ns()
         self.measurements.position = Sample(conversions.vector3_to_array(msg.point),
                                             conversions.stamp_to_seconds(msg.header.stamp))
 
     def _on_velocity(self, msg):
+        self._state_arrival_ns = time.perf_counter_ns()
         self.measurements.velocity = Sample(conversions.vector3_to_array(msg.vector),
                                             conversions.stamp_to_seconds(msg.header.stamp))
 
     def _on_attitude(self, msg):
+        self._state_arrival_ns = time.perf_counter_ns()
         try:
             euler = np.array(conversions.quaternion_to_euler(msg.quaternion))
         except ValueError:
@@ -348,6 +356,7 @@ class ControllerNode(Node):
                                               conversions.stamp_to_seconds(msg.header.stamp))
 
     def _on_odometry(self, msg):
+        self._state_arrival_ns = time.perf_counter_ns()
         stamp = conversions.stamp_to_seconds(msg.header.stamp)
         try:
             position, velocity, euler, euler_rate = conversions.odometry_to_state(msg)
@@ -400,6 +409,9 @@ class ControllerNode(Node):
             joy.header.stamp = stamp
             self.setpoint_pub.publish(joy)
             self._published += 1
+            if self._state_arrival_ns is not None:
+                self.last_state_to_setpoint_ns = time.perf_counter_ns() - self._state_arrival_ns
+        self._state_arrival_ns = None
         elapsed = time.perf_counter() - start
         self._ticks += 1
         self._compute_seconds += elapsed

@@ -42,6 +42,7 @@ import time
 import numpy as np
 
 from quadrnn_ros import report
+from quadrnn_ros.cli import json_safe
 
 #: Targets from issue 2 (tick, offline run) and issue 3 (latency, sim in the loop).
 TARGETS = {
@@ -924,17 +925,6 @@ def draw_figures(kept, figures_dir, report_dir, progress):
 
 
 # --- the whole run -------------------------------------------------------------------------------
-
-
-def json_safe(value):
-    """Return ``value`` with tuples as lists and NaN/inf as None, recursively (strict JSON)."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {str(key): json_safe(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(item) for item in value]
-    return value
 
 
 def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=None):

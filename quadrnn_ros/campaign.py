@@ -53,6 +53,8 @@ import sys
 import tempfile
 import time
 
+from quadrnn_ros.cli import int_at_least, json_safe, positive_float
+
 #: Fault kinds, assigned to the cases in turn (case i gets FAULT_KINDS[i % 8]).
 FAULT_KINDS = ('none', 'telemetry', 'nan_burst', 'stuck_sensor', 'gust', 'motor', 'payload',
                'blackout')
@@ -589,17 +591,6 @@ def summary_text(summary):
     return '\n'.join(lines)
 
 
-def _json_safe(value):
-    """Replace non-finite floats by None (JSON has no NaN), recursively."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {key: _json_safe(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(item) for item in value]
-    return value
-
-
 def parse_override(text):
     """Parse ``NODE.PARAM=VALUE`` (VALUE in YAML) into (node, param, value)."""
     import yaml
@@ -615,36 +606,16 @@ def parse_override(text):
     return node, param, value
 
 
-def _positive_int(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f'must be >= 1, got {value}')
-    return value
-
-
-def _positive_float(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
-    if not math.isfinite(value) or value <= 0.0:
-        raise argparse.ArgumentTypeError(f'must be a finite number > 0, got {text!r}')
-    return value
-
-
 def main(argv=None):
     """Run ``python -m quadrnn_ros campaign``; return the exit status."""
     parser = argparse.ArgumentParser(prog='quadrnn_ros campaign',
                                      description=__doc__.split('\n')[0])
-    parser.add_argument('--runs', type=_positive_int, default=DEFAULT_RUNS,
+    parser.add_argument('--runs', type=int_at_least(1), default=DEFAULT_RUNS,
                         help='number of runs (default %(default)s)')
     parser.add_argument('--seed', type=int, default=0, help='campaign seed (default 0)')
-    parser.add_argument('--jobs', type=_positive_int, default=None,
+    parser.add_argument('--jobs', type=int_at_least(1), default=None,
                         help='worker processes (default: the number of CPUs)')
-    parser.add_argument('--duration', type=_positive_float, default=DEFAULT_DURATION,
+    parser.add_argument('--duration', type=positive_float, default=DEFAULT_DURATION,
                         help='simulated seconds per run (default %(default)s)')
     parser.add_argument('--json', metavar='FILE', help='write runs and summary as JSON')
     parser.add_argument('--set', metavar='NODE.PARAM=VALUE', type=parse_override,
@@ -678,7 +649,7 @@ def main(argv=None):
             for r, case in zip(result['runs'], all_cases)], 'summary': result['summary']}
         try:
             with open(args.json, 'w', encoding='utf-8') as stream:
-                json.dump(_json_safe(document), stream, indent=1, allow_nan=False)
+                json.dump(json_safe(document), stream, indent=1, allow_nan=False)
                 stream.write('\n')
         except OSError as error:
             print(f'quadrnn_ros campaign: cannot write {args.json}: {error}', file=sys.stderr)

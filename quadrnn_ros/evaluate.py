@@ -36,31 +36,12 @@ import math
 import os
 import sys
 
+from quadrnn_ros.cli import int_at_least, json_safe, positive_float
 from quadrnn_ros.core.scenarios import CONTROLLERS, SCENARIOS
 
 #: Keys of one --json object (issue 2), in this order; ``seed`` and ``wall_time_s`` follow.
 JSON_KEYS = ('scenario', 'controller', 'duration_s', 'rms_error_m', 'max_error_m',
              'steady_rms_error_m', 'yaw_rms_error_rad', 'u_rms', 'weights_max_abs', 'diverged')
-
-
-def _positive_float(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
-    if not math.isfinite(value) or value <= 0.0:
-        raise argparse.ArgumentTypeError(f'must be a finite number > 0 s, got {text!r}')
-    return value
-
-
-def _seed(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f'must be >= 0, got {value}')
-    return value
 
 
 def build_parser():
@@ -73,9 +54,9 @@ def build_parser():
     parser.add_argument('--controller', action='append', choices=CONTROLLERS + ('all',),
                         help='controller to fly; repeat it (or give "all") to compare '
                              '(default: rnn)')
-    parser.add_argument('--duration', type=_positive_float, default=None,
+    parser.add_argument('--duration', type=positive_float, default=None,
                         help='simulated time [s] (default: that of the scenario, 20 or 40 s)')
-    parser.add_argument('--seed', type=_seed, default=0,
+    parser.add_argument('--seed', type=int_at_least(0), default=0,
                         help='seed of the RNN initialisation and the turbulence (default 0)')
     parser.add_argument('--json', metavar='FILE', help='write the metrics as JSON to FILE')
     parser.add_argument('--plot', metavar='DIR', help='draw the figures of the paper into DIR')
@@ -166,17 +147,9 @@ def ratio_lines(records):
     return lines
 
 
-def _json_safe(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    return value
-
-
 def json_record(metrics, seed, wall_time):
     """Return the --json object of one run (JSON_KEYS, then seed and wall_time_s)."""
-    record = {key: _json_safe(metrics[key]) for key in JSON_KEYS}
+    record = {key: json_safe(metrics[key]) for key in JSON_KEYS}
     record['seed'] = int(seed)
     record['wall_time_s'] = float(wall_time)
     return record

@@ -136,9 +136,8 @@ def test_nan_burst_on_the_rates_needs_no_brake():
 
 
 # -- stuck sensor ---------------------------------------------------------------------------------
-@pytest.mark.parametrize('topic, stuck, bound', [('local_position', 0.5, 0.10),
-                                                  ('velocity', 0.5, 0.10),
-                                                  ('local_position', 1.5, 0.70)])
+@pytest.mark.parametrize('topic, stuck, bound', [
+    ('local_position', 0.5, 0.10), ('velocity', 0.5, 0.10), ('local_position', 1.5, 0.70)])
 def test_stuck_sensor_is_detected_and_braked_until_it_moves_again(topic, stuck, bound):
     # A sensor that repeats its last value with fresh stamps passes the age checks; the
     # controller's frozen-value check (frozen_timeout 0.25 s while moving) catches it and brakes

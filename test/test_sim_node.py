@@ -230,7 +230,10 @@ def test_real_time_mode_follows_the_wall_clock(ros_context):
     while time.monotonic() - started < 1.0:
         executor.spin_once(timeout_sec=0.01)
     elapsed = time.monotonic() - started
-    assert sim.autopilot.time == pytest.approx(2.0 * elapsed, abs=0.25)
+    # Paced by the wall clock: never ahead of real_time_factor x wall time (a lockstep or
+    # free-running sim would be far ahead), and not far behind it (a loaded 2-core machine was
+    # seen 12 % behind, so 30 % is the margin).
+    assert 0.7 * 2.0 * elapsed <= sim.autopilot.time <= 2.0 * elapsed + 0.1
     assert clocks and clocks == sorted(clocks)
     # With no setpoint at all the autopilot brakes and hovers where it started.
     assert sim.autopilot.mode == 'brake'

@@ -471,3 +471,17 @@ def test_shipped_parameter_files_are_valid_and_the_real_drone_file_never_auto_en
     controller_node.build_nominal(merged)
     if name == 'controller_m100.yaml':
         assert merged['auto_enable'] is False and merged['model_error'] == 0.0
+
+
+@pytest.mark.parametrize('command, bad', [('controller', 'control_rate:=500.0'),
+                                          ('trajectory', 'period:=-1.0'),
+                                          ('sim', 'lockstep_period:=-0.02')])
+def test_nodes_refuse_bad_parameters_at_start_with_the_reason_and_status_2(command, bad):
+    import os
+    import subprocess
+    import sys
+    result = subprocess.run(
+        [sys.executable, '-m', 'quadrnn_ros', command, '--ros-args', '-p', bad],
+        capture_output=True, text=True, timeout=60, env=dict(os.environ))
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert bad.split(':=')[0] in result.stderr and 'Traceback' not in result.stderr

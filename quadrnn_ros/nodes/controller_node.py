@@ -24,12 +24,10 @@ from quadrnn_ros.core.rnn import RNNConfig
 from quadrnn_ros.core.supervisor import (CONTROLLER_KINDS, Measurements, MODE_ACTIVE,
                                          MODE_FAILSAFE, OffboardSupervisor, Sample,
                                          SupervisorConfig)
-from quadrnn_ros.nodes import conversions
+from quadrnn_ros.nodes import conversions, run_node
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
@@ -486,18 +484,8 @@ class ControllerNode(Node):
 
 def main(argv=None):
     """Run the controller node until shutdown (``ros2 run quadrnn_ros controller``)."""
-    rclpy.init(args=argv)
-    node = None
-    try:
-        node = ControllerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(ControllerNode, 'controller', argv)
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())

@@ -40,13 +40,10 @@ from nav_msgs.msg import Odometry
 from quadrnn_ros import dji
 from quadrnn_ros.core import autopilot as ap_core
 from quadrnn_ros.core import sensors
-from quadrnn_ros.nodes import conversions
+from quadrnn_ros.nodes import conversions, run_node
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-import rclpy
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -461,21 +458,7 @@ class SimNode(Node):
 
 def main(argv=None):
     """Run the sim node: ``ros2 run quadrnn_ros sim [--ros-args --params-file sim.yaml]``."""
-    rclpy.init(args=argv)
-    node = None
-    try:
-        node = SimNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as error:
-        rclpy.logging.get_logger('sim').error(str(error))
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(SimNode, 'sim', argv)
 
 
 if __name__ == '__main__':

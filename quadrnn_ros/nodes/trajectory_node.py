@@ -20,12 +20,10 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from quadrnn_ros import dji
 from quadrnn_ros.core.trajectory import make_trajectory
-from quadrnn_ros.nodes import conversions
+from quadrnn_ros.nodes import conversions, run_node
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-import rclpy
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -198,18 +196,8 @@ class TrajectoryNode(Node):
 
 def main(argv=None):
     """Run the trajectory node until shutdown (``ros2 run quadrnn_ros trajectory``)."""
-    rclpy.init(args=argv)
-    node = None
-    try:
-        node = TrajectoryNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(TrajectoryNode, 'trajectory', argv)
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())

@@ -24,9 +24,8 @@ from quadrnn_ros.core.rnn import RNNConfig
 from quadrnn_ros.core.supervisor import (CONTROLLER_KINDS, Measurements, MODE_ACTIVE,
                                          MODE_FAILSAFE, OffboardSupervisor, Sample,
                                          SupervisorConfig)
-from quadrnn_ros.nodes import conversions, run_node
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from quadrnn_ros.nodes import conversions, parameter_descriptor, run_node
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -134,18 +133,6 @@ PARAMETERS = {
 }
 
 
-def _descriptor(name, default, description, value_range, read_only):
-    descriptor = ParameterDescriptor(name=name, description=description, read_only=read_only)
-    if value_range is not None and not isinstance(default, (bool, list)):
-        if isinstance(default, int):
-            descriptor.integer_range = [IntegerRange(from_value=value_range[0],
-                                                     to_value=value_range[1], step=1)]
-        else:
-            descriptor.floating_point_range = [FloatingPointRange(
-                from_value=float(value_range[0]), to_value=float(value_range[1]), step=0.0)]
-    return descriptor
-
-
 def check_array_ranges(values):
     """Return the reason an array parameter is out of range or mis-sized, or None."""
     for name, (_, _, value_range, _) in PARAMETERS.items():
@@ -215,8 +202,8 @@ class ControllerNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         for name, (default, description, value_range, read_only) in PARAMETERS.items():
             self.declare_parameter(name, default,
-                                   _descriptor(name, default, description, value_range,
-                                               read_only))
+                                   parameter_descriptor(name, default, description,
+                                                        value_range, read_only))
         self._values = {name: self.get_parameter(name).value for name in PARAMETERS}
         self._nominal = build_nominal(self._values)
         self.supervisor = OffboardSupervisor(self._nominal,

@@ -20,9 +20,8 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from quadrnn_ros import dji
 from quadrnn_ros.core.trajectory import make_trajectory
-from quadrnn_ros.nodes import conversions, run_node
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from quadrnn_ros.nodes import conversions, parameter_descriptor, run_node
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -64,18 +63,6 @@ _SHAPE_PARAMETERS = {
 }
 
 
-def _descriptor(name, default, description, value_range, read_only):
-    descriptor = ParameterDescriptor(name=name, description=description, read_only=read_only)
-    if value_range is not None and not isinstance(default, (bool, list)):
-        if isinstance(default, int):
-            descriptor.integer_range = [IntegerRange(from_value=value_range[0],
-                                                     to_value=value_range[1], step=1)]
-        else:
-            descriptor.floating_point_range = [FloatingPointRange(
-                from_value=float(value_range[0]), to_value=float(value_range[1]), step=0.0)]
-    return descriptor
-
-
 def build_trajectory(values):
     """Return the core trajectory of a mapping of parameter values (raises ValueError)."""
     shape = values['shape']
@@ -103,8 +90,8 @@ class TrajectoryNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         for name, (default, description, value_range, read_only) in PARAMETERS.items():
             self.declare_parameter(name, default,
-                                   _descriptor(name, default, description, value_range,
-                                               read_only))
+                                   parameter_descriptor(name, default, description,
+                                                        value_range, read_only))
         self._values = {name: self.get_parameter(name).value for name in PARAMETERS}
         self.trajectory = build_trajectory(self._values)
         self.add_on_set_parameters_callback(self._on_set_parameters)

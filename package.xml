@@ -10,6 +10,9 @@
   <maintainer email="dev@quadrnn.invalid">quadrnn dev</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- headers for the RNN observer's optional compiled kernel (setup.py ext_modules) -->
+  <build_depend>python3-dev</build_depend>
+
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -2,7 +2,7 @@
 
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 PACKAGE_NAME = 'quadrnn_ros'
 
@@ -16,8 +16,12 @@ setup(
         ('share/' + PACKAGE_NAME + '/launch', glob('launch/*.launch.py')),
         ('share/' + PACKAGE_NAME + '/config', glob('config/*.yaml')),
     ],
+    # The RNN observer's compiled kernel: optional, so a machine without a C compiler still
+    # installs the package and the observer runs its numpy implementation instead.
+    ext_modules=[Extension(PACKAGE_NAME + '.core._rnn_kernel',
+                           ['quadrnn_ros/core/_rnn_kernel.c'], optional=True)],
     install_requires=['setuptools'],
-    zip_safe=True,
+    zip_safe=False,
     maintainer='quadrnn dev',
     maintainer_email='dev@quadrnn.invalid',
     description=(

@@ -226,13 +226,14 @@ class TimedController:
         return out
 
 
-def _fly_timed(scenario, kind, ticks, seed):
+def _fly_timed(scenario, kind, ticks, seed, rnn_backend=None):
     """Fly ``scenario`` closed loop for ``ticks`` control steps; return per-tick times [ns]."""
     from quadrnn_ros.core import scenarios
     from quadrnn_ros.core.params import load_vehicle
     from quadrnn_ros.core.sim import simulate
     from quadrnn_ros.core.trajectory import make_trajectory
-    controller = TimedController(scenarios.build_controller(kind, scenario, seed))
+    controller = TimedController(scenarios.build_controller(kind, scenario, seed,
+                                                            rnn_backend))
     disturbance, wind = scenarios.environment(scenario, seed)
     simulate(load_vehicle(scenario.vehicle), controller, make_trajectory(scenario.trajectory),
              ticks * scenario.control_dt, scenario.dt, scenario.control_dt, None, disturbance,
@@ -240,30 +241,42 @@ def _fly_timed(scenario, kind, ticks, seed):
     return controller.times_ns
 
 
+#: Controller label of the rnn rows timed with the observers' numpy backend.
+NUMPY_RNN = 'rnn (numpy backend)'
+
+
 def measure_tick(config, progress):
     """Time ``BacksteppingController.update`` (both laws, both RNN updates) per neuron count.
 
     Each controller flies the lemniscate scenario closed loop in the offline simulator (M100
     plant, wind, control at 1 kHz); every call of ``update`` is timed with
-    ``time.perf_counter_ns`` and the first ``tick_warmup`` ticks are discarded. classical and
-    pid are timed the same way for comparison.
+    ``time.perf_counter_ns`` and the first ``tick_warmup`` ticks are discarded. The rnn rows
+    use the observers' default backend (the compiled kernel where it is built); 5 neurons
+    are also timed with the numpy backend, and classical and pid the same way, for
+    comparison.
     """
-    from quadrnn_ros.core import scenarios
+    from quadrnn_ros.core import rnn, scenarios
     scenario = scenarios.LEMNISCATE
     ticks = config.tick_warmup + config.tick_samples
     rows = []
-    cases = [('rnn', n) for n in config.neurons] + [('classical', None), ('pid', None)]
-    for kind, neurons in cases:
-        progress(f'compute: tick {kind}' + (f' {neurons} neurons' if neurons else ''))
+    cases = [('rnn', n, None) for n in config.neurons]
+    if rnn.DEFAULT_BACKEND != 'numpy':
+        cases.append((NUMPY_RNN, 5, 'numpy'))
+    cases += [('classical', None, None), ('pid', None, None)]
+    for label, neurons, backend in cases:
+        kind = 'rnn' if label == NUMPY_RNN else label
+        progress(f'compute: tick {label}' + (f' {neurons} neurons' if neurons else ''))
         if kind == 'pid' and module_missing('quadrnn_ros.core.pid'):
             rows.append({'controller': kind, 'neurons': None,
                          **module_missing('quadrnn_ros.core.pid')})
             continue
         run = scenario if neurons is None else replace(
             scenario, rnn=replace(scenario.rnn, neurons=neurons))
-        times = _fly_timed(run, kind, ticks, config.seed)[config.tick_warmup:]
-        row = {'controller': kind, 'neurons': neurons, **timing_stats(times)}
-        if kind == 'rnn' and neurons == 5:
+        times = _fly_timed(run, kind, ticks, config.seed, backend)[config.tick_warmup:]
+        row = {'controller': label, 'neurons': neurons,
+               'rnn_backend': (backend or rnn.DEFAULT_BACKEND) if kind == 'rnn' else None,
+               **timing_stats(times)}
+        if label == 'rnn' and neurons == 5:
             row['check'] = check(row['median_us'], TARGETS['tick_median_us_5_neurons'], '<=')
         rows.append(row)
     medians = {(r['controller'], r['neurons']): r['median_us'] for r in rows if 'median_us' in r}
@@ -274,13 +287,18 @@ def measure_tick(config, progress):
             if n != 5 and ('rnn', n) in medians:
                 ratios.append({'label': f'rnn {n} neurons / rnn 5 neurons',
                                'value': medians[('rnn', n)] / base})
+        if (NUMPY_RNN, 5) in medians:
+            ratios.append({'label': f'{NUMPY_RNN} 5 neurons / rnn 5 neurons',
+                           'value': medians[(NUMPY_RNN, 5)] / base})
         for kind in ('classical', 'pid'):
             if (kind, None) in medians:
                 ratios.append({'label': f'rnn 5 neurons / {kind}',
                                'value': base / medians[(kind, None)]})
     return {'what': (f'One call of `update(t, state, ref)` of the controller built by '
                      '`scenarios.build_controller(kind, LEMNISCATE)` (for rnn: position and '
-                     f'attitude laws with both RNN updates, `RNNConfig(neurons=N)`), flown '
+                     'attitude laws with both RNN updates, `RNNConfig(neurons=N)`, the observers '
+                     'on their compiled kernel `core/_rnn_kernel.c` unless the row says numpy '
+                     f'backend), flown '
                      f'closed loop on the lemniscate scenario in the offline simulator at '
                      f'{report.fmt(1.0 / scenario.control_dt)} Hz; each call timed with '
                      f'`time.perf_counter_ns`, the first {config.tick_warmup} ticks discarded. '
@@ -326,17 +344,37 @@ def measure_physics(config, progress):
             'rows': rows}
 
 
-def measure_offline(config, progress):
-    """Wall time and real-time factor of ``scenarios.run(REGULATION, 'rnn')``."""
+def _regulation_walls(config, progress, rnn_backend=None):
+    """Time ``regulation_repeats`` runs of the regulation study; return (walls, loops) [s]."""
     from quadrnn_ros.core import scenarios
     walls, loops = [], []
     for index in range(config.regulation_repeats):
-        progress(f'compute: offline regulation run {index + 1}/{config.regulation_repeats}')
+        progress(f'compute: offline regulation run {index + 1}/{config.regulation_repeats}'
+                 + (f' ({rnn_backend} backend)' if rnn_backend else ''))
         start = time.perf_counter()
         _, result = scenarios.run(scenarios.REGULATION, 'rnn', config.regulation_duration,
-                                  config.seed)
+                                  config.seed, rnn_backend=rnn_backend)
         walls.append(time.perf_counter() - start)
         loops.append(result.wall_time_s)
+    return walls, loops
+
+
+def measure_offline(config, progress):
+    """Wall time and real-time factor of ``scenarios.run(REGULATION, 'rnn')``.
+
+    Timed with the observers' default backend (the target applies to it) and then, for
+    comparison, with the numpy backend.
+    """
+    from quadrnn_ros.core import rnn, scenarios
+    walls, loops = _regulation_walls(config, progress)
+    reference = None
+    if rnn.DEFAULT_BACKEND != 'numpy':
+        numpy_walls, _ = _regulation_walls(config, progress, 'numpy')
+        reference = {'label': 'regulation, rnn, numpy backend', 'wall_s': numpy_walls,
+                     'wall_s_median': float(np.median(numpy_walls)),
+                     'wall_s_min': float(min(numpy_walls)),
+                     'real_time_factor': config.regulation_duration
+                     / float(np.median(numpy_walls))}
     wall = float(np.median(walls))
     rtf = config.regulation_duration / wall
     target_rtf = TARGETS['regulation_duration_s'] / TARGETS['regulation_wall_s']
@@ -346,7 +384,8 @@ def measure_offline(config, progress):
                      f'target of issue 2, a {report.fmt(TARGETS["regulation_duration_s"])} s run '
                      f'in at most {report.fmt(TARGETS["regulation_wall_s"])} s, is a real-time '
                      f'factor of at least {report.fmt(target_rtf)}.'),
-            'label': 'regulation, rnn', 'duration_s': config.regulation_duration,
+            'label': 'regulation, rnn', 'rnn_backend': rnn.DEFAULT_BACKEND,
+            'numpy_backend': reference, 'duration_s': config.regulation_duration,
             'repeats': config.regulation_repeats, 'wall_s': walls,
             'loop_wall_s': loops, 'wall_s_median': wall, 'wall_s_min': float(min(walls)),
             'real_time_factor': rtf, 'target_real_time_factor': target_rtf,

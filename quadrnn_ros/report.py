@@ -156,11 +156,18 @@ def _offline_lines(offline):
         return lines + [not_measured_text(offline), '']
     lines += [offline['what'], '']
     target, verdict = _verdict(offline.get('check'))
+    backend = offline.get('rnn_backend')
+    rows = [(offline['label'] + (f' ({backend} backend)' if backend else ''),
+             fmt(offline['duration_s']), fmt(offline['repeats']),
+             fmt(offline['wall_s_median']), fmt(offline['wall_s_min']),
+             fmt(offline['real_time_factor']), target, verdict)]
+    reference = offline.get('numpy_backend')
+    if reference:
+        rows.append((reference['label'], fmt(offline['duration_s']),
+                     fmt(len(reference['wall_s'])), fmt(reference['wall_s_median']),
+                     fmt(reference['wall_s_min']), fmt(reference['real_time_factor']), '', ''))
     lines += _table(['run', 'simulated [s]', 'runs', 'wall median [s]', 'wall min [s]',
-                     'real-time factor (median)', 'target real-time factor', 'result'],
-                    [(offline['label'], fmt(offline['duration_s']), fmt(offline['repeats']),
-                      fmt(offline['wall_s_median']), fmt(offline['wall_s_min']),
-                      fmt(offline['real_time_factor']), target, verdict)])
+                     'real-time factor (median)', 'target real-time factor', 'result'], rows)
     return lines + ['']
 
 

@@ -263,6 +263,8 @@ def test_not_in_air_publishes_nothing(rig):
     assert drone.joys == []
     status = rig.controller.diagnostic_status()
     assert status.values[0].value == 'waiting' and 'not in air' in status.message
+    # The observers run on the compiled kernel (the rnn law is the node's default).
+    assert {pair.key: pair.value for pair in status.values}['rnn_backend'] == 'c'
     drone.status = dji.STATUS_IN_AIR
     assert rig.run_until(lambda: len(drone.joys) >= 3, max_steps=10)
 

@@ -23,7 +23,7 @@ ROSDEP_KEYS = {
 # What the temporary colcon workspace does not need from the repo.
 COPY_IGNORE = shutil.ignore_patterns(
     '.git', '.venv', 'build', 'install', 'log', 'out', '__pycache__', '*.egg-info',
-    '.pytest_cache', '.hypothesis')
+    '.pytest_cache', '.hypothesis', '*.so')
 
 
 def console_scripts():
@@ -135,6 +135,22 @@ def test_colcon_installs_every_module(colcon_install):
                  for path in (site_packages[0] / PACKAGE).rglob('*.py')}
     missing = sorted(sources - installed)
     assert not missing, 'not installed (missing __init__.py?): {}'.format(missing)
+
+
+@pytest.mark.slow
+def test_colcon_builds_the_rnn_kernel_and_the_installed_observer_uses_it(colcon_install):
+    """setup.py compiles _rnn_kernel.c into the install tree (not copied from the repo)."""
+    site_packages = next((colcon_install / PACKAGE).glob('lib/python3*/site-packages'))
+    kernels = list((site_packages / PACKAGE / 'core').glob('_rnn_kernel*.so'))
+    assert len(kernels) == 1, 'colcon build did not compile quadrnn_ros/core/_rnn_kernel.c'
+    code = ('import quadrnn_ros.core.rnn as rnn; '
+            'print(rnn.__file__); print(rnn.DEFAULT_BACKEND)')
+    env = dict(os.environ, PYTHONPATH=str(site_packages))
+    result = subprocess.run([sys.executable, '-c', code], env=env, cwd=site_packages,
+                            capture_output=True, text=True, timeout=60, check=True)
+    module_file, backend = result.stdout.split()
+    assert Path(module_file).is_relative_to(site_packages)
+    assert backend == 'c'
 
 
 @pytest.mark.slow

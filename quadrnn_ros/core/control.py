@@ -505,7 +505,8 @@ class BacksteppingController(Controller):
     """
 
     def __init__(self, nominal, position_gains=None, attitude_gains=None, limits=None,
-                 adaptive=True, position_rnn=None, attitude_rnn=None, max_dt=0.1):
+                 adaptive=True, position_rnn=None, attitude_rnn=None, max_dt=0.1,
+                 rnn_backend=None):
         """Build the controller.
 
         Args:
@@ -515,6 +516,8 @@ class BacksteppingController(Controller):
             position_rnn, attitude_rnn: :class:`~quadrnn_ros.core.rnn.RNNConfig` of each
                 observer (defaults if None).
             max_dt: longest step [s] the update laws integrate at once (guards pauses).
+            rnn_backend: the observers' backend, ``'c'`` or ``'numpy'`` (None: the fastest
+                available, see :data:`quadrnn_ros.core.rnn.BACKENDS`).
         """
         from quadrnn_ros.core.rnn import RNNConfig
         self.adaptive = bool(adaptive)
@@ -522,9 +525,10 @@ class BacksteppingController(Controller):
         limits = limits if limits is not None else Limits()
         pos_obs = att_obs = None
         if self.adaptive:
-            pos_obs = RNNObserver(position_rnn if position_rnn is not None else RNNConfig())
+            pos_obs = RNNObserver(position_rnn if position_rnn is not None else RNNConfig(),
+                                  rnn_backend)
             att_obs = RNNObserver(attitude_rnn if attitude_rnn is not None
-                                  else RNNConfig(seed=1))
+                                  else RNNConfig(seed=1), rnn_backend)
         self.position = PositionBackstepping(nominal, position_gains, limits, pos_obs)
         self.attitude = AttitudeBackstepping(nominal, attitude_gains, limits, att_obs)
         self._clock = _Clock(max_dt)

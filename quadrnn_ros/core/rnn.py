@@ -91,15 +91,96 @@ class RNNConfig:
                              f'{self.weight_bound}')
 
 
+def _load_kernel():
+    """Return the compiled kernel module, or None when it was not built (numpy runs)."""
+    try:
+        from quadrnn_ros.core import _rnn_kernel
+    except ImportError:
+        return None
+    return _rnn_kernel
+
+
+_KERNEL = _load_kernel()
+
+#: Backends of :class:`RNNObserver`: ``'c'`` (the compiled kernel ``_rnn_kernel.c``, built
+#: by setup.py when a C compiler is there) and ``'numpy'`` (the reference implementation).
+BACKENDS = ('c', 'numpy') if _KERNEL is not None else ('numpy',)
+#: What an observer uses when no backend is asked for: the fastest one available.
+DEFAULT_BACKEND = BACKENDS[0]
+
+
+def _workspace_slices(n):
+    """Return name -> (slice, shape) of every array in an observer's workspace (n neurons).
+
+    One contiguous float64 buffer holds the weights, the recurrent state, the last forward
+    pass and the initial weights, laid out as ``_rnn_kernel.c`` expects.
+    """
+    layout = (('v', (n, 3)), ('b', (n, 3)), ('c', (n, 3)), ('w', (3,)), ('delta', (3,)),
+              ('exh', (n,)), ('z', (n, 3)), ('h', (n,)), ('v0', (n, 3)), ('b0', (n, 3)),
+              ('c0', (n, 3)), ('w0', (3,)))
+    slices, start = {}, 0
+    for name, shape in layout:
+        size = math.prod(shape)
+        slices[name] = (slice(start, start + size), shape)
+        start += size
+    return slices, start
+
+
+def _workspace_array(name):
+    """Property exposing one array of the workspace; assignment copies into it."""
+
+    def get(self):
+        return self._views[name]
+
+    def set_(self, value):
+        view = self._views[name]
+        value = np.asarray(value, dtype=float)
+        if value.shape != view.shape:
+            raise ValueError(f'{name} must have shape {view.shape}, got {value.shape}')
+        view[...] = value
+
+    return property(get, set_, doc=f'``{name}`` (a view into the workspace; assignable).')
+
+
 class RNNObserver:
-    """Self-recurrent Gaussian network D_hat = v^T H(x) with online Lyapunov updates."""
+    """Self-recurrent Gaussian network D_hat = v^T H(x) with online Lyapunov updates.
+
+    Attributes (numpy views, assignable with arrays of the same shape): ``v`` (n, 3) output
+    weights, ``b`` (n, 3) widths, ``c`` (n, 3) centres, ``w`` (3,) self-feedback weights,
+    ``delta`` (3,) robust bound, ``exh`` (n,) previous tick's activations.
+    """
 
     inputs = 3
     outputs = 3
 
-    def __init__(self, config=None):
-        """Initialise the weights from ``config`` (:class:`RNNConfig`), seeded."""
+    v = _workspace_array('v')
+    b = _workspace_array('b')
+    c = _workspace_array('c')
+    w = _workspace_array('w')
+    delta = _workspace_array('delta')
+    exh = _workspace_array('exh')
+
+    def __init__(self, config=None, backend=None):
+        """Initialise the weights from ``config`` (:class:`RNNConfig`), seeded.
+
+        ``backend`` is ``'c'`` or ``'numpy'`` (see :data:`BACKENDS`); None takes
+        :data:`DEFAULT_BACKEND`. Both compute the same laws (equal to rounding).
+        """
         self.config = config if config is not None else RNNConfig()
+        backend = DEFAULT_BACKEND if backend is None else backend
+        if backend not in BACKENDS:
+            raise ValueError(f'backend must be one of {", ".join(BACKENDS)} on this '
+                             f'installation, got {backend!r}')
+        self.backend = backend
+        slices, size = _workspace_slices(self.config.neurons)
+        self._ws = np.zeros(size)
+        self._views = {name: self._ws[sl].reshape(shape) for name, (sl, shape) in
+                       slices.items()}
+        # The same views as attributes, for the per-tick code.
+        self._v, self._b, self._c, self._w, self._delta, self._exh, self._z, self._h = (
+            self._views[name] for name in ('v', 'b', 'c', 'w', 'delta', 'exh', 'z', 'h'))
+        self._kernel = _KERNEL if backend == 'c' else None
+        self._pending = False
         self.reset()
 
     def reset(self):
@@ -108,24 +189,24 @@ class RNNObserver:
         rng = np.random.default_rng(cfg.seed)
         n, m = cfg.neurons, self.inputs
         r = cfg.init_range
-        self.v = rng.uniform(-r, r, size=(n, self.outputs))
+        views = self._views
+        self._ws[:] = 0.0
+        views['v'][...] = rng.uniform(-r, r, size=(n, self.outputs))
         if cfg.zero_output_init:
-            self.v[:] = 0.0
-        self.c = rng.uniform(-r, r, size=(n, m))
-        self.w = rng.uniform(-r, r, size=m)
-        self.b = np.full((n, m), cfg.b_init)
-        self.delta = np.zeros(self.outputs)
-        self.exh = np.zeros(n)
-        self._initial = (self.v.copy(), self.b.copy(), self.c.copy(), self.w.copy())
-        self._cache = None
+            views['v'][...] = 0.0
+        views['c'][...] = rng.uniform(-r, r, size=(n, m))
+        views['w'][...] = rng.uniform(-r, r, size=m)
+        views['b'][...] = cfg.b_init
+        for name in ('v', 'b', 'c', 'w'):
+            views[name + '0'][...] = views[name]
+        self._pending = False
 
     # -- forward pass -------------------------------------------------------------------
     @staticmethod
-    def _forward(x, b, c, w, exh, with_b2=False):
+    def _forward(x, b, c, w, exh):
         z = x + exh[:, None] * w - c
-        b2 = b * b
-        h = np.exp(-(z * z / b2).sum(axis=1))
-        return (z, h, b2) if with_b2 else (z, h)
+        h = np.exp(-(z * z / (b * b)).sum(axis=1))
+        return z, h
 
     def activations(self, x, b=None, c=None, w=None):
         """Return H (n,) for input ``x`` (3,), optionally with other b, c, w (for tests)."""
@@ -155,11 +236,20 @@ class RNNObserver:
     def estimate(self, x):
         """Return D_hat = v^T H(x) (3,), in the units of the subsystem's acceleration.
 
-        Caches the forward pass for the next :meth:`update` on the same tick.
+        ``x`` (3,) is the subsystem error (e2 [m/s] or e4 [rad/s]). Keeps the forward
+        pass for the next :meth:`update` on the same tick.
         """
-        x = np.asarray(x, dtype=float)
-        self._cache = self._forward(x, self.b, self.c, self.w, self.exh, with_b2=True)
-        return self._cache[1] @ self.v
+        self._pending = True
+        if self._kernel is not None:
+            x0, x1, x2 = x
+            return np.array(self._kernel.estimate(self._ws, self.config.neurons, x0, x1, x2))
+        return self._estimate_numpy(np.asarray(x, dtype=float))
+
+    def _estimate_numpy(self, x):
+        z, h = self._forward(x, self._b, self._c, self._w, self._exh)
+        self._z[...] = z
+        self._h[...] = h
+        return h @ self._v
 
     # -- adaptation ---------------------------------------------------------------------
     def update(self, error, dt, adapt=True):
@@ -167,49 +257,57 @@ class RNNObserver:
 
         Must follow :meth:`estimate` on the same tick. With ``adapt=False`` (anti-windup
         while an actuator saturates) the weights and Delta are frozen; the recurrent state
-        still advances. Returns the robust bound Delta (3,) after the update.
+        still advances. Returns the robust bound Delta (3,) after the update (a view: copy
+        it to keep it).
         """
-        if self._cache is None:
+        if not self._pending:
             raise RuntimeError('RNNObserver.update() must follow estimate() on the same tick')
-        z, h, b2 = self._cache
-        self._cache = None
+        self._pending = False
+        if self._kernel is not None:
+            cfg = self.config
+            e0, e1, e2 = error
+            self._kernel.update(self._ws, cfg.neurons, e0, e1, e2, dt, cfg.eta_v, cfg.eta_b,
+                                cfg.eta_c, cfg.eta_w, cfg.eta_delta, cfg.sigma,
+                                cfg.weight_bound, cfg.b_min, bool(adapt))
+        else:
+            self._update_numpy(np.asarray(error, dtype=float), float(dt), adapt)
+        return self._delta
+
+    def _update_numpy(self, e, dt, adapt):
+        """Integrate the laws in numpy: the reference the compiled kernel is tested against."""
+        v, b, c, w, delta, h = self._v, self._b, self._c, self._w, self._delta, self._h
         if adapt and dt > 0.0:
             cfg = self.config
-            e = np.asarray(error, dtype=float)
-            ve = self.v @ e
+            z, exh = self._z, self._exh
+            ve = v @ e
             # g_ij = dt * dh_i/dc_ij * (v e)_i = 2 dt h_i (v e)_i z_ij / b_ij^2 (all laws use it)
-            g = ((2.0 * dt) * h * ve)[:, None] * z / b2
-            db = cfg.eta_b * g * z / self.b
+            g = ((2.0 * dt) * h * ve)[:, None] * z / (b * b)
+            db = cfg.eta_b * g * z / b
             dc = cfg.eta_c * g
-            dw = -cfg.eta_w * (self.exh @ g)
+            dw = -cfg.eta_w * (exh @ g)
             dv = ((dt * cfg.eta_v) * h)[:, None] * e
             dd = (dt * cfg.eta_delta) * e
             if cfg.sigma > 0.0:
-                v0, b0, c0, w0 = self._initial
+                views = self._views
                 leak = dt * cfg.sigma
-                dv -= leak * cfg.eta_v * (self.v - v0)
-                db -= leak * cfg.eta_b * (self.b - b0)
-                dc -= leak * cfg.eta_c * (self.c - c0)
-                dw -= leak * cfg.eta_w * (self.w - w0)
-                dd -= leak * cfg.eta_delta * self.delta
-            self.v += dv
-            self.b += db
-            self.c += dc
-            self.w += dw
-            self.delta += dd
+                dv -= leak * cfg.eta_v * (v - views['v0'])
+                db -= leak * cfg.eta_b * (b - views['b0'])
+                dc -= leak * cfg.eta_c * (c - views['c0'])
+                dw -= leak * cfg.eta_w * (w - views['w0'])
+                dd -= leak * cfg.eta_delta * delta
+            v += dv
+            b += db
+            c += dc
+            w += dw
+            delta += dd
             bound = cfg.weight_bound
             if math.isfinite(bound):
-                # In-place minimum/maximum: the same projection as np.clip, at a third of
-                # its call overhead on these tiny arrays.
-                for array in (self.v, self.c, self.w, self.delta):
+                for array in (v, c, w, delta):
                     np.minimum(array, bound, out=array)
                     np.maximum(array, -bound, out=array)
-                np.minimum(self.b, bound, out=self.b)
-                np.maximum(self.b, cfg.b_min, out=self.b)
-            else:
-                np.maximum(self.b, cfg.b_min, out=self.b)
-        self.exh = h
-        return self.delta
+                np.minimum(b, bound, out=b)
+            np.maximum(b, cfg.b_min, out=b)
+        self._exh[...] = h
 
     def max_abs_weight(self):
         """Return the largest |entry| of v, b, c, w and Delta (boundedness metric)."""

@@ -83,8 +83,12 @@ LEMNISCATE = Scenario(
 SCENARIOS = {s.name: s for s in (REGULATION, LEMNISCATE)}
 
 
-def build_controller(kind, scenario, seed=0):
-    """Return the controller ``kind`` ('rnn', 'classical', 'pid') set up for ``scenario``."""
+def build_controller(kind, scenario, seed=0, rnn_backend=None):
+    """Return the controller ``kind`` ('rnn', 'classical', 'pid') set up for ``scenario``.
+
+    ``rnn_backend`` picks the RNN observers' implementation (``'c'`` or ``'numpy'``; None:
+    the fastest available); it changes the speed, not the result.
+    """
     plant = load_vehicle(scenario.vehicle)
     f = scenario.model_error
     nominal = plant.scaled(f, f, f)
@@ -95,7 +99,7 @@ def build_controller(kind, scenario, seed=0):
         return BacksteppingController(
             nominal, scenario.position_gains, scenario.attitude_gains, limits,
             adaptive=(kind == 'rnn'), position_rnn=replace(scenario.rnn, seed=seed),
-            attitude_rnn=replace(scenario.rnn, seed=seed + 1))
+            attitude_rnn=replace(scenario.rnn, seed=seed + 1), rnn_backend=rnn_backend)
     if kind == 'pid':
         from quadrnn_ros.core.pid import CascadedPID
         return CascadedPID(nominal, limits=limits)
@@ -117,10 +121,13 @@ def environment(scenario, seed=0):
     return disturbance, wind
 
 
-def run(scenario, kind, duration=None, seed=0, progress=None):
-    """Run ``scenario`` with controller ``kind``; return (metrics dict, SimResult)."""
+def run(scenario, kind, duration=None, seed=0, progress=None, rnn_backend=None):
+    """Run ``scenario`` with controller ``kind``; return (metrics dict, SimResult).
+
+    ``rnn_backend``: see :func:`build_controller`.
+    """
     plant = load_vehicle(scenario.vehicle)
-    controller = build_controller(kind, scenario, seed)
+    controller = build_controller(kind, scenario, seed, rnn_backend)
     trajectory = make_trajectory(scenario.trajectory)
     disturbance, wind = environment(scenario, seed)
     duration = scenario.duration if duration is None else float(duration)

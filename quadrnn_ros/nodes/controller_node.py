@@ -449,6 +449,9 @@ class ControllerNode(Node):
             'compute_mean_ms': f'{1e3 * self._compute_seconds / max(self._ticks, 1):.3f}',
             'compute_max_ms': f'{1e3 * self._compute_max:.3f}',
         }
+        observer = self.supervisor.observer
+        if observer is not None:
+            values['rnn_backend'] = observer.backend
         if result is not None:
             for name, age in result.diagnostics.state_ages.items():
                 values[f'age_{name}_s'] = f'{age:.3f}'

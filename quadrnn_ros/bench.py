@@ -259,12 +259,12 @@ def measure_tick(config, progress):
     scenario = scenarios.LEMNISCATE
     ticks = config.tick_warmup + config.tick_samples
     rows = []
-    cases = [('rnn', n, None) for n in config.neurons]
+    # (row label, controller kind, neurons, RNN backend: None for the default)
+    cases = [('rnn', 'rnn', n, None) for n in config.neurons]
     if rnn.DEFAULT_BACKEND != 'numpy':
-        cases.append((NUMPY_RNN, 5, 'numpy'))
-    cases += [('classical', None, None), ('pid', None, None)]
-    for label, neurons, backend in cases:
-        kind = 'rnn' if label == NUMPY_RNN else label
+        cases.append((NUMPY_RNN, 'rnn', 5, 'numpy'))
+    cases += [('classical', 'classical', None, None), ('pid', 'pid', None, None)]
+    for label, kind, neurons, backend in cases:
         progress(f'compute: tick {label}' + (f' {neurons} neurons' if neurons else ''))
         if kind == 'pid' and module_missing('quadrnn_ros.core.pid'):
             rows.append({'controller': kind, 'neurons': None,
@@ -298,11 +298,10 @@ def measure_tick(config, progress):
                      '`scenarios.build_controller(kind, LEMNISCATE)` (for rnn: position and '
                      'attitude laws with both RNN updates, `RNNConfig(neurons=N)`, the observers '
                      'on their compiled kernel `core/_rnn_kernel.c` unless the row says numpy '
-                     f'backend), flown '
-                     f'closed loop on the lemniscate scenario in the offline simulator at '
-                     f'{report.fmt(1.0 / scenario.control_dt)} Hz; each call timed with '
-                     f'`time.perf_counter_ns`, the first {config.tick_warmup} ticks discarded. '
-                     'Garbage collection stays on, as in a node.'),
+                     'backend), flown closed loop on the lemniscate scenario in the offline '
+                     f'simulator at {report.fmt(1.0 / scenario.control_dt)} Hz; each call timed '
+                     f'with `time.perf_counter_ns`, the first {config.tick_warmup} ticks '
+                     'discarded. Garbage collection stays on, as in a node.'),
             'scenario': scenario.name, 'warmup': config.tick_warmup, 'rows': rows,
             'ratios': ratios}
 
@@ -345,7 +344,11 @@ def measure_physics(config, progress):
 
 
 def _regulation_walls(config, progress, rnn_backend=None):
-    """Time ``regulation_repeats`` runs of the regulation study; return (walls, loops) [s]."""
+    """Time ``regulation_repeats`` runs of the regulation study.
+
+    Returns a dict: ``wall_s`` (each whole call) and ``loop_wall_s`` (each simulator loop)
+    [s], ``wall_s_median``, ``wall_s_min`` [s] and the median's ``real_time_factor``.
+    """
     from quadrnn_ros.core import scenarios
     walls, loops = [], []
     for index in range(config.regulation_repeats):
@@ -356,7 +359,10 @@ def _regulation_walls(config, progress, rnn_backend=None):
                                   config.seed, rnn_backend=rnn_backend)
         walls.append(time.perf_counter() - start)
         loops.append(result.wall_time_s)
-    return walls, loops
+    median = float(np.median(walls))
+    return {'wall_s': walls, 'loop_wall_s': loops, 'wall_s_median': median,
+            'wall_s_min': float(min(walls)),
+            'real_time_factor': config.regulation_duration / median}
 
 
 def measure_offline(config, progress):
@@ -366,17 +372,11 @@ def measure_offline(config, progress):
     comparison, with the numpy backend.
     """
     from quadrnn_ros.core import rnn, scenarios
-    walls, loops = _regulation_walls(config, progress)
+    timed = _regulation_walls(config, progress)
     reference = None
     if rnn.DEFAULT_BACKEND != 'numpy':
-        numpy_walls, _ = _regulation_walls(config, progress, 'numpy')
-        reference = {'label': 'regulation, rnn, numpy backend', 'wall_s': numpy_walls,
-                     'wall_s_median': float(np.median(numpy_walls)),
-                     'wall_s_min': float(min(numpy_walls)),
-                     'real_time_factor': config.regulation_duration
-                     / float(np.median(numpy_walls))}
-    wall = float(np.median(walls))
-    rtf = config.regulation_duration / wall
+        reference = {'label': 'regulation, rnn, numpy backend',
+                     **_regulation_walls(config, progress, 'numpy')}
     target_rtf = TARGETS['regulation_duration_s'] / TARGETS['regulation_wall_s']
     return {'what': ("`scenarios.run(REGULATION, 'rnn', duration)`: controller and physics at "
                      f'{report.fmt(1.0 / scenarios.REGULATION.dt)} Hz in one Python loop, wall '
@@ -386,10 +386,9 @@ def measure_offline(config, progress):
                      f'factor of at least {report.fmt(target_rtf)}.'),
             'label': 'regulation, rnn', 'rnn_backend': rnn.DEFAULT_BACKEND,
             'numpy_backend': reference, 'duration_s': config.regulation_duration,
-            'repeats': config.regulation_repeats, 'wall_s': walls,
-            'loop_wall_s': loops, 'wall_s_median': wall, 'wall_s_min': float(min(walls)),
-            'real_time_factor': rtf, 'target_real_time_factor': target_rtf,
-            'check': check(rtf, target_rtf, '>=')}
+            'repeats': config.regulation_repeats, **timed,
+            'target_real_time_factor': target_rtf,
+            'check': check(timed['real_time_factor'], target_rtf, '>=')}
 
 
 #: Label of the in-node latency row (issue 3's "state message arriving -> setpoint published").

@@ -1,4 +1,4 @@
-# quadrnn_ros: development entry points. Needs only python3 (3.11 or 3.12) and make;
+# quadrnn_ros: development entry points. Needs python3 (3.11 or 3.12), make and a C compiler;
 # `make venv` builds .venv from requirements.txt (pinned) and installs this package editable.
 
 PYTHON ?= python3

@@ -20,7 +20,7 @@ export ROS_DOMAIN_ID
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt setup.py quadrnn_ros/core/_rnn_kernel.c
+$(STAMP): requirements.txt setup.py quadrnn_ros/control/_rnn_kernel.c
 	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
 	$(VPY) -m pip install --quiet --upgrade pip==26.3
 	$(VPY) -m pip install --quiet -r requirements.txt

@@ -18,8 +18,8 @@ setup(
     ],
     # The RNN observer's compiled kernel: optional, so a machine without a C compiler still
     # installs the package and the observer runs its numpy implementation instead.
-    ext_modules=[Extension(PACKAGE_NAME + '.core._rnn_kernel',
-                           ['quadrnn_ros/core/_rnn_kernel.c'], optional=True)],
+    ext_modules=[Extension(PACKAGE_NAME + '.control._rnn_kernel',
+                           ['quadrnn_ros/control/_rnn_kernel.c'], optional=True)],
     install_requires=['setuptools'],
     zip_safe=False,
     maintainer='quadrnn dev',
@@ -34,10 +34,10 @@ setup(
             'controller = quadrnn_ros.nodes.controller_node:main',
             'sim = quadrnn_ros.nodes.sim_node:main',
             'trajectory = quadrnn_ros.nodes.trajectory_node:main',
-            'sil = quadrnn_ros.sil:main',
-            'evaluate = quadrnn_ros.evaluate:main',
-            'campaign = quadrnn_ros.campaign:main',
-            'bench = quadrnn_ros.bench:main',
+            'sil = quadrnn_ros.tools.sil:main',
+            'evaluate = quadrnn_ros.tools.evaluate:main',
+            'campaign = quadrnn_ros.tools.campaign:main',
+            'bench = quadrnn_ros.tools.bench:main',
         ],
     },
 )

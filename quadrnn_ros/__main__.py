@@ -12,10 +12,10 @@ COMMANDS = {
     'controller': 'quadrnn_ros.nodes.controller_node:main',
     'sim': 'quadrnn_ros.nodes.sim_node:main',
     'trajectory': 'quadrnn_ros.nodes.trajectory_node:main',
-    'sil': 'quadrnn_ros.sil:main',
-    'evaluate': 'quadrnn_ros.evaluate:main',
-    'campaign': 'quadrnn_ros.campaign:main',
-    'bench': 'quadrnn_ros.bench:main',
+    'sil': 'quadrnn_ros.tools.sil:main',
+    'evaluate': 'quadrnn_ros.tools.evaluate:main',
+    'campaign': 'quadrnn_ros.tools.campaign:main',
+    'bench': 'quadrnn_ros.tools.bench:main',
 }
 
 

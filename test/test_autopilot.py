@@ -1,15 +1,15 @@
-"""Tests of the emulated M100 (quadrnn_ros.core.autopilot, core.sensors): plain pytest, no ROS."""
+"""Tests of the emulated M100 (plant.autopilot, plant.sensors): plain pytest, no ROS."""
 
 import math
 
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
-from quadrnn_ros import dji
-from quadrnn_ros.core import sensors
-from quadrnn_ros.core.autopilot import (Autopilot, config_from_params, default_params,
-                                        PARAMETERS, validate_params)
-from quadrnn_ros.core.model import State
+from quadrnn_ros.common import dji
+from quadrnn_ros.common.state import State
+from quadrnn_ros.plant import sensors
+from quadrnn_ros.plant.autopilot import (Autopilot, config_from_params, default_params, PARAMETERS,
+                                         validate_params)
 
 CALM = {'wind.speed': 0.0, 'wind.turbulence': 0.0}
 THRUST_MAP = dji.ThrustMap()

@@ -14,7 +14,7 @@ import re
 
 import pytest
 
-from quadrnn_ros import bench, report
+from quadrnn_ros.tools import bench, report
 
 # A number as the report prints it: not part of a word, a version string or a hash.
 NUMBER = re.compile(r'(?<![\w.])-?\d+(?:\.\d+)?(?:e[+-]?\d+)?(?![\w.])')
@@ -115,9 +115,9 @@ def test_every_table_number_comes_from_the_json(quick_run):
 def test_the_number_check_can_fail(quick_run):
     markdown, data, _ = quick_run
     # A number typed into the report that the run did not measure is caught ...
-    forged = markdown.replace('| rnn | 5 |', '| rnn | 7 |', 1)
-    assert '| rnn | 7 |' in forged
-    assert ('rnn', '7') in stray_numbers(forged, data)
+    forged = markdown.replace('| rnn | 5 |', '| rnn | 98765 |', 1)
+    assert '| rnn | 98765 |' in forged
+    assert ('rnn', '98765') in stray_numbers(forged, data)
     # ... and so is a report number whose measurement changed in the JSON.
     changed = copy.deepcopy(data)
     row = next(r for r in changed['compute']['tick']['rows'] if r['neurons'] == 5)
@@ -168,7 +168,7 @@ def test_missing_sections_say_not_measured(quick_run):
     text = report.render(missing)
     assert 'not measured: quadrnn_ros.no_such_module missing' in text
     assert 'not measured: quadrnn_ros.no_such_sil missing' in text
-    assert bench.module_missing('quadrnn_ros.report') is None
+    assert bench.module_missing('quadrnn_ros.tools.report') is None
 
 
 def test_figures_are_written(quick_run):

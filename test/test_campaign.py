@@ -5,8 +5,8 @@ import math
 
 import numpy as np
 import pytest
-from quadrnn_ros import campaign, sil
-from quadrnn_ros.core import autopilot
+from quadrnn_ros.plant import autopilot
+from quadrnn_ros.tools import campaign, sil
 
 pytestmark = pytest.mark.ros
 

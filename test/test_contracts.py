@@ -1,11 +1,11 @@
 """Contract tests (rotorpy style): every implementation of each kind of part, one contract.
 
-* Controllers: every concrete :class:`~quadrnn_ros.core.control.Controller` that
+* Controllers: every concrete :class:`~quadrnn_ros.control.backstepping.Controller` that
   ``scenarios.CONTROLLERS`` can build. ``update(t, State, Reference)`` returns a ControlOutput
   with a finite u (4,) within the limits, the desired yaw equal to the reference yaw, does
   not modify its inputs, refuses non-finite inputs with a ValueError naming the field
   (without corrupting its internal state), and ``reset()`` makes it repeat itself exactly.
-* Trajectories: every :class:`~quadrnn_ros.core.trajectory.Trajectory`; ``sample(t)`` is a
+* Trajectories: every :class:`~quadrnn_ros.common.trajectory.Trajectory`; ``sample(t)`` is a
   pure function of t returning a valid Reference.
 * Vehicle parameter files: every ``config/vehicle_*.yaml`` loads and can hover.
 """
@@ -20,18 +20,13 @@ import types
 import numpy as np
 import pytest
 
-from quadrnn_ros.core import control
-from quadrnn_ros.core import scenarios
-from quadrnn_ros.core import trajectory
-from quadrnn_ros.core.control import Controller
-from quadrnn_ros.core.control import ControlOutput
-from quadrnn_ros.core.control import Limits
-from quadrnn_ros.core.control import validate_inputs
-from quadrnn_ros.core.model import State
-from quadrnn_ros.core.params import config_dir
-from quadrnn_ros.core.params import load_vehicle
-from quadrnn_ros.core.params import VehicleParams
-from quadrnn_ros.core.trajectory import Reference
+from quadrnn_ros.common import trajectory
+from quadrnn_ros.common.params import config_dir, load_vehicle, VehicleParams
+from quadrnn_ros.common.state import State
+from quadrnn_ros.common.trajectory import Reference
+from quadrnn_ros.control import backstepping as control
+from quadrnn_ros.control.backstepping import Controller, ControlOutput, Limits, validate_inputs
+from quadrnn_ros.tools import scenarios
 
 SCENARIOS = [scenarios.LEMNISCATE, scenarios.REGULATION]
 TICK = 1e-3  # s, control period of the contract runs
@@ -39,7 +34,7 @@ TICK = 1e-3  # s, control period of the contract runs
 
 def _import_controller_modules():
     """Import every core module that may define a Controller; a broken one fails loudly."""
-    for name in ('quadrnn_ros.core.control', 'quadrnn_ros.core.pid'):
+    for name in ('quadrnn_ros.control.backstepping', 'quadrnn_ros.control.pid'):
         if importlib.util.find_spec(name) is not None:
             importlib.import_module(name)  # an ImportError here is a test failure
 
@@ -97,8 +92,8 @@ def test_every_controller_implementation_is_reachable_from_scenarios():
 
 def test_pid_module_exists_and_imports():
     """Issue 2 asks for the cascaded PID baseline; CONTROLLERS lists it."""
-    assert importlib.util.find_spec('quadrnn_ros.core.pid') is not None
-    pid = importlib.import_module('quadrnn_ros.core.pid')
+    assert importlib.util.find_spec('quadrnn_ros.control.pid') is not None
+    pid = importlib.import_module('quadrnn_ros.control.pid')
     assert issubclass(pid.CascadedPID, Controller)
 
 

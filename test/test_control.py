@@ -1,4 +1,4 @@
-"""Tests of quadrnn_ros.core.control: backstepping laws, desired attitude, command filter.
+"""Tests of quadrnn_ros.control.backstepping: backstepping laws, desired attitude, command filter.
 
 Sign convention (method notes): e1 = x1 - x1d, e2 = e1_dot + K1 e1; V2 = 0.5|e1|^2 +
 0.5|e2|^2 and, with the lumped uncertainty known exactly, V2_dot = -e1'K1e1 - e2'K2e2
@@ -11,26 +11,16 @@ import types
 import numpy as np
 import pytest
 
-from quadrnn_ros.core.control import AttitudeBackstepping
-from quadrnn_ros.core.control import AttitudeGains
-from quadrnn_ros.core.control import BacksteppingController
-from quadrnn_ros.core.control import CommandFilter
-from quadrnn_ros.core.control import Limits
-from quadrnn_ros.core.control import PositionBackstepping
-from quadrnn_ros.core.control import PositionGains
-from quadrnn_ros.core.control import thrust_vector_to_attitude
-from quadrnn_ros.core.control import validate_inputs
-from quadrnn_ros.core.model import ATT
-from quadrnn_ros.core.model import QuadrotorModel
-from quadrnn_ros.core.model import RATE
-from quadrnn_ros.core.model import State
-from quadrnn_ros.core.model import STATE_SIZE
-from quadrnn_ros.core.params import load_vehicle
-from quadrnn_ros.core.rnn import RNNConfig
-from quadrnn_ros.core.rnn import RNNObserver
-from quadrnn_ros.core.rotations import thrust_direction
-from quadrnn_ros.core.trajectory import Hover
-from quadrnn_ros.core.trajectory import Reference
+from quadrnn_ros.common.params import load_vehicle
+from quadrnn_ros.common.rotations import thrust_direction
+from quadrnn_ros.common.state import ATT, RATE, State, STATE_SIZE
+from quadrnn_ros.common.trajectory import Hover, Reference
+from quadrnn_ros.control.backstepping import (AttitudeBackstepping, AttitudeGains,
+                                              BacksteppingController, CommandFilter, Limits,
+                                              PositionBackstepping, PositionGains,
+                                              thrust_vector_to_attitude, validate_inputs)
+from quadrnn_ros.control.rnn import RNNConfig, RNNObserver
+from quadrnn_ros.plant.model import QuadrotorModel
 
 WIDE = Limits(thrust_min=0.1, thrust_max=1e3, tilt_max=math.radians(75.0))
 GAINS = PositionGains(k1=(1.5, 2.0, 2.5), k2=(3.0, 2.5, 4.0), chi=(0.5, 1.0, 1.5))

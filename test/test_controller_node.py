@@ -14,8 +14,8 @@ from geometry_msgs.msg import PointStamped, Quaternion, QuaternionStamped, Vecto
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
-from quadrnn_ros import dji
-from quadrnn_ros.core.trajectory import Hover
+from quadrnn_ros.common import dji
+from quadrnn_ros.common.trajectory import Hover
 from quadrnn_ros.nodes import conversions
 from quadrnn_ros.nodes.controller_node import ControllerNode
 from rclpy.executors import SingleThreadedExecutor
@@ -430,7 +430,7 @@ def test_odometry_twist_is_body_frame_and_rates_are_euler_rates():
 
 
 def test_reference_message_round_trip_and_setpoint_joy():
-    from quadrnn_ros.core.trajectory import Lemniscate
+    from quadrnn_ros.common.trajectory import Lemniscate
     reference = Lemniscate().sample(7.25)
     msg = conversions.reference_to_msg(reference, 7.25, 'map')
     back, stamp = conversions.msg_to_reference(msg)
@@ -460,7 +460,7 @@ def _flatten(mapping, prefix=''):
 @pytest.mark.parametrize('name', ['controller.yaml', 'controller_m100.yaml'])
 def test_shipped_parameter_files_are_valid_and_the_real_drone_file_never_auto_enables(name):
     import yaml
-    from quadrnn_ros.core.params import config_dir
+    from quadrnn_ros.common.params import config_dir
     from quadrnn_ros.nodes import controller_node
     with open(f'{config_dir()}/{name}', encoding='utf-8') as stream:
         values = _flatten(yaml.safe_load(stream)['controller']['ros__parameters'])

@@ -1,17 +1,13 @@
-"""Tests of quadrnn_ros.core.disturbance (ENU frame, SI units)."""
+"""Tests of quadrnn_ros.plant.disturbance (ENU frame, SI units)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from quadrnn_ros.core import disturbance
-from quadrnn_ros.core.disturbance import DrydenTurbulence
-from quadrnn_ros.core.disturbance import GustStep
-from quadrnn_ros.core.disturbance import ModelError
-from quadrnn_ros.core.disturbance import SinusoidalDisturbance
-from quadrnn_ros.core.disturbance import Wind
-from quadrnn_ros.core.disturbance import wind_from_speed_direction
+from quadrnn_ros.plant import disturbance
+from quadrnn_ros.plant.disturbance import (DrydenTurbulence, GustStep, ModelError,
+                                           SinusoidalDisturbance, Wind, wind_from_speed_direction)
 
 SIGMA = (1.0, 0.7, 0.4)        # m/s
 LENGTH = (2.0, 1.2, 0.4)       # m

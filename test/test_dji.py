@@ -1,9 +1,9 @@
-"""Tests of quadrnn_ros.dji: flag bits, the thrust map and setpoint validation (plain pytest)."""
+"""Tests of quadrnn_ros.common.dji: flag bits, thrust map, setpoint validation (plain pytest)."""
 
 import math
 
 import pytest
-from quadrnn_ros import dji
+from quadrnn_ros.common import dji
 
 
 def test_flag_constants_match_the_dji_sdk_bits():

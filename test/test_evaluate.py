@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from quadrnn_ros.evaluate import JSON_KEYS, main, selected_controllers
+from quadrnn_ros.tools.evaluate import JSON_KEYS, main, selected_controllers
 
 PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
 

@@ -1,11 +1,11 @@
 """One sim-in-the-loop flight per injected fault, each asserting the bound docs/safety.md states.
 
-Every flight is the lockstep SIL of :func:`quadrnn_ros.sil.fly` (sim, trajectory and controller
-nodes in one process on real rclpy topics, the package's config files: M100, the controller's
-and the emulated attitude law's models 20 % below the vehicle, 2.85 m/s of wind with light
-turbulence), with the lemniscate started early (1 s) and ramped fast (2 s) so that the fault,
-injected at FAULT_TIME = 4 s, hits the vehicle at full speed (about 0.9 m/s). Errors are
-|ground truth - reference| per ENU axis at the 50 Hz instants that have both.
+Every flight is the lockstep SIL of :func:`quadrnn_ros.tools.sil.fly` (sim, trajectory and
+controller nodes in one process on real rclpy topics, the package's config files: M100, the
+controller's and the emulated attitude law's models 20 % below the vehicle, 2.85 m/s of wind with
+light turbulence), with the lemniscate started early (1 s) and ramped fast (2 s) so that the fault,
+injected at FAULT_TIME = 4 s, hits the vehicle at full speed (about 0.9 m/s). Errors are |ground
+truth - reference| per ENU axis at the 50 Hz instants that have both.
 
 Also here: the property-based tests of issue 4 through the real topics (arbitrary Joy messages
 at the sim, arbitrary state messages at the controller), and the refusal of invalid parameters
@@ -19,11 +19,12 @@ from geometry_msgs.msg import PointStamped, Quaternion, QuaternionStamped, Vecto
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
-from quadrnn_ros import campaign, dji, sil
-from quadrnn_ros.core.trajectory import Hover
+from quadrnn_ros.common import dji
+from quadrnn_ros.common.trajectory import Hover
 from quadrnn_ros.nodes import conversions
 from quadrnn_ros.nodes.controller_node import ControllerNode
 from quadrnn_ros.nodes.sim_node import SimNode
+from quadrnn_ros.tools import campaign, sil
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter

@@ -1,4 +1,4 @@
-"""Tests of quadrnn_ros.core.model: the plant (paper eq. 1, 2), its mixer and its RK4 step.
+"""Tests of quadrnn_ros.plant.model: the plant (paper eq. 1, 2), its mixer and its RK4 step.
 
 Frames: ENU world, FLU body, ZYX Euler angles; the state is POS, VEL, ATT, RATE (see the
 module docstring). Rotor 1 front-left, 2 front-right, 3 back-right, 4 back-left.
@@ -9,17 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from quadrnn_ros.core.model import ATT
-from quadrnn_ros.core.model import Mixer
-from quadrnn_ros.core.model import POS
-from quadrnn_ros.core.model import QuadrotorModel
-from quadrnn_ros.core.model import RATE
-from quadrnn_ros.core.model import State
-from quadrnn_ros.core.model import STATE_SIZE
-from quadrnn_ros.core.model import VEL
-from quadrnn_ros.core.params import load_vehicle
-from quadrnn_ros.core.params import VehicleParams
-from quadrnn_ros.core.rotations import euler_to_matrix
+from quadrnn_ros.common.params import load_vehicle, VehicleParams
+from quadrnn_ros.common.rotations import euler_to_matrix
+from quadrnn_ros.common.state import ATT, POS, RATE, State, STATE_SIZE, VEL
+from quadrnn_ros.plant.model import Mixer, QuadrotorModel
 
 
 def _params(**changes):

@@ -141,9 +141,9 @@ def test_colcon_installs_every_module(colcon_install):
 def test_colcon_builds_the_rnn_kernel_and_the_installed_observer_uses_it(colcon_install):
     """setup.py compiles _rnn_kernel.c into the install tree (not copied from the repo)."""
     site_packages = next((colcon_install / PACKAGE).glob('lib/python3*/site-packages'))
-    kernels = list((site_packages / PACKAGE / 'core').glob('_rnn_kernel*.so'))
-    assert len(kernels) == 1, 'colcon build did not compile quadrnn_ros/core/_rnn_kernel.c'
-    code = ('import quadrnn_ros.core.rnn as rnn; '
+    kernels = list((site_packages / PACKAGE / 'control').glob('_rnn_kernel*.so'))
+    assert len(kernels) == 1, 'colcon build did not compile quadrnn_ros/control/_rnn_kernel.c'
+    code = ('import quadrnn_ros.control.rnn as rnn; '
             'print(rnn.__file__); print(rnn.DEFAULT_BACKEND)')
     env = dict(os.environ, PYTHONPATH=str(site_packages))
     result = subprocess.run([sys.executable, '-c', code], env=env, cwd=site_packages,

@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from quadrnn_ros.core.scenarios import CONTROLLERS, run, SCENARIOS
+from quadrnn_ros.tools.scenarios import CONTROLLERS, run, SCENARIOS
 
 
 def _fly(name):

@@ -1,4 +1,4 @@
-"""Tests of quadrnn_ros.core.params: the shipped YAML sets, model-error scaling, validation."""
+"""Tests of quadrnn_ros.common.params: the shipped YAML sets, model-error scaling, validation."""
 
 import dataclasses
 import math
@@ -6,9 +6,7 @@ import os
 
 import pytest
 
-from quadrnn_ros.core.params import config_dir
-from quadrnn_ros.core.params import load_vehicle
-from quadrnn_ros.core.params import VehicleParams
+from quadrnn_ros.common.params import config_dir, load_vehicle, VehicleParams
 import yaml
 
 

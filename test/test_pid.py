@@ -5,13 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from quadrnn_ros.core.control import Limits
-from quadrnn_ros.core.model import State
-from quadrnn_ros.core.params import load_vehicle
-from quadrnn_ros.core.pid import CascadedPID, PIDGains
-from quadrnn_ros.core.scenarios import build_controller, SCENARIOS
-from quadrnn_ros.core.sim import simulate
-from quadrnn_ros.core.trajectory import Hover, Reference
+from quadrnn_ros.common.params import load_vehicle
+from quadrnn_ros.common.state import State
+from quadrnn_ros.common.trajectory import Hover, Reference
+from quadrnn_ros.control.backstepping import Limits
+from quadrnn_ros.control.pid import CascadedPID, PIDGains
+from quadrnn_ros.tools.scenarios import build_controller, SCENARIOS
+from quadrnn_ros.tools.sim import simulate
 
 
 def _ref(position=(0.0, 0.0, 1.0), yaw=0.0):

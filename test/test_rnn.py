@@ -1,4 +1,4 @@
-"""Tests of quadrnn_ros.core.rnn: Jacobians, update laws, safeguards, initialisation.
+"""Tests of quadrnn_ros.control.rnn: Jacobians, update laws, safeguards, initialisation.
 
 The observer maps an input x (3,) (the subsystem error e2 [m/s] or e4 [rad/s]) to an
 estimate D_hat (3,) of the lumped uncertainty. The laws written out here follow
@@ -14,9 +14,8 @@ import math
 import numpy as np
 import pytest
 
-from quadrnn_ros.core import rnn
-from quadrnn_ros.core.rnn import RNNConfig
-from quadrnn_ros.core.rnn import RNNObserver
+from quadrnn_ros.control import rnn
+from quadrnn_ros.control.rnn import RNNConfig, RNNObserver
 
 JAC_RTOL = 1e-5     # relative error allowed between analytic and finite-difference Jacobians
 FD_REL_STEP = 1e-6  # central-difference step, relative to max(1, |parameter|)

@@ -9,15 +9,14 @@ import math
 import numpy as np
 import pytest
 
-from quadrnn_ros.core import rnn
-from quadrnn_ros.core.rnn import RNNConfig
-from quadrnn_ros.core.rnn import RNNObserver
+from quadrnn_ros.control import rnn
+from quadrnn_ros.control.rnn import RNNConfig, RNNObserver
 
 
 def test_the_compiled_kernel_is_built_and_is_the_default():
     """setup.py builds _rnn_kernel.c (optional only for machines without a C compiler)."""
     assert rnn.BACKENDS == ('c', 'numpy'), (
-        'quadrnn_ros.core._rnn_kernel is missing: reinstall with a C compiler and the Python '
+        'quadrnn_ros.control._rnn_kernel is missing: reinstall with a C compiler and the Python '
         'headers (make venv), or the observer runs ~5x slower in numpy')
     assert rnn.DEFAULT_BACKEND == 'c' and RNNObserver().backend == 'c'
 

@@ -1,17 +1,13 @@
-"""Tests of quadrnn_ros.core.rotations (ENU world, FLU body, ZYX Euler, quaternions x, y, z, w)."""
+"""Tests of quadrnn_ros.common.rotations (ENU world, FLU body, ZYX Euler, quaternions x y z w)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from quadrnn_ros.core.rotations import body_rates_to_euler_rates
-from quadrnn_ros.core.rotations import euler_rates_to_body_rates
-from quadrnn_ros.core.rotations import euler_to_matrix
-from quadrnn_ros.core.rotations import euler_to_quaternion
-from quadrnn_ros.core.rotations import quaternion_to_euler
-from quadrnn_ros.core.rotations import thrust_direction
-from quadrnn_ros.core.rotations import wrap_angle
+from quadrnn_ros.common.rotations import (body_rates_to_euler_rates, euler_rates_to_body_rates,
+                                          euler_to_matrix, euler_to_quaternion,
+                                          quaternion_to_euler, thrust_direction, wrap_angle)
 
 
 def _random_euler(rng, count, pitch_max=1.5):

@@ -21,8 +21,8 @@ import time
 
 import numpy as np
 import pytest
-from quadrnn_ros import sil
-from quadrnn_ros.core.params import config_dir
+from quadrnn_ros.common.params import config_dir
+from quadrnn_ros.tools import sil
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -6,8 +6,8 @@ import time
 from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped
 import numpy as np
 import pytest
-from quadrnn_ros import dji
-from quadrnn_ros.core.rotations import euler_to_matrix
+from quadrnn_ros.common import dji
+from quadrnn_ros.common.rotations import euler_to_matrix
 from quadrnn_ros.nodes.sim_node import SimNode
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor

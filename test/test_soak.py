@@ -20,12 +20,13 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import psutil
 import pytest
-from quadrnn_ros import dji, sil
-from quadrnn_ros.core.params import config_dir
+from quadrnn_ros.common import dji
+from quadrnn_ros.common.params import config_dir
 from quadrnn_ros.nodes import conversions
 from quadrnn_ros.nodes.controller_node import ControllerNode
 from quadrnn_ros.nodes.sim_node import SimNode
 from quadrnn_ros.nodes.trajectory_node import TrajectoryNode
+from quadrnn_ros.tools import sil
 import rclpy
 from rclpy.event_handler import EventHandler
 from rclpy.executors import SingleThreadedExecutor

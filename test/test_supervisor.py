@@ -1,4 +1,4 @@
-"""Tests of the controller node's logic, quadrnn_ros.core.supervisor (plain pytest, no ROS).
+"""Tests of the controller node's logic, quadrnn_ros.control.supervisor (plain pytest, no ROS).
 
 The closed-loop tests fly the supervisor at 50 Hz against the core's M100 model, with the
 drone's attitude loop emulated by the core's attitude backstepping law at 1 kHz.
@@ -9,15 +9,17 @@ import math
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
-from quadrnn_ros import dji
-from quadrnn_ros.core.control import AttitudeBackstepping, AttitudeGains, Limits, PositionGains
-from quadrnn_ros.core.model import QuadrotorModel, State
-from quadrnn_ros.core.params import load_vehicle
-from quadrnn_ros.core.rnn import RNNConfig
-from quadrnn_ros.core.supervisor import (Measurements, MODE_ACTIVE, MODE_DISABLED,
-                                         MODE_FAILSAFE, MODE_WAITING, OffboardSupervisor,
-                                         Sample, SupervisorConfig)
-from quadrnn_ros.core.trajectory import Hover, Lemniscate, Reference
+from quadrnn_ros.common import dji
+from quadrnn_ros.common.params import load_vehicle
+from quadrnn_ros.common.state import State
+from quadrnn_ros.common.trajectory import Hover, Lemniscate, Reference
+from quadrnn_ros.control.backstepping import (AttitudeBackstepping, AttitudeGains, Limits,
+                                              PositionGains)
+from quadrnn_ros.control.rnn import RNNConfig
+from quadrnn_ros.control.supervisor import (Measurements, MODE_ACTIVE, MODE_DISABLED,
+                                            MODE_FAILSAFE, MODE_WAITING, OffboardSupervisor,
+                                            Sample, SupervisorConfig)
+from quadrnn_ros.plant.model import QuadrotorModel
 
 PERIOD = 0.02
 TILT_MAX = math.radians(30.0)

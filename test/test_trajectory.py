@@ -1,15 +1,11 @@
-"""Tests of quadrnn_ros.core.trajectory (references in ENU, SI units)."""
+"""Tests of quadrnn_ros.common.trajectory (references in ENU, SI units)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from quadrnn_ros.core.trajectory import Hover
-from quadrnn_ros.core.trajectory import Lemniscate
-from quadrnn_ros.core.trajectory import make_trajectory
-from quadrnn_ros.core.trajectory import Reference
-from quadrnn_ros.core.trajectory import Trajectory
+from quadrnn_ros.common.trajectory import Hover, Lemniscate, make_trajectory, Reference, Trajectory
 
 FD_STEP = 1e-4  # s, central finite-difference step
 FD_TOL = 1e-6   # absolute tolerance of the analytic derivatives against finite differences

@@ -6,8 +6,8 @@ import time
 from nav_msgs.msg import Path
 import numpy as np
 import pytest
-from quadrnn_ros import dji
-from quadrnn_ros.core.trajectory import Lemniscate
+from quadrnn_ros.common import dji
+from quadrnn_ros.common.trajectory import Lemniscate
 from quadrnn_ros.nodes import conversions
 from quadrnn_ros.nodes.trajectory_node import TrajectoryNode
 from rclpy.executors import SingleThreadedExecutor

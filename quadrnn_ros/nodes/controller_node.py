@@ -1,6 +1,6 @@
 """Controller node 'controller': the position law with its RNN observer, in the dji_sdk layout.
 
-Thin glue around :class:`~quadrnn_ros.core.supervisor.OffboardSupervisor`: subscription
+Thin glue around :class:`~quadrnn_ros.control.supervisor.OffboardSupervisor`: subscription
 callbacks store the latest measurements (ENU position and velocity, FLU -> ENU attitude, FLU body
 rates, flight status) with their header stamps; a timer on the node clock (so /clock under
 use_sim_time) calls the supervisor once per control period and publishes the setpoint it returns
@@ -17,13 +17,13 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 import numpy as np
-from quadrnn_ros import dji
-from quadrnn_ros.core.control import PositionGains
-from quadrnn_ros.core.params import load_vehicle
-from quadrnn_ros.core.rnn import RNNConfig
-from quadrnn_ros.core.supervisor import (CONTROLLER_KINDS, Measurements, MODE_ACTIVE,
-                                         MODE_FAILSAFE, OffboardSupervisor, Sample,
-                                         SupervisorConfig)
+from quadrnn_ros.common import dji
+from quadrnn_ros.common.params import load_vehicle
+from quadrnn_ros.control.backstepping import PositionGains
+from quadrnn_ros.control.rnn import RNNConfig
+from quadrnn_ros.control.supervisor import (CONTROLLER_KINDS, Measurements, MODE_ACTIVE,
+                                            MODE_FAILSAFE, OffboardSupervisor, Sample,
+                                            SupervisorConfig)
 from quadrnn_ros.nodes import conversions, parameter_descriptor, run_node
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks

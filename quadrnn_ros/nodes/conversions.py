@@ -14,9 +14,9 @@ from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, Quaternion, Transform, Twist, Vector3
 from nav_msgs.msg import Odometry
 import numpy as np
-from quadrnn_ros.core import rotations
-from quadrnn_ros.core.trajectory import Reference
-from quadrnn_ros.dji import Setpoint
+from quadrnn_ros.common import rotations
+from quadrnn_ros.common.dji import Setpoint
+from quadrnn_ros.common.trajectory import Reference
 from sensor_msgs.msg import Joy
 from std_msgs.msg import Header
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
@@ -140,7 +140,7 @@ def reference_to_msg(reference, stamp, frame_id='world', joint_name=REFERENCE_JO
     [m/s^2], ``accelerations[0].angular.z`` = yaw acceleration [rad/s^2]. The jerk is not carried.
 
     Args:
-        reference: a core :class:`~quadrnn_ros.core.trajectory.Reference`.
+        reference: a core :class:`~quadrnn_ros.common.trajectory.Reference`.
         stamp: time [s] at which the reference is valid.
         frame_id: world frame name of the header.
         joint_name: name of the one multi-DOF joint.
@@ -245,15 +245,15 @@ def state_to_odometry(position, velocity, euler, euler_rate, stamp, frame_id='wo
 
 # --- setpoint <-> Joy ----------------------------------------------------------------------------
 def setpoint_to_joy(setpoint, stamp, frame_id=''):
-    """Return the sensor_msgs/Joy of a :class:`~quadrnn_ros.dji.Setpoint` stamped ``stamp`` [s].
+    """Return the sensor_msgs/Joy of a :class:`~quadrnn_ros.common.dji.Setpoint` at ``stamp`` [s].
 
-    ``axes = [x, y, z, yaw, flag]`` (see :mod:`quadrnn_ros.dji` for units per flag).
+    ``axes = [x, y, z, yaw, flag]`` (see :mod:`quadrnn_ros.common.dji` for units per flag).
     """
     return Joy(header=make_header(stamp, frame_id), axes=setpoint.to_axes(), buttons=[])
 
 
 def joy_to_setpoint(msg):
-    """Return the :class:`~quadrnn_ros.dji.Setpoint` of a sensor_msgs/Joy.
+    """Return the :class:`~quadrnn_ros.common.dji.Setpoint` of a sensor_msgs/Joy.
 
     Raises:
         ValueError: for a wrong number of axes, a non-finite axis or an unknown/unsupported flag.

@@ -1,11 +1,11 @@
 """The sim node ('sim'): a simulated DJI Matrice 100 on the dji_sdk topics, and /clock.
 
-Thin glue around :class:`quadrnn_ros.core.autopilot.Autopilot` (plant, environment, emulated
+Thin glue around :class:`quadrnn_ros.plant.autopilot.Autopilot` (plant, environment, emulated
 onboard autopilot, telemetry imperfections and faults). It publishes every M100 topic the
-controller reads (names, types and rates of :mod:`quadrnn_ros.dji`), ``/clock``, the ground truth
-(nav_msgs/Odometry, REP-105: ENU pose, FLU twist), the applied wind (Vector3Stamped, ENU) and the
-rotor inputs it applied (WrenchStamped, body FLU: force.z = u1 [N], torque = (u2, u3, u4) [N m]
-about the roll, pitch and yaw axes), and it flies the setpoints of
+controller reads (names, types and rates of :mod:`quadrnn_ros.common.dji`), ``/clock``, the ground
+truth (nav_msgs/Odometry, REP-105: ENU pose, FLU twist), the applied wind (Vector3Stamped, ENU)
+and the rotor inputs it applied (WrenchStamped, body FLU: force.z = u1 [N], torque = (u2, u3, u4)
+[N m] about the roll, pitch and yaw axes), and it flies the setpoints of
 ``/dji_sdk/flight_control_setpoint_generic`` (sensor_msgs/Joy). The node runs on wall time
 (``use_sim_time`` must stay false: it owns ``/clock``).
 
@@ -37,10 +37,9 @@ import time
 
 from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
-from quadrnn_ros import dji
-from quadrnn_ros.core import autopilot as ap_core
-from quadrnn_ros.core import sensors
+from quadrnn_ros.common import dji
 from quadrnn_ros.nodes import conversions, run_node
+from quadrnn_ros.plant import autopilot as ap_core, sensors
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.event_handler import PublisherEventCallbacks

@@ -18,8 +18,8 @@ import math
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
-from quadrnn_ros import dji
-from quadrnn_ros.core.trajectory import make_trajectory
+from quadrnn_ros.common import dji
+from quadrnn_ros.common.trajectory import make_trajectory
 from quadrnn_ros.nodes import conversions, parameter_descriptor, run_node
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks

@@ -16,7 +16,7 @@ with light Dryden turbulence.
 A passive recorder node keeps the ground truth (``/quadrnn/sim/ground_truth``), the applied
 inputs, the reference (``/quadrnn/reference``), the setpoints and the observer's weight norms.
 The metrics pair the ground truth with the reference of the same stamp (every 20 ms) and are the
-keys of ``evaluate`` (:func:`quadrnn_ros.core.metrics.tracking_metrics`) plus ``wall_s`` and
+keys of ``evaluate`` (:func:`quadrnn_ros.tools.metrics.tracking_metrics`) plus ``wall_s`` and
 ``real_time_factor`` and the sim's counters.
 
 :func:`run_sil` is the same flight as a plain function of its case (configuration dict and
@@ -57,8 +57,8 @@ def _setup_environment():
 
 def _node_defaults():
     """Return {node: {parameter: default}} of the three nodes (for type coercion)."""
-    from quadrnn_ros.core import autopilot
     from quadrnn_ros.nodes import controller_node, sim_node, trajectory_node
+    from quadrnn_ros.plant import autopilot
     sim = {spec.name: spec.default for spec in autopilot.PARAMETERS + sim_node.NODE_PARAMETERS}
     return {'sim': sim,
             'trajectory': {k: v[0] for k, v in trajectory_node.PARAMETERS.items()},
@@ -113,7 +113,7 @@ def run_overrides(config, seed, controller=None):
 
 
 def _package_params_files(node):
-    from quadrnn_ros.core.params import config_dir
+    from quadrnn_ros.common.params import config_dir
     try:
         path = os.path.join(config_dir(), node + '.yaml')
     except ValueError:
@@ -153,7 +153,7 @@ class _Recorder:
     def __init__(self, node):
         from geometry_msgs.msg import WrenchStamped
         from nav_msgs.msg import Odometry
-        from quadrnn_ros import dji
+        from quadrnn_ros.common import dji
         from quadrnn_ros.nodes.sim_node import TOPIC_SIM_INPUTS
         from rclpy.event_handler import SubscriptionEventCallbacks
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -354,7 +354,7 @@ def _check_alone(sim):
     on the same ``ROS_DOMAIN_ID`` would feed this run its messages: the results would be
     meaningless (seen in practice as lockstep timeouts and failsafe brakes).
     """
-    from quadrnn_ros import dji
+    from quadrnn_ros.common import dji
     clocks = sim.count_publishers('/clock')
     setpoints = sim.count_publishers(dji.TOPIC_SETPOINT)
     if clocks > 1 or setpoints > 1:  # this run's sim and controller only
@@ -366,7 +366,7 @@ def _check_alone(sim):
 
 def _wait_for_graph(executor, sim, nodes, timeout=10.0):
     """Spin until every publisher the flight needs is matched (in-process discovery)."""
-    from quadrnn_ros import dji
+    from quadrnn_ros.common import dji
     deadline = time.monotonic() + timeout
     controller = nodes['controller']
     while time.monotonic() < deadline:
@@ -430,10 +430,10 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    from quadrnn_ros.core.metrics import tracking_metrics
     from quadrnn_ros.nodes.controller_node import ControllerNode
     from quadrnn_ros.nodes.sim_node import SimNode
     from quadrnn_ros.nodes.trajectory_node import TrajectoryNode
+    from quadrnn_ros.tools.metrics import tracking_metrics
 
     duration = float(duration)
     if not math.isfinite(duration) or duration <= 0.0:

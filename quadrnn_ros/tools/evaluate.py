@@ -6,7 +6,7 @@ Usage::
         [--duration S] [--seed N] [--json FILE] [--plot DIR] [--quiet]
 
 ``SCENARIO`` is ``regulation`` (section V) or ``lemniscate`` (section VI in simulation); see
-:mod:`quadrnn_ros.core.scenarios`. ``--controller`` may be repeated (or ``all``) to compare
+:mod:`quadrnn_ros.tools.scenarios`. ``--controller`` may be repeated (or ``all``) to compare
 controllers on the same scenario, seed and duration; the default is ``rnn``.
 
 Output:
@@ -24,7 +24,7 @@ Output:
   of such objects in the order given. Errors are in m, angles in rad, u1 in N, u2..u4 in
   N m. A non-finite number (a diverged run) is written as ``null``.
 * ``--plot DIR``: the paper's figures as PNG files in DIR (created if missing); see
-  :mod:`quadrnn_ros.plotting`.
+  :mod:`quadrnn_ros.tools.plotting`.
 
 Exit status: 0 when every run stayed bounded, 1 when one diverged or a file could not be
 written, 2 for bad arguments (argparse).
@@ -36,8 +36,8 @@ import math
 import os
 import sys
 
-from quadrnn_ros.cli import int_at_least, json_safe, positive_float
-from quadrnn_ros.core.scenarios import CONTROLLERS, SCENARIOS
+from quadrnn_ros.tools.cli import int_at_least, json_safe, positive_float
+from quadrnn_ros.tools.scenarios import CONTROLLERS, SCENARIOS
 
 #: Keys of one --json object (issue 2), in this order; ``seed`` and ``wall_time_s`` follow.
 JSON_KEYS = ('scenario', 'controller', 'duration_s', 'rms_error_m', 'max_error_m',
@@ -158,10 +158,10 @@ def json_record(metrics, seed, wall_time):
 def evaluate(scenario_name, controllers, duration=None, seed=0, progress_stream=None):
     """Run ``scenario_name`` with each controller; return [(metrics, SimResult), ...].
 
-    ``metrics`` is the dict of :func:`quadrnn_ros.core.scenarios.run` plus ``wall_time_s``;
+    ``metrics`` is the dict of :func:`quadrnn_ros.tools.scenarios.run` plus ``wall_time_s``;
     progress goes to ``progress_stream`` (None: silent).
     """
-    from quadrnn_ros.core.scenarios import run
+    from quadrnn_ros.tools.scenarios import run
     scenario = SCENARIOS[scenario_name]
     runs = []
     for name in controllers:
@@ -204,7 +204,7 @@ def main(argv=None):
             return 1
         print(f'wrote {args.json}')
     if args.plot:
-        from quadrnn_ros.plotting import scenario_figures
+        from quadrnn_ros.tools.plotting import scenario_figures
         try:
             paths = scenario_figures(args.scenario, {m['controller']: r for m, r in runs},
                                      args.plot)

@@ -27,8 +27,7 @@ import math
 
 import numpy as np
 
-from quadrnn_ros.core.checks import finite_number as _finite
-from quadrnn_ros.core.checks import finite_vector as _finite_vector
+from quadrnn_ros.common.checks import finite_number as _finite, finite_vector as _finite_vector
 
 _VECTOR_FIELDS = ('position', 'velocity', 'acceleration', 'jerk')
 _SCALAR_FIELDS = ('yaw', 'yaw_rate', 'yaw_acceleration')

@@ -15,17 +15,17 @@
 from dataclasses import dataclass, field, replace
 import math
 
-from quadrnn_ros.core.control import (AttitudeGains, BacksteppingController, Limits,
-                                      PositionGains)
-from quadrnn_ros.core.disturbance import (DrydenTurbulence, PAPER_WIND_BLOWING_TOWARDS_DEG,
-                                          PAPER_WIND_SPEED_MPS, SinusoidalDisturbance, Wind,
-                                          wind_from_speed_direction)
-from quadrnn_ros.core.metrics import tracking_metrics
-from quadrnn_ros.core.model import ATT, POS, State
-from quadrnn_ros.core.params import load_vehicle
-from quadrnn_ros.core.rnn import RNNConfig
-from quadrnn_ros.core.sim import simulate
-from quadrnn_ros.core.trajectory import Hover, make_trajectory
+from quadrnn_ros.common.params import load_vehicle
+from quadrnn_ros.common.state import ATT, POS, State
+from quadrnn_ros.common.trajectory import Hover, make_trajectory
+from quadrnn_ros.control.backstepping import (AttitudeGains, BacksteppingController, Limits,
+                                              PositionGains)
+from quadrnn_ros.control.rnn import RNNConfig
+from quadrnn_ros.plant.disturbance import (DrydenTurbulence, PAPER_WIND_BLOWING_TOWARDS_DEG,
+                                           PAPER_WIND_SPEED_MPS, SinusoidalDisturbance, Wind,
+                                           wind_from_speed_direction)
+from quadrnn_ros.tools.metrics import tracking_metrics
+from quadrnn_ros.tools.sim import simulate
 
 #: Index of yaw within the Euler angles (roll, pitch, yaw).
 YAW = 2
@@ -101,7 +101,7 @@ def build_controller(kind, scenario, seed=0, rnn_backend=None):
             adaptive=(kind == 'rnn'), position_rnn=replace(scenario.rnn, seed=seed),
             attitude_rnn=replace(scenario.rnn, seed=seed + 1), rnn_backend=rnn_backend)
     if kind == 'pid':
-        from quadrnn_ros.core.pid import CascadedPID
+        from quadrnn_ros.control.pid import CascadedPID
         return CascadedPID(nominal, limits=limits)
     raise ValueError(f'controller must be one of {", ".join(CONTROLLERS)}, got {kind!r}')
 

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from quadrnn_ros.core.rotations import wrap_angle
+from quadrnn_ros.common.rotations import wrap_angle
 
 #: A run whose position error ever exceeds this [m] (or goes non-finite) has diverged.
 DIVERGENCE_ERROR_M = 5.0

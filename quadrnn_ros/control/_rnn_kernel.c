@@ -1,5 +1,5 @@
 /*
- * Compiled forward pass and update laws of quadrnn_ros.core.rnn.RNNObserver.
+ * Compiled forward pass and update laws of quadrnn_ros.control.rnn.RNNObserver.
  *
  * The same arithmetic as the observer's numpy code (RNNObserver._estimate_numpy and
  * _update_numpy, the reference the tests compare this against), on the observer's one

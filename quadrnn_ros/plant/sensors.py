@@ -31,9 +31,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from quadrnn_ros import dji
-from quadrnn_ros.core.checks import finite_number as _finite
-from quadrnn_ros.core.rotations import euler_to_quaternion
+from quadrnn_ros.common import dji
+from quadrnn_ros.common.checks import finite_number as _finite
+from quadrnn_ros.common.rotations import euler_to_quaternion
 
 #: The telemetry topics of the M100 that the sim publishes (short names, see TOPIC_NAMES).
 TELEMETRY_TOPICS = ('attitude', 'imu', 'local_position', 'velocity', 'height_above_takeoff',

@@ -35,9 +35,9 @@ import math
 
 import numpy as np
 
-from quadrnn_ros.core.control import (Controller, ControlOutput, Limits,
-                                      thrust_vector_to_attitude, validate_inputs)
-from quadrnn_ros.core.rotations import wrap_angle
+from quadrnn_ros.common.rotations import wrap_angle
+from quadrnn_ros.control.backstepping import (Controller, ControlOutput, Limits,
+                                              thrust_vector_to_attitude, validate_inputs)
 
 #: Field groups of :class:`PIDGains` by the check they get.
 _POSITIVE_VECTORS = ('pos_p', 'vel_p', 'att_p', 'max_rate', 'rate_p')
@@ -141,7 +141,7 @@ def _lowpass_alpha(cutoff_hz, dt):
 class CascadedPID(Controller):
     """Position P / velocity PID / attitude P / rate PID cascade (see the module docstring).
 
-    Implements the :class:`~quadrnn_ros.core.control.Controller` contract: ``update(t,
+    Implements the :class:`~quadrnn_ros.control.backstepping.Controller` contract: ``update(t,
     state, ref)`` with t [s], a State (ENU, ZYX Euler) and a Reference returns a
     ControlOutput (u1 [N], u2..u4 [N m], desired roll, pitch, yaw [rad]).
     """
@@ -155,7 +155,7 @@ class CascadedPID(Controller):
             nominal: the controller's model (VehicleParams): its mass [kg] scales the thrust,
                 its inertia [kg m^2] the torques, its gravity [m/s^2] the feed-forward.
             gains: :class:`PIDGains`, a mapping of its fields, or None (defaults).
-            limits: :class:`~quadrnn_ros.core.control.Limits` (thrust, tilt, torque);
+            limits: :class:`~quadrnn_ros.control.backstepping.Limits` (thrust, tilt, torque);
                 None gives ``Limits.for_vehicle(nominal)``.
             max_dt: longest step [s] the integrators and filters take at once.
         """
@@ -229,7 +229,7 @@ class CascadedPID(Controller):
         return np.array([scale * a_sp[0], scale * a_sp[1], self._mass * specific])
 
     def update(self, t, state, ref):
-        """Run the cascade for time ``t`` [s]; see :class:`~quadrnn_ros.core.control.Controller`.
+        """Run the cascade at time ``t`` [s]; the contract of ``backstepping.Controller``.
 
         Raises ValueError naming the field if ``t``, the state or the reference is not finite.
         """

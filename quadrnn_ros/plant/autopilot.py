@@ -6,7 +6,7 @@ deterministic given the seed. The sim node is thin glue around this class.
 What it emulates
 ----------------
 * **Setpoint validation** (:meth:`Autopilot.command`): the Joy axes ``[x, y, z, yaw, flag]`` of
-  ``/dji_sdk/flight_control_setpoint_generic`` go through :meth:`quadrnn_ros.dji.Setpoint.
+  ``/dji_sdk/flight_control_setpoint_generic`` go through :meth:`quadrnn_ros.common.dji.Setpoint.
   from_axes` (5 finite axes, known and supported flag), then through the autopilot's own checks:
   HORIZONTAL_POSITION is not emulated; in VERTICAL_THRUST mode the thrust must lie in [0, 100] %;
   in HORIZONTAL_ANGLE mode the tilt of the commanded attitude, ``acos(cos roll cos pitch)``,
@@ -16,24 +16,24 @@ What it emulates
 * **Setpoint timeout**: with no valid setpoint for ``setpoint_timeout`` seconds (and before the
   first one) the autopilot brakes and hovers: zero ground-frame velocity, zero yaw rate, stable
   mode (it holds the position where the brake began), like the M100's own autopilot.
-* **Modes** (flag bits of :mod:`quadrnn_ros.dji`): horizontal ANGLE (roll, pitch [rad], FLU /
-  ZYX Euler) or VELOCITY ([m/s], ENU ground frame or FLU body frame rotated by the yaw);
-  vertical THRUST ([%] -> N through the autopilot's own :class:`~quadrnn_ros.dji.ThrustMap`, so
-  a mismatch with the controller's map can be set), VELOCITY ([m/s] up) or POSITION (height
-  above take-off [m]); yaw ANGLE (ENU [rad]) or RATE ([rad/s], integrated into a yaw target).
-  The velocity loops (PI per axis with the airframe's own mass, plus a position hold in stable
-  mode while the commanded velocity is zero) stand in for DJI's; their gains are
-  :class:`VelocityLoopConfig`.
+* **Modes** (flag bits of :mod:`quadrnn_ros.common.dji`): horizontal ANGLE (roll, pitch [rad],
+  FLU / ZYX Euler) or VELOCITY ([m/s], ENU ground frame or FLU body frame rotated by the yaw);
+  vertical THRUST ([%] -> N through the autopilot's own
+  :class:`~quadrnn_ros.common.dji.ThrustMap`, so a mismatch with the controller's map can be
+  set), VELOCITY ([m/s] up) or POSITION (height above take-off [m]); yaw ANGLE (ENU [rad]) or RATE
+  ([rad/s], integrated into a yaw target). The velocity loops (PI per axis with the airframe's own
+  mass, plus a position hold in stable mode while the commanded velocity is zero) stand in for
+  DJI's; their gains are :class:`VelocityLoopConfig`.
 * **Attitude loop**, run at the physics rate: ``'backstepping'`` is the paper's attitude law
-  (:class:`~quadrnn_ros.core.control.AttitudeBackstepping`, with its RNN observer by default)
-  on a nominal model ``model_error`` away from the plant; ``'first_order'`` replaces the
+  (:class:`~quadrnn_ros.control.backstepping.AttitudeBackstepping`, with its RNN observer by
+  default) on a nominal model ``model_error`` away from the plant; ``'first_order'`` replaces the
   rotational dynamics by a first-order response of each Euler angle to its command with time
   constants ``attitude_time_constant`` (the M100's identified ~0.25 s). In first-order mode the
   torques of a failed motor are not felt, only its thrust loss.
-* **Physics**: :class:`~quadrnn_ros.core.model.QuadrotorModel` of the vehicle's true parameters,
+* **Physics**: :class:`~quadrnn_ros.plant.model.QuadrotorModel` of the vehicle's true parameters,
   RK4 at ``physics_rate_hz`` (1 kHz), wind = mean + Dryden turbulence (+ gust step), optional
   paper sinusoid, and a ground plane at z = 0 (no penetration, no friction model).
-* **Telemetry** at the M100 rates through :class:`~quadrnn_ros.core.sensors.TelemetryChannel`
+* **Telemetry** at the M100 rates through :class:`~quadrnn_ros.plant.sensors.TelemetryChannel`
   (noise, drops, latency with jitter, NaN bursts, frozen sensor), plus a perfect ground-truth
   channel.
 * **Faults** (:class:`FaultConfig`): NaN burst, frozen sensor and blackout (telemetry stopped)
@@ -54,17 +54,18 @@ from typing import NamedTuple
 
 import numpy as np
 
-from quadrnn_ros import dji
-from quadrnn_ros.core import sensors
-from quadrnn_ros.core.control import (AttitudeBackstepping, AttitudeGains, Limits,
-                                      thrust_vector_to_attitude)
-from quadrnn_ros.core.disturbance import (DrydenTurbulence, GustStep,
-                                          PAPER_WIND_BLOWING_TOWARDS_DEG, PAPER_WIND_SPEED_MPS,
-                                          SinusoidalDisturbance, Wind, wind_from_speed_direction)
-from quadrnn_ros.core.model import ATT, POS, QuadrotorModel, RATE, State, VEL
-from quadrnn_ros.core.params import load_vehicle
-from quadrnn_ros.core.rnn import RNNConfig, RNNObserver
-from quadrnn_ros.core.rotations import euler_rates_to_body_rates, euler_to_quaternion, wrap_angle
+from quadrnn_ros.common import dji
+from quadrnn_ros.common.params import load_vehicle
+from quadrnn_ros.common.rotations import euler_rates_to_body_rates, euler_to_quaternion, wrap_angle
+from quadrnn_ros.common.state import ATT, POS, RATE, State, VEL
+from quadrnn_ros.control.backstepping import (AttitudeBackstepping, AttitudeGains, Limits,
+                                              thrust_vector_to_attitude)
+from quadrnn_ros.control.rnn import RNNConfig, RNNObserver
+from quadrnn_ros.plant import sensors
+from quadrnn_ros.plant.disturbance import (DrydenTurbulence, GustStep,
+                                           PAPER_WIND_BLOWING_TOWARDS_DEG, PAPER_WIND_SPEED_MPS,
+                                           SinusoidalDisturbance, Wind, wind_from_speed_direction)
+from quadrnn_ros.plant.model import QuadrotorModel
 
 ATTITUDE_EMULATIONS = ('backstepping', 'first_order')
 
@@ -249,11 +250,11 @@ class FaultConfig:
     """Injected faults (issue 4). Times are simulated seconds.
 
     Attributes:
-        nan: :class:`~quadrnn_ros.core.sensors.FaultWindow` of a NaN burst.
+        nan: :class:`~quadrnn_ros.plant.sensors.FaultWindow` of a NaN burst.
         freeze: window of a frozen (stuck) sensor.
         blackout: window in which arriving samples are lost (telemetry stopped).
         gust_start: gust onset [s]; gust_velocity: (3,) added wind [m/s] ENU.
-        motor_index: 1..4 (rotor numbering of core.model), 0 = none; motor_start [s];
+        motor_index: 1..4 (rotor numbering of plant.model), 0 = none; motor_start [s];
             motor_fraction: thrust fraction lost, 0..1.
         payload_start [s]; payload_mass: mass added [kg].
     """
@@ -314,7 +315,7 @@ class AutopilotConfig:
     faults: FaultConfig = field(default_factory=FaultConfig)
 
     def channel(self, topic):
-        """Return the :class:`~quadrnn_ros.core.sensors.ChannelConfig` of a topic."""
+        """Return the :class:`~quadrnn_ros.plant.sensors.ChannelConfig` of a topic."""
         return dict(self.channels).get(topic, sensors.ChannelConfig())
 
 
@@ -464,7 +465,7 @@ class CommandResult(NamedTuple):
         accepted: True if the setpoint now drives the vehicle.
         reason: '' if accepted, else why it was rejected (human readable).
         category: '' or one of :data:`REJECT_REASONS`.
-        setpoint: the parsed :class:`~quadrnn_ros.dji.Setpoint` (None if it did not parse).
+        setpoint: the parsed :class:`~quadrnn_ros.common.dji.Setpoint` (None if it did not parse).
     """
 
     accepted: bool
@@ -620,7 +621,7 @@ class Autopilot:
 
     @property
     def state(self):
-        """True :class:`~quadrnn_ros.core.model.State` (copies)."""
+        """True :class:`~quadrnn_ros.common.state.State` (copies)."""
         return State.from_vector(self._x)
 
     @property
@@ -949,7 +950,7 @@ class Autopilot:
         }
 
     def pop_telemetry(self):
-        """Return the :class:`~quadrnn_ros.core.sensors.TelemetrySample` s arrived by now.
+        """Return the :class:`~quadrnn_ros.plant.sensors.TelemetrySample` s arrived by now.
 
         Ordered by arrival time, then in the order of :data:`sensors.TELEMETRY_TOPICS` with the
         ground truth last.

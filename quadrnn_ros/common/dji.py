@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import math
 from typing import NamedTuple
 
-from quadrnn_ros.core.checks import finite_number as _finite
+from quadrnn_ros.common.checks import finite_number as _finite
 
 # --- dji_sdk telemetry topics (M100 legacy broadcast) --------------------------------------------
 #: geometry_msgs/QuaternionStamped, rotation body FLU -> world ENU, 100 Hz.

@@ -3,7 +3,7 @@
 ``python -m quadrnn_ros campaign [--runs N] [--seed S] [--jobs J] [--json FILE]
 [--duration S] [--set NODE.PARAM=VALUE]... [--log FILE] [--quiet]``
 
-Each run is one lockstep SIL flight of the lemniscate (:func:`quadrnn_ros.sil.fly`: the sim,
+Each run is one lockstep SIL flight of the lemniscate (:func:`quadrnn_ros.tools.sil.fly`: the sim,
 trajectory and controller nodes in one process, the package's config files) with
 
 * wind: mean speed 0-8 m/s (stratified over the runs) blowing towards any direction, with
@@ -53,7 +53,7 @@ import sys
 import tempfile
 import time
 
-from quadrnn_ros.cli import int_at_least, json_safe, positive_float
+from quadrnn_ros.tools.cli import int_at_least, json_safe, positive_float
 
 #: Fault kinds, assigned to the cases in turn (case i gets FAULT_KINDS[i % 8]).
 FAULT_KINDS = ('none', 'telemetry', 'nan_burst', 'stuck_sensor', 'gust', 'motor', 'payload',
@@ -194,10 +194,10 @@ def cases(runs=DEFAULT_RUNS, seed=0, duration=DEFAULT_DURATION, overrides=None):
         (ENU azimuth, counter-clockwise from east), ``turbulence_mps``, ``model_error``,
         ``duration_s``, ``transient_s``, ``bound_m`` (maximum error bound per axis) and
         ``config`` (``{'sim': {...}, 'controller': {...}, 'trajectory': {...}}`` for
-        :func:`quadrnn_ros.sil.fly`).
+        :func:`quadrnn_ros.tools.sil.fly`).
     """
     import numpy as np
-    from quadrnn_ros.core.params import load_vehicle
+    from quadrnn_ros.common.params import load_vehicle
     runs = int(runs)
     if runs < 1:
         raise ValueError(f'runs must be >= 1, got {runs}')
@@ -258,7 +258,7 @@ def transient(duration):
 
 # -- one run -------------------------------------------------------------------------------------
 def flight_results(flight, case):
-    """Return the per-run figures of a :class:`quadrnn_ros.sil.Flight` of ``case``.
+    """Return the per-run figures of a :class:`quadrnn_ros.tools.sil.Flight` of ``case``.
 
     Errors [m] per ENU axis are |ground truth - reference| at the instants that have both;
     ``nonfinite_setpoints`` counts published setpoints with a NaN/inf axis, as seen on the topic
@@ -267,7 +267,7 @@ def flight_results(flight, case):
     pitch) among the angle setpoints.
     """
     import numpy as np
-    from quadrnn_ros import dji
+    from quadrnn_ros.common import dji
     metrics = flight.metrics
     error = np.abs(flight.position - flight.ref_position)
     finite_error = bool(np.isfinite(error).all())
@@ -338,7 +338,7 @@ def run_case(case, domain_id=None):
         ``error`` with the reason if the run could not be flown: then ``diverged`` is False and
         the figures are NaN), ``passed`` and ``reasons`` (why not).
     """
-    from quadrnn_ros import sil
+    from quadrnn_ros.tools import sil
     base = {'case': case['case'], 'seed': case['seed'], 'fault': case['fault'], 'error': None}
     try:
         flight = sil.fly(case['config'], case['duration_s'], case['seed'], domain_id=domain_id)

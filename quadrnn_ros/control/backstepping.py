@@ -23,8 +23,8 @@ baseline is the same law with no observer and no robust term (D_hat = Delta_hat 
 beta = 0): the paper's section V comparison.
 
 Contract of every controller (:class:`Controller`): ``update(t, state, ref)`` takes the time
-t [s] (monotonic, the caller's clock), a :class:`~quadrnn_ros.core.model.State` and a
-:class:`~quadrnn_ros.core.trajectory.Reference`, and returns a :class:`ControlOutput`.
+t [s] (monotonic, the caller's clock), a :class:`~quadrnn_ros.common.state.State` and a
+:class:`~quadrnn_ros.common.trajectory.Reference`, and returns a :class:`ControlOutput`.
 """
 
 import abc
@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from quadrnn_ros.core.rnn import RNNObserver
+from quadrnn_ros.control.rnn import RNNObserver
 
 
 def _as_vector3(name, value):
@@ -241,10 +241,10 @@ class PositionBackstepping:
         """Build the law.
 
         Args:
-            nominal: the controller's model (:class:`~quadrnn_ros.core.params.VehicleParams`).
+            nominal: the controller's model (:class:`~quadrnn_ros.common.params.VehicleParams`).
             gains: :class:`PositionGains`.
             limits: :class:`Limits`.
-            observer: an :class:`~quadrnn_ros.core.rnn.RNNObserver`, or None (classical).
+            observer: an :class:`~quadrnn_ros.control.rnn.RNNObserver`, or None (classical).
             robust: apply the robust term -m (Delta_hat + chi e2) (needs an observer).
         """
         self.nominal = nominal
@@ -513,13 +513,13 @@ class BacksteppingController(Controller):
             nominal: controller's model parameters (VehicleParams).
             position_gains, attitude_gains, limits: see their classes.
             adaptive: include the RNN observers and robust terms.
-            position_rnn, attitude_rnn: :class:`~quadrnn_ros.core.rnn.RNNConfig` of each
+            position_rnn, attitude_rnn: :class:`~quadrnn_ros.control.rnn.RNNConfig` of each
                 observer (defaults if None).
             max_dt: longest step [s] the update laws integrate at once (guards pauses).
             rnn_backend: the observers' backend, ``'c'`` or ``'numpy'`` (None: the fastest
-                available, see :data:`quadrnn_ros.core.rnn.BACKENDS`).
+                available, see :data:`quadrnn_ros.control.rnn.BACKENDS`).
         """
-        from quadrnn_ros.core.rnn import RNNConfig
+        from quadrnn_ros.control.rnn import RNNConfig
         self.adaptive = bool(adaptive)
         self.name = 'rnn' if self.adaptive else 'classical'
         limits = limits if limits is not None else Limits()

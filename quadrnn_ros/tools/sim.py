@@ -11,7 +11,8 @@ import math
 
 import numpy as np
 
-from quadrnn_ros.core.model import ATT, POS, QuadrotorModel, RATE, State, VEL
+from quadrnn_ros.common.state import ATT, POS, RATE, State, VEL
+from quadrnn_ros.plant.model import QuadrotorModel
 
 
 @dataclass
@@ -19,7 +20,7 @@ class SimResult:
     """Time histories of one run, sampled every ``record_every`` physics steps.
 
     Attributes:
-        time: (N,) [s]. state: (N, 12) POS, VEL, ATT, RATE (see core.model).
+        time: (N,) [s]. state: (N, 12) POS, VEL, ATT, RATE (see common.state).
         ref_position: (N, 3) [m]. ref_yaw: (N,) [rad]. desired_euler: (N, 3) [rad]
         (roll, pitch commanded by the position law; yaw reference). inputs: (N, 4) applied
         u1 [N], u2..u4 [N m]. weights: dict name -> (N,) Frobenius norms of the observers'
@@ -56,13 +57,13 @@ def simulate(plant, controller, trajectory, duration, dt=1e-3, control_dt=1e-3,
 
     Args:
         plant: VehicleParams of the simulated vehicle (the truth).
-        controller: a :class:`~quadrnn_ros.core.control.Controller`.
-        trajectory: a :class:`~quadrnn_ros.core.trajectory.Trajectory`.
+        controller: a :class:`~quadrnn_ros.control.backstepping.Controller`.
+        trajectory: a :class:`~quadrnn_ros.common.trajectory.Trajectory`.
         duration: simulated time [s].
         dt: physics step [s] (RK4). control_dt: controller period [s], a multiple of dt.
         initial_state: State (default: at rest at the reference's start position).
         disturbance: None or object with translational(t) [m/s^2], rotational(t) [rad/s^2].
-        wind: None or :class:`~quadrnn_ros.core.disturbance.Wind`.
+        wind: None or :class:`~quadrnn_ros.plant.disturbance.Wind`.
         rotor_limits: pass commands through the mixer's rotor-speed limits.
         record_every: keep one sample every this many physics steps.
         progress: optional callable(fraction) called about 20 times.

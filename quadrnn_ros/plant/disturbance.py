@@ -21,8 +21,7 @@ import math
 
 import numpy as np
 
-from quadrnn_ros.core.checks import finite_number as _finite
-from quadrnn_ros.core.checks import finite_vector
+from quadrnn_ros.common.checks import finite_number as _finite, finite_vector
 
 #: Wind of the paper's hardware run (section VI): 10.26 km/h, in m/s.
 PAPER_WIND_SPEED_MPS = 10.26 / 3.6

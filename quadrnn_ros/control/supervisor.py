@@ -3,9 +3,9 @@
 The controller node calls :meth:`OffboardSupervisor.step` once per control tick with the tick
 time ``t`` [s], the latest measurements (each a :class:`Sample` with the stamp [s] of its
 message, on the same clock as ``t``) and the latest reference; the supervisor returns the
-:class:`~quadrnn_ros.dji.Setpoint` to publish (or None: publish nothing) and
+:class:`~quadrnn_ros.common.dji.Setpoint` to publish (or None: publish nothing) and
 :class:`Diagnostics`. Frames: ENU world, FLU body, ZYX Euler angles (see
-:mod:`quadrnn_ros.core.rotations`).
+:mod:`quadrnn_ros.common.rotations`).
 
 What it does, in order, on each tick:
 
@@ -35,15 +35,16 @@ What it does, in order, on each tick:
    no reference at all the vehicle hovers where it was when the supervisor became active. A
    reference whose position moves more than ``max_reference_jump`` [m] in one tick (beyond its
    own velocity) is not stepped: the ramp offset absorbs the jump and decays at ``ramp_speed``.
-5. Law. :class:`~quadrnn_ros.core.control.PositionBackstepping` (``'rnn'``: with an
-   :class:`~quadrnn_ros.core.rnn.RNNObserver`, projection bound ``rnn.weight_bound``;
+5. Law. :class:`~quadrnn_ros.control.backstepping.PositionBackstepping` (``'rnn'``: with an
+   :class:`~quadrnn_ros.control.rnn.RNNObserver`, projection bound ``rnn.weight_bound``;
    ``'classical'``: without; ``'pid'``: the flight-stack baseline :class:`PIDPositionLaw`)
    gives thrust [N], roll and pitch [rad] for the measured yaw, within the tilt limit and the
    thrust range that the thrust map can express; the core freezes the observer (and the PID
    its integrator) while thrust or tilt saturates.
-6. Setpoint. Thrust [N] -> percent through :class:`~quadrnn_ros.dji.ThrustMap` (clamped), yaw
-   = the reference yaw (YAW_ANGLE) or a clipped yaw rate (YAW_RATE). A final guard turns
-   anything non-finite or outside the limits into the brake setpoint: a NaN or inf never leaves.
+6. Setpoint. Thrust [N] -> percent through :class:`~quadrnn_ros.common.dji.ThrustMap`
+   (clamped), yaw = the reference yaw (YAW_ANGLE) or a clipped yaw rate (YAW_RATE). A final
+   guard turns anything non-finite or outside the limits into the brake setpoint: a NaN or inf
+   never leaves.
 """
 
 from dataclasses import dataclass, field, replace
@@ -52,12 +53,13 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
-from quadrnn_ros import dji
-from quadrnn_ros.core.control import Limits, PositionBackstepping, PositionCommand, PositionGains
-from quadrnn_ros.core.model import State
-from quadrnn_ros.core.pid import CascadedPID
-from quadrnn_ros.core.rnn import RNNConfig, RNNObserver
-from quadrnn_ros.core.trajectory import Reference
+from quadrnn_ros.common import dji
+from quadrnn_ros.common.state import State
+from quadrnn_ros.common.trajectory import Reference
+from quadrnn_ros.control.backstepping import (Limits, PositionBackstepping, PositionCommand,
+                                              PositionGains)
+from quadrnn_ros.control.pid import CascadedPID
+from quadrnn_ros.control.rnn import RNNConfig, RNNObserver
 
 #: Position-law kinds the supervisor can run.
 CONTROLLER_KINDS = ('rnn', 'classical', 'pid')
@@ -349,7 +351,7 @@ class PIDPositionLaw:
 
     Position P, velocity PID with acceleration feed-forward and conditional integration, thrust
     vector with the nominal mass, then the same thrust and tilt limits (eq. 48-50): the
-    flight-stack baseline (``controller: pid``, gains :class:`~quadrnn_ros.core.pid.PIDGains`
+    flight-stack baseline (``controller: pid``, gains :class:`~quadrnn_ros.control.pid.PIDGains`
     defaults, see docs/baselines.md). Its attitude and rate loops are not used: the drone's
     autopilot flies the angles. The integrator advances only on ticks it is called with
     ``dt > 0``, so a brake interval (law not called) and a resume (dt = 0) leave it as it was.
@@ -385,8 +387,9 @@ class OffboardSupervisor:
     """The controller node's logic: engagement, failsafe, reference handling and the law.
 
     Args:
-        nominal: the controller's vehicle model (:class:`~quadrnn_ros.core.params.VehicleParams`),
-            e.g. ``load_vehicle('m100').scaled(-0.2, -0.2, -0.2)``.
+        nominal: the controller's vehicle model
+            (:class:`~quadrnn_ros.common.params.VehicleParams`), e.g.
+            ``load_vehicle('m100').scaled(-0.2, -0.2, -0.2)``.
         config: :class:`SupervisorConfig`.
 
     """

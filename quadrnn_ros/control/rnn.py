@@ -94,7 +94,7 @@ class RNNConfig:
 def _load_kernel():
     """Return the compiled kernel module, or None when it was not built (numpy runs)."""
     try:
-        from quadrnn_ros.core import _rnn_kernel
+        from quadrnn_ros.control import _rnn_kernel
     except ImportError:
         return None
     return _rnn_kernel

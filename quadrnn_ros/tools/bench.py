@@ -18,10 +18,10 @@ number):
   several mean wind speeds; per-axis RMS and max error, RMS effort, ratios.
 * ``robustness``: the Monte Carlo fault campaign's summary.
 * ``figures``: the paper's figures of the regulation study and of the lemniscate at the
-  paper's wind, drawn by :mod:`quadrnn_ros.plotting` from the quality runs.
+  paper's wind, drawn by :mod:`quadrnn_ros.tools.plotting` from the quality runs.
 
 Every derived figure (centimetres, ratios, real-time factors, PASS/MISS against the targets
-of issues 2 and 3) is computed here and stored in the dict; :mod:`quadrnn_ros.report` only
+of issues 2 and 3) is computed here and stored in the dict; :mod:`quadrnn_ros.tools.report` only
 formats it. All flights are simulated.
 """
 
@@ -41,8 +41,8 @@ import time
 
 import numpy as np
 
-from quadrnn_ros import report
-from quadrnn_ros.cli import json_safe
+from quadrnn_ros.tools import report
+from quadrnn_ros.tools.cli import json_safe
 
 #: Targets from issue 2 (tick, offline run) and issue 3 (latency, sim in the loop).
 TARGETS = {
@@ -228,10 +228,10 @@ class TimedController:
 
 def _fly_timed(scenario, kind, ticks, seed, rnn_backend=None):
     """Fly ``scenario`` closed loop for ``ticks`` control steps; return per-tick times [ns]."""
-    from quadrnn_ros.core import scenarios
-    from quadrnn_ros.core.params import load_vehicle
-    from quadrnn_ros.core.sim import simulate
-    from quadrnn_ros.core.trajectory import make_trajectory
+    from quadrnn_ros.common.params import load_vehicle
+    from quadrnn_ros.common.trajectory import make_trajectory
+    from quadrnn_ros.tools import scenarios
+    from quadrnn_ros.tools.sim import simulate
     controller = TimedController(scenarios.build_controller(kind, scenario, seed,
                                                             rnn_backend))
     disturbance, wind = scenarios.environment(scenario, seed)
@@ -255,7 +255,8 @@ def measure_tick(config, progress):
     are also timed with the numpy backend, and classical and pid the same way, for
     comparison.
     """
-    from quadrnn_ros.core import rnn, scenarios
+    from quadrnn_ros.control import rnn
+    from quadrnn_ros.tools import scenarios
     scenario = scenarios.LEMNISCATE
     ticks = config.tick_warmup + config.tick_samples
     rows = []
@@ -266,9 +267,9 @@ def measure_tick(config, progress):
     cases += [('classical', 'classical', None, None), ('pid', 'pid', None, None)]
     for label, kind, neurons, backend in cases:
         progress(f'compute: tick {label}' + (f' {neurons} neurons' if neurons else ''))
-        if kind == 'pid' and module_missing('quadrnn_ros.core.pid'):
+        if kind == 'pid' and module_missing('quadrnn_ros.control.pid'):
             rows.append({'controller': kind, 'neurons': None,
-                         **module_missing('quadrnn_ros.core.pid')})
+                         **module_missing('quadrnn_ros.control.pid')})
             continue
         run = scenario if neurons is None else replace(
             scenario, rnn=replace(scenario.rnn, neurons=neurons))
@@ -297,7 +298,7 @@ def measure_tick(config, progress):
     return {'what': (f'One call of `update(t, state, ref)` of the controller built by '
                      '`scenarios.build_controller(kind, LEMNISCATE)` (for rnn: position and '
                      'attitude laws with both RNN updates, `RNNConfig(neurons=N)`, the observers '
-                     'on their compiled kernel `core/_rnn_kernel.c` unless the row says numpy '
+                     'on their compiled kernel `control/_rnn_kernel.c` unless the row says numpy '
                      'backend), flown closed loop on the lemniscate scenario in the offline '
                      f'simulator at {report.fmt(1.0 / scenario.control_dt)} Hz; each call timed '
                      f'with `time.perf_counter_ns`, the first {config.tick_warmup} ticks '
@@ -312,9 +313,10 @@ def measure_physics(config, progress):
     The vehicle hovers under hover thrust with the scenario's wind and disturbance applied,
     so every step does the full work.
     """
-    from quadrnn_ros.core import scenarios
-    from quadrnn_ros.core.model import QuadrotorModel, State
-    from quadrnn_ros.core.params import load_vehicle
+    from quadrnn_ros.common.params import load_vehicle
+    from quadrnn_ros.common.state import State
+    from quadrnn_ros.plant.model import QuadrotorModel
+    from quadrnn_ros.tools import scenarios
     rows = []
     for scenario in (scenarios.REGULATION, scenarios.LEMNISCATE):
         progress(f'compute: physics step, {scenario.name} plant')
@@ -349,7 +351,7 @@ def _regulation_walls(config, progress, rnn_backend=None):
     Returns a dict: ``wall_s`` (each whole call) and ``loop_wall_s`` (each simulator loop)
     [s], ``wall_s_median``, ``wall_s_min`` [s] and the median's ``real_time_factor``.
     """
-    from quadrnn_ros.core import scenarios
+    from quadrnn_ros.tools import scenarios
     walls, loops = [], []
     for index in range(config.regulation_repeats):
         progress(f'compute: offline regulation run {index + 1}/{config.regulation_repeats}'
@@ -371,7 +373,8 @@ def measure_offline(config, progress):
     Timed with the observers' default backend (the target applies to it) and then, for
     comparison, with the numpy backend.
     """
-    from quadrnn_ros.core import rnn, scenarios
+    from quadrnn_ros.control import rnn
+    from quadrnn_ros.tools import scenarios
     timed = _regulation_walls(config, progress)
     reference = None
     if rnn.DEFAULT_BACKEND != 'numpy':
@@ -422,7 +425,7 @@ class LatencyDriver:
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import Imu, Joy
         from trajectory_msgs.msg import MultiDOFJointTrajectory
-        from quadrnn_ros import dji
+        from quadrnn_ros.common import dji
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.node = node
         self.position = np.asarray(reference_position, dtype=float)
@@ -454,7 +457,7 @@ class LatencyDriver:
 
     def publish_reference(self, t_ns):
         """Publish a hover reference at the state's position, valid at ``t_ns`` [ns]."""
-        from quadrnn_ros.core.trajectory import Hover
+        from quadrnn_ros.common.trajectory import Hover
         from quadrnn_ros.nodes import conversions
         reference = Hover(self.position, 0.0).sample(t_ns * 1e-9)
         self.pubs['reference'].publish(conversions.reference_to_msg(reference, t_ns * 1e-9))
@@ -558,7 +561,7 @@ def _echo_node(context, period_ns):
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Imu, Joy
     from trajectory_msgs.msg import MultiDOFJointTrajectory
-    from quadrnn_ros import dji
+    from quadrnn_ros.common import dji
     node = rclpy.create_node('bench_latency_echo', context=context,
                              start_parameter_services=False)
     latest = {}
@@ -731,17 +734,17 @@ def measure_latency(config, progress):
 
 
 def measure_sil(config, progress):
-    """Real-time factor of the one-process sim-in-the-loop run (:mod:`quadrnn_ros.sil`)."""
-    missing = module_missing('quadrnn_ros.sil')
+    """Real-time factor of the one-process sim-in-the-loop run (:mod:`quadrnn_ros.tools.sil`)."""
+    missing = module_missing('quadrnn_ros.tools.sil')
     if missing:
         return missing
-    sil = importlib.import_module('quadrnn_ros.sil')
+    sil = importlib.import_module('quadrnn_ros.tools.sil')
     if not hasattr(sil, 'run_sil'):
-        return not_measured('quadrnn_ros.sil has no run_sil()')
+        return not_measured('quadrnn_ros.tools.sil has no run_sil()')
     progress(f'compute: sim in the loop, {report.fmt(config.sil_duration)} s')
     result = sil.run_sil(duration=config.sil_duration)
     rtf = float(result['real_time_factor'])
-    return {'what': ('`quadrnn_ros.sil.run_sil(duration)`: sim, trajectory and controller '
+    return {'what': ('`quadrnn_ros.tools.sil.run_sil(duration)`: sim, trajectory and controller '
                      'nodes in one process on one executor, lockstep, simulated time; the '
                      'real-time factor is simulated time over wall time as sil reports it.'),
             'label': 'sil, lemniscate', 'duration_s': config.sil_duration,
@@ -790,11 +793,11 @@ def _ratio_values(a, b):
 
 
 def _study(scenario, label, title, note, config, progress, keep):
-    from quadrnn_ros.core import scenarios
+    from quadrnn_ros.tools import scenarios
     controllers, results = {}, {}
     for kind in config.controllers:
-        if kind == 'pid' and module_missing('quadrnn_ros.core.pid'):
-            controllers[kind] = module_missing('quadrnn_ros.core.pid')
+        if kind == 'pid' and module_missing('quadrnn_ros.control.pid'):
+            controllers[kind] = module_missing('quadrnn_ros.control.pid')
             continue
         progress(f'quality: {label}: {kind}')
         try:
@@ -825,7 +828,7 @@ def _study(scenario, label, title, note, config, progress, keep):
 
 def paper_wind_index(config):
     """Index into ``config.wind_speeds`` of the speed closest to the paper's 2.85 m/s."""
-    from quadrnn_ros.core.disturbance import PAPER_WIND_SPEED_MPS
+    from quadrnn_ros.plant.disturbance import PAPER_WIND_SPEED_MPS
     return int(np.argmin([abs(w - PAPER_WIND_SPEED_MPS) for w in config.wind_speeds]))
 
 
@@ -835,7 +838,7 @@ def measure_quality(config, progress):
     Returns the section dict and a mapping study name -> {controller: SimResult} for the
     figures (regulation, and the lemniscate at the wind closest to the paper's).
     """
-    from quadrnn_ros.core import scenarios
+    from quadrnn_ros.tools import scenarios
     reg = replace(scenarios.REGULATION, duration=config.regulation_duration)
     studies, kept = [], {}
     pct = report.fmt(-100.0 * reg.model_error)
@@ -872,7 +875,7 @@ def measure_quality(config, progress):
             'value of the other controller, both from this run (n/a where that is ~0). The '
             'lemniscate runs use `dataclasses.replace(scenarios.LEMNISCATE, wind_speed=...)`: '
             'only the mean wind changes; the '
-            'turbulence stays on. pid is the cascaded PID baseline (`core/pid.py`, gains in '
+            'turbulence stays on. pid is the cascaded PID baseline (`control/pid.py`, gains in '
             '`docs/baselines.md`).')
     return {'what': what, 'studies': studies}, kept
 
@@ -885,17 +888,17 @@ def _cm(values):
 
 
 def measure_robustness(config, progress):
-    """Summary of the Monte Carlo fault campaign (``quadrnn_ros.campaign.run_campaign``).
+    """Summary of the Monte Carlo fault campaign (``quadrnn_ros.tools.campaign.run_campaign``).
 
     The campaign's own summary is kept as it is under ``summary``; the errors in it [m] are
     also given in centimetres for the report.
     """
-    missing = module_missing('quadrnn_ros.campaign')
+    missing = module_missing('quadrnn_ros.tools.campaign')
     if missing:
         return missing
-    campaign = importlib.import_module('quadrnn_ros.campaign')
+    campaign = importlib.import_module('quadrnn_ros.tools.campaign')
     if not hasattr(campaign, 'run_campaign'):
-        return not_measured('quadrnn_ros.campaign has no run_campaign()')
+        return not_measured('quadrnn_ros.tools.campaign has no run_campaign()')
     kwargs = {'seed': config.seed, 'progress': False}
     if config.campaign_runs is not None:
         kwargs['runs'] = config.campaign_runs
@@ -914,7 +917,7 @@ def measure_robustness(config, progress):
                              'out_of_bounds': item['out_of_bounds']}
                       for kind, item in summary['per_fault'].items()},
     }
-    what = ('`quadrnn_ros.campaign.run_campaign(runs, seed, duration)`: lockstep '
+    what = ('`quadrnn_ros.tools.campaign.run_campaign(runs, seed, duration)`: lockstep '
             'sim-in-the-loop flights of the lemniscate, in parallel worker processes, with '
             'random mean wind (with turbulence), model error and one injected fault per run in '
             'turn (see `quadrnn_ros/campaign.py`). Errors are measured on the ground truth '
@@ -935,17 +938,17 @@ def compact_png(path, colours=64):
 
 
 def draw_figures(kept, figures_dir, report_dir, progress):
-    """Draw the paper's figures from the quality runs with :mod:`quadrnn_ros.plotting`.
+    """Draw the paper's figures from the quality runs with :mod:`quadrnn_ros.tools.plotting`.
 
     Each file is listed with its ``path`` (as written) and its ``link`` (relative to
     ``report_dir``, the folder of the report).
     """
-    missing = module_missing('quadrnn_ros.plotting')
+    missing = module_missing('quadrnn_ros.tools.plotting')
     if missing:
         return missing
     import matplotlib
     matplotlib.use('Agg')
-    from quadrnn_ros import plotting
+    from quadrnn_ros.tools import plotting
     files = []
     for name, results in kept.items():
         if not results:
@@ -956,7 +959,7 @@ def draw_figures(kept, figures_dir, report_dir, progress):
             stem = os.path.splitext(os.path.basename(path))[0]
             files.append({'path': path, 'link': os.path.relpath(path, report_dir),
                           'title': stem.replace('_', ' ')})
-    return {'what': ('Drawn by `quadrnn_ros.plotting.scenario_figures` from the runs of the '
+    return {'what': ('Drawn by `quadrnn_ros.tools.plotting.scenario_figures` from the runs of the '
                      'control-quality section: the regulation study, and the lemniscate at the '
                      'wind closest to that of the paper; saved as palette PNGs of 64 colours.'),
             'files': files}

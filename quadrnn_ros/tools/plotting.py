@@ -6,7 +6,7 @@ VI): 3D path against the reference (fig. 17), Euler-angle tracking errors (fig. 
 inputs (fig. 19) and the weights (fig. 20), plus the position errors over time.
 
 Every function takes ``results``: a mapping controller name ('rnn', 'classical', 'pid') ->
-:class:`~quadrnn_ros.core.sim.SimResult`, in the order to draw them, and an output folder;
+:class:`~quadrnn_ros.tools.sim.SimResult`, in the order to draw them, and an output folder;
 it returns the paths of the files it wrote. Weight figures are drawn only for results that
 carry weights (the adaptive controller); with none, they are skipped. Frames and units: ENU
 world positions [m], ZYX Euler angles [rad] shown in degrees, u1 [N], u2..u4 [N m].
@@ -16,8 +16,8 @@ import os
 
 import numpy as np
 
-from quadrnn_ros.core.model import ATT, POS
-from quadrnn_ros.core.rotations import wrap_angle
+from quadrnn_ros.common.rotations import wrap_angle
+from quadrnn_ros.common.state import ATT, POS
 
 #: Line colour per controller; the reference is black and dashed.
 COLOURS = {'rnn': 'tab:blue', 'classical': 'tab:orange', 'pid': 'tab:green'}

@@ -1,0 +1,1 @@
+"""What stands in for the drone: rigid body, rotors, DJI autopilot emulation, sensors, wind."""

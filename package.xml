@@ -29,8 +29,11 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- process statistics in the benchmarks and the campaign -->
+  <exec_depend>python3-psutil</exec_depend>
+  <!-- rosbags (the SIL runner's MCAP recording) has no rosdep key: it is pip-installed
+       (requirements.txt), and the SIL runner works without it unless a recording is asked for -->
 
-  <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>

@@ -227,6 +227,29 @@ def test_projection_bound_is_respected():
     assert np.allclose(np.abs(obs.delta), cfg.weight_bound)
 
 
+@pytest.mark.parametrize('weight_bound', [math.inf, 10.0])
+def test_delta_bound_holds_the_robust_term_inside_a_physical_bound(weight_bound):
+    """Delta integrates a persistent error only up to delta_bound; the weights are not held."""
+    cfg = RNNConfig(neurons=4, eta_delta=50.0, delta_bound=1.5, weight_bound=weight_bound,
+                    seed=3)
+    obs = RNNObserver(cfg)
+    e = np.array([1.0, -2.0, 0.5])
+    peak = 0.0
+    for _ in range(100):
+        obs.estimate(e)
+        obs.update(e, 0.02)
+        peak = max(peak, float(np.abs(obs.delta).max()))
+    assert peak == pytest.approx(1.5)
+    np.testing.assert_allclose(obs.delta, [1.5, -1.5, 1.5])
+    assert np.abs(obs.v).max() > 1.5   # the RNN's own weights are not held by delta_bound
+
+
+def test_delta_bound_must_be_positive():
+    for bad in (0.0, -1.0, math.nan):
+        with pytest.raises(ValueError, match='delta_bound'):
+            RNNConfig(delta_bound=bad)
+
+
 def test_without_projection_the_same_run_exceeds_the_bound():
     """Control experiment for the projection test: the laws alone do leave the box."""
     cfg = RNNConfig(neurons=6, eta_v=200.0, eta_b=200.0, eta_c=200.0, eta_w=200.0,

@@ -45,7 +45,8 @@ def test_compiled_kernel_matches_numpy_tick_by_tick(neurons, safeguards):
     """
     if 'c' not in rnn.BACKENDS:
         pytest.fail('the compiled kernel is not built')
-    extra = {} if safeguards == 'paper' else {'sigma': 0.05, 'weight_bound': 2.5}
+    extra = {} if safeguards == 'paper' else {
+        'sigma': 0.05, 'weight_bound': 2.5, 'delta_bound': 1.0}
     cfg = RNNConfig(neurons=neurons, eta_v=40.0, eta_b=30.0, eta_c=30.0, eta_w=30.0,
                     eta_delta=20.0, b_init=0.4, b_min=0.3, seed=neurons, **extra)
     fast, slow = RNNObserver(cfg, backend='c'), RNNObserver(cfg, backend='numpy')

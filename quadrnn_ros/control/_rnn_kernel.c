@@ -91,22 +91,22 @@ estimate(PyObject *self, PyObject *args)
 
 PyDoc_STRVAR(update_doc,
 "update(workspace, n, e0, e1, e2, dt, eta_v, eta_b, eta_c, eta_w, eta_delta, sigma,\n"
-"       bound, b_min, adapt) -> None\n\n"
+"       bound, delta_bound, b_min, adapt) -> None\n\n"
 "Explicit-Euler step of the update laws over dt with error e, using the z and h of the\n"
 "preceding estimate(); sigma-modification if sigma > 0, projection to +-bound (b to\n"
-"[b_min, bound]); with adapt false or dt <= 0 only exh advances. Then exh = h.");
+"[b_min, bound], Delta to +-delta_bound); with adapt false or dt <= 0 only exh advances. Then exh = h.");
 
 static PyObject *
 update(PyObject *self, PyObject *args)
 {
     Py_buffer view;
     Py_ssize_t n;
-    double e[M], dt, eta_v, eta_b, eta_c, eta_w, eta_delta, sigma, bound, b_min;
+    double e[M], dt, eta_v, eta_b, eta_c, eta_w, eta_delta, sigma, bound, delta_bound, b_min;
     int adapt;
     (void)self;
-    if (!PyArg_ParseTuple(args, "w*nddddddddddddp", &view, &n, &e[0], &e[1], &e[2], &dt,
+    if (!PyArg_ParseTuple(args, "w*ndddddddddddddp", &view, &n, &e[0], &e[1], &e[2], &dt,
                           &eta_v, &eta_b, &eta_c, &eta_w, &eta_delta, &sigma, &bound,
-                          &b_min, &adapt)) {
+                          &delta_bound, &b_min, &adapt)) {
         return NULL;
     }
     double *ws = workspace(&view, n);
@@ -158,7 +158,7 @@ update(PyObject *self, PyObject *args)
                 dd -= leak * eta_delta * delta[j];
             }
             w[j] = clamp(w[j] + dwj, -bound, bound);
-            delta[j] = clamp(delta[j] + dd, -bound, bound);
+            delta[j] = clamp(delta[j] + dd, -delta_bound, delta_bound);
         }
     }
     for (Py_ssize_t i = 0; i < n; ++i) {

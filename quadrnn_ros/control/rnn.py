@@ -25,7 +25,8 @@ paper-faithful laws (``sigma = 0``, ``weight_bound = inf``) except for the width
 * sigma-modification: each law gets ``- sigma * eta * (theta - theta_0)``, a leak towards
   the initial value;
 * projection: ``v``, ``c``, ``w`` and ``Delta`` are clipped to ``+-weight_bound`` and ``b``
-  to ``[b_min, weight_bound]`` after every update.
+  to ``[b_min, weight_bound]`` after every update; ``Delta`` can be held to a tighter,
+  physical bound ``delta_bound`` (in the units of the subsystem's acceleration).
 """
 
 from dataclasses import dataclass
@@ -49,6 +50,9 @@ class RNNConfig:
         b_min: floor on the widths.
         sigma: sigma-modification leak [1/s]; 0 disables it (paper-faithful).
         weight_bound: projection bound on |v|, |c|, |w|, |Delta|, b; inf disables it.
+        delta_bound: projection bound on each |Delta| [units of the subsystem's
+            acceleration: m/s^2 for the position law], at most ``weight_bound``; inf (the
+            paper) leaves Delta to ``weight_bound``.
         init_range: v, c and w start uniform in [-init_range, init_range] (paper: 1).
         zero_output_init: start the output weights v at zero instead (c and w stay random),
             so the estimate is zero on the first tick: engaging then commands no tilt from
@@ -66,6 +70,7 @@ class RNNConfig:
     b_min: float = 0.2
     sigma: float = 0.0
     weight_bound: float = math.inf
+    delta_bound: float = math.inf
     init_range: float = 1.0
     seed: int = 0
     zero_output_init: bool = False
@@ -86,6 +91,8 @@ class RNNConfig:
                 raise ValueError(f'{name} must be finite and > 0, got {value}')
         if self.b_init < self.b_min:
             raise ValueError(f'b_init ({self.b_init}) must be >= b_min ({self.b_min})')
+        if not self.delta_bound > 0.0:
+            raise ValueError(f'delta_bound must be > 0, got {self.delta_bound}')
         if not self.weight_bound > max(self.b_init, self.init_range):
             raise ValueError('weight_bound must exceed b_init and init_range, got '
                              f'{self.weight_bound}')
@@ -268,7 +275,8 @@ class RNNObserver:
             e0, e1, e2 = error
             self._kernel.update(self._ws, cfg.neurons, e0, e1, e2, dt, cfg.eta_v, cfg.eta_b,
                                 cfg.eta_c, cfg.eta_w, cfg.eta_delta, cfg.sigma,
-                                cfg.weight_bound, cfg.b_min, bool(adapt))
+                                cfg.weight_bound, min(cfg.delta_bound, cfg.weight_bound),
+                                cfg.b_min, bool(adapt))
         else:
             self._update_numpy(np.asarray(error, dtype=float), float(dt), adapt)
         return self._delta
@@ -306,6 +314,9 @@ class RNNObserver:
                     np.minimum(array, bound, out=array)
                     np.maximum(array, -bound, out=array)
                 np.minimum(b, bound, out=b)
+            delta_bound = min(cfg.delta_bound, bound)
+            if math.isfinite(delta_bound):
+                np.clip(delta, -delta_bound, delta_bound, out=delta)
             np.maximum(b, cfg.b_min, out=b)
         self._exh[...] = h
 

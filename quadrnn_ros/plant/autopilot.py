@@ -67,7 +67,7 @@ from quadrnn_ros.plant.disturbance import (DrydenTurbulence, GustStep,
                                            SinusoidalDisturbance, Wind, wind_from_speed_direction)
 from quadrnn_ros.plant.model import QuadrotorModel
 
-ATTITUDE_EMULATIONS = ('backstepping', 'first_order')
+ATTITUDE_EMULATIONS = ('backstepping', 'first_order', 'second_order')
 
 #: Reasons a setpoint can be rejected (keys of ``Autopilot.stats['rejected_by_reason']``).
 REJECT_REASONS = ('axes_count', 'nonfinite', 'flag', 'unsupported', 'thrust', 'tilt')
@@ -119,6 +119,10 @@ def _sensor_specs():
             ParamSpec(f'{topic}.drop_probability', 0.0,
                       f'probability that a {topic} sample is lost', 0.0, 0.95, True),
         ]
+    specs.append(ParamSpec('local_position.noise_correlation_time', 0.0,
+                           'correlation time [s] of the local_position noise: 0 = white, '
+                           '> 0 = first-order Gauss-Markov (GNSS-like wander) with stationary '
+                           'standard deviation local_position.noise', 0.0, 100.0, True))
     specs.append(ParamSpec('imu.accel_noise', 0.0,
                            'noise standard deviation on the imu linear acceleration [m/s^2]',
                            0.0, 50.0, True))
@@ -137,8 +141,9 @@ PARAMETERS = tuple([
               -1000.0, 1000.0),
     ParamSpec('initial_yaw', 0.0, 'start ENU yaw [rad]', -math.pi, math.pi),
     ParamSpec('attitude_emulation', 'backstepping',
-              "the drone's attitude loop: 'backstepping' (the paper's attitude law) or "
-              "'first_order' (first-order response of each Euler angle)"),
+              "the drone's attitude loop: 'backstepping' (the paper's attitude law), "
+              "'first_order' or 'second_order' (first- or second-order response of each "
+              'Euler angle to its command)'),
     ParamSpec('model_error', -0.2,
               "relative error of the emulated attitude law's m, J, damping against the "
               'plant (-0.2: nominal 20 % below the plant)', -0.9, 1.0),
@@ -147,7 +152,28 @@ PARAMETERS = tuple([
               'classical law)'),
     ParamSpec('attitude_time_constant', [0.25, 0.25, 0.25],
               'first_order: time constants [s] of roll, pitch, yaw', 0.01, 5.0),
+    ParamSpec('attitude.natural_frequency', [7.07, 7.07, 4.0],
+              'second_order: natural frequencies wn [rad/s] of roll, pitch, yaw (default: '
+              'an identified M100 attitude loop)', 0.5, 100.0),
+    ParamSpec('attitude.damping', [1.0, 1.0, 1.0],
+              'second_order: damping ratios zeta [-] of roll, pitch, yaw', 0.05, 5.0),
+    ParamSpec('attitude.gain', [1.0, 1.0, 1.0],
+              'second_order: steady-state gain [-] from commanded to reached roll, pitch, '
+              'yaw (an M100 was measured at ~1.1 on roll and pitch)', 0.5, 1.5),
+    ParamSpec('attitude.delay', 0.0,
+              'transport delay [s] of the attitude command before the inner loop (whole '
+              'physics ticks), every attitude_emulation', 0.0, 0.2),
     ParamSpec('rotor_limits', True, 'pass the commanded u1..u4 through the rotor-speed limits'),
+    ParamSpec('motor.time_constant', 0.0,
+              'first-order lag [s] of each rotor speed towards the mixer command '
+              '(first_order/second_order: of the total thrust); 0 = instant', 0.0, 0.2),
+    ParamSpec('drag.rotor_coefficient', 0.0,
+              'rotor (induced) drag k [N s^2/(m rad)]: force -k sum(w_i) v_air in the body '
+              'x-y plane (w_i rotor speeds [rad/s], v_air air-relative velocity [m/s])',
+              0.0, 0.01, True),
+    ParamSpec('drag.quadratic', [0.0, 0.0, 0.0],
+              'quadratic drag c [N s^2/m^2] per ENU axis: force -c |v_air| v_air on each '
+              "world axis (on top of the vehicle's linear damping)", 0.0, 10.0, True),
     ParamSpec('ground_truth_rate_hz', 50.0,
               'rate [Hz] of the ground-truth odometry, wind and applied-input topics',
               1.0, 1000.0),
@@ -302,6 +328,13 @@ class AutopilotConfig:
     model_error: float = -0.2
     attitude_adaptive: bool = True
     attitude_time_constant: tuple = (0.25, 0.25, 0.25)
+    attitude_natural_frequency: tuple = (7.07, 7.07, 4.0)
+    attitude_damping: tuple = (1.0, 1.0, 1.0)
+    attitude_gain: tuple = (1.0, 1.0, 1.0)
+    attitude_delay: float = 0.0
+    motor_time_constant: float = 0.0
+    rotor_drag: float = 0.0
+    quadratic_drag: tuple = (0.0, 0.0, 0.0)
     attitude_gains: AttitudeGains = field(default_factory=lambda: AttitudeGains(
         m1=8.0, m2=10.0, beta=1.0, filter_bandwidth=30.0))
     rotor_limits: bool = True
@@ -417,6 +450,8 @@ def config_from_params(params):
         channels.append((topic, sensors.ChannelConfig(
             noise=p[f'{topic}.noise'],
             accel_noise=p['imu.accel_noise'] if topic == 'imu' else 0.0,
+            noise_correlation_time=(p['local_position.noise_correlation_time']
+                                    if topic == 'local_position' else 0.0),
             latency=p['telemetry.latency'] + p[f'{topic}.latency'],
             jitter=p['telemetry.jitter'] + p[f'{topic}.jitter'],
             drop_probability=p_drop)))
@@ -453,6 +488,10 @@ def config_from_params(params):
         attitude_emulation=p['attitude_emulation'], model_error=p['model_error'],
         attitude_adaptive=p['attitude_adaptive'],
         attitude_time_constant=tuple(p['attitude_time_constant']),
+        attitude_natural_frequency=tuple(p['attitude.natural_frequency']),
+        attitude_damping=tuple(p['attitude.damping']), attitude_gain=tuple(p['attitude.gain']),
+        attitude_delay=p['attitude.delay'], motor_time_constant=p['motor.time_constant'],
+        rotor_drag=p['drag.rotor_coefficient'], quadratic_drag=tuple(p['drag.quadratic']),
         rotor_limits=p['rotor_limits'], ground_truth_period=1.0 / p['ground_truth_rate_hz'],
         thrust_map=thrust_map, max_tilt=p['max_tilt'], setpoint_timeout=p['setpoint_timeout'],
         environment=environment, channels=tuple(channels), faults=faults)
@@ -600,7 +639,9 @@ class Autopilot:
         """
         fixed = ('vehicle', 'seed', 'physics_dt', 'initial_position', 'initial_yaw',
                  'attitude_emulation', 'model_error', 'attitude_adaptive',
-                 'attitude_time_constant', 'rotor_limits', 'ground_truth_period')
+                 'attitude_time_constant', 'attitude_natural_frequency', 'attitude_damping',
+                 'attitude_gain', 'attitude_delay', 'motor_time_constant', 'rotor_limits',
+                 'ground_truth_period')
         changed = [name for name in fixed if getattr(config, name) != getattr(self.config, name)]
         if changed:
             raise ValueError(f'cannot change {", ".join(changed)} while running')

@@ -114,6 +114,9 @@ class ChannelConfig:
         latency: fixed delay from sampling to arrival [s], >= 0.
         jitter: extra delay drawn uniformly in [0, jitter] per sample [s], >= 0.
         drop_probability: probability that a sample never arrives, in [0, 1).
+        noise_correlation_time: 0 for white noise; > 0 [s] makes the noise a first-order
+            Gauss-Markov process of this correlation time whose stationary standard
+            deviation is ``noise`` (``accel_noise`` on the imu), >= 0.
     """
 
     noise: float = 0.0
@@ -121,10 +124,11 @@ class ChannelConfig:
     latency: float = 0.0
     jitter: float = 0.0
     drop_probability: float = 0.0
+    noise_correlation_time: float = 0.0
 
     def __post_init__(self):
         """Validate the fields; raise ValueError naming the offending one."""
-        for name in ('noise', 'accel_noise', 'latency', 'jitter'):
+        for name in ('noise', 'accel_noise', 'latency', 'jitter', 'noise_correlation_time'):
             object.__setattr__(self, name, _non_negative(name, getattr(self, name)))
         p = _finite('drop_probability', self.drop_probability)
         if not 0.0 <= p < 1.0:

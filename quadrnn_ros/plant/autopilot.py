@@ -48,6 +48,7 @@ turns such a mapping into an :class:`AutopilotConfig` and raises ValueError nami
 :meth:`Autopilot.reconfigure` applies the run-time changeable ones.
 """
 
+from collections import deque
 from dataclasses import dataclass, field
 import math
 from typing import NamedTuple
@@ -65,7 +66,7 @@ from quadrnn_ros.plant import sensors
 from quadrnn_ros.plant.disturbance import (DrydenTurbulence, GustStep,
                                            PAPER_WIND_BLOWING_TOWARDS_DEG, PAPER_WIND_SPEED_MPS,
                                            SinusoidalDisturbance, Wind, wind_from_speed_direction)
-from quadrnn_ros.plant.model import QuadrotorModel
+from quadrnn_ros.plant.model import FirstOrderLag, QuadrotorModel
 
 ATTITUDE_EMULATIONS = ('backstepping', 'first_order', 'second_order')
 
@@ -497,6 +498,40 @@ def config_from_params(params):
         environment=environment, channels=tuple(channels), faults=faults)
 
 
+def second_order_transition(natural_frequency, damping, dt):
+    """Return the exact one-tick transition (2, 2) of ``e'' = -wn^2 e - 2 zeta wn e'``.
+
+    ``expm(A dt)`` with ``A = [[0, 1], [-wn^2, -2 zeta wn]]``, acting on (error [rad], rate
+    [rad/s]); exact for every damping (under-, critically and over-damped).
+
+    Args:
+        natural_frequency: wn [rad/s] > 0.
+        damping: zeta [-] >= 0.
+        dt: tick [s] > 0.
+    """
+    wn, zeta, dt = float(natural_frequency), float(damping), float(dt)
+    if not (math.isfinite(wn) and wn > 0.0 and math.isfinite(zeta) and zeta >= 0.0
+            and math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f'need wn > 0, zeta >= 0, dt > 0; got {wn}, {zeta}, {dt}')
+    sigma = zeta * wn
+    q2 = wn * wn * (zeta * zeta - 1.0)
+    x2 = q2 * dt * dt
+    if abs(x2) < 1e-8:
+        cosh_q = 1.0 + 0.5 * x2
+        sinh_q = dt * (1.0 + x2 / 6.0)
+    elif q2 > 0.0:
+        q = math.sqrt(q2)
+        cosh_q, sinh_q = math.cosh(q * dt), math.sinh(q * dt) / q
+    else:
+        q = math.sqrt(-q2)
+        cosh_q, sinh_q = math.cos(q * dt), math.sin(q * dt) / q
+    # expm(A dt) = exp(-sigma dt) (cosh(q dt) I + sinh(q dt)/q (A + sigma I)), (A + sigma I)^2
+    # = q^2 I.
+    decay = math.exp(-sigma * dt)
+    return decay * np.array([[cosh_q + sinh_q * sigma, sinh_q],
+                             [-sinh_q * wn * wn, cosh_q - sinh_q * sigma]])
+
+
 class CommandResult(NamedTuple):
     """Outcome of :meth:`Autopilot.command`.
 
@@ -556,7 +591,9 @@ class Autopilot:
         if cfg.attitude_emulation not in ATTITUDE_EMULATIONS:
             raise ValueError(f'attitude_emulation must be one of {list(ATTITUDE_EMULATIONS)}')
         self.plant = load_vehicle(cfg.vehicle)
-        self.model = QuadrotorModel(self.plant, rotor_limits=cfg.rotor_limits)
+        self.model = QuadrotorModel(self.plant, rotor_limits=cfg.rotor_limits,
+                                    rotor_drag=cfg.rotor_drag,
+                                    quadratic_drag=cfg.quadratic_drag)
         self.dt = float(cfg.physics_dt)
         self.tick = 0
         nominal = self.plant.scaled(cfg.model_error, cfg.model_error, cfg.model_error)
@@ -586,8 +623,25 @@ class Autopilot:
         self._build_channels()
         self._mass_in_effect = self.plant.mass
         self._first_order = cfg.attitude_emulation == 'first_order'
+        self._second_order = cfg.attitude_emulation == 'second_order'
         self._first_order_decay = np.exp(-self.dt / np.asarray(cfg.attitude_time_constant,
                                                                dtype=float))
+        self._second_order_gain = np.asarray(cfg.attitude_gain, dtype=float)
+        self._second_order_transition = np.array([
+            second_order_transition(wn, zeta, self.dt)
+            for wn, zeta in zip(cfg.attitude_natural_frequency, cfg.attitude_damping)])
+        delay_ticks = int(round(cfg.attitude_delay / self.dt))
+        self._command_fifo = (deque(np.array(self._desired) for _ in range(delay_ticks))
+                              if delay_ticks > 0 else None)
+        hover_speeds = self.model.mixer.speeds((self.plant.hover_thrust, 0.0, 0.0, 0.0),
+                                               cfg.rotor_limits)
+        self._speed_sum = float(np.sum(hover_speeds))
+        self._motor_lag = None
+        if cfg.motor_time_constant > 0.0:
+            emulated = self._first_order or self._second_order
+            self._motor_lag = FirstOrderLag(
+                cfg.motor_time_constant, self.dt,
+                self.plant.hover_thrust if emulated else hover_speeds)
         self._next_sample_tick = 0
         self._sample(0)
 
@@ -653,6 +707,7 @@ class Autopilot:
             self._build_environment()
         self._build_channels()
         self._loop_limits = Limits.for_vehicle(self.plant, tilt_max=min(config.max_tilt, 1.39))
+        self.model.set_drag(config.rotor_drag, config.quadratic_drag)
 
     # -- state ---------------------------------------------------------------------------------
     @property
@@ -860,19 +915,29 @@ class Autopilot:
         return thrust, np.array([roll, pitch, yaw_d])
 
     # -- physics ---------------------------------------------------------------------------------
-    def _actuate(self, u_cmd, t):
+    def _actuate(self, u_cmd, t, lag_speeds):
+        """Return (u [N, N m], w_bar [rad/s], sum of the rotor speeds [rad/s]) for ``u_cmd``.
+
+        ``lag_speeds``: pass the mixer's rotor speeds through the motor lag first.
+        """
         faults = self.config.faults
-        if faults.motor_index and t >= faults.motor_start:
-            model = self.model
-            mixer = model.mixer
-            if model.rotor_limits:
-                speeds = mixer.rotor_speeds(u_cmd)
-            else:
-                speeds = np.sqrt(np.maximum(mixer.inverse @ np.asarray(u_cmd, dtype=float), 0.0))
-            squares = speeds * speeds
+        model = self.model
+        mixer = model.mixer
+        failed = faults.motor_index and t >= faults.motor_start
+        if not failed and not lag_speeds:
+            u, w_bar = model.actuate(u_cmd)
+            speed_sum = self._speed_sum
+            if model.rotor_drag > 0.0:
+                speed_sum = float(np.sum(mixer.speeds(u_cmd, model.rotor_limits)))
+            return u, w_bar, speed_sum
+        speeds = mixer.speeds(u_cmd, model.rotor_limits)
+        if lag_speeds:
+            speeds = self._motor_lag.step(speeds)
+        squares = speeds * speeds
+        if failed:
             squares[faults.motor_index - 1] *= 1.0 - faults.motor_fraction
-            return mixer.allocation @ squares, mixer.gyro_speed(speeds)
-        return self.model.actuate(u_cmd)
+        return (mixer.allocation @ squares, mixer.gyro_speed(speeds),
+                float(np.sum(np.sqrt(squares))))
 
     def _physics_step(self):
         cfg = self.config
@@ -885,23 +950,41 @@ class Autopilot:
                 self.model.set_mass(mass)
                 self._mass_in_effect = mass
         active = self._resolve()
-        thrust, desired = self._targets(active, x)
+        thrust_cmd, desired = self._targets(active, x)
         dt = self.dt
-        first_order = self._first_order
-        if first_order:
+        fifo = self._command_fifo
+        inner = desired
+        if fifo is not None:
+            fifo.append(desired)
+            inner = fifo.popleft()
+        first_order, second_order = self._first_order, self._second_order
+        emulated = first_order or second_order
+        thrust = thrust_cmd
+        if emulated:
             torques = (0.0, 0.0, 0.0)
+            if self._motor_lag is not None:
+                thrust = float(self._motor_lag.step(thrust_cmd))
         else:
-            torques, _ = self.attitude_law.update(dt, x[ATT], x[RATE], desired)
-        u, w_bar = self._actuate((thrust, torques[0], torques[1], torques[2]), t)
+            torques, _ = self.attitude_law.update(dt, x[ATT], x[RATE], inner)
+        u, w_bar, speed_sum = self._actuate(
+            (thrust, torques[0], torques[1], torques[2]), t,
+            self._motor_lag is not None and not emulated)
         wind = self.wind.step(dt, x[POS], x[VEL])
         if self.gust is not None:
             wind = wind + self.gust.velocity(t)
-        x_new = self.model.step(x, u, w_bar, dt, t, wind, self.disturbance)
+        x_new = self.model.step(x, u, w_bar, dt, t, wind, self.disturbance, speed_sum)
         if first_order:
-            error = wrap_angle(x[ATT] - desired)
+            error = wrap_angle(x[ATT] - inner)
             decay = self._first_order_decay
-            x_new[ATT] = wrap_angle(desired + error * decay)
+            x_new[ATT] = wrap_angle(inner + error * decay)
             x_new[RATE] = -error * (1.0 - decay) / dt
+        elif second_order:
+            target = self._second_order_gain * inner
+            error = wrap_angle(x[ATT] - target)
+            rate = x[RATE]
+            phi = self._second_order_transition
+            x_new[ATT] = wrap_angle(target + phi[:, 0, 0] * error + phi[:, 0, 1] * rate)
+            x_new[RATE] = phi[:, 1, 0] * error + phi[:, 1, 1] * rate
         if x_new[2] < 0.0:
             x_new[2] = 0.0
             x_new[5] = max(x_new[5], 0.0)
@@ -912,7 +995,8 @@ class Autopilot:
         self._u = u
         self._w_bar = w_bar
         self._wind_now = wind
-        self._thrust_cmd = thrust
+        self._speed_sum = speed_sum
+        self._thrust_cmd = thrust_cmd
         self._desired = desired
         self.tick += 1
 
@@ -961,7 +1045,8 @@ class Autopilot:
         d_p = d_a = (0.0, 0.0, 0.0)
         if self.disturbance is not None:
             d_p, d_a = self.disturbance.translational(t), self.disturbance.rotational(t)
-        accel = self.model.derivative(x, self._u, self._w_bar, self._wind_now, d_p, d_a)[VEL]
+        accel = self.model.derivative(x, self._u, self._w_bar, self._wind_now, d_p, d_a,
+                                      self._speed_sum)[VEL]
         cr, sr = math.cos(roll), math.sin(roll)
         cp, sp = math.cos(pitch), math.sin(pitch)
         cy, sy = math.cos(yaw), math.sin(yaw)

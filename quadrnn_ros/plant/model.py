@@ -71,6 +71,16 @@ class Mixer:
                 scale = min(scale, (lo - b_i) / p_i)
         return max(scale, 0.0)
 
+    def speeds(self, u, rotor_limits=True):
+        """Return the rotor speeds [rad/s] (4,) that produce u = (u1 [N], u2, u3, u4 [N m]).
+
+        With ``rotor_limits`` through :meth:`rotor_speeds`; without, the exact inverse with
+        negative squares clipped to zero (ideal actuators).
+        """
+        if rotor_limits:
+            return self.rotor_speeds(u)
+        return np.sqrt(np.maximum(self.inverse @ np.asarray(u, dtype=float), 0.0))
+
     def inputs(self, rotor_speeds):
         """Return u = (u1 [N], u2, u3, u4 [N m]) produced by rotor speeds [rad/s]."""
         w = np.asarray(rotor_speeds, dtype=float)
@@ -83,18 +93,57 @@ class Mixer:
         return w1 + w3 - w2 - w4
 
 
+class FirstOrderLag:
+    """First-order lag ``tau dy/dt = target - y`` of a scalar or array, exact per tick.
+
+    The target is held over each tick (zero-order hold), so after ``n`` ticks of a constant
+    target the remaining error is ``exp(-n dt / tau)`` of the initial one. ``tau = 0`` passes
+    the target through unchanged (no lag).
+    """
+
+    def __init__(self, time_constant, dt, initial):
+        """Lag of ``time_constant`` [s] >= 0 at tick ``dt`` [s] > 0, starting at ``initial``."""
+        if not math.isfinite(time_constant) or time_constant < 0.0:
+            raise ValueError(f'time_constant must be finite and >= 0 s, got {time_constant}')
+        if not math.isfinite(dt) or dt <= 0.0:
+            raise ValueError(f'dt must be finite and > 0 s, got {dt}')
+        self.time_constant = float(time_constant)
+        self.decay = math.exp(-dt / time_constant) if time_constant > 0.0 else 0.0
+        self.value = np.array(initial, dtype=float)
+
+    def step(self, target):
+        """Advance one tick towards ``target`` (same shape as the value); return the value."""
+        target = np.asarray(target, dtype=float)
+        if self.decay == 0.0:
+            self.value = target.copy()
+        else:
+            self.value = target + (self.value - target) * self.decay
+        return self.value.copy()
+
+
 class QuadrotorModel:
     """The plant: paper eq. 1 with wind-relative drag and additive disturbances.
+
+    Drag on the air-relative velocity ``v_air = v - wind`` [m/s] (ENU) is the vehicle's linear
+    damping ``-rho_t v_air`` per world axis, plus two optional terms (zero by default):
+
+    * rotor (induced) drag, the usual linear model of blade flapping and induced drag
+      (Faessler et al., RA-L 2018; Kai et al., IFAC 2017): a force in the rotor plane, i.e.
+      the body x-y plane, ``F_b,xy = -k_rd * sum_i(w_i) * v_air_b,xy`` with ``v_air_b`` the
+      air-relative velocity in body FLU and ``w_i`` the rotor speeds [rad/s];
+    * quadratic (parasitic) drag per world axis, ``F_i = -c_i |v_air,i| v_air,i``.
 
     ``derivative`` is written with plain floats: it runs four times per physics step.
     """
 
-    def __init__(self, params, rotor_limits=True):
+    def __init__(self, params, rotor_limits=True, rotor_drag=0.0,
+                 quadratic_drag=(0.0, 0.0, 0.0)):
         """Store ``params`` (:class:`~quadrnn_ros.common.params.VehicleParams`).
 
         With ``rotor_limits=False`` the commanded u1..u4 are applied as they are (ideal
         actuators, as in the paper's section V simulation); otherwise they pass through
-        the mixer and its rotor-speed limits.
+        the mixer and its rotor-speed limits. ``rotor_drag`` [N s^2/(m rad)] and
+        ``quadratic_drag`` (3,) [N s^2/m^2] are the optional drag terms (class docstring).
         """
         self.params = params
         self.rotor_limits = bool(rotor_limits)
@@ -106,6 +155,67 @@ class QuadrotorModel:
         self._jr = p.rotor_inertia
         self._rho_t = p.damping_translational
         self._rho_r = p.damping_rotational
+        self.set_drag(rotor_drag, quadratic_drag)
+
+    def set_drag(self, rotor_coefficient, quadratic):
+        """Set the rotor-drag coefficient [N s^2/(m rad)] and quadratic drag (3,) [N s^2/m^2].
+
+        Both must be finite and >= 0.
+        """
+        k = float(rotor_coefficient)
+        c = tuple(float(v) for v in quadratic)
+        if len(c) != 3:
+            raise ValueError(f'quadratic drag must have 3 entries (x, y, z), got {len(c)}')
+        for name, value in (('rotor drag coefficient', k),) + tuple(
+                (f'quadratic drag {axis}', v) for axis, v in zip('xyz', c)):
+            if not math.isfinite(value) or value < 0.0:
+                raise ValueError(f'{name} must be finite and >= 0, got {value}')
+        self._k_rd = k
+        self._c_quad = c
+        self._extra_drag = k > 0.0 or any(v > 0.0 for v in c)
+
+    @property
+    def rotor_drag(self):
+        """Rotor-drag coefficient k [N s^2/(m rad)]."""
+        return self._k_rd
+
+    @property
+    def quadratic_drag(self):
+        """Quadratic drag coefficients (3,) [N s^2/m^2] per ENU axis."""
+        return self._c_quad
+
+    def drag_force(self, x, wind=(0.0, 0.0, 0.0), speed_sum=0.0):
+        """Return the rotor plus quadratic drag force (3,) [N] ENU (without linear damping).
+
+        Args:
+            x: 12-vector state (velocity and attitude are used).
+            wind: wind velocity (3,) [m/s] ENU.
+            speed_sum: sum of the four rotor speeds [rad/s].
+        """
+        v = [float(x[3 + i]) - float(wind[i]) for i in range(3)]
+        return np.array(self._drag(v, float(x[6]), float(x[7]), float(x[8]), float(speed_sum)))
+
+    def _drag(self, v_air, phi, theta, psi, speed_sum):
+        """Plain-float rotor + quadratic drag [N] ENU of air-relative velocity ``v_air``."""
+        vx, vy, vz = v_air
+        cx, cy_, cz = self._c_quad
+        fx = -cx * abs(vx) * vx
+        fy = -cy_ * abs(vy) * vy
+        fz = -cz * abs(vz) * vz
+        k = self._k_rd * speed_sum
+        if k != 0.0:
+            cr, sr = math.cos(phi), math.sin(phi)
+            cp, sp = math.cos(theta), math.sin(theta)
+            cy, sy = math.cos(psi), math.sin(psi)
+            # Body x and y axes in ENU (first two columns of R, body FLU -> world ENU).
+            bx = (cy * cp, sy * cp, -sp)
+            by = (cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr)
+            vbx = bx[0] * vx + bx[1] * vy + bx[2] * vz
+            vby = by[0] * vx + by[1] * vy + by[2] * vz
+            fx -= k * (vbx * bx[0] + vby * by[0])
+            fy -= k * (vbx * bx[1] + vby * by[1])
+            fz -= k * (vbx * bx[2] + vby * by[2])
+        return fx, fy, fz
 
     def set_mass(self, mass):
         """Change the plant mass [kg] (payload step); must be positive."""
@@ -119,7 +229,7 @@ class QuadrotorModel:
         return self._m
 
     def derivative(self, x, u, w_bar, wind=(0.0, 0.0, 0.0), d_p=(0.0, 0.0, 0.0),
-                   d_a=(0.0, 0.0, 0.0)):
+                   d_a=(0.0, 0.0, 0.0), speed_sum=0.0):
         """Return dx/dt (12-vector) for state vector ``x`` (see module docstring).
 
         Args:
@@ -129,11 +239,13 @@ class QuadrotorModel:
             wind: wind velocity (3,) [m/s] ENU; drag acts on the air-relative velocity.
             d_p: translational disturbance (3,) [m/s^2] ENU.
             d_a: rotational disturbance (3,) [rad/s^2] on the Euler-angle accelerations.
+            speed_sum: sum of the four rotor speeds [rad/s] (rotor drag only).
         """
         return np.array(self._derivative(tuple(float(v) for v in x), tuple(u), float(w_bar),
-                                         tuple(wind), tuple(d_p), tuple(d_a)))
+                                         tuple(wind), tuple(d_p), tuple(d_a),
+                                         float(speed_sum)))
 
-    def _derivative(self, x, u, w_bar, wind, d_p, d_a):
+    def _derivative(self, x, u, w_bar, wind, d_p, d_a, speed_sum=0.0):
         """Plain-float version of :meth:`derivative` (tuples in, tuple out)."""
         _, _, _, vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi = x
         u1, u2, u3, u4 = u
@@ -147,6 +259,12 @@ class QuadrotorModel:
         ax = a * (cphi * sth * cpsi + sphi * spsi) - rtx * (vx - wind[0]) / m + d_p[0]
         ay = a * (cphi * sth * spsi - sphi * cpsi) - rty * (vy - wind[1]) / m + d_p[1]
         az = a * cphi * cth - self._g - rtz * (vz - wind[2]) / m + d_p[2]
+        if self._extra_drag:
+            fx, fy, fz = self._drag((vx - wind[0], vy - wind[1], vz - wind[2]), phi, theta,
+                                    psi, speed_sum)
+            ax += fx / m
+            ay += fy / m
+            az += fz / m
         ddphi = ((jy - jz) / jx * dtheta * dpsi - jr / jx * dtheta * w_bar
                  - rrx / jx * dphi + u2 / jx + d_a[0])
         ddtheta = ((jz - jx) / jy * dphi * dpsi + jr / jy * dphi * w_bar
@@ -155,7 +273,10 @@ class QuadrotorModel:
         return (vx, vy, vz, ax, ay, az, dphi, dtheta, dpsi, ddphi, ddtheta, ddpsi)
 
     def actuate(self, u_cmd):
-        """Return (u actually produced, w_bar [rad/s]) for commanded u1..u4 [N, N m]."""
+        """Return (u actually produced, w_bar [rad/s]) for commanded u1..u4 [N, N m].
+
+        Instant rotors; the autopilot adds motor lag and faults around :meth:`Mixer.speeds`.
+        """
         if not self.rotor_limits:
             u = np.asarray(u_cmd, dtype=float)
             speeds = np.sqrt(np.maximum(self.mixer.inverse @ u, 0.0))
@@ -163,11 +284,13 @@ class QuadrotorModel:
         speeds = self.mixer.rotor_speeds(u_cmd)
         return self.mixer.inputs(speeds), Mixer.gyro_speed(speeds)
 
-    def step(self, x, u, w_bar, dt, t=0.0, wind=(0.0, 0.0, 0.0), disturbance=None):
+    def step(self, x, u, w_bar, dt, t=0.0, wind=(0.0, 0.0, 0.0), disturbance=None,
+             speed_sum=0.0):
         """Advance ``x`` by ``dt`` [s] with one classical RK4 step; return the new state.
 
         ``u`` (u1 [N], u2..u4 [N m]) and ``w_bar`` [rad/s] are what :meth:`actuate`
-        returned; they and the wind [m/s] are held over the step (zero-order hold).
+        returned; they, the wind [m/s] and ``speed_sum`` (sum of the rotor speeds [rad/s],
+        for the rotor drag) are held over the step (zero-order hold).
         ``disturbance`` is None or an object with ``translational(t)`` [m/s^2] and
         ``rotational(t)`` [rad/s^2] (or ``at(t) -> (d_p, d_a)``, preferred when present),
         evaluated at each RK4 stage time.
@@ -189,10 +312,11 @@ class QuadrotorModel:
                             tuple(disturbance.rotational(ts)))
             d_0, d_mid, d_1 = sample(t), sample(t + 0.5 * dt), sample(t + dt)
         half = 0.5 * dt
-        k1 = f(x0, u, w_bar, wind, *d_0)
-        k2 = f(tuple(a + half * b for a, b in zip(x0, k1)), u, w_bar, wind, *d_mid)
-        k3 = f(tuple(a + half * b for a, b in zip(x0, k2)), u, w_bar, wind, *d_mid)
-        k4 = f(tuple(a + dt * b for a, b in zip(x0, k3)), u, w_bar, wind, *d_1)
+        s = float(speed_sum)
+        k1 = f(x0, u, w_bar, wind, *d_0, s)
+        k2 = f(tuple(a + half * b for a, b in zip(x0, k1)), u, w_bar, wind, *d_mid, s)
+        k3 = f(tuple(a + half * b for a, b in zip(x0, k2)), u, w_bar, wind, *d_mid, s)
+        k4 = f(tuple(a + dt * b for a, b in zip(x0, k3)), u, w_bar, wind, *d_1, s)
         sixth = dt / 6.0
         return np.array([a + sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
                          for a, b1, b2, b3, b4 in zip(x0, k1, k2, k3, k4)])

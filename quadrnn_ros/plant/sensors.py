@@ -12,7 +12,11 @@ A :class:`TelemetryChannel` stands for one dji_sdk topic. It samples the vehicle
    sending its last value, with fresh stamps),
 3. replaced by NaN in every float field during a *NaN burst* window,
 4. perturbed by zero-mean Gaussian noise (standard deviation ``noise`` in the channel's own
-   units, see :data:`NOISE_UNITS`) unless frozen or NaN,
+   units, see :data:`NOISE_UNITS`) unless frozen or NaN; white by default, or with
+   ``noise_correlation_time`` tau > 0 a first-order Gauss-Markov process sampled every period
+   T: ``n_k = a n_(k-1) + sqrt(1 - a^2) w_k``, ``a = exp(-T / tau)``, started in its stationary
+   distribution, so its standard deviation stays ``noise`` (the process runs through freeze
+   and NaN windows too),
 5. delayed by ``latency + U(0, jitter)`` seconds, rounded to whole ticks, first in first out
    (a later sample never overtakes an earlier one, as on DJI's serial link).
 
@@ -221,6 +225,7 @@ class TelemetryChannel:
         self.freeze_window = FaultWindow()
         self.blackout_window = FaultWindow()
         self._frozen = None
+        self._markov = None
         self._queue = deque()
         self._last_arrival = -1
         self.next_tick = 0
@@ -232,6 +237,8 @@ class TelemetryChannel:
                   blackout_window=None):
         """Change the imperfections from the next sample on (None keeps the current one)."""
         if config is not None:
+            if config.noise_correlation_time != self.config.noise_correlation_time:
+                self._markov = None
             self.config = config
         if blackout_window is not None:
             self.blackout_window = blackout_window
@@ -268,6 +275,9 @@ class TelemetryChannel:
         self.sampled += 1
         dropped, delay, normals = self._next_dropped, self._next_delay, self._normals
         self._draw()
+        tau = self.config.noise_correlation_time
+        if tau > 0.0:
+            normals = self._correlated(normals, tau)
         if self.freeze_window.contains(t):
             if self._frozen is None:
                 self._frozen = self._finish(data, normals)
@@ -283,6 +293,15 @@ class TelemetryChannel:
             return
         self._last_arrival = arrival
         self._queue.append((arrival, t, data))
+
+    def _correlated(self, normals, tau):
+        """Advance the unit-variance Gauss-Markov state by one period with fresh ``normals``."""
+        if self._markov is None:
+            self._markov = np.array(normals, dtype=float)
+        else:
+            a = math.exp(-self.period_ticks * self.dt / tau)
+            self._markov = a * self._markov + math.sqrt(1.0 - a * a) * normals
+        return self._markov
 
     def _finish(self, data, normals):
         """Return the published payload of clean ``data`` with this channel's noise added.

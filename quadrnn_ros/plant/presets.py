@@ -1,0 +1,76 @@
+"""Named sets of sim-parameter overrides (flat names of :data:`autopilot.PARAMETERS`).
+
+:data:`REALISTIC_M100` describes a real Matrice 100 flying outdoors: a lagging attitude loop,
+motor lag, rotor and quadratic drag, link latency, a wandering GNSS position and a thrust map
+that does not quite match the controller's. Each value says where it comes from: measured or
+published (with the source) or our guess. The sim's defaults stay the ideal vehicle; pass the
+preset explicitly (:func:`realistic_params`), e.g. as a ``--params-file`` or to
+:func:`autopilot.config_from_params`. Wind is not part of it: scenarios set their own.
+"""
+
+from quadrnn_ros.plant import autopilot
+
+#: The controller's thrust map slope [%/N] (:class:`quadrnn_ros.common.dji.ThrustMap`).
+_CONTROLLER_THRUST_SLOPE = 0.7389
+
+#: A real M100 outdoors (flat sim-parameter overrides; everything else keeps its default).
+REALISTIC_M100 = {
+    # Inner attitude loop: second-order per Euler angle as identified on an M100 by ETH Zurich
+    # (ethz-asl mav_dji_ros_interface, published identification): roll/pitch wn 7.07 rad/s,
+    # damping 1.0, yaw wn 4.0 rad/s.
+    'attitude_emulation': 'second_order',
+    'attitude.natural_frequency': [7.07, 7.07, 4.0],
+    'attitude.damping': [1.0, 1.0, 1.0],
+    # Steady-state gain: the same identification measured ~1.1 on roll and pitch; we use the
+    # measured 1.1 (a real M100 tilts 10 % more than commanded, and a controller that only
+    # works with 1.0 would not work on it). Yaw: 1.0 (an angle command must be reached).
+    'attitude.gain': [1.1, 1.1, 1.0],
+    # Command transport delay before the inner loop (serial link + onboard scheduling): our
+    # guess, 20 ms.
+    'attitude.delay': 0.02,
+    # Rotor speed lag of 13-inch props on the M100's E-series ESCs: our guess, 30 ms (the
+    # usual range for 2-3 kg multirotors is 20-50 ms).
+    'motor.time_constant': 0.03,
+    # Rotor (induced) drag, linear model of Faessler et al. 2018 / Kai et al. 2017: our guess,
+    # scaled so that at hover (4 rotors at ~500 rad/s, sum 2000 rad/s) it gives 0.4 N per
+    # m/s of airspeed in the rotor plane, the typical size for a 2.4 kg quadrotor.
+    'drag.rotor_coefficient': 2.0e-4,
+    # Parasitic drag 0.5 rho Cd A: our guess, rho 1.225 kg/m^3, Cd ~1.1, frontal area
+    # ~0.07 m^2 (body, battery, gear), top area ~0.1 m^2 -> 0.05 / 0.05 / 0.07 N s^2/m^2.
+    'drag.quadratic': [0.05, 0.05, 0.07],
+    # Telemetry link latency: 20-40 ms is what a real Onboard-SDK link shows; we take 30 ms.
+    'telemetry.latency': 0.03,
+    # Fused GNSS/IMU local position: our guess, 2.5 cm standard deviation wandering with a
+    # 1.5 s correlation time (not white: GNSS errors drift).
+    'local_position.noise': 0.025,
+    'local_position.noise_correlation_time': 1.5,
+    # Fused velocity and attitude: our guesses, white.
+    'velocity.noise': 0.02,
+    'attitude.noise': 0.003,
+    # Thrust map 10 % off: the autopilot's slope is 1.1 x the controller's 0.7389 %/N, so a
+    # percent gives 1/1.1 = 91 % of the thrust the controller expects. Our choice of sign: the
+    # weaker vehicle is the harder case (it sinks on the feed-forward, and the thrust headroom
+    # for tilted flight and gusts shrinks), as with a sagging battery or a heavier airframe.
+    'thrust_map.slope': round(_CONTROLLER_THRUST_SLOPE * 1.1, 5),
+}
+
+
+def realistic_params(overrides=None, **more):
+    """Return a new flat dict: :data:`REALISTIC_M100` updated with the given overrides.
+
+    Args:
+        overrides: optional mapping of flat parameter names to values.
+        **more: further overrides; ``__`` in a keyword stands for ``.`` (``attitude__delay``
+            for ``attitude.delay``).
+
+    Raises:
+        ValueError: for an unknown parameter name or an invalid value (named).
+    """
+    params = {name: (list(value) if isinstance(value, list) else value)
+              for name, value in REALISTIC_M100.items()}
+    changes = dict(overrides or {})
+    changes.update({key.replace('__', '.'): value for key, value in more.items()})
+    for name, value in changes.items():
+        params[name] = list(value) if isinstance(value, (list, tuple)) else value
+    autopilot.validate_params(params)
+    return params

@@ -14,7 +14,7 @@ sim:
     physics_rate_hz: 1000.0       # RK4 and attitude loop [Hz]
     initial_position: [0.0, 0.0, 2.0]   # m, ENU; starts in the air at rest (hover)
     initial_yaw: 0.0              # rad, ENU
-    attitude_emulation: backstepping    # backstepping (paper's attitude law) | first_order
+    attitude_emulation: backstepping    # backstepping (paper's attitude law) | first_order | second_order
     model_error: -0.2             # emulated attitude law's m, J, damping vs the plant
     attitude_adaptive: true       # backstepping with its RNN observer (false: classical)
     attitude_time_constant: [0.25, 0.25, 0.25]  # s, roll/pitch/yaw (first_order only)

@@ -9,6 +9,7 @@ import pytest
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.rotations import euler_to_matrix
 from quadrnn_ros.nodes.sim_node import SimNode
+from quadrnn_ros.plant import presets
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -240,3 +241,21 @@ def test_real_time_mode_follows_the_wall_clock(ros_context):
     assert abs(sim.autopilot.state.position[2] - 2.0) < 0.05
     sim.destroy_node()
     counter.destroy_node()
+
+
+def test_the_realistic_preset_is_accepted_as_node_parameters(ros_context):
+    overrides = [Parameter(name, value=value)
+                 for name, value in presets.realistic_params().items()]
+    sim = make_sim(ros_context, Parameter('autostart', value=False), *overrides)
+    config = sim.autopilot.config
+    assert config.attitude_emulation == 'second_order'
+    assert config.attitude_gain == (1.1, 1.1, 1.0)
+    assert config.motor_time_constant == 0.03
+    assert config.channel('local_position').noise_correlation_time == 1.5
+    assert list(sim.get_parameter('attitude.natural_frequency').value) == [7.07, 7.07, 4.0]
+    # Drag may change while running (it is environment); the inner loop and motors may not.
+    results = sim.set_parameters([Parameter('drag.rotor_coefficient', value=1.0e-4)])
+    assert results[0].successful and sim.autopilot.model.rotor_drag == 1.0e-4
+    results = sim.set_parameters([Parameter('motor.time_constant', value=0.05)])
+    assert not results[0].successful and 'read-only' in results[0].reason
+    sim.destroy_node()

@@ -28,13 +28,22 @@ What it emulates
   (:class:`~quadrnn_ros.control.backstepping.AttitudeBackstepping`, with its RNN observer by
   default) on a nominal model ``model_error`` away from the plant; ``'first_order'`` replaces the
   rotational dynamics by a first-order response of each Euler angle to its command with time
-  constants ``attitude_time_constant`` (the M100's identified ~0.25 s). In first-order mode the
-  torques of a failed motor are not felt, only its thrust loss.
+  constants ``attitude_time_constant`` (the M100's identified ~0.25 s); ``'second_order'`` by
+  ``ddot = wn^2 (gain cmd - angle) - 2 zeta wn dot`` (``attitude.natural_frequency``,
+  ``attitude.damping``, ``attitude.gain``; ETH Zurich's M100 identification by default), yaw on
+  the wrapped error. Both emulations are exact per tick (command held over the tick) and
+  overwrite the rotational state after the rigid-body step, so the torques of a failed motor are
+  not felt, only its thrust loss. ``attitude.delay`` delays the attitude command by whole ticks
+  (a FIFO) before any of the three loops.
+* **Motors**: ``motor.time_constant`` lags each rotor speed towards the mixer's command
+  (backstepping; torques lag too) or the total thrust (the emulated modes), exactly per tick.
 * **Physics**: :class:`~quadrnn_ros.plant.model.QuadrotorModel` of the vehicle's true parameters,
-  RK4 at ``physics_rate_hz`` (1 kHz), wind = mean + Dryden turbulence (+ gust step), optional
-  paper sinusoid, and a ground plane at z = 0 (no penetration, no friction model).
+  RK4 at ``physics_rate_hz`` (1 kHz), with optional rotor drag and quadratic drag
+  (``drag.*``), wind = mean + Dryden turbulence (+ gust step), optional paper sinusoid, and a
+  ground plane at z = 0 (no penetration, no friction model).
 * **Telemetry** at the M100 rates through :class:`~quadrnn_ros.plant.sensors.TelemetryChannel`
-  (noise, drops, latency with jitter, NaN bursts, frozen sensor), plus a perfect ground-truth
+  (noise, white or Gauss-Markov on local_position, drops, latency with jitter, NaN bursts, frozen
+  sensor), plus a perfect ground-truth
   channel.
 * **Faults** (:class:`FaultConfig`): NaN burst, frozen sensor and blackout (telemetry stopped)
   on one telemetry topic or all of them, a wind gust step,

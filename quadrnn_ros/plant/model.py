@@ -193,10 +193,16 @@ class QuadrotorModel:
             speed_sum: sum of the four rotor speeds [rad/s].
         """
         v = [float(x[3 + i]) - float(wind[i]) for i in range(3)]
-        return np.array(self._drag(v, float(x[6]), float(x[7]), float(x[8]), float(speed_sum)))
+        phi, theta, psi = float(x[6]), float(x[7]), float(x[8])
+        trig = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi),
+                math.sin(psi))
+        return np.array(self._drag(v, trig, float(speed_sum)))
 
-    def _drag(self, v_air, phi, theta, psi, speed_sum):
-        """Plain-float rotor + quadratic drag [N] ENU of air-relative velocity ``v_air``."""
+    def _drag(self, v_air, trig, speed_sum):
+        """Plain-float rotor + quadratic drag [N] ENU of air-relative velocity ``v_air``.
+
+        ``trig`` = (cos, sin) of roll, pitch and yaw, in that order.
+        """
         vx, vy, vz = v_air
         cx, cy_, cz = self._c_quad
         fx = -cx * abs(vx) * vx
@@ -204,9 +210,7 @@ class QuadrotorModel:
         fz = -cz * abs(vz) * vz
         k = self._k_rd * speed_sum
         if k != 0.0:
-            cr, sr = math.cos(phi), math.sin(phi)
-            cp, sp = math.cos(theta), math.sin(theta)
-            cy, sy = math.cos(psi), math.sin(psi)
+            cr, sr, cp, sp, cy, sy = trig
             # Body x and y axes in ENU (first two columns of R, body FLU -> world ENU).
             bx = (cy * cp, sy * cp, -sp)
             by = (cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr)
@@ -260,8 +264,8 @@ class QuadrotorModel:
         ay = a * (cphi * sth * spsi - sphi * cpsi) - rty * (vy - wind[1]) / m + d_p[1]
         az = a * cphi * cth - self._g - rtz * (vz - wind[2]) / m + d_p[2]
         if self._extra_drag:
-            fx, fy, fz = self._drag((vx - wind[0], vy - wind[1], vz - wind[2]), phi, theta,
-                                    psi, speed_sum)
+            fx, fy, fz = self._drag((vx - wind[0], vy - wind[1], vz - wind[2]),
+                                    (cphi, sphi, cth, sth, cpsi, spsi), speed_sum)
             ax += fx / m
             ay += fy / m
             az += fz / m

@@ -16,8 +16,7 @@ _CONTROLLER_THRUST_SLOPE = 0.7389
 #: A real M100 outdoors (flat sim-parameter overrides; everything else keeps its default).
 REALISTIC_M100 = {
     # Inner attitude loop: second-order per Euler angle as identified on an M100 by ETH Zurich
-    # (ethz-asl mav_dji_ros_interface, published identification): roll/pitch wn 7.07 rad/s,
-    # damping 1.0, yaw wn 4.0 rad/s.
+    # (their mav_dji_ros_interface): roll/pitch wn 7.07 rad/s, damping 1.0, yaw wn 4.0 rad/s.
     'attitude_emulation': 'second_order',
     'attitude.natural_frequency': [7.07, 7.07, 4.0],
     'attitude.damping': [1.0, 1.0, 1.0],

@@ -349,6 +349,11 @@ def test_enable_and_reset_observer_services(rig):
     observer = controller.supervisor.observer
     initial = type(observer)(observer.config)
     assert not np.array_equal(observer.v, initial.v)
+    # Rate-limited: a second change of state within min_toggle_interval (0.5 s) is refused.
+    response = call(rig, SetBool, '/controller/enable', SetBool.Request(data=False))
+    assert not response.success and 'at most one per 0.5 s' in response.message
+    assert controller.supervisor.enabled
+    rig.run_until(lambda: drone.t >= 1.0)
     response = call(rig, SetBool, '/controller/enable', SetBool.Request(data=False))
     assert response.success and not controller.supervisor.enabled
     count = len(drone.joys)
@@ -359,6 +364,9 @@ def test_enable_and_reset_observer_services(rig):
     assert response.success and response.message
     np.testing.assert_array_equal(observer.v, initial.v)
     np.testing.assert_array_equal(observer.delta, np.zeros(3))
+    # One reset per min_reset_interval (1 s).
+    response = call(rig, Trigger, '/controller/reset_observer', Trigger.Request())
+    assert not response.success and 'at most one per 1 s' in response.message
 
 
 def test_malformed_messages_never_crash_or_leak_nonfinite_setpoints(rig):

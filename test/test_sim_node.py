@@ -146,15 +146,17 @@ def test_malformed_joys_never_stop_the_sim(ros_context):
         k = int(round(t / 0.02))
         return forward_north(t) if k < 10 or k % 2 else MALFORMED[(k // 2) % len(MALFORMED)]
 
-    sim = make_sim(ros_context, Parameter('initial_yaw', value=NORTH))
+    # A rejected setpoint is no answer: each malformed one leaves the wait to the timeout.
+    sim = make_sim(ros_context, Parameter('initial_yaw', value=NORTH),
+                   Parameter('lockstep_timeout', value=0.05))
     responder = Responder(ros_context, axes_for)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(sim)
     executor.add_node(responder)
     spin_until(executor, lambda: sim.autopilot.time >= 2.0, timeout=30.0)
     stats = sim.autopilot.stats
-    assert sim.lockstep_timeouts == 0
     assert stats['rejected'] >= 40
+    assert sim.lockstep_timeouts == pytest.approx(stats['rejected'], abs=2)
     assert stats['rejected_by_reason']['nonfinite'] > 0
     assert stats['rejected_by_reason']['axes_count'] > 0
     assert stats['rejected_by_reason']['tilt'] > 0
@@ -240,3 +242,79 @@ def test_real_time_mode_follows_the_wall_clock(ros_context):
     assert abs(sim.autopilot.state.position[2] - 2.0) < 0.05
     sim.destroy_node()
     counter.destroy_node()
+
+
+class Forger(Responder):
+    """A responder that can stop answering, or answer once with a forged stamp."""
+
+    def __init__(self, context):
+        super().__init__(context, forward_north)
+        self.answering = True
+        self.forge = None   # axes to send once, stamped 2^31 - 1 s
+
+    def _on_clock(self, msg):
+        self.clock = msg.clock.sec + msg.clock.nanosec * 1e-9
+        self.clocks += 1
+        if self.forge is not None:
+            joy = Joy(axes=[float(v) for v in self.forge])
+            joy.header.stamp.sec = 2 ** 31 - 1
+            self.forge = None
+            self.joy.publish(joy)
+        if self.answering:
+            joy = Joy(axes=[float(v) for v in self.axes_for(self.clock)])
+            joy.header.stamp = msg.clock
+            self.joy.publish(joy)
+
+
+@pytest.mark.parametrize('axes', [[math.nan, 0.0, 30.0, 0.0, 34.0], [0.0, 0.0, 90.0, 0.0, 34.0]],
+                         ids=['rejected', 'valid'])
+def test_a_setpoint_stamped_in_the_future_never_releases_lockstep(ros_context, axes):
+    sim = make_sim(ros_context, Parameter('lockstep_timeout', value=0.2))
+    forger = Forger(ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(sim)
+    executor.add_node(forger)
+    spin_until(executor, lambda: sim.autopilot.time >= 0.5, timeout=30.0)
+    assert sim.lockstep_timeouts == 0
+    forger.forge = axes
+    spin_until(executor, lambda: sim.autopilot.time >= 1.0, timeout=30.0)
+    accepted = sim.autopilot.stats['accepted']
+    # The forged stamp counts for nothing: it is refused before the autopilot sees it (a valid
+    # 90 % thrust would climb) and, once the answers stop, every chunk waits for its timeout.
+    assert sim.future_setpoints == 1
+    forger.answering = False
+    started = time.monotonic()
+    time_before = sim.autopilot.time
+    spin_until(executor, lambda: sim.lockstep_timeouts >= 3, timeout=10.0)
+    wall = time.monotonic() - started
+    assert sim.autopilot.stats['accepted'] == accepted
+    assert sim.autopilot.time - time_before <= 0.02 * (sim.lockstep_timeouts + 1) + 1e-9
+    assert wall >= 0.2 * 2
+    assert abs(sim.autopilot.state.velocity[2]) < 0.5
+    sim.destroy_node()
+    forger.destroy_node()
+
+
+def test_another_clock_publisher_is_an_error_with_a_diagnostics_entry_in_both_modes(
+        ros_context):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    for lockstep in (True, False):
+        sim = make_sim(ros_context, Parameter('lockstep', value=lockstep),
+                       Parameter('wait_for_controller', value=0.0))
+        other = Node('other_sim', context=ros_context)
+        other.create_publisher(Clock, '/clock', 10)
+        statuses = []
+        other.create_subscription(DiagnosticArray, '/diagnostics',
+                                  lambda msg: statuses.extend(msg.status), 10)
+        executor = SingleThreadedExecutor(context=ros_context)
+        executor.add_node(sim)
+        executor.add_node(other)
+        spin_until(executor, lambda: any(s.level == DiagnosticStatus.ERROR for s in statuses),
+                   timeout=10.0)
+        assert sim.other_clock_publishers == 1 and sim.clock_conflicts == 1
+        error = next(s for s in statuses if s.level == DiagnosticStatus.ERROR)
+        assert 'other /clock publisher' in error.message and error.name.startswith('sim')
+        assert {v.key: v.value for v in error.values}['other_clock_publishers'] == '1'
+        executor.shutdown()
+        sim.destroy_node()
+        other.destroy_node()

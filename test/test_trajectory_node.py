@@ -117,3 +117,31 @@ def test_path_is_latched_and_republished_on_change(rig):
     pose = paths[-1].poses[0].pose
     assert (pose.position.x, pose.position.y, pose.position.z) == (1.0, 2.0, 3.0)
     assert 2.0 * math.atan2(pose.orientation.z, pose.orientation.w) == pytest.approx(0.3)
+
+
+def test_a_path_below_min_altitude_is_refused_and_the_flown_one_kept(rig):
+    executor, node, tester, received, clock = rig
+    # The documented range of altitude reaches -100 m; the envelope refuses anything whose
+    # lowest point is below min_altitude (0.5 m) above the ground.
+    result, = node.set_parameters([Parameter('altitude', value=-100.0)])
+    assert not result.successful and 'below min_altitude 0.5 m' in result.reason
+    result, = node.set_parameters([Parameter('altitude', value=0.4)])
+    assert not result.successful and 'min_altitude' in result.reason
+    assert node.set_parameters([Parameter('altitude', value=0.5)])[0].successful
+    result, = node.set_parameters([Parameter('min_altitude', value=1.0)])
+    assert not result.successful and 'down to 0.5 m' in result.reason
+    # The hover point too, including a shape change that would land it.
+    assert node.set_parameters([Parameter('position', value=[0.0, 0.0, 0.2])])[0].successful
+    result, = node.set_parameters([Parameter('shape', value='hover')])
+    assert not result.successful and 'min_altitude' in result.reason
+    # The node keeps publishing the accepted path (altitude 0.5 m).
+    publish_clock(clock, 2_000_000_000)
+    count = len(received)
+    assert spin_until(executor, lambda: len(received) > count)
+    assert received[-1].points[0].transforms[0].translation.z == pytest.approx(0.5)
+
+
+def test_a_node_started_below_min_altitude_refuses_to_start(ros_context):
+    with pytest.raises(ValueError, match='min_altitude'):
+        TrajectoryNode(context=ros_context, parameter_overrides=[
+            Parameter('altitude', value=-100.0)])

@@ -24,7 +24,12 @@ What it does, in order, on each tick:
    A sensor that repeats its value bit for bit (with fresh stamps) for ``frozen_timeout`` s
    while the vehicle moves (``|v| >= frozen_speed``; attitude: ``|euler rate| >= frozen_rate``)
    is stuck, and counts as invalid state too: no real estimator repeats a float exactly while
-   the vehicle moves. Shorter freezes are flown through on the prediction below.
+   the vehicle moves. Shorter freezes are flown through on the prediction below. The latch
+   clears when the value changes or after ``frozen_timeout`` at rest; with
+   :meth:`OffboardSupervisor.note_sample` every received sample is compared, not only each
+   tick's latest. An attitude tilted beyond ``max_state_tilt`` is invalid state too.
+   Touching down (flight status ON_GROUND while flying) latches :attr:`landed`: nothing is
+   published until a disable and an enable re-arm (see :meth:`request_enable`).
 3. Measurement age. Position and velocity are predicted to ``t`` over their age (clipped to
    ``[0, state_timeout]``) plus ``measurement_delay``: ``p + v h + a h^2 / 2``, ``v + a h``,
    with ``a`` a low-pass estimate from successive velocity samples; the attitude is used as
@@ -56,6 +61,7 @@ import numpy as np
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.state import State
 from quadrnn_ros.common.trajectory import Reference
+from quadrnn_ros.control import envelope
 from quadrnn_ros.control.backstepping import (Limits, PositionBackstepping, PositionCommand,
                                               PositionGains)
 from quadrnn_ros.control.pid import CascadedPID
@@ -84,6 +90,14 @@ _ZERO3.flags.writeable = False
 _NAN3 = np.full(3, math.nan)
 _NAN3.flags.writeable = False
 _TWO_PI = 2.0 * math.pi
+# Relative tolerance of the tilt checks: the Joy axes are float32, so an angle at the limit may
+# come back one float32 rounding above it.
+_FLOAT32_TOLERANCE = 4.0 * float(np.finfo(np.float32).eps)
+#: Time constant [s] over which the horizontal part of the compensation an observer had
+#: learned, handed over to a trim on reset_observer, decays while the reset observer learns it
+#: again (bumpless reset). The vertical part, the hover thrust, is kept.
+TRIM_DECAY_TIME = 5.0
+_TRIM_DECAYS = np.array([1.0, 1.0, 0.0])
 
 
 def _wrap(angle):
@@ -171,6 +185,12 @@ class SupervisorConfig:
             None = the larger of 0.5 s and state_timeout.
         frozen_speed: speed [m/s] above which a repeated position or velocity is suspect.
         frozen_rate: Euler-angle rate [rad/s] above which a repeated attitude is suspect.
+        max_state_tilt: largest plausible measured tilt [rad] (angle between body z and world
+            z), in (0, pi]; beyond it the attitude counts as invalid state (brake).
+        min_toggle_interval: shortest time [s] between two accepted enable/disable changes
+            (:meth:`OffboardSupervisor.request_enable`); 0 = no limit.
+        min_reset_interval: shortest time [s] between two accepted observer resets
+            (:meth:`OffboardSupervisor.request_reset`); 0 = no limit.
 
     """
 
@@ -198,6 +218,9 @@ class SupervisorConfig:
     status_timeout: Optional[float] = None
     frozen_speed: float = 0.2
     frozen_rate: float = 0.1
+    max_state_tilt: float = math.radians(60.0)
+    min_toggle_interval: float = 0.5
+    min_reset_interval: float = 1.0
 
     def __post_init__(self):
         """Validate every field; raise ValueError naming the offending one."""
@@ -244,6 +267,18 @@ class SupervisorConfig:
         object.__setattr__(self, 'frozen_timeout', frozen)
         for name in ('frozen_speed', 'frozen_rate'):
             object.__setattr__(self, name, _positive(name, getattr(self, name)))
+        max_tilt = float(self.max_state_tilt)
+        if not 0.0 < max_tilt <= math.pi:
+            raise ValueError(f'max_state_tilt must be in (0, pi] rad, got {max_tilt}')
+        if max_tilt < self.tilt_max:
+            raise ValueError(f'max_state_tilt ({math.degrees(max_tilt):g} deg) must be >= '
+                             f'tilt_max ({math.degrees(self.tilt_max):g} deg)')
+        object.__setattr__(self, 'max_state_tilt', max_tilt)
+        for name in ('min_toggle_interval', 'min_reset_interval'):
+            value = float(getattr(self, name))
+            if not 0.0 <= value <= 60.0:
+                raise ValueError(f'{name} must be in [0, 60] s, got {value}')
+            object.__setattr__(self, name, value)
         modes = dji.decode_flag(self.flag)
         if modes.horizontal != 'angle' or modes.vertical != 'thrust':
             raise ValueError(f'flag 0x{int(self.flag):02X} must select HORIZONTAL_ANGLE and '
@@ -286,6 +321,7 @@ class Diagnostics:
         failsafe_activations: number of entries into failsafe since construction.
         nonfinite_rejected: number of ticks whose setpoint was non-finite and braked instead.
         observer_resets: number of times non-finite observer weights forced a reset.
+        reference_rejected: why the latest reference was not used ('' when it was, or none).
 
     """
 
@@ -308,6 +344,7 @@ class Diagnostics:
     failsafe_activations: int = 0
     nonfinite_rejected: int = 0
     observer_resets: int = 0
+    reference_rejected: str = ''
 
 
 class _Target(NamedTuple):
@@ -318,6 +355,20 @@ class _Target(NamedTuple):
     acceleration: np.ndarray
     yaw: float
     yaw_rate: float
+
+
+class _Repeat:
+    """How long one sensor has repeated its value: stamps [s] and durations [s]."""
+
+    __slots__ = ('value', 'last', 'checked', 'moving', 'rest', 'stuck')
+
+    def __init__(self, value, first, last):
+        self.value = value          # the repeated value (tuple)
+        self.last = last            # stamp of the newest sample with it
+        self.checked = first        # stamp up to which the tick's check has counted
+        self.moving = 0.0           # time it repeated while the vehicle moved
+        self.rest = 0.0             # time it repeated at rest since it was last suspect
+        self.stuck = False          # latched stuck
 
 
 class StepResult(NamedTuple):
@@ -336,6 +387,18 @@ def _finite_vector(value):
     if arr.shape != (3,) or not np.isfinite(arr).all():
         return None
     return arr
+
+
+def _float32_inward(angle):
+    """Return ``angle`` [rad] rounded to the float32 at or nearer zero (the Joy axes' type).
+
+    So the angle the autopilot reads back from the float32 axis is never beyond the limit the
+    law kept it within.
+    """
+    single = np.float32(angle)
+    if abs(float(single)) > abs(angle):
+        single = np.nextafter(single, np.float32(0.0))
+    return float(single)
 
 
 def _finite_stamp(sample):
@@ -420,6 +483,11 @@ class OffboardSupervisor:
         # name -> (value tuple, stamp of the first sample with that value, stuck flag)
         self._repeats = {}
         self._plausible_cache = (None, False)   # (last Reference seen, its verdict)
+        self.landed = False             # latched on touch-down while flying (see step)
+        self._last_toggle_t = None      # tick time [s] of the last accepted enable change
+        self._last_reset_t = None       # tick time [s] of the last accepted observer reset
+        self._trim = np.zeros(3)        # compensation [m/s^2] kept across observer resets
+        self._compensation = np.zeros(3)  # the observer's d_hat + Delta of the last law call
 
     @staticmethod
     def _limits(nominal, config):
@@ -433,9 +501,9 @@ class OffboardSupervisor:
             raise ValueError(f'thrust map range {thrust_map.min_newtons:.2f}..'
                              f'{thrust_map.max_newtons:.2f} N does not overlap the vehicle '
                              f'range {base.thrust_min:.2f}..{base.thrust_max:.2f} N')
-        if thrust_max <= nominal.hover_thrust:
-            raise ValueError(f'largest thrust {thrust_max:.2f} N cannot hover the nominal '
-                             f'vehicle ({nominal.hover_thrust:.2f} N)')
+        problem = envelope.thrust_problem(thrust_min, thrust_max, nominal.hover_thrust)
+        if problem is not None:
+            raise ValueError(problem)
         return replace(base, thrust_min=thrust_min, thrust_max=thrust_max)
 
     # -- commands from the node ------------------------------------------------------------
@@ -449,9 +517,70 @@ class OffboardSupervisor:
             self._active = False
             self._failsafe = False
 
+    def request_enable(self, enabled, t):
+        """Enable or disable on a command at time ``t`` [s]; return (accepted, reason).
+
+        Rate-limited: a change of state within ``min_toggle_interval`` of the last accepted one
+        is refused (a repeated request for the current state is accepted and changes nothing).
+        After a touch-down (:attr:`landed`) enabling is refused until a disable re-arms.
+        """
+        enabled = bool(enabled)
+        t = float(t)
+        if enabled and self.landed and self.enabled:
+            return False, ('landed while flying: disable, then enable to re-arm (take-off is '
+                           "the autopilot's)")
+        if enabled == self.enabled:
+            return True, 'already ' + ('enabled' if enabled else 'disabled')
+        interval = self.config.min_toggle_interval
+        last = self._last_toggle_t
+        if last is not None and math.isfinite(t) and 0.0 <= t - last < interval:
+            return False, (f'refused: {t - last:.2f} s since the last enable/disable change, '
+                           f'at most one per {interval:g} s')
+        self._last_toggle_t = t
+        if not enabled:
+            self.landed = False
+        self.enable(enabled)
+        return True, 'enabled' if enabled else 'disabled'
+
+    def request_reset(self, t):
+        """Reset the observer on a command at time ``t`` [s]; return (accepted, reason).
+
+        Rate-limited to one per ``min_reset_interval``; refused for a law without observer.
+        """
+        t = float(t)
+        if self.law.observer is None:
+            return False, f'the {self.config.controller} law has no observer'
+        interval = self.config.min_reset_interval
+        last = self._last_reset_t
+        if last is not None and math.isfinite(t) and 0.0 <= t - last < interval:
+            return False, (f'refused: {t - last:.2f} s since the last observer reset, at most '
+                           f'one per {interval:g} s')
+        self._last_reset_t = t
+        self.reset_observer()
+        return True, 'observer reset to its initial weights (learned compensation kept as a trim)'
+
     def reset_observer(self):
-        """Return the observer (weights, recurrent state, robust term) to its initial state."""
+        """Return the observer (weights, recurrent state, robust term) to its initial state.
+
+        Bumpless: the compensation the observer applied on the last tick (d_hat + Delta
+        [m/s^2] ENU) is added to a trim the law keeps applying. Its vertical part (the hover
+        thrust the observer had learned, e.g. a mass error) is kept; its horizontal part decays
+        with time constant :data:`TRIM_DECAY_TIME` while the reset observer learns the
+        uncertainty again. So a reset, or many, never drops the vehicle.
+        """
+        if self.law.observer is not None:
+            self._trim = self._trim + self._compensation
+            self._compensation = np.zeros(3)
         self.law.reset()
+
+    def note_sample(self, name, value, stamp):
+        """Record one received sample of ``name`` ('position', 'velocity' or 'euler').
+
+        For the stuck-sensor check: the node calls it on every message, so a value that
+        changes between ticks (faster than the control rate) is seen to change even if the
+        tick's latest sample equals the previous tick's.
+        """
+        self._observe(name, value, stamp)
 
     @property
     def mode(self):
@@ -493,6 +622,14 @@ class OffboardSupervisor:
             return self._brake(diag, f'tick time is not finite ({t})')
 
         status = self._status(t, measurements)
+        if status == dji.STATUS_ON_GROUND and (self._active or self._failsafe):
+            self.landed = True
+        if self.landed:
+            self._active = False
+            self._failsafe = False
+            diag.mode = MODE_WAITING
+            diag.reason = 'landed while flying: disable, then enable to re-arm'
+            return StepResult(None, diag)
         if cfg.require_in_air and status is not None and status != dji.STATUS_IN_AIR:
             self._active = False
             self._failsafe = False
@@ -510,6 +647,9 @@ class OffboardSupervisor:
             return self._brake(diag, problem)
 
         position, velocity, euler = state
+        if reference is not None and not self._plausible(reference.value):
+            diag.reference_rejected = 'reference implausible (beyond max_position, max_speed ' \
+                'or the acceleration and yaw-rate bounds): holding the hover point'
         if not self._active or self._failsafe:
             self._engage(t, position, euler, reference)
         return self._fly(t, position, velocity, euler, reference, diag)
@@ -574,6 +714,10 @@ class OffboardSupervisor:
         position, position_age = values['position']
         velocity, velocity_age = values['velocity']
         euler = values['euler'][0]
+        tilt = math.acos(max(-1.0, min(1.0, math.cos(euler[0]) * math.cos(euler[1]))))
+        if tilt > cfg.max_state_tilt * (1.0 + _FLOAT32_TOLERANCE):
+            return None, (f'attitude implausible: tilt {math.degrees(tilt):.1f} deg beyond '
+                          f'max_state_tilt {math.degrees(cfg.max_state_tilt):g} deg')
         problem = self._frozen_problem(measurements, velocity)
         if problem is not None:
             return None, problem
@@ -586,8 +730,30 @@ class OffboardSupervisor:
         velocity = velocity + accel * (velocity_age + delay)
         return (position, velocity, euler), None
 
+    def _observe(self, name, value, stamp):
+        """Update the repeat record of ``name`` with one sample; return the record."""
+        try:
+            value = tuple(np.asarray(value, dtype=float).tolist())
+            stamp = float(stamp)
+        except (TypeError, ValueError):
+            self._repeats.pop(name, None)
+            return None
+        record = self._repeats.get(name)
+        if record is None or record.value != value:
+            record = _Repeat(value, stamp, stamp)
+            self._repeats[name] = record
+        elif stamp > record.last:
+            record.last = stamp
+        return record
+
     def _frozen_problem(self, measurements, velocity):
-        """Return why a measurement looks stuck (see the module docstring, 2.), or None."""
+        """Return why a measurement looks stuck (see the module docstring, 2.), or None.
+
+        A record counts the time a value repeated while the vehicle moved (``suspect``); at
+        ``frozen_timeout`` the sensor is latched stuck. The latch clears when the value changes
+        (a new record) or once the vehicle has been at rest for ``frozen_timeout`` (a value that
+        repeats at rest proves nothing).
+        """
         cfg = self.config
         if cfg.frozen_timeout <= 0.0:
             return None
@@ -595,24 +761,27 @@ class OffboardSupervisor:
         rates = measurements.euler_rate
         rate_value = None if rates is None else _finite_vector(rates.value)
         turning = rate_value is not None and float(np.abs(rate_value).max()) >= cfg.frozen_rate
+        timeout = cfg.frozen_timeout - _STAMP_TOLERANCE
         for name, suspect in (('position', moving), ('velocity', moving), ('euler', turning)):
             sample = getattr(measurements, name)
-            value, stamp = tuple(np.asarray(sample.value, dtype=float).tolist()), sample.stamp
-            previous = self._repeats.get(name)
-            if previous is None or previous[0] != value:
-                self._repeats[name] = (value, stamp, False)
+            record = self._observe(name, sample.value, sample.stamp)
+            if record is None:
                 continue
-            _, first, stuck = previous
-            if not (stuck or suspect):
-                # Repeating while at rest proves nothing: restart the window.
-                self._repeats[name] = (value, stamp, False)
-                continue
-            # Once stuck, a sensor stays invalid until its value changes (braking slows the
-            # vehicle down, which must not make the frozen value trusted again).
-            stuck = stuck or stamp - first >= cfg.frozen_timeout - _STAMP_TOLERANCE
-            self._repeats[name] = (value, first, stuck)
-            if stuck:
-                return (f'{name} frozen: the same value for {(stamp - first) * 1e3:.0f} ms '
+            elapsed = record.last - record.checked
+            record.checked = record.last
+            if suspect:
+                record.moving += elapsed
+                record.rest = 0.0
+            else:
+                record.rest += elapsed
+                if not record.stuck or record.rest >= timeout:
+                    # Repeating while at rest proves nothing: restart the window.
+                    record.moving = 0.0
+                    record.stuck = False
+            if record.moving >= timeout:
+                record.stuck = True
+            if record.stuck:
+                return (f'{name} frozen: the same value for {record.moving * 1e3:.0f} ms '
                         'while moving (stuck sensor)')
         return None
 
@@ -729,8 +898,17 @@ class OffboardSupervisor:
         ref, source, ref_age, ramping = self._commanded_reference(t, reference)
         dt = 0.0 if self._last_law_t is None else min(max(t - self._last_law_t, 0.0), cfg.max_dt)
         self._last_law_t = t
+        acceleration = ref.acceleration
+        if self.law.observer is not None:
+            if dt > 0.0 and self._trim.any():
+                self._trim = self._trim * (1.0 - _TRIM_DECAYS
+                                           * (1.0 - math.exp(-dt / TRIM_DECAY_TIME)))
+            # The trim enters like d_hat: subtracted from the commanded acceleration.
+            acceleration = acceleration - self._trim
         cmd = self.law.update(dt, position, velocity, ref.position, ref.velocity,
-                              ref.acceleration, float(euler[2]))
+                              acceleration, float(euler[2]))
+        if self.law.observer is not None:
+            self._compensation = cmd.d_hat + cmd.delta
         saturated = bool(cmd.saturated) or cfg.thrust_map.saturated(cmd.thrust)
         if self._yaw_angle_mode:
             yaw = _wrap(float(ref.yaw))
@@ -760,14 +938,14 @@ class OffboardSupervisor:
         try:
             if not math.isfinite(cmd.thrust):
                 raise ValueError(f'thrust not finite ({cmd.thrust})')
-            setpoint = dji.Setpoint(cmd.roll, cmd.pitch, cfg.thrust_map.to_percent(cmd.thrust),
-                                    yaw, cfg.flag)
+            setpoint = dji.Setpoint(_float32_inward(cmd.roll), _float32_inward(cmd.pitch),
+                                    cfg.thrust_map.to_percent(cmd.thrust), yaw, cfg.flag)
         except ValueError as error:
             self.nonfinite_rejected += 1
             diag.nonfinite_rejected = self.nonfinite_rejected
             return self._brake(diag, f'law output rejected: {error}')
         tilt = math.acos(max(-1.0, min(1.0, math.cos(setpoint.roll) * math.cos(setpoint.pitch))))
-        if tilt > cfg.tilt_max + 1e-9:
+        if tilt > cfg.tilt_max * (1.0 + _FLOAT32_TOLERANCE):
             return self._brake(diag, f'tilt {math.degrees(tilt):.1f} deg beyond the limit')
         return StepResult(setpoint, diag)
 

@@ -19,6 +19,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.params import load_vehicle
+from quadrnn_ros.control import envelope
 from quadrnn_ros.control.backstepping import PositionGains
 from quadrnn_ros.control.rnn import RNNConfig
 from quadrnn_ros.control.supervisor import (CONTROLLER_KINDS, Measurements, MODE_ACTIVE,
@@ -42,6 +43,9 @@ WORLD_FRAME = 'world'
 DIAGNOSTICS_PERIOD = 1.0
 #: Period [s] of the throttled warnings about stale state or a failsafe.
 WARN_PERIOD = 1.0
+#: Parameters outside PARAMETERS that must not change while enabled (they would break a
+#: flying vehicle: the clock source of every stamp and tick).
+PROTECTED_WHILE_ENABLED = ('use_sim_time',)
 
 _DOUBLE = Parameter.Type.DOUBLE
 _DOUBLE_ARRAY = Parameter.Type.DOUBLE_ARRAY
@@ -115,6 +119,16 @@ PARAMETERS = {
     'frozen_timeout': (0.25, 'how long [s] position, velocity or attitude may repeat exactly '
                        'while moving before it counts as a stuck sensor (brake); 0 = off',
                        (0.0, 10.0), False),
+    'max_state_tilt_deg': (60.0, 'largest plausible measured tilt [deg]; a larger one (e.g. '
+                           'upside down) is invalid state (brake); >= tilt_max_deg',
+                           (1.0, 180.0), False),
+    'min_toggle_interval': (0.5, 'shortest time [s, node clock] between two accepted '
+                            'enable/disable changes; 0 = no limit', (0.0, 60.0), False),
+    'min_reset_interval': (1.0, 'shortest time [s, node clock] between two accepted '
+                           '~/reset_observer calls; 0 = no limit', (0.0, 60.0), False),
+    'allow_unvalidated_gains': (False, 'accept gains and learning rates outside the validated '
+                                'region (docs/safety.md) with a warning instead of refusing',
+                                None, False),
     'setpoint_flag': (dji.DEFAULT_FLAG, 'dji_sdk flag; must be HORIZONTAL_ANGLE | '
                       'VERTICAL_THRUST (0x22 default: + YAW_ANGLE | HORIZONTAL_BODY)', (0, 255),
                       False),
@@ -177,7 +191,24 @@ def build_supervisor_config(values):
         measurement_delay=values['measurement_delay'],
         acceleration_filter_gain=values['acceleration_filter_gain'],
         frozen_timeout=values['frozen_timeout'],
-        status_timeout=values['status_timeout'] if values['status_timeout'] > 0.0 else None)
+        status_timeout=values['status_timeout'] if values['status_timeout'] > 0.0 else None,
+        max_state_tilt=math.radians(values['max_state_tilt_deg']),
+        min_toggle_interval=values['min_toggle_interval'],
+        min_reset_interval=values['min_reset_interval'])
+
+
+def build_supervisor(values, nominal):
+    """Return (OffboardSupervisor, warning or None) of parameter values inside the envelope.
+
+    Raises ValueError with a one-line reason for a configuration outside the flight envelope
+    (:mod:`quadrnn_ros.control.envelope`: thrust range around hover, validated gains).
+    """
+    supervisor = OffboardSupervisor(nominal, build_supervisor_config(values))
+    refusal, warning = envelope.gains_problem(values, values['controller'],
+                                              values['allow_unvalidated_gains'])
+    if refusal is not None:
+        raise ValueError(refusal)
+    return supervisor, warning
 
 
 def build_nominal(values):
@@ -206,8 +237,9 @@ class ControllerNode(Node):
                                                         value_range, read_only))
         self._values = {name: self.get_parameter(name).value for name in PARAMETERS}
         self._nominal = build_nominal(self._values)
-        self.supervisor = OffboardSupervisor(self._nominal,
-                                             build_supervisor_config(self._values))
+        self.supervisor, warning = build_supervisor(self._values, self._nominal)
+        if warning is not None:
+            self.get_logger().warning(warning)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
@@ -286,18 +318,22 @@ class ControllerNode(Node):
         """Refuse out-of-range or cross-field-invalid values, and changes while enabled."""
         values = dict(self._values)
         for parameter in parameters:
-            if parameter.name not in PARAMETERS:
+            protected = parameter.name in PROTECTED_WHILE_ENABLED
+            if parameter.name not in PARAMETERS and not protected:
                 continue
             if self.supervisor.enabled:
                 return SetParametersResult(
                     successful=False,
                     reason=f'{parameter.name}: disable the controller (~/enable false) before '
-                           'changing gains or limits')
-            values[parameter.name] = parameter.value
+                           'changing it while it may fly')
+            if not protected:
+                values[parameter.name] = parameter.value
         try:
-            OffboardSupervisor(self._nominal, build_supervisor_config(values))
+            _, warning = build_supervisor(values, self._nominal)
         except ValueError as error:
             return SetParametersResult(successful=False, reason=str(error))
+        if warning is not None:
+            self.get_logger().warning(warning)
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, parameters):
@@ -307,29 +343,35 @@ class ControllerNode(Node):
             return
         for parameter in changed:
             self._values[parameter.name] = parameter.value
-        self.supervisor = OffboardSupervisor(self._nominal,
-                                             build_supervisor_config(self._values))
+        self.supervisor, _ = build_supervisor(self._values, self._nominal)
         self.get_logger().info('parameters changed ({}); supervisor rebuilt'.format(
             ', '.join(p.name for p in changed)))
 
     # -- subscriptions ----------------------------------------------------------------------------
     def _on_position(self, msg):
         self._state_arrival_ns = time.perf_counter_ns()
-        self.measurements.position = Sample(conversions.vector3_to_array(msg.point),
-                                            conversions.stamp_to_seconds(msg.header.stamp))
+        sample = Sample(conversions.vector3_to_array(msg.point),
+                        conversions.stamp_to_seconds(msg.header.stamp))
+        self.measurements.position = sample
+        self.supervisor.note_sample('position', *sample)
 
     def _on_velocity(self, msg):
         self._state_arrival_ns = time.perf_counter_ns()
-        self.measurements.velocity = Sample(conversions.vector3_to_array(msg.vector),
-                                            conversions.stamp_to_seconds(msg.header.stamp))
+        sample = Sample(conversions.vector3_to_array(msg.vector),
+                        conversions.stamp_to_seconds(msg.header.stamp))
+        self.measurements.velocity = sample
+        self.supervisor.note_sample('velocity', *sample)
 
     def _on_attitude(self, msg):
         self._state_arrival_ns = time.perf_counter_ns()
         try:
             euler = np.array(conversions.quaternion_to_euler(msg.quaternion))
-        except ValueError:
+        except ValueError as error:
             euler = np.full(3, math.nan)  # the supervisor brakes on it
-        self.measurements.euler = Sample(euler, conversions.stamp_to_seconds(msg.header.stamp))
+            self.get_logger().warning(f'attitude dropped: {error}', throttle_duration_sec=1.0)
+        sample = Sample(euler, conversions.stamp_to_seconds(msg.header.stamp))
+        self.measurements.euler = sample
+        self.supervisor.note_sample('euler', *sample)
 
     def _on_imu(self, msg):
         attitude = self.measurements.euler
@@ -345,8 +387,11 @@ class ControllerNode(Node):
         stamp = conversions.stamp_to_seconds(msg.header.stamp)
         try:
             position, velocity, euler, euler_rate = conversions.odometry_to_state(msg)
-        except ValueError:
+        except ValueError as error:
             position = velocity = euler = euler_rate = np.full(3, math.nan)
+            self.get_logger().warning(f'odometry dropped: {error}', throttle_duration_sec=1.0)
+        for name, value in (('position', position), ('velocity', velocity), ('euler', euler)):
+            self.supervisor.note_sample(name, value, stamp)
         self.measurements.position = Sample(position, stamp)
         self.measurements.velocity = Sample(velocity, stamp)
         self.measurements.euler = Sample(euler, stamp)
@@ -359,24 +404,25 @@ class ControllerNode(Node):
         try:
             self.reference = Sample(*conversions.msg_to_reference(msg))
         except ValueError as error:
-            self._warn(f'reference refused: {error}')
+            self.get_logger().warning(f'reference dropped: {error}', throttle_duration_sec=1.0)
 
     # -- services ---------------------------------------------------------------------------------
     def _on_enable(self, request, response):
-        self.supervisor.enable(request.data)
-        response.success = True
-        response.message = 'enabled' if request.data else 'disabled'
-        self.get_logger().info(f'controller {response.message}')
+        was = self.supervisor.enabled
+        response.success, response.message = self.supervisor.request_enable(request.data,
+                                                                            self._now())
+        if not response.success:
+            self.get_logger().warning(f'~/enable {bool(request.data)} {response.message}',
+                                      throttle_duration_sec=1.0)
+        elif self.supervisor.enabled != was:
+            self.get_logger().info(f'controller {response.message}')
         return response
 
     def _on_reset_observer(self, request, response):
-        if self.supervisor.observer is None:
-            response.success = False
-            response.message = f"the {self._values['controller']} law has no observer"
-            return response
-        self.supervisor.reset_observer()
-        response.success = True
-        response.message = 'observer reset to its initial weights'
+        response.success, response.message = self.supervisor.request_reset(self._now())
+        if not response.success:
+            self.get_logger().warning(f'~/reset_observer {response.message}',
+                                      throttle_duration_sec=1.0)
         return response
 
     # -- the control tick -------------------------------------------------------------------------
@@ -408,6 +454,9 @@ class ControllerNode(Node):
             self._publish_tuning(diag, stamp)
         elif diag.mode == MODE_FAILSAFE:
             self._warn(f'failsafe (brake): {diag.reason}')
+        if diag.reference_rejected:
+            self.get_logger().warning(f'reference dropped: {diag.reference_rejected}',
+                                      throttle_duration_sec=1.0)
 
     def _publish_tuning(self, diag, stamp):
         self.error_pub.publish(_vector3_stamped(diag.position_error, stamp))

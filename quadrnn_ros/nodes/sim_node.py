@@ -35,6 +35,7 @@ then invisible in the stamp); ``sample`` stamps with the time the vehicle was me
 import math
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from quadrnn_ros.common import dji
@@ -56,6 +57,10 @@ FRAME_BODY = 'body_FLU'
 FRAME_GROUND = 'ground_ENU'
 
 _NANO = 1_000_000_000
+#: Wall period [s] of the check for other /clock publishers and of /diagnostics.
+CHECK_PERIOD = 1.0
+#: Wall period [s] at which the error about another /clock publisher repeats while it lasts.
+CLOCK_ERROR_PERIOD = 10.0
 
 #: Settings of the node itself (the autopilot's are in core.autopilot.PARAMETERS).
 NODE_PARAMETERS = (
@@ -188,14 +193,17 @@ class SimNode(Node):
         self.published = dict.fromkeys(sensors.TELEMETRY_TOPICS + (sensors.GROUND_TRUTH,), 0)
         self.lockstep_timeouts = 0
         self.unanswered_chunks = 0
+        self.future_setpoints = 0        # setpoints stamped after the latest /clock (refused)
+        self.other_clock_publishers = 0  # other /clock publishers at the latest check
+        self.clock_conflicts = 0         # times another /clock publisher appeared
         self.wall_started = None
         self._latest_stamp_ns = -1
-        self._future_warned = False
+        self._clock_ns = 0               # the latest /clock published [ns]
         self._state = 'starting'
         self._chunk_end_tick = 0
         self._wait_started = 0.0
         self._created = time.monotonic()
-        self._watchdog_calls = 0
+        self._last_clock_error = -math.inf
         self._continue = self.create_guard_condition(self._advance)
         if self._node_params['lockstep']:
             timeout = self._node_params['lockstep_timeout']
@@ -206,6 +214,10 @@ class SimNode(Node):
             self._rt_tick0 = 0
             self._watchdog = self.create_timer(self._node_params['real_time_step'],
                                                self._on_real_time)
+        self._diagnostics_pub = self.create_publisher(
+            DiagnosticArray, '/diagnostics', 10,
+            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+        self._check_timer = self.create_timer(CHECK_PERIOD, self._on_check)
         if self._node_params['lockstep']:
             timing = f'lockstep {self._node_params["lockstep_period"]} s'
         else:
@@ -244,7 +256,21 @@ class SimNode(Node):
 
     # -- setpoints -------------------------------------------------------------------------------
     def _on_setpoint(self, msg):
-        """Fly a Joy setpoint (validated by the autopilot) and release a lockstep wait."""
+        """Fly a Joy setpoint (validated by the autopilot) and release a lockstep wait.
+
+        A setpoint stamped after the latest /clock cannot answer any state the sim published
+        (a controller on another clock, or a forged stamp): it is refused, not flown, and
+        logged. Only an accepted setpoint counts as the controller's answer for lockstep.
+        """
+        stamp = msg.header.stamp
+        stamp_ns = stamp.sec * _NANO + stamp.nanosec
+        if stamp_ns > self._clock_ns:
+            self.future_setpoints += 1
+            self.get_logger().warn(
+                f'setpoint refused: stamped {stamp_ns * 1e-9:.3f} s, after the simulated time '
+                f'{self._clock_ns * 1e-9:.3f} s (does the controller run with use_sim_time?)',
+                throttle_duration_sec=2.0)
+            return
         try:
             result = self.autopilot.command(msg.axes)
         except Exception as error:  # noqa: BLE001 - a message must never stop the sim
@@ -253,8 +279,7 @@ class SimNode(Node):
         if not result.accepted:
             self.get_logger().warn(f'setpoint rejected, holding the last valid one: '
                                    f'{result.reason}', throttle_duration_sec=2.0)
-        stamp = msg.header.stamp
-        stamp_ns = stamp.sec * _NANO + stamp.nanosec
+            return
         self._latest_stamp_ns = max(self._latest_stamp_ns, stamp_ns)
         if self._state == 'waiting':
             self._try_release()
@@ -268,11 +293,6 @@ class SimNode(Node):
         end_ns = self._chunk_end_tick * self._dt_ns
         period_ns = self._period_ticks * self._dt_ns
         if self._latest_stamp_ns >= end_ns - period_ns + self._dt_ns:
-            if self._latest_stamp_ns > end_ns + _NANO and not self._future_warned:
-                self._future_warned = True
-                self.get_logger().warn(
-                    'setpoint stamps are ahead of simulated time: does the controller run '
-                    'with use_sim_time? Lockstep is not held.')
             self._start_chunk(defer)
 
     # -- lockstep --------------------------------------------------------------------------------
@@ -292,9 +312,6 @@ class SimNode(Node):
                     self.get_logger().warn(f'no controller after {wait} s; starting anyway')
                 self._begin()
             return
-        self._watchdog_calls += 1
-        if self._watchdog_calls % 100 == 0:
-            self._warn_if_not_alone()
         if self._state == 'waiting' and now - self._wait_started > \
                 self._node_params['lockstep_timeout']:
             self.lockstep_timeouts += 1
@@ -325,13 +342,51 @@ class SimNode(Node):
             self._begin()
 
     def _warn_if_not_alone(self):
-        """Warn (throttled) if another node publishes /clock: two sims on one domain."""
-        others = self.count_publishers('/clock') - 1
-        if others > 0:
-            self.get_logger().warn(
+        """Log an error if another node publishes /clock: two sims on one domain.
+
+        Checked at start and every CHECK_PERIOD wall seconds in both modes; the error is
+        logged when the conflict appears and every CLOCK_ERROR_PERIOD s while it lasts.
+        """
+        others = max(0, self.count_publishers('/clock') - 1)
+        if others > 0 and self.other_clock_publishers == 0:
+            self.clock_conflicts += 1
+            self._last_clock_error = -math.inf
+        self.other_clock_publishers = others
+        now = time.monotonic()
+        if others > 0 and now - self._last_clock_error >= CLOCK_ERROR_PERIOD:
+            self._last_clock_error = now
+            self.get_logger().error(
                 f'{others} other /clock publisher(s) on this ROS domain: another simulator '
-                'shares it and the runs will disturb each other (set a distinct ROS_DOMAIN_ID)',
-                throttle_duration_sec=10.0)
+                'shares it, /clock is not this vehicle time and both runs are meaningless '
+                '(give each a distinct ROS_DOMAIN_ID)')
+
+    def _on_check(self):
+        """Wall timer: the other-/clock check and /diagnostics."""
+        self._warn_if_not_alone()
+        self._diagnostics_pub.publish(self.diagnostics())
+
+    def diagnostics(self):
+        """Return the sim's DiagnosticArray (ERROR while another /clock publisher exists)."""
+        stats = self.autopilot.stats
+        if self.other_clock_publishers > 0:
+            level = DiagnosticStatus.ERROR
+            message = (f'{self.other_clock_publishers} other /clock publisher(s): another '
+                       'simulator on this ROS domain')
+        else:
+            level, message = DiagnosticStatus.OK, self._state
+        values = {'state': self._state, 'sim_time_s': f'{self.autopilot.time:.3f}',
+                  'other_clock_publishers': str(self.other_clock_publishers),
+                  'clock_conflicts': str(self.clock_conflicts),
+                  'setpoints_received': str(stats['received']),
+                  'setpoints_rejected': str(stats['rejected']),
+                  'future_setpoints': str(self.future_setpoints),
+                  'lockstep_timeouts': str(self.lockstep_timeouts)}
+        status = DiagnosticStatus(level=level, name=f'{self.get_name()}: simulated M100',
+                                  message=message, hardware_id=str(self._params['vehicle']))
+        status.values = [KeyValue(key=key, value=value) for key, value in values.items()]
+        msg = DiagnosticArray(status=[status])
+        _set_stamp(msg.header.stamp, self.autopilot.time)
+        return msg
 
     def _begin(self):
         """Publish the telemetry of time 0; the first chunk follows without waiting."""
@@ -400,6 +455,8 @@ class SimNode(Node):
     # -- publishing -------------------------------------------------------------------------------
     def _publish_clock(self):
         _set_stamp(self._clock_msg.clock, self.autopilot.time)
+        clock = self._clock_msg.clock
+        self._clock_ns = clock.sec * _NANO + clock.nanosec
         self._clock_pub.publish(self._clock_msg)
 
     def _publish(self, samples):

@@ -18,8 +18,10 @@ import math
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
+import numpy as np
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.trajectory import make_trajectory
+from quadrnn_ros.control import envelope
 from quadrnn_ros.nodes import conversions, parameter_descriptor, run_node
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
@@ -54,7 +56,12 @@ PARAMETERS = {
              (50.0, 1000.0), True),
     'frame_id': ('world', 'ENU world frame of the reference and the path', None, True),
     'path_points': (200, 'number of poses of the published Path', (2, 10000), False),
+    'min_altitude': (0.5, 'floor [m] above the ground (ENU z = 0) the whole path must keep: '
+                     'altitude minus the vertical extent of the path (lemniscate) or the hover '
+                     'z must be >= it', (-1000.0, 1000.0), False),
 }
+#: Poses sampled to find the lowest point of a path.
+_ALTITUDE_SAMPLES = 400
 
 _SHAPE_PARAMETERS = {
     'lemniscate': ('amplitude', 'period', 'altitude', 'centre', 'yaw', 'start_time',
@@ -79,7 +86,19 @@ def build_trajectory(values):
     for name in _SHAPE_PARAMETERS[shape]:
         value = values[name]
         config[name] = list(value) if name in ('centre', 'position') else value
-    return make_trajectory(config)
+    trajectory = make_trajectory(config)
+    problem = envelope.altitude_problem(lowest_altitude(trajectory), values['min_altitude'])
+    if problem is not None:
+        raise ValueError(problem)
+    return trajectory
+
+
+def lowest_altitude(trajectory):
+    """Return the lowest ENU z [m] of a trajectory's path (its hover point for a Hover)."""
+    if hasattr(trajectory, 'path'):
+        points = np.asarray(trajectory.path(_ALTITUDE_SAMPLES), dtype=float)
+        return float(points[:, 2].min())
+    return float(trajectory.position[2])
 
 
 class TrajectoryNode(Node):

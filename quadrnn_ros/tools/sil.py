@@ -408,7 +408,7 @@ def _turn(executor):
 
 
 def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_file=None,
-        record=None, progress=None, domain_id=None):
+        record=None, progress=None, domain_id=None, hook=None):
     """Fly one SIL run and return its :class:`Flight` (metrics in ``flight.metrics``).
 
     Args:
@@ -421,6 +421,9 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         progress: optional callable(sim_time [s], duration [s], wall [s]) called ~20 times.
         domain_id: ROS domain of this run's private context (None: ``ROS_DOMAIN_ID``). Runs in
             parallel processes need distinct domains.
+        hook: optional callable(nodes) called once per executor turn with the dict of the
+            run's nodes ('sim', 'trajectory', 'controller', 'recorder'): for tests that act
+            on the flight through the real interfaces (services, parameters) while it runs.
 
     Raises:
         ValueError: for an invalid configuration (the node's reason).
@@ -483,6 +486,8 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         next_report = 0.0
         diverged_early = False
         while sim.autopilot.tick < end_tick:
+            if hook is not None:
+                hook(nodes)
             if not _turn(executor) and sim.waiting:
                 # Every node is in this executor and delivery is synchronous: an idle executor
                 # means the controller decided not to answer (disabled, waiting for in-air

@@ -1,0 +1,121 @@
+"""Safe by meaning: engagement churn in the lockstep SIL, the envelope table, DDS domains.
+
+* 100 Hz enable/disable plus reset_observer through the controller's real services for 10 s
+  in the section VI wind with the -20 % model error: the rate limits refuse almost all of it
+  and a reset keeps the learned hover thrust, so the hover height stays within 10 cm of the
+  reference (it used to walk down to the ground) and the lemniscate does not descend.
+* The validated region and the thrust envelope of :mod:`quadrnn_ros.control.envelope`.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from quadrnn_ros.control import envelope
+from quadrnn_ros.tools import sil
+
+CHURN_START = 2.0
+CHURN_END = 12.0
+
+
+class Churn:
+    """Calls ~/enable (alternating false/true) and ~/reset_observer every 10 ms of sim time."""
+
+    def __init__(self):
+        self.clients = None
+        self.next_t = CHURN_START
+        self.count = 0
+        self.futures = {'enable': [], 'reset': []}
+
+    def __call__(self, nodes):
+        from std_srvs.srv import SetBool, Trigger
+        if self.clients is None:
+            recorder = nodes['recorder']
+            self.clients = (recorder.create_client(SetBool, '/controller/enable'),
+                            recorder.create_client(Trigger, '/controller/reset_observer'))
+        t = nodes['sim'].autopilot.time
+        if not CHURN_START <= t < CHURN_END or t < self.next_t - 1e-9:
+            return
+        self.next_t += 0.01
+        self.count += 1
+        enable, reset = self.clients
+        self.futures['enable'].append(enable.call_async(SetBool.Request(
+            data=bool(self.count % 2 == 0))))
+        self.futures['reset'].append(reset.call_async(Trigger.Request()))
+
+    def accepted(self, name):
+        return sum(1 for f in self.futures[name] if f.done() and f.result().success)
+
+    def answered(self, name):
+        return sum(1 for f in self.futures[name] if f.done())
+
+
+def churn_flight(trajectory):
+    churn = Churn()
+    flight = sil.fly({'trajectory': trajectory}, duration=CHURN_END + 1.0, seed=0, hook=churn)
+    assert churn.count == pytest.approx(1000, abs=2)
+    assert churn.answered('enable') >= 990 and churn.answered('reset') >= 990
+    # At most one state change per 0.5 s and one reset per 1 s got through.
+    assert 10 <= churn.accepted('reset') <= 11
+    changes = sum(1 for f in churn.futures['enable']
+                  if f.done() and f.result().success and f.result().message in (
+                      'enabled', 'disabled'))
+    assert 15 <= changes <= 21
+    during = flight.time >= CHURN_START
+    height_error = (flight.position[:, 2] - flight.ref_position[:, 2])[during]
+    assert np.all(np.isfinite(height_error))
+    return height_error, flight.position[during, 2]
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_enable_and_reset_churn_at_100_hz_keeps_the_hover_height():
+    height_error, _ = churn_flight({'shape': 'hover', 'position': [0.0, 0.0, 2.0]})
+    assert np.abs(height_error).max() <= 0.10
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_enable_and_reset_churn_on_the_lemniscate_never_walks_the_vehicle_down():
+    # Disabled half of the time, the autopilot flies the last setpoint open loop for 0.5 s
+    # then brakes while the lemniscate turns: a larger but bounded error, no descent.
+    height_error, height = churn_flight({'shape': 'lemniscate'})
+    assert np.abs(height_error).max() <= 0.15
+    assert np.mean(height_error) > -0.05
+    assert height.min() > 1.85
+
+
+def test_the_thrust_envelope_straddles_hover_both_ways():
+    hover = 18.5
+    assert envelope.thrust_problem(1.4, 110.0, hover) is None
+    assert 'floor' in envelope.thrust_problem(55.6, 110.0, hover)
+    assert 'floor' in envelope.thrust_problem(0.71 * hover, 110.0, hover)
+    assert envelope.thrust_problem(0.7 * hover, 1.3 * hover, hover) is None
+    assert 'ceiling' in envelope.thrust_problem(1.0, 1.29 * hover, hover)
+
+
+def test_gains_outside_the_validated_region_are_refused_or_flagged():
+    shipped = {'k1': [2.0, 2.0, 2.0], 'k2': [3.0, 3.0, 3.0], 'chi': [1.0, 1.0, 1.0],
+               'rnn.neurons': 5, 'rnn.eta_v': 5.0, 'rnn.eta_delta': 10.0, 'rnn.eta_b': 0.05,
+               'rnn.eta_c': 0.05, 'rnn.eta_w': 0.05, 'rnn.weight_bound': 50.0,
+               'rnn.sigma': 0.0, 'rnn.init_range': 1.0}
+    assert envelope.gains_problem(shipped) == (None, None)
+    for name, value in (('k1', [50.0, 50.0, 50.0]), ('k2', [2.0, 2.0, 0.1]),
+                        ('rnn.eta_v', 1000.0), ('rnn.eta_delta', 100.0),
+                        ('rnn.weight_bound', 1.0e6), ('rnn.neurons', 50), ('rnn.eta_b', 2.0)):
+        refusal, warning = envelope.gains_problem({**shipped, name: value})
+        assert refusal is not None and warning is None
+        assert refusal.startswith(f'{name} = ') and 'validated' in refusal
+        assert 'allow_unvalidated_gains' in refusal and '\n' not in refusal
+        refusal, warning = envelope.gains_problem({**shipped, name: value},
+                                                  allow_unvalidated=True)
+        assert refusal is None and name in warning
+    # The observer's rates do not matter to the laws without observer.
+    assert envelope.gains_problem({**shipped, 'rnn.eta_v': 1000.0}, 'classical') == (None, None)
+    assert envelope.gains_problem({**shipped, 'k1': [50.0] * 3}, 'pid') == (None, None)
+
+
+def test_altitude_floor():
+    assert envelope.altitude_problem(0.5, 0.5) is None
+    assert 'below min_altitude' in envelope.altitude_problem(-98.0, 0.5)
+    assert envelope.altitude_problem(math.nan, 0.5) is not None

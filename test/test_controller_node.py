@@ -478,7 +478,9 @@ def test_shipped_parameter_files_are_valid_and_the_real_drone_file_never_auto_en
     merged.update(values)
     config = controller_node.build_supervisor_config(merged)
     assert config.flag == dji.DEFAULT_FLAG and config.require_in_air
-    controller_node.build_nominal(merged)
+    supervisor, warning = controller_node.build_supervisor(merged,
+                                                           controller_node.build_nominal(merged))
+    assert warning is None and supervisor.config.max_state_tilt == pytest.approx(math.radians(60))
     if name == 'controller_m100.yaml':
         assert merged['auto_enable'] is False and merged['model_error'] == 0.0
 
@@ -495,3 +497,64 @@ def test_nodes_refuse_bad_parameters_at_start_with_the_reason_and_status_2(comma
         capture_output=True, text=True, timeout=60, env=dict(os.environ))
     assert result.returncode == 2, result.stdout + result.stderr
     assert bad.split(':=')[0] in result.stderr and 'Traceback' not in result.stderr
+
+
+def test_configurations_outside_the_flight_envelope_are_refused_with_the_reason(rig):
+    rig = rig()
+    executor, controller = rig.executor, rig.controller
+    client = AsyncParameterClient(rig.drone, 'controller')
+    assert spin_until(executor, client.services_are_ready)
+
+    def set_parameters(parameters):
+        future = client.set_parameters(parameters)
+        assert spin_until(executor, future.done)
+        return future.result().results
+
+    def set_atomically(parameters):
+        future = client.set_parameters_atomically(parameters)
+        assert spin_until(executor, future.done)
+        return future.result().result
+
+    # Enabled: the clock source cannot change under a flying vehicle.
+    result, = set_parameters([Parameter('use_sim_time', value=False)])
+    assert not result.successful and 'use_sim_time' in result.reason and 'disable' in result.reason
+    assert controller.get_parameter('use_sim_time').value is True
+    rig.run_until(lambda: rig.drone.t >= 0.6)
+    assert call(rig, SetBool, '/controller/enable', SetBool.Request(data=False)).success
+    # 50 % is 55.6 N by the controller's own map, three times the 18.5 N nominal hover: set
+    # alone it is judged with the others' values and refused.
+    result, = set_parameters([Parameter('thrust_map.min_percent', value=50.0)])
+    assert not result.successful and 'thrust floor 55.' in result.reason
+    assert 'nominal hover thrust' in result.reason and '\n' not in result.reason
+    result = set_atomically([Parameter('thrust_map.min_percent', value=50.0),
+                             Parameter('thrust_map.max_percent', value=40.0)])
+    assert not result.successful
+    # Non-atomic: each is judged alone; the floor is refused, the 40 % ceiling (42 N) is fine.
+    floor, ceiling = set_parameters([Parameter('thrust_map.min_percent', value=50.0),
+                                     Parameter('thrust_map.max_percent', value=40.0)])
+    assert not floor.successful and ceiling.successful
+    assert controller.get_parameter('thrust_map.min_percent').value == 10.0
+    result, = set_parameters([Parameter('thrust_map.max_percent', value=25.0)])
+    assert not result.successful and 'thrust ceiling' in result.reason
+    # Gains and learning rates outside the validated region.
+    for name, value in (('k1', [50.0, 50.0, 50.0]), ('k2', [50.0, 50.0, 50.0]),
+                        ('rnn.eta_v', 1000.0), ('rnn.eta_delta', 100.0),
+                        ('rnn.weight_bound', 1.0e6), ('rnn.neurons', 50)):
+        result, = set_parameters([Parameter(name, value=value)])
+        assert not result.successful, name
+        assert result.reason.startswith(name) and 'validated' in result.reason, result.reason
+    assert controller.supervisor.config.rnn.eta_v == 5.0
+    # Explicitly allowed: accepted (with a warning naming what is not validated).
+    result = set_atomically([Parameter('allow_unvalidated_gains', value=True),
+                             Parameter('rnn.eta_v', value=30.0)])
+    assert result.successful
+    assert controller.supervisor.config.rnn.eta_v == 30.0
+
+
+def test_a_thrust_floor_above_hover_refuses_to_start(ros_context):
+    with pytest.raises(ValueError, match='thrust floor'):
+        ControllerNode(context=ros_context, parameter_overrides=[
+            Parameter('thrust_map.min_percent', value=50.0)])
+    with pytest.raises(ValueError, match='allow_unvalidated_gains'):
+        ControllerNode(context=ros_context, parameter_overrides=[
+            Parameter('k1', value=[50.0, 50.0, 50.0])])

@@ -599,3 +599,163 @@ def test_a_short_flight_status_gap_does_not_brake_but_a_long_one_does():
     assert 'flight status' in result.diagnostics.reason
     with pytest.raises(ValueError, match='status_timeout'):
         SupervisorConfig(state_timeout=0.2, status_timeout=0.1)
+
+
+# -- safe by meaning --------------------------------------------------------------------------
+def test_a_thrust_floor_above_hover_or_a_low_ceiling_is_refused():
+    # 50 % is 55.6 N by the map, three times the 18.5 N nominal hover: it could never descend.
+    with pytest.raises(ValueError, match='thrust floor 55.'):
+        make(thrust_map=dji.ThrustMap(min_percent=50.0))
+    with pytest.raises(ValueError, match='thrust ceiling'):
+        make(thrust_map=dji.ThrustMap(max_percent=25.0))
+    assert make(thrust_map=dji.ThrustMap(min_percent=18.0)).limits.thrust_min < 0.7 * 18.5
+
+
+def test_a_stuck_latch_clears_at_rest_and_reports_the_freeze_duration():
+    supervisor = make(frozen_timeout=0.25)
+    supervisor.enable(True)
+    reference = Sample(hover_reference((0.0, 0.0, 2.0)), 0.0)
+    t = 0.0
+    stuck = (0.0, 0.0, 2.0)
+    reasons = []
+    while t < 0.5 - 1e-9:   # 0.5 s at 1 m/s with a frozen position: latched
+        t += PERIOD
+        reasons.append(supervisor.step(t, _moving(t, stuck), reference).diagnostics.reason)
+    assert 'position frozen' in reasons[-1]
+    # The text gives how long the value repeated while moving (0.48 s here), not since when.
+    assert 'for 480 ms while moving' in reasons[-1]
+    # Then at rest, noise-free, at that very position: the evidence is gone once the vehicle
+    # has been at rest for frozen_timeout, not after 10 s.
+    resumed = None
+    while t < 1.5:
+        t += PERIOD
+        result = supervisor.step(t, _moving(t, stuck, velocity=(0.0, 0.0, 0.0)), reference)
+        if resumed is None and not result.setpoint.is_brake:
+            resumed = t - 0.5
+    assert resumed == pytest.approx(0.26, abs=PERIOD + 1e-9)
+    assert supervisor.mode == MODE_ACTIVE
+
+
+def test_a_value_that_changes_between_ticks_is_not_stuck():
+    # +-20 m/s alternating at 100 Hz: every 50 Hz tick sees +20, but it is no frozen sensor.
+    for note_every_sample in (False, True):
+        supervisor = make(frozen_timeout=0.25, max_speed=50.0)
+        supervisor.enable(True)
+        reference = Sample(hover_reference((0.0, 0.0, 2.0)), 0.0)
+        reasons = []
+        for k in range(1, 101):
+            t = 0.01 * k
+            velocity = (20.0 if k % 2 == 0 else -20.0, 0.0, 0.0)
+            position = (1e-3 * k, 0.0, 2.0)
+            if note_every_sample:
+                supervisor.note_sample('velocity', np.array(velocity), t)
+            if k % 2 == 0:
+                sample = _moving(t, position, velocity=velocity)
+                reasons.append(supervisor.step(t, sample, reference).diagnostics.reason)
+        frozen = [reason for reason in reasons if 'frozen' in reason]
+        if note_every_sample:
+            assert not frozen
+        else:
+            assert frozen and 'velocity frozen' in frozen[0]   # what the ticks alone see
+
+
+@pytest.mark.parametrize('roll_deg, max_state_tilt_deg, valid', [
+    (180.0, 60.0, False), (90.0, 60.0, False), (59.0, 60.0, True), (50.0, 45.0, False)])
+def test_an_implausible_attitude_is_invalid_state(roll_deg, max_state_tilt_deg, valid):
+    supervisor = make(max_state_tilt=math.radians(max_state_tilt_deg))
+    supervisor.enable(True)
+    reference = Sample(hover_reference(), 0.0)
+    result = supervisor.step(0.0, measurements(0.0), reference)
+    assert supervisor.mode == MODE_ACTIVE
+    euler = (math.radians(roll_deg), 0.0, 0.0)
+    result = supervisor.step(PERIOD, measurements(PERIOD, euler=euler), reference)
+    if valid:
+        assert supervisor.mode == MODE_ACTIVE
+    else:
+        assert result.setpoint.is_brake and 'attitude implausible' in result.diagnostics.reason
+    with pytest.raises(ValueError, match='max_state_tilt'):
+        SupervisorConfig(max_state_tilt=math.radians(20.0))
+
+
+@pytest.mark.parametrize('tilt_deg', [30.0, 25.0, 17.3])
+def test_a_saturated_tilt_stays_inside_the_limit_in_the_float32_axes(tilt_deg):
+    limit = math.radians(tilt_deg)
+    supervisor = make(tilt_max=limit, frozen_timeout=0.0)
+    supervisor.enable(True)
+    reference = Sample(hover_reference(), 0.0)
+    supervisor.step(0.0, measurements(0.0), reference)
+    for k in range(1, 20):
+        t = k * PERIOD
+        result = supervisor.step(t, measurements(t, velocity=(8.0, -6.0, 0.0)), reference)
+        assert result.diagnostics.saturated and not result.setpoint.is_brake
+        roll, pitch = (float(v) for v in np.array(result.setpoint.to_axes()[:2],
+                                                  dtype=np.float32))
+        assert math.acos(math.cos(roll) * math.cos(pitch)) <= limit
+
+
+def test_an_implausible_reference_is_reported():
+    supervisor = make()
+    supervisor.enable(True)
+    far = Sample(hover_reference((1.0e9, 0.0, 2.0)), 0.0)
+    result = supervisor.step(0.0, measurements(0.0), far)
+    assert result.diagnostics.reference_source == 'hover'
+    assert 'implausible' in result.diagnostics.reference_rejected
+    ok = supervisor.step(PERIOD, measurements(PERIOD), Sample(hover_reference(), PERIOD))
+    assert ok.diagnostics.reference_rejected == ''
+
+
+def test_enable_and_reset_are_rate_limited():
+    supervisor = make()
+    assert supervisor.request_enable(True, 0.0) == (True, 'enabled')
+    accepted, reason = supervisor.request_enable(False, 0.2)
+    assert not accepted and 'at most one per 0.5 s' in reason and supervisor.enabled
+    assert supervisor.request_enable(True, 0.3)[0]   # already enabled: nothing to change
+    assert supervisor.request_enable(False, 0.5) == (True, 'disabled')
+    assert supervisor.request_reset(1.0)[0]
+    accepted, reason = supervisor.request_reset(1.5)
+    assert not accepted and 'at most one per 1 s' in reason
+    assert supervisor.request_reset(2.0)[0]
+    classical = make(controller='classical')
+    accepted, reason = classical.request_reset(0.0)
+    assert not accepted and 'no observer' in reason
+
+
+def test_a_touch_down_latches_until_disable_then_enable():
+    supervisor = make()
+    reference = Sample(hover_reference(), 0.0)
+    assert supervisor.request_enable(True, 0.0)[0]
+    assert supervisor.step(0.0, measurements(0.0), reference).setpoint is not None
+    t = PERIOD
+    landed = supervisor.step(t, measurements(t, status=dji.STATUS_ON_GROUND), reference)
+    assert landed.setpoint is None and supervisor.landed
+    assert 'disable, then enable' in landed.diagnostics.reason
+    # In the air again (lifted by hand, or a bounce): still nothing until re-armed.
+    t += PERIOD
+    assert supervisor.step(t, measurements(t), reference).setpoint is None
+    accepted, reason = supervisor.request_enable(True, 1.0)
+    assert not accepted and 'disable, then enable' in reason
+    assert supervisor.request_enable(False, 1.0)[0] and not supervisor.landed
+    assert supervisor.request_enable(True, 1.5)[0]
+    assert supervisor.step(1.5, measurements(1.5), reference).setpoint is not None
+
+
+def test_an_observer_reset_keeps_the_learned_hover_thrust():
+    plant = Plant()
+    supervisor = make(require_in_air=False)
+    supervisor.enable(True)
+    reference = Sample(hover_reference(), 0.0)
+    t = 0.0
+    for _ in range(250):   # 5 s: the observer learns the 20 % mass error
+        result = supervisor.step(t, plant.measurements(t), reference)
+        plant.fly(result.setpoint, PERIOD)
+        t += PERIOD
+    learned = result.diagnostics.thrust_newtons
+    assert learned > 1.2 * nominal().hover_thrust   # the model is 20 % light
+    supervisor.reset_observer()
+    after = supervisor.step(t, plant.measurements(t), reference).diagnostics.thrust_newtons
+    assert after == pytest.approx(learned, rel=0.01)
+    # Without the hand-over the same reset would drop the thrust to the nominal model's.
+    supervisor._trim[:] = 0.0
+    supervisor.law.reset()
+    dropped = supervisor.step(t + PERIOD, plant.measurements(t), reference)
+    assert dropped.diagnostics.thrust_newtons < 0.9 * learned

@@ -488,6 +488,7 @@ class OffboardSupervisor:
         self._last_reset_t = None       # tick time [s] of the last accepted observer reset
         self._trim = np.zeros(3)        # compensation [m/s^2] kept across observer resets
         self._compensation = np.zeros(3)  # the observer's d_hat + Delta of the last law call
+        self._last_e2 = np.zeros(3)     # the law's e2 [m/s] of the last call
 
     @staticmethod
     def _limits(nominal, config):
@@ -568,10 +569,16 @@ class OffboardSupervisor:
         with time constant :data:`TRIM_DECAY_TIME` while the reset observer learns the
         uncertainty again. So a reset, or many, never drops the vehicle.
         """
-        if self.law.observer is not None:
-            self._trim = self._trim + self._compensation
-            self._compensation = np.zeros(3)
         self.law.reset()
+        observer = self.law.observer
+        if observer is not None:
+            # What the reset observer will output on the same error (its initial weights need
+            # not be zero): the trim makes up the difference.
+            fresh = observer.estimate(self._last_e2) + observer.delta
+            if np.isfinite(fresh).all() and np.isfinite(self._compensation).all():
+                self._trim = np.clip(self._trim + self._compensation - fresh,
+                                     -_MAX_ESTIMATED_ACCELERATION, _MAX_ESTIMATED_ACCELERATION)
+            self._compensation = fresh
 
     def note_sample(self, name, value, stamp):
         """Record one received sample of ``name`` ('position', 'velocity' or 'euler').
@@ -909,6 +916,7 @@ class OffboardSupervisor:
                               acceleration, float(euler[2]))
         if self.law.observer is not None:
             self._compensation = cmd.d_hat + cmd.delta
+            self._last_e2 = np.array(cmd.e2, dtype=float)
         saturated = bool(cmd.saturated) or cfg.thrust_map.saturated(cmd.thrust)
         if self._yaw_angle_mode:
             yaw = _wrap(float(ref.yaw))

@@ -119,3 +119,34 @@ def test_altitude_floor():
     assert envelope.altitude_problem(0.5, 0.5) is None
     assert 'below min_altitude' in envelope.altitude_problem(-98.0, 0.5)
     assert envelope.altitude_problem(math.nan, 0.5) is not None
+
+
+def test_campaign_domains_come_from_the_option_or_ros_domain_id():
+    from quadrnn_ros.tools import campaign
+    assert campaign.parse_domains('20-29') == tuple(range(20, 30))
+    assert campaign.parse_domains('5,20-22') == (5, 20, 21, 22)
+    for bad, words in (('20-', 'look like'), ('x', 'look like'), ('29-20', 'empty'),
+                       ('100-103', 'invalid ROS domain ids [102, 103]'), ('4,4', 'repeat')):
+        with pytest.raises(ValueError, match=words.replace('[', r'\[').replace(']', r'\]')):
+            campaign.parse_domains(bad)
+    # --domains: the first ones for the workers, the rest spares.
+    assert campaign.domain_pool(3, campaign.parse_domains('20-24')) == ([20, 21, 22], [23, 24])
+    with pytest.raises(ValueError, match='3 workers need 3 domains'):
+        campaign.domain_pool(3, (20, 21))
+    # ROS_DOMAIN_ID = N: N and the ids after it, one per worker.
+    assert campaign.domain_pool(4, environ={'ROS_DOMAIN_ID': '61'}) == ([61, 62, 63, 64], [])
+    with pytest.raises(ValueError, match='not valid ROS domains'):
+        campaign.domain_pool(3, environ={'ROS_DOMAIN_ID': '100'})
+    with pytest.raises(ValueError, match='integer'):
+        campaign.domain_pool(1, environ={'ROS_DOMAIN_ID': 'abc'})
+    # Two campaigns with distinct domains never share one.
+    first, _ = campaign.domain_pool(4, campaign.parse_domains('20-23'))
+    second, _ = campaign.domain_pool(4, environ={'ROS_DOMAIN_ID': '30'})
+    assert not set(first) & set(second)
+    # Neither: the fixed pool, from a PID-derived offset, all distinct.
+    assigned, spares = campaign.domain_pool(5, environ={})
+    assert len(set(assigned + spares)) == len(campaign.DOMAIN_POOL) and len(assigned) == 5
+    # The command line refuses a bad --domains with status 2 before running anything.
+    with pytest.raises(SystemExit) as exit_info:
+        campaign.main(['--domains', '300-301'])
+    assert exit_info.value.code == 2

@@ -25,8 +25,11 @@ trajectory and controller nodes in one process, the package's config files) with
 
 A run is a pure function of its case (:func:`cases` makes them, :func:`run_case` flies one),
 so the same cases can be mapped onto a cluster scheduler. Here they are spread over J worker
-processes (multiprocessing, 'spawn'), each on its own ROS domain (:data:`DOMAIN_POOL`) with
-discovery on loopback only; the node logs of the workers go to one log file.
+processes (multiprocessing, 'spawn'), each on its own ROS domain with discovery on loopback
+only; the node logs of the workers go to one log file. The domains (:func:`domain_pool`):
+``--domains`` (e.g. ``20-29``) if given, else ``ROS_DOMAIN_ID`` and the ones after it (one per
+worker), else :data:`DOMAIN_POOL` from a PID-derived offset. Two campaigns on one machine
+must get disjoint domains (distinct ``--domains``), or their runs feed each other messages.
 
 Errors are measured against the reference published for the same instant, on the ground truth,
 after the engagement transient: from :data:`ENGAGEMENT_TRANSIENT_S` (2 s: the hover the
@@ -93,9 +96,12 @@ MOTOR_FRACTION_RANGE = (0.1, 0.3)
 PAYLOAD_FRACTION_RANGE = (0.1, 0.2)
 #: Fault onset as a fraction of the flight's duration.
 FAULT_ONSET_FRACTION = 0.5
-#: ROS domains for the workers. The test and make set-ups derive theirs from a PID into 10..99,
-#: so these (the other valid ids on Linux) are not taken by them.
+#: ROS domains for the workers when neither ``--domains`` nor ``ROS_DOMAIN_ID`` is given. The
+#: test and make set-ups derive theirs from a PID into 10..99, so these (the other valid ids on
+#: Linux) are not taken by them.
 DOMAIN_POOL = tuple(range(215, 233)) + (100, 101)
+#: Valid ROS domain ids on Linux (DDS port ranges).
+VALID_DOMAINS = frozenset(range(0, 102)) | frozenset(range(215, 233))
 #: Keys every run result has (issue 4's list, plus the fault, the brake and tilt counts).
 RESULT_KEYS = ('case', 'seed', 'fault', 'max_error_m', 'rms_error_m', 'max_error_from_start_m',
                'failsafe_activations', 'brake_setpoints', 'nonfinite_setpoints',
@@ -362,19 +368,19 @@ def run_case(case, domain_id=None):
 _WORKER = {}
 
 
-def _init_worker(domains, assigned, log_path):
+def _init_worker(domains, spares, log_path):
     """Worker start: loopback discovery, a ROS domain of its own, node logs to ``log_path``.
 
-    ``domains`` is a queue holding one domain per worker; ``assigned`` lists them all, so a
-    worker whose domain turns out to be shared with another graph retries on one of the others
-    of the pool.
+    ``domains`` is a queue holding one domain per worker; ``spares`` lists the pool's domains
+    no worker holds, so a worker whose domain turns out to be shared with another graph retries
+    on one of them.
     """
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ.pop('ROS_LOCALHOST_ONLY', None)
     domain = domains.get()
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     _WORKER['domain'] = domain
-    _WORKER['spares'] = [d for d in DOMAIN_POOL if d not in assigned]
+    _WORKER['spares'] = list(spares)
     if log_path:
         fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
         os.dup2(fd, 1)
@@ -404,10 +410,71 @@ def _work(case):
     return result
 
 
-def _domains_for(jobs):
-    """Pick ``jobs`` distinct domains of the pool, starting at a PID-derived offset."""
+def parse_domains(text):
+    """Return the tuple of ROS domain ids of ``text``: ``20-29``, ``20,22`` or ``5,20-23``.
+
+    Raises ValueError (with the reason) for a malformed text, an invalid id (Linux: 0-101,
+    215-232) or a repeated one.
+    """
+    domains = []
+    for part in str(text).split(','):
+        low, dash, high = part.strip().partition('-')
+        try:
+            first = int(low)
+            last = int(high) if dash else first
+        except ValueError:
+            raise ValueError(f'domains must look like 20-29 or 20,22,30-31, got {text!r}') \
+                from None
+        if last < first:
+            raise ValueError(f'domain range {part.strip()!r} is empty')
+        domains.extend(range(first, last + 1))
+    invalid = sorted(d for d in domains if d not in VALID_DOMAINS)
+    if invalid:
+        raise ValueError(f'invalid ROS domain ids {invalid} (valid: 0-101, 215-232)')
+    if len(set(domains)) != len(domains):
+        raise ValueError(f'domains repeat an id: {text!r}')
+    return tuple(domains)
+
+
+def domain_pool(jobs, domains=None, environ=None):
+    """Return (the ``jobs`` domains of the workers, the spare domains) for a campaign.
+
+    Args:
+        jobs: number of worker processes.
+        domains: ids to use (e.g. ``parse_domains('20-29')``), at least ``jobs`` of them; the
+            ones beyond ``jobs`` are spares for a worker whose domain turns out to be shared.
+        environ: the environment to read ``ROS_DOMAIN_ID`` from (None: ``os.environ``).
+            Without ``domains``, ``ROS_DOMAIN_ID`` = N gives N, N+1, ..., N+jobs-1 (no spares).
+            Without either, :data:`DOMAIN_POOL` from a PID-derived offset.
+
+    Raises:
+        ValueError: too few domains, or ids that are not valid ROS domains.
+    """
+    jobs = int(jobs)
+    environ = os.environ if environ is None else environ
+    if domains is not None:
+        pool = tuple(domains)
+        if len(pool) < jobs:
+            raise ValueError(f'{jobs} workers need {jobs} domains, --domains gives {len(pool)}')
+        return list(pool[:jobs]), list(pool[jobs:])
+    given = str(environ.get('ROS_DOMAIN_ID', '')).strip()
+    if given:
+        try:
+            first = int(given)
+        except ValueError:
+            raise ValueError(f'ROS_DOMAIN_ID must be an integer, got {given!r}') from None
+        pool = tuple(range(first, first + jobs))
+        invalid = [d for d in pool if d not in VALID_DOMAINS]
+        if invalid:
+            raise ValueError(f'ROS_DOMAIN_ID={first} with {jobs} workers needs domains '
+                             f'{first}-{first + jobs - 1}, and {invalid} are not valid ROS '
+                             'domains: use --domains')
+        return list(pool), []
     start = os.getpid() % len(DOMAIN_POOL)
-    return [DOMAIN_POOL[(start + k) % len(DOMAIN_POOL)] for k in range(jobs)]
+    pool = [DOMAIN_POOL[(start + k) % len(DOMAIN_POOL)] for k in range(len(DOMAIN_POOL))]
+    if jobs > len(pool):
+        raise ValueError(f'jobs must be in 1..{len(DOMAIN_POOL)}, got {jobs}')
+    return pool[:jobs], pool[jobs:]
 
 
 class ProgressBar:
@@ -437,34 +504,40 @@ class ProgressBar:
 
 
 def execute(runs=DEFAULT_RUNS, seed=0, jobs=None, duration=DEFAULT_DURATION, overrides=None,
-            progress=True, log_path=None):
+            progress=True, log_path=None, domains=None):
     """Run a whole campaign; return ``{'runs': [result, ...], 'summary': {...}}``.
 
     Args:
         runs, seed, duration, overrides: see :func:`cases`.
-        jobs: worker processes (None: the number of CPUs), at most len(DOMAIN_POOL).
+        jobs: worker processes (None: the number of CPUs, at most the number of domains
+            given).
         progress: draw a progress bar on stderr.
         log_path: file the workers' node logs are appended to (None: a new temporary file,
             whose path is in the summary).
+        domains: ROS domain ids for the workers (see :func:`domain_pool`; None: from
+            ``ROS_DOMAIN_ID``, else :data:`DOMAIN_POOL`).
     """
     all_cases = cases(runs, seed, duration, overrides)
+    explicit = jobs is not None
     jobs = int(jobs or os.cpu_count() or 1)
-    if not 1 <= jobs <= len(DOMAIN_POOL):
-        raise ValueError(f'jobs must be in 1..{len(DOMAIN_POOL)}, got {jobs}')
+    if domains is not None and not explicit:
+        jobs = min(jobs, len(domains))
+    if jobs < 1:
+        raise ValueError(f'jobs must be >= 1, got {jobs}')
     jobs = min(jobs, len(all_cases))
+    assigned, spares = domain_pool(jobs, domains)
     if log_path is None:
         fd, log_path = tempfile.mkstemp(prefix='quadrnn-campaign-', suffix='.log')
         os.close(fd)
     context = multiprocessing.get_context('spawn')
-    assigned = _domains_for(jobs)
-    domains = context.Queue()
+    queue = context.Queue()
     for domain in assigned:
-        domains.put(domain)
+        queue.put(domain)
     bar = ProgressBar(len(all_cases)) if progress else None
     started = time.monotonic()
     results = []
     with context.Pool(jobs, initializer=_init_worker,
-                      initargs=(domains, assigned, log_path)) as pool:
+                      initargs=(queue, spares, log_path)) as pool:
         for result in pool.imap_unordered(_work, all_cases):
             results.append(result)
             if bar is not None:
@@ -606,6 +679,14 @@ def parse_override(text):
     return node, param, value
 
 
+def domains_argument(text):
+    """Argparse type of ``--domains`` (see :func:`parse_domains`)."""
+    try:
+        return parse_domains(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
 def main(argv=None):
     """Run ``python -m quadrnn_ros campaign``; return the exit status."""
     parser = argparse.ArgumentParser(prog='quadrnn_ros campaign',
@@ -624,6 +705,9 @@ def main(argv=None):
                              'VALUE in YAML), may be repeated')
     parser.add_argument('--log', metavar='FILE',
                         help='file for the node logs of the workers (default: a temporary file)')
+    parser.add_argument('--domains', metavar='RANGE', type=domains_argument, default=None,
+                        help='ROS domain ids for the workers, e.g. 20-29 or 20,22,30-31 '
+                             '(default: ROS_DOMAIN_ID and the ids after it, one per worker)')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     overrides = {}
@@ -631,7 +715,7 @@ def main(argv=None):
         overrides.setdefault(node, {})[param] = value
     try:
         result = execute(args.runs, args.seed, args.jobs, args.duration, overrides,
-                         progress=not args.quiet, log_path=args.log)
+                         progress=not args.quiet, log_path=args.log, domains=args.domains)
     except ValueError as error:
         print(f'quadrnn_ros campaign: {error}', file=sys.stderr)
         return 2

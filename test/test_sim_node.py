@@ -318,3 +318,31 @@ def test_another_clock_publisher_is_an_error_with_a_diagnostics_entry_in_both_mo
         executor.shutdown()
         sim.destroy_node()
         other.destroy_node()
+
+
+def test_a_malformed_serialized_joy_is_dropped_and_reported_under_its_name(ros_context, capfd):
+    import struct
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import serialize_message
+    sim = make_sim(ros_context, Parameter('autostart', value=False))
+    sender = Node('sender', context=ros_context)
+    joy = sender.create_publisher(Joy, dji.TOPIC_SETPOINT,
+                                  QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(sim)
+    executor.add_node(sender)
+    spin_until(executor, lambda: sim._setpoint_sub.get_publisher_count() > 0, timeout=5.0)
+    good = serialize_message(Joy(axes=[0.0, 0.0, 40.0, 0.0, float(dji.DEFAULT_FLAG)]))
+    bad = good[:20] + struct.pack('<I', 10 ** 6) + good[24:]   # axes: a million floats
+    for _ in range(5):
+        joy.publish(bad)
+    spin_until(executor, lambda: sim.malformed_setpoints == 5, timeout=5.0)
+    joy.publish(good)
+    spin_until(executor, lambda: sim.autopilot.stats['received'] == 1, timeout=5.0)
+    assert sim.autopilot.stats['accepted'] == 1 and sim.malformed_setpoints == 5
+    err = capfd.readouterr().err
+    lines = [line for line in err.splitlines() if 'malformed setpoint message dropped' in line]
+    assert len(lines) == 1 and '[sim]' in lines[0] and 'axes length 1000000' in lines[0]
+    assert 'sequence size exceeds remaining buffer' not in err
+    sim.destroy_node()
+    sender.destroy_node()

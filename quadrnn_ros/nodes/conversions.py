@@ -9,6 +9,7 @@ Every function that builds a message takes the stamp as float seconds and never 
 """
 
 import math
+import struct
 
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, Quaternion, Transform, Twist, Vector3
@@ -260,3 +261,46 @@ def joy_to_setpoint(msg):
 
     """
     return Setpoint.from_axes(msg.axes)
+
+
+# --- serialized messages -------------------------------------------------------------------------
+def decode_joy(data):
+    """Return (stamp sec, stamp nanosec, axes tuple) of a CDR-serialized sensor_msgs/Joy.
+
+    For a subscription that takes raw messages, so that a malformed one is reported by the node
+    that drops it (the middleware's own deserialisation error names no node). Understands plain
+    CDR (XCDR1, either byte order, as ROS 2 middlewares publish); other encapsulations raise.
+
+    Raises:
+        ValueError: with the reason, for a truncated or inconsistent message.
+    """
+    data = bytes(data)
+    if len(data) < 4 or data[0] != 0 or data[1] not in (0, 1):
+        raise ValueError(f'not a plain CDR message (encapsulation {data[:2].hex() or "none"})')
+    endian = '<' if data[1] == 1 else '>'
+    body = memoryview(data)[4:]
+    size = len(body)
+
+    def uint32(offset, what):
+        if offset + 4 > size:
+            raise ValueError(f'truncated before {what} ({size} bytes)')
+        return struct.unpack_from(endian + 'I', body, offset)[0]
+
+    if size < 8:
+        raise ValueError(f'truncated header ({size} bytes)')
+    sec, nanosec = struct.unpack_from(endian + 'iI', body, 0)
+    length = uint32(8, 'frame_id')
+    offset = 12 + length
+    if offset > size:
+        raise ValueError(f'frame_id length {length} exceeds the {size}-byte message')
+    offset = (offset + 3) & ~3
+    count = uint32(offset, 'axes')
+    offset += 4
+    if offset + 4 * count > size:
+        raise ValueError(f'axes length {count} exceeds the {size}-byte message')
+    axes = struct.unpack_from(f'{endian}{count}f', body, offset)
+    offset += 4 * count
+    buttons = uint32(offset, 'buttons')
+    if offset + 4 + 4 * buttons > size:
+        raise ValueError(f'buttons length {buttons} exceeds the {size}-byte message')
+    return sec, nanosec, axes

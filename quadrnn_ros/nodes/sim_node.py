@@ -187,8 +187,11 @@ class SimNode(Node):
         self._inputs_msg = WrenchStamped()
         self._inputs_msg.header.frame_id = FRAME_BODY
         self._clock_msg = Clock()
-        self._setpoint_sub = self.create_subscription(Joy, dji.TOPIC_SETPOINT, self._on_setpoint,
-                                                      qos)
+        # Raw: the sim decodes the Joy itself, so a malformed one is dropped and reported under
+        # this node's name (the middleware would print an error without it on every message).
+        self._setpoint_sub = self.create_subscription(
+            Joy, dji.TOPIC_SETPOINT, self._on_raw_setpoint, qos, raw=True)
+        self.malformed_setpoints = 0
 
         self.published = dict.fromkeys(sensors.TELEMETRY_TOPICS + (sensors.GROUND_TRUTH,), 0)
         self.lockstep_timeouts = 0
@@ -255,15 +258,24 @@ class SimNode(Node):
         return SetParametersResult(successful=True)
 
     # -- setpoints -------------------------------------------------------------------------------
-    def _on_setpoint(self, msg):
+    def _on_raw_setpoint(self, data):
+        """Decode a serialized Joy; drop (and report, throttled) a malformed one."""
+        try:
+            sec, nanosec, axes = conversions.decode_joy(data)
+        except ValueError as error:
+            self.malformed_setpoints += 1
+            self.get_logger().warn(f'malformed setpoint message dropped: {error}',
+                                   throttle_duration_sec=2.0)
+            return
+        self._on_setpoint(sec * _NANO + nanosec, axes)
+
+    def _on_setpoint(self, stamp_ns, axes):
         """Fly a Joy setpoint (validated by the autopilot) and release a lockstep wait.
 
         A setpoint stamped after the latest /clock cannot answer any state the sim published
         (a controller on another clock, or a forged stamp): it is refused, not flown, and
         logged. Only an accepted setpoint counts as the controller's answer for lockstep.
         """
-        stamp = msg.header.stamp
-        stamp_ns = stamp.sec * _NANO + stamp.nanosec
         if stamp_ns > self._clock_ns:
             self.future_setpoints += 1
             self.get_logger().warn(
@@ -272,7 +284,7 @@ class SimNode(Node):
                 throttle_duration_sec=2.0)
             return
         try:
-            result = self.autopilot.command(msg.axes)
+            result = self.autopilot.command(axes)
         except Exception as error:  # noqa: BLE001 - a message must never stop the sim
             self.get_logger().warn(f'setpoint ignored: {error!r}', throttle_duration_sec=2.0)
             return

@@ -45,6 +45,10 @@ controller:
     acceleration_filter_gain: 0.3 # low-pass gain of the acceleration used for the prediction
     frozen_timeout: 0.25          # s a value may repeat exactly while moving (stuck sensor)
     status_timeout: 0.0           # s; 0 = the larger of 0.5 s and state_timeout
+    max_state_tilt_deg: 60.0      # deg; a larger measured tilt is invalid state (brake)
+    min_toggle_interval: 0.5      # s between accepted ~/enable changes
+    min_reset_interval: 1.0       # s between accepted ~/reset_observer calls
+    allow_unvalidated_gains: false  # true: fly gains outside the validated region (warning)
     setpoint_flag: 34             # 0x22 = VERTICAL_THRUST | HORIZONTAL_ANGLE | YAW_ANGLE | BODY
     require_in_air: true
     auto_enable: false            # enable with the /controller/enable service

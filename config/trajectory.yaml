@@ -17,3 +17,4 @@ trajectory:
     rate: 50.0                # Hz, >= 50
     frame_id: world
     path_points: 200
+    min_altitude: 0.5         # m above the ground the whole path must keep

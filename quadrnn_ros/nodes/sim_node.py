@@ -220,7 +220,7 @@ class SimNode(Node):
         self._diagnostics_pub = self.create_publisher(
             DiagnosticArray, '/diagnostics', 10,
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
-        self._check_timer = self.create_timer(CHECK_PERIOD, self._on_check)
+        self._last_check = -math.inf    # time.monotonic() of the last _on_check
         if self._node_params['lockstep']:
             timing = f'lockstep {self._node_params["lockstep_period"]} s'
         else:
@@ -324,6 +324,8 @@ class SimNode(Node):
                     self.get_logger().warn(f'no controller after {wait} s; starting anyway')
                 self._begin()
             return
+        if now - self._last_check >= CHECK_PERIOD:
+            self._on_check()
         if self._state == 'waiting' and now - self._wait_started > \
                 self._node_params['lockstep_timeout']:
             self.lockstep_timeouts += 1
@@ -373,7 +375,8 @@ class SimNode(Node):
                 '(give each a distinct ROS_DOMAIN_ID)')
 
     def _on_check(self):
-        """Wall timer: the other-/clock check and /diagnostics."""
+        """Check for other /clock publishers and publish /diagnostics (every CHECK_PERIOD s)."""
+        self._last_check = time.monotonic()
         self._warn_if_not_alone()
         self._diagnostics_pub.publish(self.diagnostics())
 
@@ -450,6 +453,8 @@ class SimNode(Node):
             self._publish(autopilot.pop_telemetry())
             self._publish_clock()
             return
+        if now - self._last_check >= CHECK_PERIOD:
+            self._on_check()
         rtf = self._node_params['real_time_factor']
         target = self._rt_tick0 + int((now - self._rt_wall0) * rtf / autopilot.dt)
         behind = target - autopilot.tick

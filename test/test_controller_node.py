@@ -358,7 +358,9 @@ def test_enable_and_reset_observer_services(rig):
     assert response.success and not controller.supervisor.enabled
     count = len(drone.joys)
     rig.step(10)
-    assert len(drone.joys) == count
+    # One brake setpoint hands the vehicle to the autopilot, then nothing.
+    assert len(drone.joys) == count + 1
+    assert dji.Setpoint.from_axes(drone.joys[-1][1]).is_brake
     # Disabled, so no tick adapts after the reset: the weights are exactly the initial ones.
     response = call(rig, Trigger, '/controller/reset_observer', Trigger.Request())
     assert response.success and response.message

@@ -62,9 +62,13 @@ def churn_flight(trajectory):
                       'enabled', 'disabled'))
     assert 15 <= changes <= 21
     during = flight.time >= CHURN_START
-    height_error = (flight.position[:, 2] - flight.ref_position[:, 2])[during]
-    assert np.all(np.isfinite(height_error))
-    return height_error, flight.position[during, 2]
+    error = (flight.position - flight.ref_position)[during]
+    assert np.all(np.isfinite(error))
+    # Each accepted disable hands the vehicle over with one brake setpoint (it holds instead
+    # of flying the last attitude command open loop for the autopilot's 0.5 s timeout).
+    assert flight.metrics['failsafe_activations'] >= changes // 2
+    assert np.abs(error[:, :2]).max() <= 0.5
+    return error[:, 2], flight.position[during, 2]
 
 
 @pytest.mark.ros
@@ -77,12 +81,10 @@ def test_enable_and_reset_churn_at_100_hz_keeps_the_hover_height():
 @pytest.mark.ros
 @pytest.mark.slow
 def test_enable_and_reset_churn_on_the_lemniscate_never_walks_the_vehicle_down():
-    # Disabled half of the time, the autopilot flies the last setpoint open loop for 0.5 s
-    # then brakes while the lemniscate turns: a larger but bounded error, no descent.
     height_error, height = churn_flight({'shape': 'lemniscate'})
-    assert np.abs(height_error).max() <= 0.15
-    assert np.mean(height_error) > -0.05
-    assert height.min() > 1.85
+    assert np.abs(height_error).max() <= 0.10
+    assert abs(np.mean(height_error)) < 0.02
+    assert height.min() > 1.9
 
 
 def test_the_thrust_envelope_straddles_hover_both_ways():

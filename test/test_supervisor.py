@@ -720,6 +720,23 @@ def test_enable_and_reset_are_rate_limited():
     assert not accepted and 'no observer' in reason
 
 
+def test_disabling_in_flight_hands_over_with_one_brake_setpoint():
+    supervisor = make()
+    reference = Sample(hover_reference(), 0.0)
+    assert supervisor.request_enable(True, 0.0)[0]
+    assert not supervisor.step(0.0, measurements(0.0), reference).setpoint.is_brake
+    assert supervisor.request_enable(False, 0.5)[0]
+    results = [supervisor.step(t, measurements(t), reference) for t in (0.52, 0.54, 0.56)]
+    assert results[0].setpoint.is_brake and results[0].diagnostics.mode == MODE_DISABLED
+    assert [r.setpoint for r in results[1:]] == [None, None]
+    # Never engaged (disabled while waiting): nothing to hand over.
+    waiting = make()
+    assert waiting.request_enable(True, 0.0)[0]
+    waiting.step(0.0, measurements(0.0, status=dji.STATUS_ON_GROUND), reference)
+    assert waiting.request_enable(False, 0.5)[0]
+    assert waiting.step(0.52, measurements(0.52), reference).setpoint is None
+
+
 def test_a_touch_down_latches_until_disable_then_enable():
     supervisor = make()
     reference = Sample(hover_reference(), 0.0)

@@ -486,6 +486,7 @@ class OffboardSupervisor:
         self.landed = False             # latched on touch-down while flying (see step)
         self._last_toggle_t = None      # tick time [s] of the last accepted enable change
         self._last_reset_t = None       # tick time [s] of the last accepted observer reset
+        self._hand_over = False         # publish one brake on the next disabled tick
         self._trim = np.zeros(3)        # compensation [m/s^2] kept across observer resets
         self._compensation = np.zeros(3)  # the observer's d_hat + Delta of the last law call
         self._last_e2 = np.zeros(3)     # the law's e2 [m/s] of the last call
@@ -523,6 +524,8 @@ class OffboardSupervisor:
 
         Rate-limited: a change of state within ``min_toggle_interval`` of the last accepted one
         is refused (a repeated request for the current state is accepted and changes nothing).
+        Disabling a supervisor that was flying publishes one brake setpoint on the next tick
+        (``mode='disabled'``), then nothing.
         After a touch-down (:attr:`landed`) enabling is refused until a disable re-arms.
         """
         enabled = bool(enabled)
@@ -540,6 +543,10 @@ class OffboardSupervisor:
         self._last_toggle_t = t
         if not enabled:
             self.landed = False
+            # Hand over with one brake setpoint while the vehicle was flying on ours, so it
+            # holds where it is instead of flying our last attitude command open loop until
+            # the autopilot's setpoint timeout.
+            self._hand_over = self._active or self._failsafe
         self.enable(enabled)
         return True, 'enabled' if enabled else 'disabled'
 
@@ -624,7 +631,12 @@ class OffboardSupervisor:
                            nonfinite_rejected=self.nonfinite_rejected,
                            observer_resets=self.observer_resets)
         if not self.enabled:
+            if self._hand_over:
+                self._hand_over = False
+                diag.reason = 'disabled: one brake setpoint hands the vehicle to its autopilot'
+                return StepResult(dji.Setpoint.brake(), diag)
             return StepResult(None, diag)
+        self._hand_over = False
         if not math.isfinite(t):
             return self._brake(diag, f'tick time is not finite ({t})')
 

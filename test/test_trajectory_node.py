@@ -134,6 +134,9 @@ def test_a_path_below_min_altitude_is_refused_and_the_flown_one_kept(rig):
     assert node.set_parameters([Parameter('position', value=[0.0, 0.0, 0.2])])[0].successful
     result, = node.set_parameters([Parameter('shape', value='hover')])
     assert not result.successful and 'min_altitude' in result.reason
+    # The clock of the stamps cannot change under a flying controller.
+    result, = node.set_parameters([Parameter('use_sim_time', value=False)])
+    assert not result.successful and 'use_sim_time' in result.reason
     # The node keeps publishing the accepted path (altitude 0.5 m).
     publish_clock(clock, 2_000_000_000)
     count = len(received)

@@ -13,7 +13,11 @@ What it does, in order, on each tick:
    with ``require_in_air``, while the flight status is known and not IN_AIR
    (``mode='waiting'``). When the supervisor becomes active it starts the commanded reference at
    the measured position (a ramp offset that decays to zero at ``ramp_speed``), so enabling
-   never commands a step.
+   never commands a step. Disabling in flight publishes one brake setpoint (the vehicle holds),
+   then nothing. :meth:`OffboardSupervisor.request_enable` and
+   :meth:`OffboardSupervisor.request_reset` are the rate-limited commands of the node's
+   services (``min_toggle_interval``, ``min_reset_interval``); a reset is bumpless (the learned
+   compensation becomes a trim, see :meth:`OffboardSupervisor.reset_observer`).
 2. State validity. Position, velocity and attitude (and, with ``require_in_air``, the flight
    status) must be present, finite, plausible (``max_position``, ``max_speed``) and younger
    than ``state_timeout`` (a stamp more than ``state_timeout`` ahead of ``t`` is invalid too).

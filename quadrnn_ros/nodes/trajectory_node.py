@@ -141,6 +141,11 @@ class TrajectoryNode(Node):
         """Refuse values that do not make a valid trajectory, with the core's reason."""
         values = dict(self._values)
         for parameter in parameters:
+            if parameter.name == 'use_sim_time' and \
+                    parameter.value != self.get_parameter('use_sim_time').value:
+                return SetParametersResult(
+                    successful=False, reason='use_sim_time is fixed at start: the reference '
+                    'stamps would jump to another clock under a flying controller')
             if parameter.name in PARAMETERS:
                 values[parameter.name] = parameter.value
         try:

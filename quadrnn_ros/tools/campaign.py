@@ -1,7 +1,7 @@
 """Monte Carlo fault-injection campaign: many sim-in-the-loop flights, in parallel.
 
 ``python -m quadrnn_ros campaign [--runs N] [--seed S] [--jobs J] [--json FILE]
-[--duration S] [--set NODE.PARAM=VALUE]... [--log FILE] [--quiet]``
+[--duration S] [--set NODE.PARAM=VALUE]... [--log FILE] [--domains RANGE] [--quiet]``
 
 Each run is one lockstep SIL flight of the lemniscate (:func:`quadrnn_ros.tools.sil.fly`: the sim,
 trajectory and controller nodes in one process, the package's config files) with

@@ -142,8 +142,10 @@ def test_nan_burst_on_the_rates_needs_no_brake():
 def test_stuck_sensor_is_detected_and_braked_until_it_moves_again(topic, stuck, bound):
     # A sensor that repeats its last value with fresh stamps passes the age checks; the
     # controller's frozen-value check (frozen_timeout 0.25 s while moving) catches it and brakes
-    # until the value changes. The error bound is on the braked vehicle against the reference,
-    # which moves on at about 0.9 m/s (1.5 s stuck: the vehicle stops, the reference does not).
+    # until the value changes or the vehicle has been at rest for 0.25 s (a repeat at rest is
+    # no evidence); flying on the frozen value, the vehicle moves and it brakes again within
+    # 0.25 s. The error bound is on the braked vehicle against the reference, which moves on
+    # at about 0.9 m/s (1.5 s stuck: the vehicle stops, the reference does not).
     flight = fly({'faults.freeze.topic': topic, 'faults.freeze.start': FAULT_TIME,
                   'faults.freeze.duration': stuck})
     assert_setpoints_safe(flight)
@@ -151,7 +153,9 @@ def test_stuck_sensor_is_detected_and_braked_until_it_moves_again(topic, stuck, 
     assert len(brakes) > 0
     assert 0.25 - 1e-6 <= brakes.min() <= 0.25 + 2 * PERIOD + 1e-6
     assert brakes.max() <= stuck + PERIOD + 1e-6    # flies again once the value moves
-    assert len(brakes) >= round((stuck - 0.25) / PERIOD) - 1   # braked throughout
+    assert len(brakes) >= 0.5 * round((stuck - 0.25) / PERIOD)   # braked most of the time
+    gaps = np.diff(np.concatenate([brakes, [stuck]]))
+    assert gaps.max() <= 0.5 + 1e-6   # never flies on the frozen value for long
     assert (window_max(flight, 0.0, FAULT_TIME) < 0.10).all()
     assert (window_max(flight, FAULT_TIME) < bound).all()
     assert (window_max(flight, FAULT_TIME + stuck + 2.5) < 0.05).all()  # recovered

@@ -296,8 +296,9 @@ def _spin_until(executor, condition, timeout=10.0):
 
 def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(ros_context):
     sim = SimNode(context=ros_context, parameter_overrides=[
-        Parameter('autostart', value=False), Parameter('lockstep_timeout', value=5.0)])
+        Parameter('autostart', value=False), Parameter('lockstep_timeout', value=0.2)])
     source = JoySource(ros_context)
+    unanswered = []
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(sim)
     executor.add_node(source)
@@ -314,10 +315,13 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
         # The sim waits for an answer stamped at the chunk end: these Joys are that answer.
         assert _spin_until(executor, lambda: abs(source.clock - sim.autopilot.time) < 1e-9)
         source.values.clear()
+        accepted = sim.autopilot.stats['accepted']
         for axes in burst:
             source.send(axes)
-        # Lockstep advances one chunk on any answer, valid or not: the sim never stops.
+        # Lockstep advances one chunk on an accepted answer, and on its timeout when every Joy
+        # of the burst was rejected (a rejected setpoint is no answer): the sim never stops.
         assert _spin_until(executor, lambda: sim.autopilot.tick >= tick + 20), 'sim stopped'
+        unanswered.append(sim.autopilot.stats['accepted'] == accepted)
         assert _spin_until(executor, lambda: len(source.values) > 0)
         assert all(math.isfinite(v) for v in source.values)
         assert np.isfinite(sim.autopilot.state.to_vector()).all()
@@ -325,7 +329,8 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
     check()
     stats = sim.autopilot.stats
     assert stats['received'] >= 60 and stats['rejected'] > 0 and stats['accepted'] > 0
-    assert sim.lockstep_timeouts == 0
+    assert 0 < sum(unanswered) < len(unanswered)
+    assert sim.lockstep_timeouts == sum(unanswered)
     sim.destroy_node()
     source.destroy_node()
 

@@ -142,8 +142,10 @@ def test_nan_burst_on_the_rates_needs_no_brake():
 def test_stuck_sensor_is_detected_and_braked_until_it_moves_again(topic, stuck, bound):
     # A sensor that repeats its last value with fresh stamps passes the age checks; the
     # controller's frozen-value check (frozen_timeout 0.25 s while moving) catches it and brakes
-    # until the value changes. The error bound is on the braked vehicle against the reference,
-    # which moves on at about 0.9 m/s (1.5 s stuck: the vehicle stops, the reference does not).
+    # until the value changes or the vehicle has been at rest for 0.25 s (a repeat at rest is
+    # no evidence); flying on the frozen value, the vehicle moves and it brakes again within
+    # 0.25 s. The error bound is on the braked vehicle against the reference, which moves on
+    # at about 0.9 m/s (1.5 s stuck: the vehicle stops, the reference does not).
     flight = fly({'faults.freeze.topic': topic, 'faults.freeze.start': FAULT_TIME,
                   'faults.freeze.duration': stuck})
     assert_setpoints_safe(flight)
@@ -151,7 +153,9 @@ def test_stuck_sensor_is_detected_and_braked_until_it_moves_again(topic, stuck, 
     assert len(brakes) > 0
     assert 0.25 - 1e-6 <= brakes.min() <= 0.25 + 2 * PERIOD + 1e-6
     assert brakes.max() <= stuck + PERIOD + 1e-6    # flies again once the value moves
-    assert len(brakes) >= round((stuck - 0.25) / PERIOD) - 1   # braked throughout
+    assert len(brakes) >= 0.5 * round((stuck - 0.25) / PERIOD)   # braked most of the time
+    gaps = np.diff(np.concatenate([brakes, [stuck]]))
+    assert gaps.max() <= 0.5 + 1e-6   # never flies on the frozen value for long
     assert (window_max(flight, 0.0, FAULT_TIME) < 0.10).all()
     assert (window_max(flight, FAULT_TIME) < bound).all()
     assert (window_max(flight, FAULT_TIME + stuck + 2.5) < 0.05).all()  # recovered
@@ -292,8 +296,9 @@ def _spin_until(executor, condition, timeout=10.0):
 
 def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(ros_context):
     sim = SimNode(context=ros_context, parameter_overrides=[
-        Parameter('autostart', value=False), Parameter('lockstep_timeout', value=5.0)])
+        Parameter('autostart', value=False), Parameter('lockstep_timeout', value=0.2)])
     source = JoySource(ros_context)
+    unanswered = []
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(sim)
     executor.add_node(source)
@@ -310,10 +315,13 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
         # The sim waits for an answer stamped at the chunk end: these Joys are that answer.
         assert _spin_until(executor, lambda: abs(source.clock - sim.autopilot.time) < 1e-9)
         source.values.clear()
+        accepted = sim.autopilot.stats['accepted']
         for axes in burst:
             source.send(axes)
-        # Lockstep advances one chunk on any answer, valid or not: the sim never stops.
+        # Lockstep advances one chunk on an accepted answer, and on its timeout when every Joy
+        # of the burst was rejected (a rejected setpoint is no answer): the sim never stops.
         assert _spin_until(executor, lambda: sim.autopilot.tick >= tick + 20), 'sim stopped'
+        unanswered.append(sim.autopilot.stats['accepted'] == accepted)
         assert _spin_until(executor, lambda: len(source.values) > 0)
         assert all(math.isfinite(v) for v in source.values)
         assert np.isfinite(sim.autopilot.state.to_vector()).all()
@@ -321,7 +329,8 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
     check()
     stats = sim.autopilot.stats
     assert stats['received'] >= 60 and stats['rejected'] > 0 and stats['accepted'] > 0
-    assert sim.lockstep_timeouts == 0
+    assert 0 < sum(unanswered) < len(unanswered)
+    assert sim.lockstep_timeouts == sum(unanswered)
     sim.destroy_node()
     source.destroy_node()
 

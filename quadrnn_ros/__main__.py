@@ -12,6 +12,7 @@ COMMANDS = {
     'controller': 'quadrnn_ros.nodes.controller_node:main',
     'sim': 'quadrnn_ros.nodes.sim_node:main',
     'trajectory': 'quadrnn_ros.nodes.trajectory_node:main',
+    'bridge': 'quadrnn_ros.nodes.bridge_node:main',
     'sil': 'quadrnn_ros.tools.sil:main',
     'evaluate': 'quadrnn_ros.tools.evaluate:main',
     'campaign': 'quadrnn_ros.tools.campaign:main',

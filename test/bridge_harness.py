@@ -1,0 +1,141 @@
+"""Test infrastructure: the bridge, controller and trajectory nodes against the test server.
+
+As deployed, each in a process of its own: the test server (the simulated M100 behind a
+rosbridge v2 websocket, :class:`rosbridge_server.RemoteServer`), the controller and the
+trajectory generator (``python -m quadrnn_ros ...``); the bridge node runs in the test process on
+a MultiThreadedExecutor (so its counters can be read), with a probe node that records the
+reference and the setpoints. All on wall time, as on the drone (no /clock).
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+from quadrnn_ros.common import dji
+from quadrnn_ros.common.params import config_dir
+from quadrnn_ros.nodes import conversions
+import rclpy
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.parameter import Parameter
+from rosbridge_server import RemoteServer
+from sensor_msgs.msg import Joy
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+
+def _start(executable, values):
+    """Start ``python -m quadrnn_ros <executable>`` with config/<executable>.yaml + overrides."""
+    command = [sys.executable, '-m', 'quadrnn_ros', executable, '--ros-args', '--params-file',
+               os.path.join(config_dir(), executable + '.yaml')]
+    for name, value in values.items():
+        command += ['-p', f'{name}:={json.dumps(value)}']
+    # BRIDGE_TEST_LOG names a file for the nodes' output (debugging a flight); else it is dropped.
+    log = open(os.environ.get('BRIDGE_TEST_LOG', os.devnull), 'a')
+    return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+
+
+def _params(values):
+    return [Parameter(name, value=value) for name, value in (values or {}).items()]
+
+
+class Flight:
+    """The nodes of one test flight and what they did (see the module docstring)."""
+
+    def __init__(self, context, server, bridge=None, controller=None, trajectory=None,
+                 fly=True):
+        """Start the server and the nodes (controller and trajectory only with ``fly``)."""
+        from quadrnn_ros.nodes.bridge_node import BridgeNode
+
+        self.server = server
+        port = server.start()
+        self.context = context
+        self.nodes = []
+        self.bridge = BridgeNode(context=context, parameter_overrides=_params(
+            dict({'port': port}, **(bridge or {}))))
+        self.nodes.append(self.bridge)
+        self.processes = []
+        if fly:
+            values = {'relative_start': True, 'start_time': 1.0}
+            values.update(trajectory or {})
+            self.processes = [_start('controller', controller or {}),
+                              _start('trajectory', values)]
+        self.probe = rclpy.create_node('flight_probe', context=context)
+        self.nodes.append(self.probe)
+        self.references = []  # (stamp [s], position (3,))
+        self.setpoints = []  # (wall time [s] of arrival, axes)
+        self._lock = threading.Lock()
+        self.probe.create_subscription(MultiDOFJointTrajectory, dji.TOPIC_REFERENCE,
+                                       self._on_reference, 10)
+        self.probe.create_subscription(Joy, dji.TOPIC_SETPOINT, self._on_setpoint, 10)
+        self.executor = MultiThreadedExecutor(num_threads=4, context=context)
+        for node in self.nodes:
+            self.executor.add_node(node)
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+
+    def _on_reference(self, msg):
+        reference, stamp = conversions.msg_to_reference(msg)
+        with self._lock:
+            self.references.append((stamp, np.array(reference.position, dtype=float)))
+
+    def _on_setpoint(self, msg):
+        with self._lock:
+            self.setpoints.append((time.time(), list(msg.axes)))
+
+    def wait_for(self, predicate, timeout, what):
+        """Poll ``predicate()`` every 10 ms until true; AssertionError after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            assert time.monotonic() < deadline, f'timed out waiting for {what}'
+            time.sleep(0.01)
+
+    def call(self, service_type, name, request, timeout=10.0):
+        """Call a ROS 2 service from the probe node; return the response."""
+        client = self.probe.create_client(service_type, name)
+        try:
+            assert client.wait_for_service(timeout_sec=timeout), f'{name} not available'
+            future = client.call_async(request)
+            self.wait_for(future.done, timeout, name)
+            return future.result()
+        finally:
+            self.probe.destroy_client(client)
+
+    def tracking_error(self, start, end):
+        """Return the true position minus the reference (N, 3) [m] over wall times [start, end]."""
+        with self._lock:
+            references = list(self.references)
+        truth = [(t, np.array(p)) for t, p in self.server.snapshot()['truth']
+                 if start <= t <= end]
+        ref_t = np.array([t for t, _ in references])
+        ref_p = np.array([p for _, p in references])
+        times = np.array([t for t, _ in truth])
+        keep = (times >= ref_t[0]) & (times <= ref_t[-1])
+        position = np.array([p for _, p in truth])[keep]
+        reference = np.column_stack([np.interp(times[keep], ref_t, ref_p[:, i])
+                                     for i in range(3)])
+        return position - reference
+
+    def close(self):
+        """Stop the executor, destroy the nodes, stop the processes and the server."""
+        for process in self.processes:
+            process.send_signal(signal.SIGINT)
+        for process in self.processes:
+            try:
+                process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+        self.executor.shutdown(timeout_sec=5.0)
+        for node in self.nodes:
+            node.destroy_node()
+        self._thread.join(5.0)
+        self.server.stop()
+
+
+def make_server(latency=0.0, jitter=0.0, **m100):
+    """Return a test server in a subprocess (keyword arguments go to ``M100``)."""
+    return RemoteServer(latency=latency, jitter=jitter, **m100)

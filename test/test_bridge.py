@@ -1,0 +1,533 @@
+"""The bridge: ROS 1 JSON <-> ROS 2 conversions, clock sync, and the node against the test server.
+
+The conversion tests are ROS-free (quadrnn_ros.common.rosbridge) plus the node's message filling;
+the node tests run the real bridge node (rclpy, roslibpy over a real websocket) against
+``rosbridge_server.RosbridgeServer`` in this process (no flight: see test_bridge_flight.py).
+"""
+
+import json
+import math
+import subprocess
+import sys
+import threading
+import time
+
+from hypothesis import given, strategies as st
+import pytest
+from quadrnn_ros.common import dji, rosbridge
+from quadrnn_ros.common.rosbridge import MessageError
+from rosbridge_server import M100, RosbridgeServer
+
+NANO = 1_000_000_000
+OFFSET = 1234 * NANO + 500_000_000  # local - remote [ns]
+
+
+def header(secs=100, nsecs=250, frame='body_FLU', seq=7):
+    return {'seq': seq, 'stamp': {'secs': secs, 'nsecs': nsecs}, 'frame_id': frame}
+
+
+# --- time and headers ---------------------------------------------------------------------------
+
+def test_ros1_time_round_trips_and_rejects_bad_values():
+    assert rosbridge.time_to_ns({'secs': 3, 'nsecs': 5}) == 3 * NANO + 5
+    assert rosbridge.ns_to_time(3 * NANO + 5) == {'secs': 3, 'nsecs': 5}
+    assert rosbridge.ns_to_ros2_time(3 * NANO + 5) == (3, 5)
+    for bad, kind in (({'secs': 1}, 'field'), ({'secs': 1.5, 'nsecs': 0}, 'type'),
+                      ({'secs': True, 'nsecs': 0}, 'type'), ({'secs': 1, 'nsecs': NANO}, 'range'),
+                      ({'secs': -1, 'nsecs': 0}, 'range'), ('12', 'type')):
+        with pytest.raises(MessageError) as error:
+            rosbridge.time_to_ns(bad)
+        assert error.value.kind == kind
+    with pytest.raises(MessageError):
+        rosbridge.ns_to_time(-1)
+
+
+@given(st.integers(min_value=0, max_value=2 ** 32 * NANO - 1))
+def test_time_conversion_is_exact(ns):
+    assert rosbridge.time_to_ns(rosbridge.ns_to_time(ns)) == ns
+    sec, nanosec = rosbridge.ns_to_ros2_time(ns)
+    assert sec * NANO + nanosec == ns and 0 <= nanosec < NANO
+
+
+def test_header_is_restamped_by_the_offset_and_keeps_its_frame():
+    stamp, frame = rosbridge.header_from_json({'header': header()}, OFFSET)
+    assert stamp == 100 * NANO + 250 + OFFSET and frame == 'body_FLU'
+    assert rosbridge.header_from_json({'header': header()}, None)[0] == 100 * NANO + 250
+    with pytest.raises(MessageError) as error:
+        rosbridge.header_from_json({'header': header(secs=1)}, -2 * NANO)
+    assert error.value.kind == 'stamp'
+    with pytest.raises(MessageError):
+        rosbridge.header_from_json({'header': dict(header(), seq=-1)}, 0)
+    with pytest.raises(MessageError):
+        rosbridge.header_from_json({'header': dict(header(), frame_id=3)}, 0)
+    out = rosbridge.header_to_json(2 ** 32 + 1, 5 * NANO + 6, 'x')
+    assert out == {'seq': 1, 'stamp': {'secs': 5, 'nsecs': 6}, 'frame_id': 'x'}
+
+
+# --- telemetry: ROS 1 JSON -> fields -> ROS 2 messages -------------------------------------------
+
+IMU_JSON = {
+    'header': header(),
+    'orientation': {'x': 0.0, 'y': 0.0, 'z': 0.3826834, 'w': 0.9238795},
+    'orientation_covariance': [0.0] * 9,
+    'angular_velocity': {'x': 0.1, 'y': -0.2, 'z': 0.3},
+    'angular_velocity_covariance': [1.0] * 9,
+    'linear_acceleration': {'x': 0.0, 'y': 0.0, 'z': 9.81},
+    'linear_acceleration_covariance': [0.0] * 9,
+}
+TELEMETRY_JSON = {
+    rosbridge.QUATERNION_STAMPED: {'header': header(),
+                                   'quaternion': {'x': 0.1, 'y': 0.2, 'z': 0.3, 'w': 0.9}},
+    rosbridge.IMU: IMU_JSON,
+    rosbridge.VECTOR3_STAMPED: {'header': header(frame='ground_ENU'),
+                                'vector': {'x': 1.0, 'y': -2.0, 'z': 0.5}},
+    rosbridge.POINT_STAMPED: {'header': header(frame='/local'),
+                              'point': {'x': 3, 'y': 4.5, 'z': 2.0}},
+    rosbridge.FLOAT32: {'data': 1.75},
+    rosbridge.UINT8: {'data': 3},
+    rosbridge.JOY: {'header': header(frame='rc'), 'axes': [0.0, 0.5, -8000.0],
+                    'buttons': [1, 0]},
+}
+
+
+def test_every_telemetry_topic_has_a_conversion_and_the_sims_names():
+    assert {entry.topic for entry in rosbridge.TELEMETRY} >= {
+        dji.TOPIC_ATTITUDE, dji.TOPIC_IMU, dji.TOPIC_VELOCITY, dji.TOPIC_LOCAL_POSITION,
+        dji.TOPIC_HEIGHT, dji.TOPIC_FLIGHT_STATUS, rosbridge.TOPIC_GPS_HEALTH, rosbridge.TOPIC_RC}
+    for entry in rosbridge.TELEMETRY:
+        assert entry.ros_type in TELEMETRY_JSON
+
+
+def test_telemetry_fields_carry_values_stamps_and_frames():
+    q = rosbridge.telemetry_from_json(rosbridge.QUATERNION_STAMPED,
+                                      TELEMETRY_JSON[rosbridge.QUATERNION_STAMPED], OFFSET)
+    assert q == {'stamp_ns': 100 * NANO + 250 + OFFSET, 'frame_id': 'body_FLU',
+                 'quaternion': (0.1, 0.2, 0.3, 0.9)}
+    imu = rosbridge.telemetry_from_json(rosbridge.IMU, IMU_JSON, 0)
+    assert imu['angular_velocity'] == (0.1, -0.2, 0.3)
+    assert imu['linear_acceleration'] == (0.0, 0.0, 9.81)
+    assert imu['angular_velocity_covariance'] == (1.0,) * 9
+    point = rosbridge.telemetry_from_json(rosbridge.POINT_STAMPED,
+                                          TELEMETRY_JSON[rosbridge.POINT_STAMPED], 0)
+    assert point['point'] == (3.0, 4.5, 2.0) and point['frame_id'] == '/local'
+    assert rosbridge.telemetry_from_json(rosbridge.FLOAT32, {'data': 1.75}, 0) == {'data': 1.75}
+    assert rosbridge.telemetry_from_json(rosbridge.UINT8, {'data': 3}, 0) == {'data': 3}
+    joy = rosbridge.telemetry_from_json(rosbridge.JOY, TELEMETRY_JSON[rosbridge.JOY], 0)
+    assert joy['axes'] == (0.0, 0.5, -8000.0) and joy['buttons'] == (1, 0)
+    # An Imu without covariances (rosbridge fills defaults) gets zeros.
+    bare = {key: value for key, value in IMU_JSON.items() if 'covariance' not in key}
+    assert rosbridge.telemetry_from_json(rosbridge.IMU, bare, 0)['orientation_covariance'] \
+        == (0.0,) * 9
+    # NaN telemetry is carried: the controller brakes on it.
+    nan = json.loads('{"header": %s, "vector": {"x": NaN, "y": 0, "z": 0}}'
+                     % json.dumps(header()))
+    assert math.isnan(rosbridge.telemetry_from_json(rosbridge.VECTOR3_STAMPED, nan, 0)
+                      ['vector'][0])
+
+
+@pytest.mark.parametrize('ros_type, msg, kind', [
+    (rosbridge.UINT8, {'data': 256}, 'range'),
+    (rosbridge.UINT8, {'data': 1.0}, 'type'),
+    (rosbridge.UINT8, {'data': True}, 'type'),
+    (rosbridge.UINT8, {}, 'field'),
+    (rosbridge.FLOAT32, {'data': 'high'}, 'type'),
+    (rosbridge.FLOAT32, {'data': 1e39}, 'range'),
+    (rosbridge.POINT_STAMPED, {'header': header(), 'point': {'x': 1, 'y': 2}}, 'field'),
+    (rosbridge.POINT_STAMPED, {'point': {'x': 1, 'y': 2, 'z': 3}}, 'field'),
+    (rosbridge.VECTOR3_STAMPED, {'header': header(), 'vector': [1, 2, 3]}, 'type'),
+    (rosbridge.IMU, dict(IMU_JSON, orientation_covariance=[0.0] * 8), 'range'),
+    (rosbridge.JOY, {'header': header(), 'axes': 'x'}, 'type'),
+    (rosbridge.JOY, {'header': header(), 'axes': [], 'buttons': [0.5]}, 'type'),
+    (rosbridge.QUATERNION_STAMPED, [1, 2, 3], 'type'),
+    ('nav_msgs/Odometry', {'header': header()}, 'type'),
+])
+def test_wrong_fields_are_refused_with_their_kind(ros_type, msg, kind):
+    with pytest.raises(MessageError) as error:
+        rosbridge.telemetry_from_json(ros_type, msg, 0)
+    assert error.value.kind == kind
+
+
+@pytest.mark.ros
+def test_fill_message_builds_the_ros2_types_with_stamps_and_frames():
+    from geometry_msgs.msg import PointStamped, QuaternionStamped
+    from quadrnn_ros.nodes.bridge_node import fill_message
+    from sensor_msgs.msg import Imu, Joy
+    from std_msgs.msg import Float32, UInt8
+
+    built = {ros_type: fill_message(ros_type, rosbridge.telemetry_from_json(ros_type, msg,
+                                                                            OFFSET))
+             for ros_type, msg in TELEMETRY_JSON.items()}
+    q = built[rosbridge.QUATERNION_STAMPED]
+    assert isinstance(q, QuaternionStamped) and q.header.frame_id == 'body_FLU'
+    local = 100 * NANO + 250 + OFFSET
+    assert (q.header.stamp.sec, q.header.stamp.nanosec) == (local // NANO, local % NANO)
+    assert (q.quaternion.x, q.quaternion.w) == (0.1, 0.9)
+    imu = built[rosbridge.IMU]
+    assert isinstance(imu, Imu) and imu.angular_velocity.z == 0.3
+    assert imu.linear_acceleration.z == 9.81 and list(imu.angular_velocity_covariance) == [1.0] * 9
+    point = built[rosbridge.POINT_STAMPED]
+    assert isinstance(point, PointStamped) and point.point.y == 4.5
+    assert point.header.frame_id == '/local'
+    assert built[rosbridge.VECTOR3_STAMPED].vector.y == -2.0
+    assert isinstance(built[rosbridge.FLOAT32], Float32) and built[rosbridge.FLOAT32].data == 1.75
+    assert isinstance(built[rosbridge.UINT8], UInt8) and built[rosbridge.UINT8].data == 3
+    joy = built[rosbridge.JOY]
+    assert isinstance(joy, Joy) and list(joy.buttons) == [1, 0]
+    assert list(joy.axes) == pytest.approx([0.0, 0.5, -8000.0])
+
+
+# --- setpoints: ROS 2 -> ROS 1 JSON --------------------------------------------------------------
+
+def test_setpoint_json_is_a_ros1_joy_validated_by_dji_setpoint():
+    body = rosbridge.setpoint_to_json([0.1, -0.2, 40.0, 0.5, dji.DEFAULT_FLAG], 9, 7 * NANO + 3)
+    assert body == {'header': {'seq': 9, 'stamp': {'secs': 7, 'nsecs': 3}, 'frame_id': ''},
+                    'axes': [0.1, -0.2, 40.0, 0.5, float(dji.DEFAULT_FLAG)], 'buttons': []}
+    brake = rosbridge.setpoint_to_json(dji.Setpoint.brake().to_axes(), 0, 0)
+    assert brake['axes'] == [0.0, 0.0, 0.0, 0.0, float(dji.BRAKE_FLAG)]
+    json.dumps(body, allow_nan=False)  # nothing non-finite can be in it
+    for bad in ([0.1, 0.0, math.nan, 0.0, 34.0], [0.0] * 4, [0.0, 0.0, 1.0, math.inf, 34.0],
+                [0.0, 0.0, 0.0, 0.0, 0xC0]):
+        with pytest.raises(ValueError):
+            rosbridge.setpoint_to_json(bad, 0, 0)
+
+
+def test_service_requests_and_responses():
+    assert rosbridge.authority_request(True) == {'control_enable': 1}
+    assert rosbridge.authority_request(False) == {'control_enable': 0}
+    assert rosbridge.task_request(rosbridge.TASK_TAKEOFF) == {'task': 4}
+    assert rosbridge.task_request(rosbridge.TASK_LAND) == {'task': 6}
+    assert rosbridge.task_request(rosbridge.TASK_GO_HOME) == {'task': 1}
+    with pytest.raises(ValueError):
+        rosbridge.task_request(2)
+    ok, text = rosbridge.describe_response('obtain', {'result': True, 'cmd_set': 1, 'cmd_id': 0,
+                                                      'ack_data': 2})
+    assert ok and 'ack_data 2' in text and 'result true' in text
+    assert rosbridge.describe_response('land', {'result': False})[0] is False
+    for bad in ('error', {'result': 1}, {}):
+        with pytest.raises(MessageError):
+            rosbridge.describe_response('x', bad)
+
+
+# --- incoming frames, fragments, clock -----------------------------------------------------------
+
+def test_parse_incoming_refuses_json_op_and_size_problems():
+    assert rosbridge.parse_incoming(b'{"op": "publish"}', 100) == {'op': 'publish'}
+    for payload, kind in ((b'{"op": ', 'json'), (b'\xff\xfe', 'json'), (b'[1, 2]', 'op'),
+                          (b'{"op": 3}', 'op'), (b'{"topic": "x"}', 'op'),
+                          (b'{"op": "' + b'x' * 200 + b'"}', 'oversized')):
+        with pytest.raises(MessageError) as error:
+            rosbridge.parse_incoming(payload, 100)
+        assert error.value.kind == kind
+
+
+def test_fragments_are_reassembled_in_any_order_and_bounded():
+    text = json.dumps({'op': 'publish', 'topic': '/x', 'msg': {'data': 'y' * 50}})
+    parts = [text[i:i + 16] for i in range(0, len(text), 16)]
+    reassembler = rosbridge.Reassembler(max_bytes=1000)
+    order = list(range(len(parts)))[::-1]
+    results = [reassembler.add({'op': 'fragment', 'id': 'a', 'data': parts[i], 'num': i,
+                                'total': len(parts)}) for i in order]
+    assert results[:-1] == [None] * (len(parts) - 1) and results[-1] == text
+    assert reassembler.pending == 0
+    small = rosbridge.Reassembler(max_bytes=20)
+    with pytest.raises(MessageError) as error:
+        for i, part in enumerate(parts):
+            small.add({'id': 'b', 'data': part, 'num': i, 'total': len(parts)})
+    assert error.value.kind == 'oversized' and small.pending == 0
+    for bad in ({'id': 'c', 'data': 'x', 'num': 2, 'total': 2}, {'id': 'c', 'data': 5,
+                                                                 'num': 0, 'total': 1}):
+        with pytest.raises(MessageError):
+            reassembler.add(bad)
+    bounded = rosbridge.Reassembler(max_bytes=1000, max_pending=2)
+    for key in 'def':
+        bounded.add({'id': key, 'data': 'x', 'num': 0, 'total': 2})
+    assert bounded.pending == 2
+
+
+def test_clock_sync_takes_the_shortest_round_trip():
+    sync = rosbridge.ClockSync(window=3)
+    assert not sync.synced and sync.offset_ns is None
+    remote = 5_000 * NANO
+    # local = remote + 2 s; legs of 10 ms each, then a queued one (40 ms out, 10 ms back).
+    sync.add(remote + 2 * NANO - 10_000_000, remote, remote + 2 * NANO + 10_000_000)
+    assert sync.offset_ns == 2 * NANO and sync.rtt_ns == 20_000_000
+    sync.add(remote + 2 * NANO - 40_000_000, remote, remote + 2 * NANO + 10_000_000)
+    assert sync.offset_ns == 2 * NANO and sync.latest_rtt_ns == 50_000_000
+    assert sync.to_local(remote) == remote + 2 * NANO
+    assert sync.to_remote(remote + 2 * NANO) == remote
+    for _ in range(3):  # the good sample leaves the window
+        sync.add(remote + 2 * NANO - 40_000_000, remote, remote + 2 * NANO + 10_000_000)
+    assert sync.offset_ns == 2 * NANO - 15_000_000  # off by half the asymmetry, as NTP
+    with pytest.raises(ValueError):
+        sync.add(10, 0, 5)
+    with pytest.raises(ValueError):
+        rosbridge.ClockSync().to_local(0)
+
+
+def test_drop_log_counts_every_drop_and_logs_each_kind_once_per_period():
+    log = rosbridge.DropLog(period=5.0)
+    assert log.note('json', 0.0) and not log.note('json', 1.0) and log.note('type', 1.0)
+    assert log.note('json', 5.5) and log.counts == {'json': 3, 'type': 1} and log.total == 4
+
+
+# --- the node ------------------------------------------------------------------------------------
+
+def test_help_prints_usage_without_ros():
+    for command in ([sys.executable, '-m', 'quadrnn_ros', 'bridge', '--help'],
+                    [sys.executable, '-c', 'import sys; from quadrnn_ros.nodes.bridge_node '
+                     'import main; sys.exit(main(["--help"]))']):
+        result = subprocess.run(command, capture_output=True, text=True, timeout=60)
+        assert result.returncode == 0, result.stderr
+        assert result.stdout.startswith('usage: bridge') and '/bridge/takeoff' in result.stdout
+
+
+class Bridged:
+    """An in-process test server and a bridge node spun on a MultiThreadedExecutor."""
+
+    def __init__(self, context, m100=None, params=None, **server):
+        import rclpy
+        from rclpy.executors import MultiThreadedExecutor
+        from rclpy.parameter import Parameter
+        from quadrnn_ros.nodes.bridge_node import BridgeNode
+
+        self.server = RosbridgeServer(m100 if m100 is not None else M100(), **server)
+        port = self.server.start()
+        values = dict({'port': port}, **(params or {}))
+        self.node = BridgeNode(context=context, parameter_overrides=[
+            Parameter(name, value=value) for name, value in values.items()])
+        self.probe = rclpy.create_node('bridge_probe', context=context)
+        self.executor = MultiThreadedExecutor(num_threads=3, context=context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.probe)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def wait_for(self, predicate, timeout=10.0, what='condition'):
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            assert time.monotonic() < deadline, f'timed out waiting for {what}'
+            time.sleep(0.01)
+
+    def call(self, service_type, name, request, timeout=10.0):
+        client = self.probe.create_client(service_type, name)
+        try:
+            assert client.wait_for_service(timeout_sec=timeout)
+            future = client.call_async(request)
+            self.wait_for(future.done, timeout, name)
+            return future.result()
+        finally:
+            self.probe.destroy_client(client)
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=5.0)
+        self.node.destroy_node()
+        self.probe.destroy_node()
+        self.thread.join(5.0)
+        self.server.stop()
+
+
+@pytest.fixture
+def bridged(ros_context):
+    made = []
+
+    def make(**kwargs):
+        made.append(Bridged(ros_context, **kwargs))
+        return made[-1]
+
+    yield make
+    for item in made:
+        item.close()
+
+
+@pytest.mark.ros
+def test_parameters_are_described_and_invalid_values_refused(ros_context):
+    from rclpy.exceptions import ParameterException
+    from rclpy.parameter import Parameter
+    from quadrnn_ros.nodes.bridge_node import BridgeNode
+
+    for name, value in (('port', 0), ('setpoint_timeout', 5.0), ('stamp_source', 'gps'),
+                        ('host', ' '), ('throttle_rate.imu', -1)):
+        with pytest.raises((ValueError, ParameterException)) as error:
+            BridgeNode(context=ros_context, parameter_overrides=[Parameter(name, value=value)])
+        assert name in str(error.value) or 'must' in str(error.value)
+    node = BridgeNode(context=ros_context, parameter_overrides=[Parameter('port', value=1)])
+    try:
+        descriptor = node.describe_parameter('setpoint_timeout')
+        assert descriptor.description and descriptor.floating_point_range[0].to_value == 2.0
+        assert node.describe_parameter('queue_length.attitude').integer_range
+        assert not node.link_up  # nothing listens on port 1
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.ros
+def test_telemetry_is_republished_restamped_into_the_local_clock(bridged):
+    from geometry_msgs.msg import PointStamped, QuaternionStamped
+    from sensor_msgs.msg import Joy
+    from std_msgs.msg import UInt8
+
+    b = bridged(latency=0.005)
+    got = {'position': [], 'attitude': [], 'gps': [], 'rc': []}
+    qos = 10
+    b.probe.create_subscription(PointStamped, dji.TOPIC_LOCAL_POSITION,
+                                lambda m: got['position'].append((time.time_ns(), m)), qos)
+    b.probe.create_subscription(QuaternionStamped, dji.TOPIC_ATTITUDE,
+                                lambda m: got['attitude'].append((time.time_ns(), m)), qos)
+    b.probe.create_subscription(UInt8, rosbridge.TOPIC_GPS_HEALTH,
+                                lambda m: got['gps'].append(m.data), qos)
+    b.probe.create_subscription(Joy, rosbridge.TOPIC_RC, lambda m: got['rc'].append(m), qos)
+    b.wait_for(lambda: len(got['position']) >= 50 and got['gps'] and got['rc'], 20, 'telemetry')
+    # The server's clock runs 1234.5 s behind this one: the offset is found and removed.
+    assert b.node.clock_offset_ns * 1e-9 == pytest.approx(1234.5, abs=0.01)
+    ages = sorted((arrival - (m.header.stamp.sec * NANO + m.header.stamp.nanosec)) * 1e-9
+                  for arrival, m in got['position'])
+    assert -0.01 < ages[len(ages) // 2] < 0.2
+    position = got['position'][-1][1]
+    assert position.header.frame_id == '/local'
+    assert position.point.z == pytest.approx(2.0, abs=0.2)
+    attitude = got['attitude'][-1][1]
+    assert attitude.header.frame_id == 'body_FLU'
+    assert attitude.quaternion.w == pytest.approx(1.0, abs=0.05)
+    assert got['gps'][-1] == 5 and got['rc'][-1].axes[4] == -8000.0
+    assert b.node.drops == {}
+    status = b.node.diagnostic_status()
+    values = {kv.key: kv.value for kv in status.values}
+    assert values['link'] == 'up'
+    assert float(values['clock_offset_s']) == pytest.approx(1234.5, abs=0.01)
+    assert float(values['round_trip_s']) >= 0.01  # two 5 ms legs
+    assert float(values['rate_attitude_hz']) > 20.0
+
+
+@pytest.mark.ros
+def test_malformed_oversized_and_fragmented_messages_are_counted_not_fatal(bridged):
+    from std_msgs.msg import Float32
+
+    b = bridged(params={'max_message_bytes': 4096})
+    heights = []
+    b.probe.create_subscription(Float32, dji.TOPIC_HEIGHT, lambda m: heights.append(m.data), 10)
+    b.wait_for(lambda: b.node.received['attitude'] > 10 and b.node.clock_offset_ns is not None)
+    bad = [
+        '{"op": "publish", "topic": ',                                    # json
+        '[1, 2, 3]',                                                      # op
+        '{"op": "transmogrify"}',                                         # op
+        '{"op": "publish", "topic": "/dji_sdk/nothing", "msg": {}}',      # topic
+        '{"op": "publish", "topic": "/dji_sdk/flight_status", "msg": {"data": "3"}}',  # type
+        '{"op": "publish", "topic": "/dji_sdk/flight_status", "msg": {"data": 300}}',  # range
+        '{"op": "publish", "topic": "/dji_sdk/velocity", "msg": {"vector": {}}}',      # field
+        json.dumps({'op': 'publish', 'topic': dji.TOPIC_HEIGHT,
+                    'msg': {'data': 1.0, 'pad': 'x' * 5000}}),            # oversized
+        '{"op": "fragment", "id": 1, "data": "x", "num": 5, "total": 2}',  # fragment
+        '{"op": "status", "level": "error", "msg": "injected"}',
+    ]
+    for text in bad:
+        b.server.inject(text)
+    # A fragmented publish (rosbridge's fragment op) is reassembled and delivered.
+    b.server.send_fragmented({'op': 'publish', 'topic': dji.TOPIC_HEIGHT,
+                              'msg': {'data': 42.5}}, size=10)
+    b.wait_for(lambda: 42.5 in heights, 10, 'the fragmented message')
+    b.wait_for(lambda: sum(b.node.drops.values()) >= 9, 10, 'the drops')
+    drops = b.node.drops
+    assert drops == {'json': 1, 'op': 2, 'topic': 1, 'type': 1, 'range': 1, 'field': 1,
+                     'oversized': 1, 'fragment': 1, 'status_error': 1}
+    assert b.node.status_messages == {'error': 1}
+    count = b.node.received['attitude']
+    b.wait_for(lambda: b.node.received['attitude'] > count + 20, 10, 'telemetry after')
+    assert b.node.link_up and b.node.connects == 1
+    values = {kv.key: kv.value for kv in b.node.diagnostic_status().values}
+    assert values['drops_json'] == '1' and int(values['drops_total']) == 10
+
+
+@pytest.mark.ros
+def test_setpoints_are_validated_forwarded_and_the_watchdog_brakes(bridged):
+    from sensor_msgs.msg import Joy
+    from std_srvs.srv import SetBool
+
+    b = bridged(params={'setpoint_timeout': 0.1})
+    b.wait_for(lambda: b.node.link_up and b.node.clock_offset_ns is not None)
+    pub = b.probe.create_publisher(Joy, dji.TOPIC_SETPOINT, 10)
+    m100 = b.server.m100
+    assert b.call(SetBool, '/bridge/obtain_authority', SetBool.Request(data=True)).success
+    hover = [0.0, 0.0, 8.945 + 0.7389 * 3.6 * 9.81, 0.0, float(dji.DEFAULT_FLAG)]
+    for _ in range(10):
+        pub.publish(Joy(axes=hover))
+        pub.publish(Joy(axes=[0.0, math.nan, 50.0, 0.0, float(dji.DEFAULT_FLAG)]))
+        time.sleep(0.02)
+    b.wait_for(lambda: len(m100.applied) >= 10, 5, 'setpoints at the vehicle')
+    assert b.node.setpoints_rejected == 10 and b.node.setpoints_forwarded == 10
+    assert all(math.isfinite(v) for _, axes in m100.applied for v in axes)
+    assert m100.applied[0][1] == pytest.approx(hover)
+    # The controller goes silent: the bridge sends DJI's brake at brake_rate.
+    silent = time.time()
+    b.wait_for(lambda: b.node.brakes_sent >= 5, 5, 'watchdog brakes')
+    brakes = [(t, axes) for t, axes in m100.applied if axes[4] == dji.BRAKE_FLAG]
+    assert brakes and brakes[0][1] == [0.0, 0.0, 0.0, 0.0, float(dji.BRAKE_FLAG)]
+    assert 0.08 <= brakes[0][0] - silent <= 0.5
+    # Releasing authority ends it.
+    assert b.call(SetBool, '/bridge/obtain_authority', SetBool.Request(data=False)).success
+    sent = b.node.brakes_sent
+    time.sleep(0.3)
+    assert b.node.brakes_sent <= sent + 1 and not m100.authority
+
+
+@pytest.mark.ros
+def test_bring_up_sequence_through_the_services(bridged):
+    from std_msgs.msg import UInt8
+    from std_srvs.srv import SetBool, Trigger
+    from geometry_msgs.msg import PointStamped
+
+    m100 = M100(start_in_air=False, gps_health=3)
+    b = bridged(m100=m100, latency=0.005)
+    status, positions = [], []
+    b.probe.create_subscription(UInt8, dji.TOPIC_FLIGHT_STATUS,
+                                lambda m: status.append(m.data), 10)
+    b.probe.create_subscription(PointStamped, dji.TOPIC_LOCAL_POSITION,
+                                lambda m: positions.append(m.point.z), 10)
+    b.wait_for(lambda: b.node.link_up and status, 10, 'telemetry')
+    assert status[-1] == dji.STATUS_ON_GROUND
+    # Take-off without authority: DJI refuses.
+    refused = b.call(Trigger, '/bridge/takeoff', Trigger.Request())
+    assert not refused.success and 'take off: dji_sdk result false' in refused.message
+    granted = b.call(SetBool, '/bridge/obtain_authority', SetBool.Request(data=True))
+    assert granted.success and 'ack_data 2' in granted.message and b.node.authority_held
+    # GPS health 3: no local position reference, and no local_position topic yet.
+    no_gps = b.call(Trigger, '/bridge/set_local_pos_ref', Trigger.Request())
+    assert not no_gps.success and 'GPS health > 3' in no_gps.message
+    time.sleep(0.2)
+    assert positions == []
+    m100.gps_health = 5
+    assert b.call(Trigger, '/bridge/set_local_pos_ref', Trigger.Request()).success
+    b.wait_for(lambda: positions, 5, 'local_position')
+    assert b.call(Trigger, '/bridge/takeoff', Trigger.Request()).success
+    b.wait_for(lambda: status[-1] == dji.STATUS_IN_AIR, 20, 'in air')
+    assert dji.STATUS_TAKING_OFF in status and positions[-1] > 1.0
+    assert b.call(Trigger, '/bridge/land', Trigger.Request()).success
+    b.wait_for(lambda: status[-1] == dji.STATUS_ON_GROUND, 20, 'landed')
+    assert dji.STATUS_LANDING in status
+    released = b.call(SetBool, '/bridge/obtain_authority', SetBool.Request(data=False))
+    assert released.success and not m100.authority and not b.node.authority_held
+    # Go home while on the ground: refused, with DJI's result.
+    assert not b.call(Trigger, '/bridge/go_home', Trigger.Request()).success
+
+
+@pytest.mark.ros
+def test_services_answer_false_when_the_link_is_down(ros_context):
+    from rclpy.parameter import Parameter
+    from quadrnn_ros.nodes.bridge_node import BridgeNode
+
+    node = BridgeNode(context=ros_context, parameter_overrides=[Parameter('port', value=1)])
+    try:
+        ok, text = node.call_dji(rosbridge.SERVICE_TASK, {'task': 4}, 'take off')
+        assert not ok and 'link is down' in text
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.ros
+def test_a_silent_link_is_dropped_and_reconnected(bridged):
+    b = bridged(params={'link_timeout': 0.3})
+    b.wait_for(lambda: b.node.link_up and b.node.received['attitude'] > 5)
+    b.server.link_down(1.0, mode='silent')
+    b.wait_for(lambda: b.node.link_losses >= 1, 5, 'the silent link to be dropped')
+    b.wait_for(lambda: b.node.connects >= 2 and b.node.link_up, 10, 'reconnection')
+    count = b.node.received['attitude']
+    b.wait_for(lambda: b.node.received['attitude'] > count + 20, 10, 'telemetry again')

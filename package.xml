@@ -29,6 +29,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- The bridge node needs roslibpy 2.x (rosbridge client): rosdep has no key for it (no
+       python3-roslibpy, no pip key in rosdistro's python.yaml) and Ubuntu/Debian ship no
+       package, so it is pip-installed (requirements.txt pins it and its Twisted/Autobahn). -->
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

@@ -531,3 +531,75 @@ def test_a_silent_link_is_dropped_and_reconnected(bridged):
     b.wait_for(lambda: b.node.connects >= 2 and b.node.link_up, 10, 'reconnection')
     count = b.node.received['attitude']
     b.wait_for(lambda: b.node.received['attitude'] > count + 20, 10, 'telemetry again')
+
+
+# --- launch/m100.launch.py -----------------------------------------------------------------------
+
+def test_m100_launch_file_starts_bridge_controller_and_trajectory(monkeypatch):
+    """Run generate_launch_description() against stand-ins for launch and launch_ros.
+
+    Neither is on PyPI; the stand-ins record what the launch file asks for, which is checked
+    against setup.py, config/ and the nodes' parameter tables.
+    """
+    import ast
+    from pathlib import Path
+    import types
+
+    from quadrnn_ros.nodes import bridge_node, controller_node
+
+    repo = Path(__file__).resolve().parents[1]
+
+    class Recorder:
+
+        def __init__(self, *args, **kwargs):
+            self.args, self.kwargs = args, kwargs
+
+    stand_ins = {
+        'launch': types.SimpleNamespace(LaunchDescription=list),
+        'launch.actions': types.SimpleNamespace(DeclareLaunchArgument=Recorder),
+        'launch.conditions': types.SimpleNamespace(IfCondition=Recorder),
+        'launch.substitutions': types.SimpleNamespace(LaunchConfiguration=Recorder),
+        'launch_ros': types.SimpleNamespace(),
+        'launch_ros.actions': types.SimpleNamespace(Node=Recorder),
+        'ament_index_python': types.SimpleNamespace(),
+        'ament_index_python.packages': types.SimpleNamespace(
+            get_package_share_directory=lambda package: str(repo)),
+    }
+    for name, module in stand_ins.items():
+        monkeypatch.setitem(sys.modules, name, module)
+    path = repo / 'launch' / 'm100.launch.py'
+    namespace = {'__file__': str(path), '__name__': 'm100_launch'}
+    exec(compile(path.read_text(encoding='utf-8'), str(path), 'exec'), namespace)
+    actions = namespace['generate_launch_description']()
+    arguments = {a.args[0]: a.kwargs for a in actions if 'executable' not in a.kwargs}
+    nodes = {a.kwargs['executable']: a.kwargs for a in actions if 'executable' in a.kwargs}
+    assert set(arguments) == {'state_timeout', 'trajectory'}
+    assert float(arguments['state_timeout']['default_value']) == 0.1
+    assert set(nodes) == {'bridge', 'controller', 'trajectory'}
+    setup = (repo / 'setup.py').read_text(encoding='utf-8')
+    configs = {'bridge': 'bridge.yaml', 'controller': 'controller_m100.yaml',
+               'trajectory': 'trajectory.yaml'}
+    for executable, node in nodes.items():
+        assert node['package'] == 'quadrnn_ros' and node['name'] == executable
+        assert f"'{executable} = quadrnn_ros.nodes." in setup
+        config, *overrides = node['parameters']
+        assert Path(config) == repo / 'config' / configs[executable] and Path(config).is_file()
+        assert {'use_sim_time': False} in overrides  # wall time: no simulator, no /clock
+    state_timeout = nodes['controller']['parameters'][2]['state_timeout']
+    assert state_timeout.args == ('state_timeout',)
+    assert 'state_timeout' in controller_node.PARAMETERS
+    assert nodes['trajectory']['parameters'][2] == {'relative_start': True}
+    assert nodes['trajectory']['condition'].args[0].args == ('trajectory',)
+    # Every key of config/bridge.yaml is a bridge parameter.
+    import yaml
+    values = yaml.safe_load((repo / 'config' / 'bridge.yaml').read_text())['bridge'][
+        'ros__parameters']
+    flat = {}
+    for key, value in values.items():
+        if isinstance(value, dict):
+            flat.update({f'{key}.{sub}': v for sub, v in value.items()})
+        else:
+            flat[key] = value
+    assert set(flat) == set(bridge_node.PARAMETERS)
+    assert {name: bridge_node.PARAMETERS[name][0] for name in flat} == flat
+    assert ast.parse(path.read_text(encoding='utf-8'))

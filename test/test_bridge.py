@@ -281,6 +281,34 @@ def test_help_prints_usage_without_ros():
         assert result.stdout.startswith('usage: bridge') and '/bridge/takeoff' in result.stdout
 
 
+@pytest.mark.ros
+def test_the_command_connects_exits_cleanly_and_refuses_a_bad_port():
+    import signal
+
+    from rosbridge_server import RemoteServer
+
+    server = RemoteServer()
+    port = server.start()
+    try:
+        bridge = subprocess.Popen(
+            [sys.executable, '-m', 'quadrnn_ros', 'bridge', '--ros-args', '-p', f'port:={port}'],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        deadline = time.monotonic() + 30.0
+        while server.snapshot()['m100_counts'].get('call /rosapi/get_time', 0) < 2:
+            assert time.monotonic() < deadline and bridge.poll() is None
+            time.sleep(0.1)
+        bridge.send_signal(signal.SIGINT)
+        output = bridge.communicate(timeout=30)[0]
+    finally:
+        server.stop()
+    assert bridge.returncode == 0, output
+    assert 'rosbridge link up' in output and 'Error' not in output
+    refused = subprocess.run([sys.executable, '-m', 'quadrnn_ros', 'bridge', '--ros-args', '-p',
+                              'stamp_source:=gps'], capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 2
+    assert 'stamp_source must be one of' in refused.stdout + refused.stderr
+
+
 class Bridged:
     """An in-process test server and a bridge node spun on a MultiThreadedExecutor."""
 
@@ -445,6 +473,7 @@ def test_setpoints_are_validated_forwarded_and_the_watchdog_brakes(bridged):
     b = bridged(params={'setpoint_timeout': 0.1})
     b.wait_for(lambda: b.node.link_up and b.node.clock_offset_ns is not None)
     pub = b.probe.create_publisher(Joy, dji.TOPIC_SETPOINT, 10)
+    b.wait_for(lambda: pub.get_subscription_count() > 0, 10, 'the bridge to subscribe')
     m100 = b.server.m100
     assert b.call(SetBool, '/bridge/obtain_authority', SetBool.Request(data=True)).success
     hover = [0.0, 0.0, 8.945 + 0.7389 * 3.6 * 9.81, 0.0, float(dji.DEFAULT_FLAG)]

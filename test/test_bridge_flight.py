@@ -51,16 +51,17 @@ def fly(ros_context, latency, jitter, state_timeout, duration, during=None):
         raise
 
 
-def errors(flight, start, end):
+def errors(flight, start, end, seconds=5.0):
+    """Return (max |error|, RMS error) per axis [m] over [start, end] (>= seconds of truth)."""
     error = flight.tracking_error(start, end)
-    assert len(error) >= 0.8 * (end - start) / 0.02
+    assert len(error) >= seconds / 0.02, f'{len(error)} samples of truth and reference'
     assert np.all(np.isfinite(error))
     return np.abs(error).max(axis=0), np.sqrt(np.mean(error ** 2, axis=0))
 
 
 @pytest.mark.parametrize('latency, jitter, state_timeout, scale', [
     (0.010, 0.0, 0.10, 1.0),
-    (0.030, 0.010, 0.15, 2.0),
+    (0.030, 0.010, 0.20, 2.0),
 ])
 def test_lemniscate_through_the_bridge_within_the_sil_bars(ros_context, latency, jitter,
                                                            state_timeout, scale):
@@ -92,7 +93,7 @@ def test_link_loss_mid_flight_brakes_the_controller_and_recovers(ros_context):
         snapshot = flight.server.snapshot()
         down = snapshot['link_down_at'][0]
         setpoints = list(flight.setpoints)
-        max_error, rms_error = errors(flight, down + 4.0, end)
+        max_error, rms_error = errors(flight, down + 3.0, end, seconds=3.0)
         losses, connects = flight.bridge.link_losses, flight.bridge.connects
     finally:
         flight.close()

@@ -342,8 +342,8 @@ class BridgeNode(Node):
     # -- incoming ---------------------------------------------------------------------------------
     def _intake(self, payload, proto, original, depth=0):
         """Reactor thread: one websocket message from rosbridge."""
-        if self._closing:
-            return
+        if self._closing or not self.context.ok():
+            return  # shutting down (Ctrl-C shuts the context down before the node is destroyed)
         self._last_rx = time.monotonic()
         try:
             message = rosbridge.parse_incoming(payload, self._values['max_message_bytes'])

@@ -632,3 +632,47 @@ def test_m100_launch_file_starts_bridge_controller_and_trajectory(monkeypatch):
     assert set(flat) == set(bridge_node.PARAMETERS)
     assert {name: bridge_node.PARAMETERS[name][0] for name in flat} == flat
     assert ast.parse(path.read_text(encoding='utf-8'))
+
+
+@pytest.mark.ros
+def test_throttle_rate_and_queue_length_reach_rosbridge(bridged):
+    b = bridged(params={'throttle_rate.attitude': 100, 'queue_length.attitude': 1})
+    b.wait_for(lambda: b.node.received['imu'] > 20, 10, 'telemetry')
+    start = dict(b.node.received)
+    time.sleep(2.0)
+    attitude = b.node.received['attitude'] - start['attitude']
+    imu = b.node.received['imu'] - start['imu']
+    assert 12 <= attitude <= 26  # 10 Hz instead of 100 Hz
+    assert imu >= 120
+
+
+def test_the_test_server_answers_bad_requests_with_status_errors():
+    from websockets.sync.client import connect
+
+    with RosbridgeServer() as server, connect(f'ws://127.0.0.1:{server.port}') as ws:
+        requests = [
+            'not json',
+            json.dumps({'topic': '/x'}),
+            json.dumps({'op': 'frobnicate'}),
+            json.dumps({'op': 'publish', 'topic': dji.TOPIC_SETPOINT, 'msg': {'axes': []}}),
+            json.dumps({'op': 'subscribe', 'topic': dji.TOPIC_IMU, 'type': 'std_msgs/UInt8'}),
+            json.dumps({'op': 'subscribe', 'topic': '/unknown'}),
+        ]
+        for text in requests:
+            ws.send(text)
+        levels = []
+        while len(levels) < len(requests):
+            reply = json.loads(ws.recv(timeout=5))
+            if reply['op'] == 'status':
+                levels.append(reply['level'])
+        assert levels == ['error'] * len(requests)
+        ws.send(json.dumps({'op': 'call_service', 'id': 7, 'service': '/no/such'}))
+        ws.send(json.dumps({'op': 'call_service', 'id': 8, 'service': rosbridge.SERVICE_GET_TIME}))
+        replies = {}
+        while len(replies) < 2:
+            reply = json.loads(ws.recv(timeout=5))
+            if reply['op'] == 'service_response':
+                replies[reply['id']] = reply
+        assert replies[7]['result'] is False
+        assert replies[8]['result'] is True and set(replies[8]['values']['time']) == {
+            'secs', 'nsecs'}

@@ -417,7 +417,8 @@ def test_telemetry_is_republished_restamped_into_the_local_clock(bridged):
     assert attitude.header.frame_id == 'body_FLU'
     assert attitude.quaternion.w == pytest.approx(1.0, abs=0.05)
     assert got['gps'][-1] == 5 and got['rc'][-1].axes[4] == -8000.0
-    assert b.node.drops == {}
+    # Only telemetry that came before the first clock sample may have been held back.
+    assert set(b.node.drops) <= {'unsynced'}
     status = b.node.diagnostic_status()
     values = {kv.key: kv.value for kv in status.values}
     assert values['link'] == 'up'
@@ -453,8 +454,10 @@ def test_malformed_oversized_and_fragmented_messages_are_counted_not_fatal(bridg
     b.server.send_fragmented({'op': 'publish', 'topic': dji.TOPIC_HEIGHT,
                               'msg': {'data': 42.5}}, size=10)
     b.wait_for(lambda: 42.5 in heights, 10, 'the fragmented message')
-    b.wait_for(lambda: sum(b.node.drops.values()) >= 9, 10, 'the drops')
+    before = b.node.drops.get('unsynced', 0)  # held back before the first clock sample
+    b.wait_for(lambda: sum(b.node.drops.values()) >= 9 + before, 10, 'the drops')
     drops = b.node.drops
+    assert drops.pop('unsynced', 0) == before
     assert drops == {'json': 1, 'op': 2, 'topic': 1, 'type': 1, 'range': 1, 'field': 1,
                      'oversized': 1, 'fragment': 1, 'status_error': 1}
     assert b.node.status_messages == {'error': 1}
@@ -462,7 +465,7 @@ def test_malformed_oversized_and_fragmented_messages_are_counted_not_fatal(bridg
     b.wait_for(lambda: b.node.received['attitude'] > count + 20, 10, 'telemetry after')
     assert b.node.link_up and b.node.connects == 1
     values = {kv.key: kv.value for kv in b.node.diagnostic_status().values}
-    assert values['drops_json'] == '1' and int(values['drops_total']) == 10
+    assert values['drops_json'] == '1' and int(values['drops_total']) == 10 + before
 
 
 @pytest.mark.ros

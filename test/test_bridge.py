@@ -679,3 +679,41 @@ def test_the_test_server_answers_bad_requests_with_status_errors():
         assert replies[7]['result'] is False
         assert replies[8]['result'] is True and set(replies[8]['values']['time']) == {
             'secs', 'nsecs'}
+
+
+@pytest.mark.ros
+def test_the_bridge_publishes_what_the_sim_publishes(ros_context):
+    """Same names, types and QoS for every dji_sdk topic the sim has; the setpoint subscribed."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from quadrnn_ros.nodes.bridge_node import BridgeNode
+    from quadrnn_ros.nodes.sim_node import SimNode
+
+    sim = SimNode(context=ros_context, parameter_overrides=[Parameter('autostart', value=False)])
+    bridge = BridgeNode(context=ros_context, parameter_overrides=[Parameter('port', value=1)])
+    probe = rclpy.create_node('qos_probe', context=ros_context)
+    try:
+        shared = [entry.topic for entry in rosbridge.TELEMETRY if entry.topic in {
+            dji.TOPIC_ATTITUDE, dji.TOPIC_IMU, dji.TOPIC_VELOCITY, dji.TOPIC_LOCAL_POSITION,
+            dji.TOPIC_HEIGHT, dji.TOPIC_FLIGHT_STATUS}]
+        assert len(shared) == 6
+        deadline = time.monotonic() + 10.0
+        for topic in shared + [dji.TOPIC_SETPOINT]:
+            while True:
+                if topic == dji.TOPIC_SETPOINT:
+                    infos = probe.get_subscriptions_info_by_topic(topic)
+                else:
+                    infos = probe.get_publishers_info_by_topic(topic)
+                by_node = {info.node_name: info for info in infos}
+                if {'sim', 'bridge'} <= set(by_node):
+                    break
+                assert time.monotonic() < deadline, f'{topic}: {sorted(by_node)}'
+                time.sleep(0.05)
+            sim_info, bridge_info = by_node['sim'], by_node['bridge']
+            assert bridge_info.topic_type == sim_info.topic_type, topic
+            for field in ('reliability', 'durability', 'history', 'depth'):
+                assert getattr(bridge_info.qos_profile, field) == \
+                    getattr(sim_info.qos_profile, field), (topic, field)
+    finally:
+        for node in (sim, bridge, probe):
+            node.destroy_node()

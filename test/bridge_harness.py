@@ -130,9 +130,9 @@ class Flight:
                 process.kill()
                 process.wait()
         self.executor.shutdown(timeout_sec=5.0)
+        self._thread.join(5.0)  # no callback may run on a destroyed node
         for node in self.nodes:
             node.destroy_node()
-        self._thread.join(5.0)
         self.server.stop()
 
 

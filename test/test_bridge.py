@@ -348,9 +348,9 @@ class Bridged:
 
     def close(self):
         self.executor.shutdown(timeout_sec=5.0)
+        self.thread.join(5.0)  # no callback may run on a destroyed node
         self.node.destroy_node()
         self.probe.destroy_node()
-        self.thread.join(5.0)
         self.server.stop()
 
 

@@ -12,6 +12,7 @@ Over a network link the controller's ``state_timeout`` must cover the link laten
 position periods (docs/deployment.md): 0.1 s and 0.12 s here.
 """
 
+import signal
 import subprocess
 import sys
 import time
@@ -125,7 +126,10 @@ def tick():
     msg.header.stamp = node.get_clock().now().to_msg()
     pub.publish(msg)
 node.create_timer(0.02, tick)
-rclpy.spin(node)
+try:
+    rclpy.spin(node)
+except KeyboardInterrupt:
+    pass
 """
 
 
@@ -154,7 +158,7 @@ def test_bridge_latency_against_direct_ros2(ros_context):
             values.clear()
         time.sleep(6.0)
     finally:
-        direct.terminate()
+        direct.send_signal(signal.SIGINT)
         direct.wait(10)
         flight.close()
     result = {key: (1e3 * np.median(values), 1e3 * np.percentile(values, 99), len(values))

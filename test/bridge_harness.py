@@ -74,8 +74,15 @@ class Flight:
         self.executor = MultiThreadedExecutor(num_threads=4, context=context)
         for node in self.nodes:
             self.executor.add_node(node)
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._spinning = True
+        self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
+
+    def _spin(self):
+        # spin_once in a loop rather than spin(): MultiThreadedExecutor.shutdown() destroys its
+        # guard condition without waiting for a spinning thread, so the thread stops first.
+        while self._spinning:
+            self.executor.spin_once(timeout_sec=0.05)
 
     def _on_reference(self, msg):
         reference, stamp = conversions.msg_to_reference(msg)
@@ -129,8 +136,10 @@ class Flight:
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
-        self.executor.shutdown(timeout_sec=5.0)
+        self._spinning = False
         self._thread.join(5.0)  # no callback may run on a destroyed node
+        time.sleep(0.2)  # nor one still running on the executor's worker threads
+        self.executor.shutdown(timeout_sec=5.0)
         for node in self.nodes:
             node.destroy_node()
         self.server.stop()

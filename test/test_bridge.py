@@ -327,8 +327,14 @@ class Bridged:
         self.executor = MultiThreadedExecutor(num_threads=3, context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.spinning = True
+        self.thread = threading.Thread(target=self.spin, daemon=True)
         self.thread.start()
+
+    def spin(self):
+        # Not executor.spin(): see bridge_harness.Flight._spin.
+        while self.spinning:
+            self.executor.spin_once(timeout_sec=0.05)
 
     def wait_for(self, predicate, timeout=10.0, what='condition'):
         deadline = time.monotonic() + timeout
@@ -347,8 +353,10 @@ class Bridged:
             self.probe.destroy_client(client)
 
     def close(self):
-        self.executor.shutdown(timeout_sec=5.0)
+        self.spinning = False
         self.thread.join(5.0)  # no callback may run on a destroyed node
+        time.sleep(0.2)  # nor one still running on the executor's worker threads
+        self.executor.shutdown(timeout_sec=5.0)
         self.node.destroy_node()
         self.probe.destroy_node()
         self.server.stop()

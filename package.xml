@@ -33,6 +33,9 @@
   <exec_depend>python3-psutil</exec_depend>
   <!-- rosbags (the SIL runner's MCAP recording) has no rosdep key: it is pip-installed
        (requirements.txt), and the SIL runner works without it unless a recording is asked for -->
+  <!-- The bridge node needs roslibpy 2.x (rosbridge client): rosdep has no key for it (no
+       python3-roslibpy, no pip key in rosdistro's python.yaml) and Ubuntu/Debian ship no
+       package, so it is pip-installed (requirements.txt pins it and its Twisted/Autobahn). -->
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

@@ -38,6 +38,7 @@ setup(
             'evaluate = quadrnn_ros.tools.evaluate:main',
             'campaign = quadrnn_ros.tools.campaign:main',
             'bench = quadrnn_ros.tools.bench:main',
+            'robustness = quadrnn_ros.tools.robustness:main',
         ],
     },
 )

@@ -12,6 +12,8 @@ controller:
     k1: [2.0, 2.0, 2.0]           # 1/s, per ENU axis x, y, z
     k2: [3.0, 3.0, 3.0]           # 1/s
     chi: [1.0, 1.0, 1.0]          # 1/s (rnn only)
+    ki: [0.0, 0.0, 0.0]           # 1/s^2, integral of the position error (0: none, the paper's)
+    integral_limit: 2.0           # m/s, anti-windup clamp on ki * integral
     rnn:
       neurons: 5
       eta_v: 5.0

@@ -4,13 +4,15 @@
 #   ros2 run quadrnn_ros trajectory --ros-args --params-file config/trajectory.yaml
 trajectory:
   ros__parameters:
-    shape: lemniscate         # lemniscate | hover
+    shape: lemniscate         # lemniscate | circle | hover
     amplitude: 2.0            # m, half-width in x (y half-width is amplitude / 2)
+    radius: 1.5               # m (shape: circle)
     period: 20.0              # s
     altitude: 2.0             # m, ENU z
     centre: [0.0, 0.0]        # m, ENU x east, y north
     position: [0.0, 0.0, 2.0] # m, hover point (shape: hover)
-    yaw: 0.0                  # rad, ENU
+    yaw: 0.0                  # rad, ENU (heading: path: offset from the path's direction)
+    heading: fixed            # fixed | path (nose along the path)
     start_time: 2.0           # s of node-clock time (simulated time under use_sim_time)
     ramp_time: 5.0            # s
     relative_start: false     # true: start_time counts from the first tick (wall-clock use)

@@ -152,6 +152,53 @@ def _sine_derivatives(amplitude, k, s, sd, sdd, sddd):
     return value, first, second, third
 
 
+HEADINGS = ('fixed', 'path')
+
+
+def _check_heading(heading):
+    if heading not in HEADINGS:
+        raise ValueError(f'heading must be one of {list(HEADINGS)}, got {heading!r}')
+    return heading
+
+
+def _ramped_phase(t, start_time, ramp_time, omega):
+    """Return the phase ``(s, s_dot, s_ddot, s_dddot)`` [rad, rad/s, rad/s^2, rad/s^3] at t [s].
+
+    0 with zero rate up to ``start_time``, then the rate ramps from 0 to ``omega`` [rad/s] over
+    ``ramp_time`` [s] as ``omega * smootherstep(tau)``, then stays at ``omega``.
+    """
+    t = _finite('t', t)
+    elapsed = t - start_time
+    if elapsed <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    if elapsed < ramp_time:
+        integral, value, first, second = _smootherstep_phase(elapsed / ramp_time)
+        return (omega * ramp_time * integral, omega * value, omega * first / ramp_time,
+                omega * second / (ramp_time * ramp_time))
+    return omega * (elapsed - ramp_time) + 0.5 * omega * ramp_time, omega, 0.0, 0.0
+
+
+def _path_heading(x_s, y_s, phase, offset):
+    """Return (yaw, yaw_rate, yaw_acceleration) [rad, rad/s, rad/s^2] along a planar path.
+
+    ``x_s``, ``y_s``: the first three derivatives of x and y [m] with respect to the phase s;
+    ``phase``: (s, s_dot, s_ddot, s_dddot). The yaw is the direction of the path's tangent
+    ``atan2(dy/ds, dx/ds)`` (defined at rest too, where the velocity is zero) plus ``offset``
+    [rad], wrapped to [-pi, pi).
+    """
+    x1, x2, x3 = x_s
+    y1, y2, y3 = y_s
+    _, sd, sdd, _ = phase
+    norm2 = x1 * x1 + y1 * y1
+    curvature = x1 * y2 - y1 * x2
+    curvature_s = x1 * y3 - y1 * x3
+    norm2_s = 2.0 * (x1 * x2 + y1 * y2)
+    psi_s = curvature / norm2
+    psi_ss = (curvature_s * norm2 - curvature * norm2_s) / (norm2 * norm2)
+    yaw = (math.atan2(y1, x1) + offset + math.pi) % (2.0 * math.pi) - math.pi
+    return yaw, psi_s * sd, psi_ss * sd * sd + psi_s * sdd
+
+
 class Lemniscate(Trajectory):
     """Gerono lemniscate (figure-eight) in the horizontal plane at fixed altitude.
 
@@ -164,8 +211,11 @@ class Lemniscate(Trajectory):
     ``s = omega (t - start_time - ramp_time) + omega ramp_time / 2``. With
     ``ramp_time = 0`` the phase rate jumps to ``omega`` at ``start_time`` (the
     velocity is then discontinuous there). All derivatives are analytic. The
-    loop starts at the centre heading north-east (``+x``, ``+y``) and yaw is held
-    constant.
+    loop starts at the centre heading north-east (``+x``, ``+y``). With
+    ``heading='fixed'`` the yaw is held at ``yaw``; with ``heading='path'`` the nose
+    follows the path: yaw = direction of the tangent (ENU, so 45 deg at the start)
+    plus ``yaw`` as an offset, its rate peaking at about 3.17 * 2 pi / period
+    [rad/s] in the lobes.
 
     Args:
         amplitude: half-width ``A`` of the figure in x [m], > 0 (y half-width is A/2).
@@ -175,11 +225,12 @@ class Lemniscate(Trajectory):
         yaw: constant ENU yaw [rad] (0 = facing east).
         start_time: time [s] at which the ramp-up begins.
         ramp_time: duration [s] of the phase-rate ramp, >= 0.
+        heading: 'fixed' (yaw held) or 'path' (yaw along the tangent, ``yaw`` its offset).
 
     """
 
     def __init__(self, amplitude=2.0, period=20.0, altitude=2.0, centre=(0.0, 0.0), yaw=0.0,
-                 start_time=0.0, ramp_time=5.0):
+                 start_time=0.0, ramp_time=5.0, heading='fixed'):
         """Validate and store the parameters (see the class docstring)."""
         self._amplitude = _finite('amplitude', amplitude)
         if self._amplitude <= 0.0:
@@ -194,6 +245,7 @@ class Lemniscate(Trajectory):
         self._ramp_time = _finite('ramp_time', ramp_time)
         if self._ramp_time < 0.0:
             raise ValueError(f'ramp_time must be >= 0 s, got {self._ramp_time}')
+        self._heading = _check_heading(heading)
         self._omega = 2.0 * math.pi / self._period
         self._ramp_end_phase = 0.5 * self._omega * self._ramp_time
 
@@ -238,6 +290,11 @@ class Lemniscate(Trajectory):
         return self._ramp_time
 
     @property
+    def heading(self) -> str:
+        """'fixed' (yaw held) or 'path' (yaw along the tangent)."""
+        return self._heading
+
+    @property
     def duration(self) -> None:
         """Always None: the figure repeats indefinitely after the ramp."""
         return None
@@ -262,12 +319,20 @@ class Lemniscate(Trajectory):
         x = _sine_derivatives(self._amplitude, 1.0, s, sd, sdd, sddd)
         y = _sine_derivatives(0.5 * self._amplitude, 2.0, s, sd, sdd, sddd)
         cx, cy = self._centre
+        yaw, yaw_rate, yaw_acceleration = self._yaw, 0.0, 0.0
+        if self._heading == 'path':
+            a, cos_s, sin_s = self._amplitude, math.cos(s), math.sin(s)
+            cos_2s, sin_2s = math.cos(2.0 * s), math.sin(2.0 * s)
+            yaw, yaw_rate, yaw_acceleration = _path_heading(
+                (a * cos_s, -a * sin_s, -a * cos_s),
+                (a * cos_2s, -2.0 * a * sin_2s, -4.0 * a * cos_2s), (s, sd, sdd, sddd),
+                self._yaw)
         return Reference(
             position=np.array([cx + x[0], cy + y[0], self._altitude]),
             velocity=np.array([x[1], y[1], 0.0]),
             acceleration=np.array([x[2], y[2], 0.0]),
             jerk=np.array([x[3], y[3], 0.0]),
-            yaw=self._yaw,
+            yaw=yaw, yaw_rate=yaw_rate, yaw_acceleration=yaw_acceleration,
         )
 
     def path(self, n: int = 200) -> np.ndarray:
@@ -285,24 +350,142 @@ class Lemniscate(Trajectory):
         """Return a readable constructor-like representation."""
         return (f'Lemniscate(amplitude={self._amplitude}, period={self._period}, '
                 f'altitude={self._altitude}, centre={self._centre.tolist()}, yaw={self._yaw}, '
-                f'start_time={self._start_time}, ramp_time={self._ramp_time})')
+                f'start_time={self._start_time}, ramp_time={self._ramp_time}, '
+                f'heading={self._heading!r})')
 
 
-_SHAPES = {'hover': Hover, 'lemniscate': Lemniscate}
+class Circle(Trajectory):
+    """Horizontal circle at fixed altitude, flown counter-clockwise (seen from above).
+
+    ``x = cx + R cos(s)``, ``y = cy + R sin(s)``, ``z = altitude`` (ENU, m), with the phase
+    ``s(t)`` [rad] of :class:`Lemniscate` (0 until ``start_time``, rate ramped from 0 to
+    ``2 pi / period`` over ``ramp_time`` with smootherstep, so velocity, acceleration and jerk
+    are continuous). It starts (and hovers before ``start_time``) at ``(cx + R, cy)``, heading
+    north. At full speed the speed is ``R omega`` [m/s] and the centripetal acceleration
+    ``R omega^2`` [m/s^2] (1.5 m in 8 s: 1.18 m/s, 0.93 m/s^2). With ``heading='path'`` the
+    yaw follows the tangent (``s + pi/2 + yaw``), its rate ``s_dot`` (up to ``omega``).
+
+    Args:
+        radius: R [m], > 0.
+        period: time of one lap at full speed [s], > 0.
+        altitude: constant z [m], ENU.
+        centre: (2,) ``(cx, cy)`` centre of the circle [m], ENU east/north.
+        yaw: held ENU yaw [rad] ('fixed'), or the offset from the tangent ('path').
+        start_time: time [s] at which the ramp-up begins.
+        ramp_time: duration [s] of the phase-rate ramp, >= 0.
+        heading: 'fixed' or 'path'.
+
+    """
+
+    def __init__(self, radius=1.5, period=8.0, altitude=2.0, centre=(0.0, 0.0), yaw=0.0,
+                 start_time=0.0, ramp_time=5.0, heading='fixed'):
+        """Validate and store the parameters (see the class docstring)."""
+        self._radius = _finite('radius', radius)
+        if self._radius <= 0.0:
+            raise ValueError(f'radius must be > 0 m, got {self._radius}')
+        self._period = _finite('period', period)
+        if self._period <= 0.0:
+            raise ValueError(f'period must be > 0 s, got {self._period}')
+        self._altitude = _finite('altitude', altitude)
+        self._centre = _finite_vector('centre', centre, 2)
+        self._yaw = _finite('yaw', yaw)
+        self._start_time = _finite('start_time', start_time)
+        self._ramp_time = _finite('ramp_time', ramp_time)
+        if self._ramp_time < 0.0:
+            raise ValueError(f'ramp_time must be >= 0 s, got {self._ramp_time}')
+        self._heading = _check_heading(heading)
+        self._omega = 2.0 * math.pi / self._period
+
+    @property
+    def radius(self) -> float:
+        """Radius R [m]."""
+        return self._radius
+
+    @property
+    def omega(self) -> float:
+        """Full-speed phase rate 2 pi / period [rad/s]."""
+        return self._omega
+
+    @property
+    def heading(self) -> str:
+        """'fixed' (yaw held) or 'path' (yaw along the tangent)."""
+        return self._heading
+
+    @property
+    def duration(self) -> None:
+        """Always None: the circle repeats indefinitely after the ramp."""
+        return None
+
+    def phase(self, t: float) -> tuple[float, float, float, float]:
+        """Return ``(s, s_dot, s_ddot, s_dddot)`` at ``t`` [s]: rad, rad/s, rad/s^2, rad/s^3."""
+        return _ramped_phase(t, self._start_time, self._ramp_time, self._omega)
+
+    def sample(self, t: float) -> Reference:
+        """Return the reference at ``t`` [s] (see the class docstring)."""
+        s, sd, sdd, sddd = phase = self.phase(t)
+        r, cos_s, sin_s = self._radius, math.cos(s), math.sin(s)
+        # Derivatives of x and y with respect to s (orders 0..3), then the chain rule.
+        xs = (r * cos_s, -r * sin_s, -r * cos_s, r * sin_s)
+        ys = (r * sin_s, r * cos_s, -r * sin_s, -r * cos_s)
+        sd2 = sd * sd
+
+        def chain(f):
+            return (f[1] * sd, f[2] * sd2 + f[1] * sdd,
+                    f[3] * sd2 * sd + 3.0 * f[2] * sd * sdd + f[1] * sddd)
+
+        xv, xa, xj = chain(xs)
+        yv, ya, yj = chain(ys)
+        yaw, yaw_rate, yaw_acceleration = self._yaw, 0.0, 0.0
+        if self._heading == 'path':
+            yaw, yaw_rate, yaw_acceleration = _path_heading(xs[1:], ys[1:], phase, self._yaw)
+        cx, cy = self._centre
+        return Reference(
+            position=np.array([cx + xs[0], cy + ys[0], self._altitude]),
+            velocity=np.array([xv, yv, 0.0]),
+            acceleration=np.array([xa, ya, 0.0]),
+            jerk=np.array([xj, yj, 0.0]),
+            yaw=yaw, yaw_rate=yaw_rate, yaw_acceleration=yaw_acceleration,
+        )
+
+    def path(self, n: int = 200) -> np.ndarray:
+        """Return an (n, 3) array [m, ENU] of one full lap, closed (first row == last row)."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
+            raise ValueError(f'n must be an integer >= 2, got {n!r}')
+        s = np.linspace(0.0, 2.0 * math.pi, int(n))
+        out = np.empty((int(n), 3))
+        out[:, 0] = self._centre[0] + self._radius * np.cos(s)
+        out[:, 1] = self._centre[1] + self._radius * np.sin(s)
+        out[:, 2] = self._altitude
+        return out
+
+    def __repr__(self):
+        """Return a readable constructor-like representation."""
+        return (f'Circle(radius={self._radius}, period={self._period}, '
+                f'altitude={self._altitude}, centre={self._centre.tolist()}, yaw={self._yaw}, '
+                f'start_time={self._start_time}, ramp_time={self._ramp_time}, '
+                f'heading={self._heading!r})')
+
+
+_SHAPES = {'hover': Hover, 'lemniscate': Lemniscate, 'circle': Circle}
 _SHAPE_KEYS = {
     'hover': frozenset({'position', 'yaw'}),
     'lemniscate': frozenset({'amplitude', 'period', 'altitude', 'centre', 'yaw', 'start_time',
-                             'ramp_time'}),
+                             'ramp_time', 'heading'}),
+    'circle': frozenset({'radius', 'period', 'altitude', 'centre', 'yaw', 'start_time',
+                         'ramp_time', 'heading'}),
 }
 
 
 def make_trajectory(config) -> Trajectory:
     """Build a trajectory from a mapping such as a YAML/ROS-parameter block.
 
-    The mapping needs ``'shape'`` (``'hover'`` or ``'lemniscate'``); its other
-    keys are the constructor arguments of that class, with the same units
-    (e.g. ``{'shape': 'hover', 'position': [1, 1, 1], 'yaw': 0.5}`` or
-    ``{'shape': 'lemniscate', 'amplitude': 2.0, 'period': 20.0}``). The mapping
+    The mapping needs ``'shape'``: ``'hover'`` (:class:`Hover`: position [m], yaw
+    [rad]), ``'lemniscate'`` (:class:`Lemniscate`: amplitude [m], period [s],
+    altitude [m], centre [m], yaw [rad], start_time [s], ramp_time [s], heading
+    'fixed' | 'path') or ``'circle'`` (:class:`Circle`: radius [m] and the
+    lemniscate's other keys); its other keys are the constructor arguments of that
+    class, with the same units (e.g. ``{'shape': 'hover', 'position': [1, 1, 1],
+    'yaw': 0.5}`` or ``{'shape': 'circle', 'radius': 1.5, 'period': 8.0}``). The mapping
     is not modified. Unknown shapes, unknown keys and invalid values raise
     ValueError naming the offending key.
     """

@@ -9,6 +9,9 @@ Position subsystem (eq. 15-28, 37-39)::
     f     = [-rho_x vx/m, -rho_y vy/m, -G - rho_z vz/m]
     u_p   = m [-K2 e2 - e1 - f - D_hat - K1 e1_dot + x1d_ddot] - m (Delta_hat + chi e2)
 
+With an integral gain Ki > 0 (:class:`PositionGains`, default 0), ``Omega`` gets
+``- Ki int(e1)`` (so ``e2`` gets ``+ Ki int(e1)``, clamped) and ``u_p`` gets ``- m Ki e1``.
+
 then u1 = |u_p|, phi_d = asin((ux sin psi_d - uy cos psi_d)/u1) and
 theta_d = atan2(ux cos psi_d + uy sin psi_d, uz) (eq. 48-50, atan2 so that uz <= 0 cannot
 flip the pitch). Attitude subsystem (eq. 51-60)::
@@ -75,17 +78,31 @@ class PositionGains:
         k1: K1 [1/s], position error to velocity correction.
         k2: K2 [1/s], velocity error feedback.
         chi: robust gain chi [1/s] on e2 (adaptive law only).
+        ki: integral gain Ki [1/s^2] on the integral of e1 (0: no integrator, the paper's
+            law). The integral enters the virtual velocity, ``Omega = x1d_dot - K1 e1 -
+            Ki int(e1)``, and the law gets ``-Ki e1`` (integral backstepping), so a constant
+            force error (e.g. the mass error's thrust sag) leaves no steady position error.
+        integral_limit: anti-windup clamp [m/s] on each axis of ``Ki int(e1)``; the
+            integral also stops while the thrust or tilt limit is active.
     """
 
     k1: tuple = (1.5, 1.5, 2.0)
     k2: tuple = (3.0, 3.0, 4.0)
     chi: tuple = (1.0, 1.0, 1.0)
+    ki: tuple = (0.0, 0.0, 0.0)
+    integral_limit: float = 2.0
 
     def __post_init__(self):
-        """Validate: K1, K2 positive; chi non-negative."""
+        """Validate: K1, K2 positive; chi, Ki non-negative; integral_limit positive."""
         object.__setattr__(self, 'k1', tuple(_gain('k1', self.k1)))
         object.__setattr__(self, 'k2', tuple(_gain('k2', self.k2)))
         object.__setattr__(self, 'chi', tuple(_nonneg_gain('chi', self.chi)))
+        object.__setattr__(self, 'ki', tuple(_nonneg_gain('ki', self.ki)))
+        limit = float(self.integral_limit)
+        if not math.isfinite(limit) or limit <= 0.0:
+            raise ValueError(f'integral_limit must be finite and > 0 m/s, got '
+                             f'{self.integral_limit}')
+        object.__setattr__(self, 'integral_limit', limit)
 
 
 @dataclass(frozen=True)
@@ -255,14 +272,20 @@ class PositionBackstepping:
         self._k1 = np.array(self.gains.k1)
         self._k2 = np.array(self.gains.k2)
         self._chi = np.array(self.gains.chi)
+        self._ki = np.array(self.gains.ki)
+        self._integral_on = bool(np.any(self._ki > 0.0))
+        self._integral_limit = self.gains.integral_limit
+        # Ki * int(e1) [m/s], ENU (the integrator's contribution to the virtual velocity).
+        self.integral = np.zeros(3)
         self._rho = np.array(nominal.damping_translational)
         self._gravity = np.array([0.0, 0.0, -nominal.gravity])
         self.adapt = True
 
     def reset(self):
-        """Reset the observer to its initial weights."""
+        """Reset the observer to its initial weights and the integrator to zero."""
         if self.observer is not None:
             self.observer.reset()
+        self.integral = np.zeros(3)
 
     def update(self, dt, position, velocity, ref_position, ref_velocity, ref_acceleration,
                yaw):
@@ -282,12 +305,16 @@ class PositionBackstepping:
         e1 = position - ref_position
         e1_dot = velocity - ref_velocity
         e2 = e1_dot + self._k1 * e1
+        if self._integral_on:
+            e2 = e2 + self.integral
         f = -self._rho * velocity / m + self._gravity
         if self.observer is not None:
             d_hat = self.observer.estimate(e2)
         else:
             d_hat = np.zeros(3)
         accel = -self._k2 * e2 - e1 - f - d_hat - self._k1 * e1_dot + ref_acceleration
+        if self._integral_on:
+            accel = accel - self._ki * e1
         if self.robust:
             accel = accel - (self.observer.delta + self._chi * e2)
         u1, roll, pitch, u_p, saturated = thrust_vector_to_attitude(m * accel, yaw,
@@ -295,6 +322,9 @@ class PositionBackstepping:
         delta = np.zeros(3)
         if self.observer is not None:
             delta = self.observer.update(e2, dt, adapt=self.adapt and not saturated).copy()
+        if self._integral_on and dt > 0.0 and not saturated:
+            limit = self._integral_limit
+            self.integral = np.clip(self.integral + self._ki * e1 * dt, -limit, limit)
         return PositionCommand(u1, roll, pitch, yaw, u_p, e1, e2, d_hat, delta, saturated)
 
 

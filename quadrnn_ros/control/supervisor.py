@@ -138,7 +138,7 @@ class SupervisorConfig:
         control_rate: tick rate [Hz] the node calls step() at, in (0, 50] for DJI.
         controller: 'rnn' (adaptive, the paper's), 'classical' (no observer, no robust term)
             or 'pid' (the core's cascaded PID position loops, PIDGains defaults; gains unused).
-        gains: position gains K1, K2, chi [1/s].
+        gains: position gains K1, K2, chi [1/s], the integral gain Ki [1/s^2] and its clamp.
         rnn: observer configuration (its weight_bound is the projection bound).
         thrust_map: thrust [N] -> DJI thrust command [%].
         tilt_max: largest commanded tilt [rad], in (0, 45 deg].

@@ -63,6 +63,10 @@ PARAMETERS = {
     'k2': ([3.0, 3.0, 3.0], 'velocity-error gain K2 [1/s] per ENU axis', (0.01, 50.0), False),
     'chi': ([1.0, 1.0, 1.0], 'robust gain chi [1/s] per ENU axis (rnn only)', (0.0, 50.0),
             False),
+    'ki': ([0.0, 0.0, 0.0], 'integral gain Ki [1/s^2] on the position error per ENU axis '
+           '(rnn and classical; 0 = no integrator, as in the paper)', (0.0, 50.0), False),
+    'integral_limit': (2.0, 'anti-windup clamp [m/s] on Ki times the integral of the position '
+                       'error, per axis', (0.01, 50.0), False),
     'rnn.neurons': (5, 'hidden neurons of the RNN observer', (1, 50), False),
     'rnn.eta_v': (5.0, 'learning rate of the output weights v', (0.0, 1000.0), False),
     'rnn.eta_b': (0.05, 'learning rate of the widths b', (0.0, 100.0), False),
@@ -165,7 +169,8 @@ def build_supervisor_config(values):
     return SupervisorConfig(
         control_rate=values['control_rate'], controller=values['controller'],
         gains=PositionGains(k1=tuple(values['k1']), k2=tuple(values['k2']),
-                            chi=tuple(values['chi'])),
+                            chi=tuple(values['chi']), ki=tuple(values['ki']),
+                            integral_limit=values['integral_limit']),
         rnn=rnn, thrust_map=thrust_map, tilt_max=math.radians(values['tilt_max_deg']),
         thrust_max_fraction=values['thrust_max_fraction'],
         yaw_rate_max=math.radians(values['yaw_rate_max_deg']), yaw_gain=values['yaw_gain'],

@@ -1,4 +1,4 @@
-"""Trajectory node 'trajectory': the reference of the core's Lemniscate or Hover, on topics.
+"""Trajectory node 'trajectory': the core's Lemniscate, Circle or Hover reference, on topics.
 
 A timer at ``rate`` on the node clock (so /clock under use_sim_time) samples the trajectory at
 the tick time t [s] and publishes it as a ``trajectory_msgs/MultiDOFJointTrajectory`` with one
@@ -28,24 +28,28 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 NODE_NAME = 'trajectory'
-SHAPES = ('lemniscate', 'hover')
+SHAPES = ('lemniscate', 'circle', 'hover')
 
 # name -> (default, description, (min, max) or None, read_only).
 PARAMETERS = {
-    'shape': ('lemniscate', "'lemniscate' (Gerono figure-eight) or 'hover' (fixed point)", None,
-              False),
+    'shape': ('lemniscate', "'lemniscate' (Gerono figure-eight), 'circle' (counter-clockwise, "
+              "starting at centre + (radius, 0)) or 'hover' (fixed point)", None, False),
     'amplitude': (2.0, 'lemniscate half-width A in x [m] (y half-width A/2)', (0.01, 100.0),
                   False),
-    'period': (20.0, 'time of one lemniscate loop at full speed [s]', (1.0, 3600.0), False),
-    'altitude': (2.0, 'lemniscate altitude [m], ENU z', (-100.0, 1000.0), False),
-    'centre': ([0.0, 0.0], 'lemniscate centre (x east, y north) [m], ENU', (-1.0e4, 1.0e4),
-               False),
+    'radius': (1.5, "circle radius [m] (shape 'circle')", (0.01, 100.0), False),
+    'period': (20.0, 'time of one loop (lemniscate) or lap (circle) at full speed [s]',
+               (1.0, 3600.0), False),
+    'altitude': (2.0, 'lemniscate or circle altitude [m], ENU z', (-100.0, 1000.0), False),
+    'centre': ([0.0, 0.0], 'lemniscate or circle centre (x east, y north) [m], ENU',
+               (-1.0e4, 1.0e4), False),
     'position': ([0.0, 0.0, 2.0], "hover point (x, y, z) [m], ENU (shape 'hover')",
                  (-1.0e4, 1.0e4), False),
-    'yaw': (0.0, 'yaw to hold [rad], ENU (0 = east, counter-clockwise)', (-math.pi, math.pi),
-            False),
-    'start_time': (0.0, 'clock time [s] at which the lemniscate starts from its centre',
-                   (0.0, 1.0e10), False),
+    'yaw': (0.0, "yaw to hold [rad], ENU (0 = east, counter-clockwise); with heading 'path' "
+            'the offset from the direction of the path', (-math.pi, math.pi), False),
+    'heading': ('fixed', "lemniscate or circle: 'fixed' (yaw held) or 'path' (the nose "
+                'follows the tangent of the path)', None, False),
+    'start_time': (0.0, 'clock time [s] at which the lemniscate (circle) starts from its '
+                   'centre (its start point)', (0.0, 1.0e10), False),
     'ramp_time': (5.0, 'duration [s] of the smooth speed ramp at the start', (0.0, 600.0),
                   False),
     'relative_start': (False, 'count start_time from the first tick instead of clock zero',
@@ -58,7 +62,9 @@ PARAMETERS = {
 
 _SHAPE_PARAMETERS = {
     'lemniscate': ('amplitude', 'period', 'altitude', 'centre', 'yaw', 'start_time',
-                   'ramp_time'),
+                   'ramp_time', 'heading'),
+    'circle': ('radius', 'period', 'altitude', 'centre', 'yaw', 'start_time', 'ramp_time',
+               'heading'),
     'hover': ('position', 'yaw'),
 }
 

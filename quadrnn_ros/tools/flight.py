@@ -1,0 +1,271 @@
+"""ROS-free closed loop of what users deploy: the controller node's logic flying the emulated M100.
+
+:func:`fly` is the lockstep sim-in-the-loop (:mod:`quadrnn_ros.tools.sil`) without ROS: the same
+three pieces, each built from the same flat parameters as its node, in one Python loop:
+
+* the vehicle: :class:`~quadrnn_ros.plant.autopilot.Autopilot` built with
+  :func:`~quadrnn_ros.plant.autopilot.config_from_params` from ``config/sim.yaml`` plus the
+  case's overrides;
+* the controller: :class:`~quadrnn_ros.control.supervisor.OffboardSupervisor` built exactly as
+  the controller node builds it (:func:`~quadrnn_ros.nodes.controller_node.build_nominal`,
+  :func:`~quadrnn_ros.nodes.controller_node.build_supervisor_config`) from a controller
+  parameter file (``config/controller.yaml`` by default) plus overrides, enabled at start;
+* the reference: :func:`~quadrnn_ros.nodes.trajectory_node.build_trajectory` of
+  ``config/trajectory.yaml`` plus overrides.
+
+Every control period (the controller's ``control_rate``, 50 Hz) the physics advances one period
+(the setpoint of the last tick held), the telemetry that arrived by then is handed to the
+supervisor as the controller node's callbacks would (stamped on arrival, like dji_sdk:
+attitude quaternion -> ZYX Euler, imu body rates -> Euler rates with the latest attitude, the
+flight status stamped on arrival), so latency, noise and drops apply; the reference is the
+trajectory at the tick time; the setpoint goes to the autopilot as the float32 Joy axes the
+node would publish (thrust through the autopilot's own thrust map). The truth is taken at every
+tick from the plant (what the SIL's ground-truth topic carries), paired with the reference of
+that instant.
+
+Only importing the two node modules (for their parameter tables and builders) touches rclpy; no
+context, no DDS, no domain: flights run in any number of processes at once.
+"""
+
+from dataclasses import dataclass
+import math
+import os
+import time
+
+import numpy as np
+
+from quadrnn_ros.common.rotations import body_rates_to_euler_rates, quaternion_to_euler
+from quadrnn_ros.control.supervisor import Measurements, MODE_ACTIVE, OffboardSupervisor, Sample
+
+#: Package parameter files the loop starts from, per node.
+SIM_FILE = 'sim.yaml'
+TRAJECTORY_FILE = 'trajectory.yaml'
+CONTROLLER_FILE = 'controller.yaml'
+#: A flight stops early once the position error norm exceeds this [m] or turns non-finite.
+STOP_ERROR_M = 10.0
+
+
+def flatten(mapping, prefix=''):
+    """Return a ROS parameter-file nesting as dotted names: {'a': {'b': 1}} -> {'a.b': 1}."""
+    flat = {}
+    for key, value in mapping.items():
+        if isinstance(value, dict):
+            flat.update(flatten(value, f'{prefix}{key}.'))
+        else:
+            flat[prefix + str(key)] = value
+    return flat
+
+
+def package_parameters(filename, node):
+    """Return the flat ``ros__parameters`` of ``node`` in the package's config file ``filename``.
+
+    ``filename`` is a name in the package's config directory (e.g. ``'controller_m100.yaml'``)
+    or a path. Raises ValueError when the file or the node's block is missing.
+    """
+    import yaml
+    from quadrnn_ros.common.params import config_dir
+    path = filename if os.path.sep in filename else os.path.join(config_dir(), filename)
+    if not os.path.isfile(path):
+        raise ValueError(f'parameter file not found: {path}')
+    with open(path, encoding='utf-8') as stream:
+        data = yaml.safe_load(stream) or {}
+    try:
+        return flatten(data[node]['ros__parameters'])
+    except (KeyError, TypeError):
+        raise ValueError(f'{path} has no {node}: ros__parameters block') from None
+
+
+def _merged(defaults, base, overrides, what):
+    unknown = sorted(set(overrides) - set(defaults))
+    if unknown:
+        raise ValueError(f'unknown {what} parameter(s): {", ".join(unknown)}')
+    values = dict(defaults)
+    values.update({k: v for k, v in base.items() if k in defaults})
+    values.update(overrides)
+    for name, default in defaults.items():
+        value = values[name]
+        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+            values[name] = float(value)
+        elif isinstance(default, list) and isinstance(value, (list, tuple)):
+            values[name] = [float(v) if isinstance(default[0], float) and isinstance(v, int)
+                            else v for v in value]
+    return values
+
+
+def sim_values(overrides=None):
+    """Return the autopilot's flat parameters: config/sim.yaml, then ``overrides``."""
+    from quadrnn_ros.plant import autopilot
+    defaults = autopilot.default_params()
+    return _merged(defaults, package_parameters(SIM_FILE, 'sim'), dict(overrides or {}), 'sim')
+
+
+def controller_values(overrides=None, params_file=CONTROLLER_FILE):
+    """Return the controller node's parameter values: ``params_file``, then ``overrides``."""
+    from quadrnn_ros.nodes import controller_node
+    defaults = {name: spec[0] for name, spec in controller_node.PARAMETERS.items()}
+    return _merged(defaults, package_parameters(params_file, 'controller'),
+                   dict(overrides or {}), 'controller')
+
+
+def trajectory_values(overrides=None):
+    """Return the trajectory node's parameter values: config/trajectory.yaml, then overrides."""
+    from quadrnn_ros.nodes import trajectory_node
+    defaults = {name: spec[0] for name, spec in trajectory_node.PARAMETERS.items()}
+    return _merged(defaults, package_parameters(TRAJECTORY_FILE, 'trajectory'),
+                   dict(overrides or {}), 'trajectory')
+
+
+@dataclass
+class FlightRecord:
+    """Time histories of one :func:`fly`, one row per control tick.
+
+    Attributes:
+        time: (N,) tick times [s].
+        position: (N, 3) true position [m], ENU, at the tick (before its setpoint applies).
+        ref_position: (N, 3) reference position [m], ENU, of the same instant.
+        tilt_command: (N, 2) commanded roll, pitch [rad] (0 on ticks without a setpoint).
+        thrust_percent: (N,) commanded thrust [%] (nan on ticks without a setpoint).
+        saturated: (N,) bool, the law's thrust or tilt limit active on the tick.
+        active: (N,) bool, the supervisor flew its law on the tick (mode 'active').
+        weights_max_abs: largest |observer weight| over the flight (0 without observer).
+        failsafe_activations: entries of the supervisor into failsafe (brake).
+        stopped_early: the flight stopped at an error beyond :data:`STOP_ERROR_M`.
+        wall_s: wall time of the loop [s].
+    """
+
+    time: np.ndarray
+    position: np.ndarray
+    ref_position: np.ndarray
+    tilt_command: np.ndarray
+    thrust_percent: np.ndarray
+    saturated: np.ndarray
+    active: np.ndarray
+    weights_max_abs: float = 0.0
+    failsafe_activations: int = 0
+    stopped_early: bool = False
+    wall_s: float = 0.0
+
+
+class _Telemetry:
+    """The controller node's subscription callbacks, on TelemetrySample objects."""
+
+    def __init__(self):
+        self.measurements = Measurements()
+
+    def deliver(self, samples):
+        m = self.measurements
+        for sample in samples:
+            topic, data, stamp = sample.topic, sample.data, sample.arrival_time
+            if topic == 'local_position':
+                m.position = Sample(np.array(data['position']), stamp)
+            elif topic == 'velocity':
+                m.velocity = Sample(np.array(data['velocity']), stamp)
+            elif topic == 'attitude':
+                try:
+                    euler = np.array(quaternion_to_euler(*data['quaternion']))
+                except ValueError:
+                    euler = np.full(3, math.nan)
+                m.euler = Sample(euler, stamp)
+            elif topic == 'imu':
+                attitude = m.euler
+                if attitude is not None:
+                    roll, pitch = float(attitude.value[0]), float(attitude.value[1])
+                    rates = body_rates_to_euler_rates(roll, pitch,
+                                                      np.array(data['angular_velocity']))
+                    m.euler_rate = Sample(np.asarray(rates, dtype=float), stamp)
+            elif topic == 'flight_status':
+                m.flight_status = Sample(int(data['status'][0]), stamp)
+
+
+def fly(sim=None, controller=None, trajectory=None, duration=30.0, seed=0,
+        controller_file=CONTROLLER_FILE, start_on_reference=True):
+    """Fly one closed loop and return its :class:`FlightRecord`.
+
+    Args:
+        sim: flat autopilot parameters over config/sim.yaml (``seed`` defaults to ``seed``).
+        controller: controller-node parameters over ``controller_file`` (``rnn.seed``
+            defaults to ``seed``; ``auto_enable`` is implied: the supervisor is enabled).
+        trajectory: trajectory-node parameters over config/trajectory.yaml.
+        duration: simulated time [s], a whole number of control periods.
+        seed: the run's seed (sim noise and turbulence, the controller's RNN initialisation),
+            as :func:`quadrnn_ros.tools.sil.run_overrides` sets it.
+        controller_file: the controller parameter file the values start from.
+        start_on_reference: place the vehicle at the reference's position and yaw at t = 0
+            (sim ``initial_position``, ``initial_yaw``), unless ``sim`` sets them.
+
+    Raises:
+        ValueError: for an unknown or invalid parameter (the builders' reasons).
+    """
+    from quadrnn_ros.common import dji
+    from quadrnn_ros.nodes.controller_node import build_nominal, build_supervisor_config
+    from quadrnn_ros.nodes.trajectory_node import build_trajectory
+    from quadrnn_ros.plant.autopilot import Autopilot, config_from_params
+
+    sim = dict(sim or {})
+    controller = dict(controller or {})
+    sim.setdefault('seed', int(seed))
+    controller.setdefault('rnn.seed', int(seed))
+    path = build_trajectory(trajectory_values(trajectory))
+    if start_on_reference:
+        start = path.sample(0.0)
+        sim.setdefault('initial_position', [float(v) for v in start.position])
+        sim.setdefault('initial_yaw', float(start.yaw))
+    vehicle = Autopilot(config_from_params(sim_values(sim)))
+    values = controller_values(controller, controller_file)
+    supervisor = OffboardSupervisor(build_nominal(values), build_supervisor_config(values))
+    supervisor.enable(True)
+
+    period = supervisor.config.period
+    ratio = period / vehicle.dt
+    if abs(ratio - round(ratio)) > 1e-6:
+        raise ValueError(f'the control period {period} s is not a whole number of physics '
+                         f'ticks ({vehicle.dt} s)')
+    period_ticks = int(round(ratio))
+    ticks = int(round(duration / period))
+    telemetry = _Telemetry()
+    telemetry.deliver(vehicle.pop_telemetry())
+    rows = np.full((ticks, 12), math.nan)
+    weights_max = 0.0
+    stopped = False
+    started = time.perf_counter()
+    n = 0
+    for k in range(1, ticks + 1):
+        vehicle.step_ticks(period_ticks)
+        telemetry.deliver(vehicle.pop_telemetry())
+        t = vehicle.tick * vehicle.dt
+        reference = path.sample(t)
+        result = supervisor.step(t, telemetry.measurements, Sample(reference, t))
+        diag = result.diagnostics
+        setpoint = result.setpoint
+        row = rows[n]
+        row[0] = t
+        row[1:4] = vehicle.state.position
+        row[4:7] = reference.position
+        if setpoint is not None:
+            axes = np.asarray(setpoint.to_axes(), dtype=np.float32).tolist()
+            vehicle.command(axes)
+            if setpoint.flag != dji.BRAKE_FLAG:
+                row[7], row[8], row[9] = setpoint.roll, setpoint.pitch, setpoint.z
+            else:
+                row[7] = row[8] = 0.0
+        else:
+            row[7] = row[8] = 0.0
+        row[10] = float(diag.saturated)
+        row[11] = float(diag.mode == MODE_ACTIVE)
+        norms = diag.weight_norms
+        if norms:
+            value = norms['max_abs']
+            weights_max = max(weights_max, value) if math.isfinite(value) else math.inf
+        n += 1
+        error = row[1:4] - row[4:7]
+        norm = math.sqrt(float(error @ error))
+        if not norm <= STOP_ERROR_M:
+            stopped = True
+            break
+    rows = rows[:n]
+    return FlightRecord(
+        time=rows[:, 0], position=rows[:, 1:4], ref_position=rows[:, 4:7],
+        tilt_command=rows[:, 7:9], thrust_percent=rows[:, 9], saturated=rows[:, 10] > 0.5,
+        active=rows[:, 11] > 0.5, weights_max_abs=weights_max,
+        failsafe_activations=int(supervisor.failsafe_activations), stopped_early=stopped,
+        wall_s=time.perf_counter() - started)

@@ -1,0 +1,424 @@
+"""Robustness matrix: the deployed controller flown across a family of realistic plants.
+
+``python -m quadrnn_ros robustness [--jobs N] [--json FILE] [--quick] [--grid A|B|all]
+[--controllers a,b,...] [--seed S]``
+
+Every cell is one plant (and trajectory); every controller of :data:`CONTROLLERS` flies it in
+the ROS-free closed loop of :func:`quadrnn_ros.tools.flight.fly` (the controller node's
+supervisor at 50 Hz on the emulated M100's telemetry), with the same seed, so the controllers
+meet the same noise and turbulence. The plants start from the realistic M100 preset
+(:func:`quadrnn_ros.plant.presets.realistic_params`: second-order attitude loop, delay, motor
+lag, drag, link latency, sensor noise, thrust-map mismatch) and the controller's nominal model
+is 20 % below the vehicle (``model_error -0.2``):
+
+* grid A (72 cells, the 20 s lemniscate of the SIL): inner-loop natural frequency
+  :data:`NATURAL_FREQUENCIES` x attitude transport delay :data:`DELAYS` x motor time constant
+  :data:`MOTOR_TIME_CONSTANTS` x rotor drag off / the preset's x wind :data:`WINDS`;
+* grid B (12 cells): the preset plant x wind x the trajectories of :data:`TRAJECTORIES`.
+
+Per controller and cell (errors: true position minus reference, from :data:`START_S` on, m per
+ENU axis): ``max_error_m``, ``rms_error_m``, ``diverged`` (error norm above
+:data:`DIVERGED_ERROR_M` or non-finite, at any time), ``limit_cycle`` (a sustained narrow-band
+oscillation of the commanded roll or pitch: :func:`quadrnn_ros.tools.metrics.limit_cycle`),
+``saturated_fraction`` (share of ticks after the start with the law's thrust or tilt limit
+active), ``weights_max_abs``. The summary counts the diverged and limit-cycling cells per
+controller, their worst max error, and checks the default controller (:data:`DEFAULT`, the
+shipped ``rnn``) against the acceptance conditions (:func:`acceptance`).
+
+Output: a progress bar (stderr), a table with one row per cell (max error norm over the axes
+per controller, cm; D = diverged, L = limit cycle), the wall time; ``--json FILE``:
+``{"cells": [{"settings": {...}, "controllers": {name: {...}}}], "wall_s": ..., "summary": ...}``.
+"""
+
+import argparse
+import itertools
+import json
+import math
+import multiprocessing
+import os
+import sys
+import time
+
+import numpy as np
+
+from quadrnn_ros.tools.cli import int_at_least, json_safe
+
+#: The controller users deploy (the shipped real-drone parameter file).
+DEFAULT = 'rnn'
+#: The controller parameter file every entry starts from: the real drone's.
+BASE_FILE = 'controller_m100.yaml'
+#: Controller model error of every flight (the nominal model 20 % below the vehicle).
+MODEL_ERROR = -0.2
+#: Integral gain [1/s^2] of ``classical_integral``.
+CLASSICAL_KI = 1.0
+_RNN_RATES_OFF = {'rnn.eta_v': 0.0, 'rnn.eta_b': 0.0, 'rnn.eta_c': 0.0, 'rnn.eta_w': 0.0}
+
+#: name -> controller-node parameter overrides over :data:`BASE_FILE` (add a variant here).
+CONTROLLERS = {
+    'rnn': {},
+    'classical': {'controller': 'classical'},
+    'pid': {'controller': 'pid'},
+    'classical_integral': {'controller': 'classical', 'ki': [CLASSICAL_KI] * 3},
+    # RNN output frozen at zero (v starts at zero and never learns), Delta_hat adapting.
+    'delta_only': {'controller': 'rnn', 'rnn.zero_output_init': True, **_RNN_RATES_OFF},
+    # RNN adapting, the robust bound Delta_hat held at zero (chi e2 stays).
+    'rnn_only': {'controller': 'rnn', 'rnn.eta_delta': 0.0},
+    # The paper's structure: RNN and Delta_hat both adapting.
+    'rnn_delta': {'controller': 'rnn'},
+}
+
+#: Simulated seconds of a flight; errors count from START_S on.
+DURATION_S = 30.0
+START_S = 5.0
+#: A flight whose error norm ever exceeds this [m] (or turns non-finite) has diverged.
+DIVERGED_ERROR_M = 2.0
+#: Physics rate [Hz] of the flights (the sim's default is 1000; see docs/robustness.md).
+PHYSICS_RATE_HZ = 500.0
+
+NATURAL_FREQUENCIES = (5.0, 10.0, 20.0)
+DELAYS = (0.0, 0.04)
+MOTOR_TIME_CONSTANTS = (0.0, 0.05)
+ROTOR_DRAG = (False, True)
+WINDS = (0.0, 2.85, 5.0)
+#: name -> trajectory-node parameters over config/trajectory.yaml (the 20 s lemniscate).
+TRAJECTORIES = {
+    'lemniscate_20s': {},
+    'lemniscate_10s': {'period': 10.0},
+    'circle_8s': {'shape': 'circle', 'radius': 1.5, 'period': 8.0},
+    # Nose along the path: yaw rate up to 3.17 * 2 pi / 25 = 0.8 rad/s in the lobes.
+    'heading_lemniscate_25s': {'heading': 'path', 'period': 25.0},
+}
+
+#: Acceptance (:func:`acceptance`): the default controller's max error per axis at most this
+#: share of classical's (where classical does not saturate) and at most pid's plus the margin.
+CLASSICAL_RATIO = 0.5
+PID_MARGIN_M = 0.01
+
+
+# -- cells -----------------------------------------------------------------------------------
+def grid_a():
+    """Return the settings of grid A's cells (see the module docstring)."""
+    return [{'grid': 'A', 'trajectory': 'lemniscate_20s', 'natural_frequency': wn,
+             'delay': delay, 'motor_time_constant': motor, 'rotor_drag': drag, 'wind': wind}
+            for wn, delay, motor, drag, wind in itertools.product(
+                NATURAL_FREQUENCIES, DELAYS, MOTOR_TIME_CONSTANTS, ROTOR_DRAG, WINDS)]
+
+
+def grid_b():
+    """Return the settings of grid B's cells: the preset plant x wind x trajectory."""
+    return [{'grid': 'B', 'trajectory': name, 'wind': wind}
+            for name in TRAJECTORIES for wind in WINDS]
+
+
+def quick_cells():
+    """Return a representative subset: grid A's corners and grid B's hardest paths.
+
+    Grid A: the worst corner (delay, motor lag, rotor drag, 5 m/s) at every natural frequency,
+    the mildest plant at the lowest frequency, delay alone and delay with drag in moderate
+    wind; grid B: the 10 s lemniscate in 5 m/s, the circle and the heading path in 2.85 m/s.
+    """
+    # (natural frequency, delay, motor time constant, rotor drag, wind)
+    picks = [(5.0, 0.04, 0.05, True, 5.0), (10.0, 0.04, 0.05, True, 5.0),
+             (20.0, 0.04, 0.05, True, 5.0), (5.0, 0.0, 0.0, False, 0.0),
+             (5.0, 0.04, 0.0, False, 2.85), (10.0, 0.04, 0.0, True, 2.85),
+             (20.0, 0.0, 0.0, False, 5.0)]
+    keys = ('natural_frequency', 'delay', 'motor_time_constant', 'rotor_drag', 'wind')
+    cells = [cell for cell in grid_a() if tuple(cell[k] for k in keys) in picks]
+    cells += [cell for cell in grid_b() if (cell['trajectory'], cell['wind']) in (
+        ('lemniscate_10s', 5.0), ('circle_8s', 2.85), ('heading_lemniscate_25s', 2.85))]
+    return cells
+
+
+def plant_parameters(settings):
+    """Return the flat sim parameters of a cell: the realistic preset with the cell's changes."""
+    from quadrnn_ros.plant import presets
+    base = presets.REALISTIC_M100
+    changes = {'wind.speed': float(settings['wind']), 'physics_rate_hz': PHYSICS_RATE_HZ}
+    if 'natural_frequency' in settings:
+        wn = float(settings['natural_frequency'])
+        yaw = list(base.get('attitude.natural_frequency', [wn, wn, wn]))[2]
+        changes.update({
+            'attitude.natural_frequency': [wn, wn, float(yaw)],
+            'attitude.delay': float(settings['delay']),
+            'motor.time_constant': float(settings['motor_time_constant']),
+            'drag.rotor_coefficient': (float(base.get('drag.rotor_coefficient', 0.0))
+                                       if settings['rotor_drag'] else 0.0)})
+    return presets.realistic_params(changes)
+
+
+def flight_tasks(cells, controllers, duration=DURATION_S, seed=0, sim_overrides=None):
+    """Return (tasks, index): the distinct flights of the cells x controllers.
+
+    Controllers whose parameters coincide (e.g. ``rnn`` and ``rnn_delta`` while the shipped
+    file is the paper's structure) fly once per cell; ``index[(cell, name)]`` is the task.
+    """
+    from quadrnn_ros.tools.flight import controller_values
+    merged = {}
+    for name in controllers:
+        overrides = {'model_error': MODEL_ERROR, **CONTROLLERS[name]}
+        merged[name] = (overrides, json.dumps(controller_values(overrides, BASE_FILE),
+                                              sort_keys=True))
+    tasks, index, seen = [], {}, {}
+    for c, settings in enumerate(cells):
+        sim = plant_parameters(settings) if sim_overrides is None else dict(sim_overrides(
+            settings))
+        trajectory = dict(TRAJECTORIES[settings['trajectory']])
+        for name in controllers:
+            overrides, values = merged[name]
+            key = (c, values)
+            if key not in seen:
+                seen[key] = len(tasks)
+                tasks.append({'cell': c, 'sim': sim, 'controller': overrides,
+                              'trajectory': trajectory, 'duration': float(duration),
+                              'seed': int(seed)})
+            index[(c, name)] = seen[key]
+    return tasks, index
+
+
+# -- one flight --------------------------------------------------------------------------------
+def flight_metrics(record, start=START_S):
+    """Return the per-controller metrics of a :class:`~quadrnn_ros.tools.flight.FlightRecord`."""
+    from quadrnn_ros.tools.metrics import limit_cycle
+    error = record.position - record.ref_position
+    norms = np.linalg.norm(error, axis=1)
+    finite = bool(np.all(np.isfinite(error)))
+    diverged = (not finite) or record.stopped_early or bool(np.nanmax(norms) > DIVERGED_ERROR_M) \
+        or not math.isfinite(record.weights_max_abs)
+    after = record.time >= start
+    if not after.any():
+        after = np.ones(len(record.time), dtype=bool)
+    err = np.nan_to_num(error[after], nan=math.inf)
+    cycle = limit_cycle(record.time, record.tilt_command, start)
+    return {
+        'max_error_m': np.abs(err).max(axis=0).tolist(),
+        'rms_error_m': np.sqrt(np.mean(np.square(err), axis=0)).tolist(),
+        'diverged': bool(diverged),
+        'limit_cycle': bool(cycle['detected']),
+        'limit_cycle_amplitude_deg': cycle['amplitude_deg'],
+        'limit_cycle_frequency_hz': cycle['frequency_hz'],
+        'saturated_fraction': float(np.mean(record.saturated[after])),
+        'weights_max_abs': float(record.weights_max_abs),
+        'failsafe_activations': int(record.failsafe_activations),
+        'flown_s': float(record.time[-1]) if len(record.time) else 0.0,
+        'wall_s': float(record.wall_s),
+    }
+
+
+def run_task(task):
+    """Fly one task of :func:`flight_tasks` and return its metrics (a worker's job)."""
+    from quadrnn_ros.tools import flight
+    record = flight.fly(sim=task['sim'], controller=task['controller'],
+                        trajectory=task['trajectory'], duration=task['duration'],
+                        seed=task['seed'], controller_file=BASE_FILE)
+    return flight_metrics(record)
+
+
+def _work(item):
+    number, task = item
+    return number, run_task(task)
+
+
+# -- summary -----------------------------------------------------------------------------------
+def acceptance(cells, default=DEFAULT):
+    """Return the acceptance check of the default controller as data.
+
+    A cell fails when the default controller diverged or limit-cycled, or its max error on
+    some axis exceeds :data:`CLASSICAL_RATIO` x classical's (only where classical did not
+    saturate on any tick after the start), or exceeds pid's by more than :data:`PID_MARGIN_M`.
+    A cell where classical and pid both diverged is excludable (no baseline to compare with).
+    Comparisons with a controller that was not flown are skipped.
+    """
+    failing, excludable = [], []
+    for c, cell in enumerate(cells):
+        results = cell['controllers']
+        if default not in results:
+            continue
+        mine = results[default]
+        classical, pid = results.get('classical'), results.get('pid')
+        if classical is not None and pid is not None and classical['diverged'] \
+                and pid['diverged']:
+            excludable.append(c)
+        reasons = []
+        if mine['diverged']:
+            reasons.append('diverged')
+        if mine['limit_cycle']:
+            reasons.append('limit_cycle')
+        if classical is not None and classical['saturated_fraction'] == 0.0 and any(
+                a > CLASSICAL_RATIO * b for a, b in zip(mine['max_error_m'],
+                                                        classical['max_error_m'])):
+            reasons.append(f'max error above {CLASSICAL_RATIO:g} x classical')
+        if pid is not None and any(a > b + PID_MARGIN_M
+                                   for a, b in zip(mine['max_error_m'], pid['max_error_m'])):
+            reasons.append(f'max error above pid + {PID_MARGIN_M * 100:g} cm')
+        if reasons:
+            failing.append({'cell': c, 'reasons': reasons, 'excludable': c in excludable})
+    counted = [f for f in failing if not f['excludable']]
+    return {'controller': default, 'failing_cells': failing, 'excludable_cells': excludable,
+            'passed': not counted}
+
+
+def summarise(cells, default=DEFAULT):
+    """Return the summary: per controller counts and worst error, and :func:`acceptance`."""
+    names = []
+    for cell in cells:
+        names += [name for name in cell['controllers'] if name not in names]
+    per = {}
+    for name in names:
+        flown = [(c, cell['controllers'][name]) for c, cell in enumerate(cells)
+                 if name in cell['controllers']]
+        worst = max(flown, key=lambda item: max(item[1]['max_error_m']))
+        per[name] = {
+            'cells': len(flown),
+            'diverged_cells': [c for c, r in flown if r['diverged']],
+            'limit_cycle_cells': [c for c, r in flown if r['limit_cycle']],
+            'diverged': sum(r['diverged'] for _, r in flown),
+            'limit_cycle': sum(r['limit_cycle'] for _, r in flown),
+            'worst_max_error_m': max(worst[1]['max_error_m']),
+            'worst_cell': worst[0],
+        }
+    return {'controllers': per, 'acceptance': acceptance(cells, default)}
+
+
+# -- running ---------------------------------------------------------------------------------
+class ProgressBar:
+    """A one-line progress bar on stderr, rewritten in place."""
+
+    def __init__(self, total, stream=None, width=30):
+        """Start a bar for ``total`` flights."""
+        self.total, self.done, self.width = total, 0, width
+        self.stream = stream if stream is not None else sys.stderr
+        self.started = time.monotonic()
+
+    def update(self):
+        """Count one finished flight and redraw."""
+        self.done += 1
+        elapsed = time.monotonic() - self.started
+        left = elapsed / self.done * (self.total - self.done)
+        filled = int(round(self.width * self.done / self.total))
+        end = '\n' if self.done == self.total else ''
+        print(f"\rrobustness [{'#' * filled}{'.' * (self.width - filled)}] {self.done}/"
+              f'{self.total} flights, {elapsed:.0f} s elapsed, ~{left:.0f} s left ', end=end,
+              file=self.stream, flush=True)
+
+
+def execute(cells, controllers=None, jobs=1, duration=DURATION_S, seed=0, progress=False,
+            sim_overrides=None):
+    """Fly every cell with every controller; return ``{'cells', 'wall_s', 'summary'}``.
+
+    Args:
+        cells: list of cell settings (:func:`grid_a`, :func:`grid_b`, :func:`quick_cells`).
+        controllers: names of :data:`CONTROLLERS` (None: all).
+        jobs: worker processes (multiprocessing, 'spawn'); 1 flies in this process.
+        duration: simulated seconds per flight; seed: the seed of every flight.
+        progress: draw a progress bar on stderr.
+        sim_overrides: optional callable(settings) -> flat sim parameters replacing
+            :func:`plant_parameters` (tests, other plant families).
+    """
+    controllers = list(CONTROLLERS) if controllers is None else list(controllers)
+    unknown = [name for name in controllers if name not in CONTROLLERS]
+    if unknown:
+        raise ValueError(f'unknown controller(s) {unknown}; known: {list(CONTROLLERS)}')
+    tasks, index = flight_tasks(cells, controllers, duration, seed, sim_overrides)
+    bar = ProgressBar(len(tasks)) if progress and tasks else None
+    started = time.monotonic()
+    results = [None] * len(tasks)
+    items = list(enumerate(tasks))
+    if jobs <= 1:
+        for item in items:
+            number, result = _work(item)
+            results[number] = result
+            if bar is not None:
+                bar.update()
+    else:
+        context = multiprocessing.get_context('spawn')
+        with context.Pool(min(jobs, len(tasks))) as pool:
+            for number, result in pool.imap_unordered(_work, items):
+                results[number] = result
+                if bar is not None:
+                    bar.update()
+    wall = time.monotonic() - started
+    out = [{'settings': dict(settings),
+            'controllers': {name: results[index[(c, name)]] for name in controllers}}
+           for c, settings in enumerate(cells)]
+    summary = summarise(out)
+    summary.update({'flights': len(tasks), 'jobs': int(jobs), 'seed': int(seed),
+                    'duration_s': float(duration), 'physics_rate_hz': PHYSICS_RATE_HZ})
+    return {'cells': out, 'wall_s': wall, 'summary': summary}
+
+
+def _label(settings):
+    if settings['grid'] == 'A':
+        return (f"A wn {settings['natural_frequency']:4.1f} delay {settings['delay']:.2f} "
+                f"motor {settings['motor_time_constant']:.2f} "
+                f"drag {'on ' if settings['rotor_drag'] else 'off'} wind {settings['wind']:4.2f}")
+    return f"B {settings['trajectory']:<24} wind {settings['wind']:4.2f}"
+
+
+def table(result):
+    """Return the printed table: one row per cell, max error norm [cm] per controller."""
+    cells = result['cells']
+    names = list(cells[0]['controllers']) if cells else []
+    width = max(10, *(len(n) + 1 for n in names)) if names else 10
+    lines = ['cell  settings' + ' ' * 52 + ''.join(f'{n:>{width}}' for n in names)]
+    for c, cell in enumerate(cells):
+        row = f'{c:4d}  {_label(cell["settings"]):<60}'
+        for name in names:
+            r = cell['controllers'][name]
+            flag = ('D' if r['diverged'] else '') + ('L' if r['limit_cycle'] else '')
+            row += f'{100.0 * max(r["max_error_m"]):>{width - 2}.1f}{flag:<2}'
+        lines.append(row)
+    lines.append('(max over x, y, z of the max error after the start [cm]; D diverged, '
+                 'L limit cycle)')
+    summary = result['summary']
+    for name, s in summary['controllers'].items():
+        lines.append(f"  {name:<20} diverged {s['diverged']:3d}, limit cycle "
+                     f"{s['limit_cycle']:3d}, worst max error {100 * s['worst_max_error_m']:.1f}"
+                     f" cm (cell {s['worst_cell']})")
+    check = summary['acceptance']
+    lines.append(f"  acceptance of {check['controller']}: "
+                 f"{'PASS' if check['passed'] else 'FAIL'} ({len(check['failing_cells'])} "
+                 f"failing cells, {len(check['excludable_cells'])} excludable)")
+    lines.append(f"  {summary['flights']} flights, wall {result['wall_s']:.1f} s with "
+                 f"{summary['jobs']} job(s)")
+    return '\n'.join(lines)
+
+
+def main(argv=None):
+    """Run ``python -m quadrnn_ros robustness``; return the exit status."""
+    parser = argparse.ArgumentParser(prog='quadrnn_ros robustness',
+                                     description=__doc__.split('\n')[0])
+    parser.add_argument('--jobs', type=int_at_least(1), default=os.cpu_count() or 1,
+                        help='worker processes (default: the number of CPUs)')
+    parser.add_argument('--json', metavar='FILE', help='write the cells and summary as JSON')
+    parser.add_argument('--quick', action='store_true', help='a representative subset')
+    parser.add_argument('--grid', choices=('A', 'B', 'all'), default='all')
+    parser.add_argument('--controllers', default=','.join(CONTROLLERS),
+                        help='comma-separated names (default: all of ' + ', '.join(CONTROLLERS)
+                        + ')')
+    parser.add_argument('--seed', type=int_at_least(0), default=0)
+    parser.add_argument('--quiet', action='store_true', help='no progress bar')
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    controllers = [name.strip() for name in args.controllers.split(',') if name.strip()]
+    unknown = [name for name in controllers if name not in CONTROLLERS]
+    if unknown or not controllers:
+        parser.error(f'unknown controller(s) {unknown}; known: {", ".join(CONTROLLERS)}')
+    if args.quick:
+        cells = [cell for cell in quick_cells() if args.grid in ('all', cell['grid'])]
+    else:
+        cells = (grid_a() if args.grid in ('A', 'all') else []) + \
+            (grid_b() if args.grid in ('B', 'all') else [])
+    try:
+        result = execute(cells, controllers, args.jobs, seed=args.seed,
+                         progress=not args.quiet)
+    except KeyboardInterrupt:
+        return 130
+    print(table(result))
+    if args.json:
+        with open(args.json, 'w', encoding='utf-8') as stream:
+            json.dump(json_safe(result), stream, indent=1)
+            stream.write('\n')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -146,6 +146,24 @@ class FlightRecord:
     wall_s: float = 0.0
 
 
+_NANO = 1_000_000_000
+
+
+def _clock_seconds(seconds):
+    """Time [s] as a node reads its clock: whole nanoseconds times 1e-9 (rclpy Time)."""
+    return int(round(seconds * _NANO)) * 1e-9
+
+
+def _stamp_seconds(seconds):
+    """Time [s] as a header stamp carries it: ``sec + nanosec * 1e-9`` of whole nanoseconds.
+
+    The loop hands the supervisor the same floats the nodes would (the sim stamps messages in
+    whole nanoseconds, the controller converts them back), so it decides exactly as the node.
+    """
+    nanoseconds = int(round(seconds * _NANO))
+    return nanoseconds // _NANO + (nanoseconds % _NANO) * 1e-9
+
+
 class _Telemetry:
     """The controller node's subscription callbacks, on TelemetrySample objects."""
 
@@ -155,7 +173,8 @@ class _Telemetry:
     def deliver(self, samples):
         m = self.measurements
         for sample in samples:
-            topic, data, stamp = sample.topic, sample.data, sample.arrival_time
+            topic, data = sample.topic, sample.data
+            stamp = _stamp_seconds(sample.arrival_time)
             if topic == 'local_position':
                 m.position = Sample(np.array(data['position']), stamp)
             elif topic == 'velocity':
@@ -232,9 +251,10 @@ def fly(sim=None, controller=None, trajectory=None, duration=30.0, seed=0,
     for k in range(1, ticks + 1):
         vehicle.step_ticks(period_ticks)
         telemetry.deliver(vehicle.pop_telemetry())
-        t = vehicle.tick * vehicle.dt
+        t = _clock_seconds(vehicle.tick * vehicle.dt)
         reference = path.sample(t)
-        result = supervisor.step(t, telemetry.measurements, Sample(reference, t))
+        result = supervisor.step(t, telemetry.measurements,
+                                 Sample(reference, _stamp_seconds(t)))
         diag = result.diagnostics
         setpoint = result.setpoint
         row = rows[n]

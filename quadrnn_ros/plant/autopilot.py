@@ -28,13 +28,22 @@ What it emulates
   (:class:`~quadrnn_ros.control.backstepping.AttitudeBackstepping`, with its RNN observer by
   default) on a nominal model ``model_error`` away from the plant; ``'first_order'`` replaces the
   rotational dynamics by a first-order response of each Euler angle to its command with time
-  constants ``attitude_time_constant`` (the M100's identified ~0.25 s). In first-order mode the
-  torques of a failed motor are not felt, only its thrust loss.
+  constants ``attitude_time_constant`` (the M100's identified ~0.25 s); ``'second_order'`` by
+  ``ddot = wn^2 (gain cmd - angle) - 2 zeta wn dot`` (``attitude.natural_frequency``,
+  ``attitude.damping``, ``attitude.gain``; ETH Zurich's M100 identification by default), yaw on
+  the wrapped error. Both emulations are exact per tick (command held over the tick) and
+  overwrite the rotational state after the rigid-body step, so the torques of a failed motor are
+  not felt, only its thrust loss. ``attitude.delay`` delays the attitude command by whole ticks
+  (a FIFO) before any of the three loops.
+* **Motors**: ``motor.time_constant`` lags each rotor speed towards the mixer's command
+  (backstepping; torques lag too) or the total thrust (the emulated modes), exactly per tick.
 * **Physics**: :class:`~quadrnn_ros.plant.model.QuadrotorModel` of the vehicle's true parameters,
-  RK4 at ``physics_rate_hz`` (1 kHz), wind = mean + Dryden turbulence (+ gust step), optional
-  paper sinusoid, and a ground plane at z = 0 (no penetration, no friction model).
+  RK4 at ``physics_rate_hz`` (1 kHz), with optional rotor drag and quadratic drag
+  (``drag.*``), wind = mean + Dryden turbulence (+ gust step), optional paper sinusoid, and a
+  ground plane at z = 0 (no penetration, no friction model).
 * **Telemetry** at the M100 rates through :class:`~quadrnn_ros.plant.sensors.TelemetryChannel`
-  (noise, drops, latency with jitter, NaN bursts, frozen sensor), plus a perfect ground-truth
+  (noise, white or Gauss-Markov on local_position, drops, latency with jitter, NaN bursts, frozen
+  sensor), plus a perfect ground-truth
   channel.
 * **Faults** (:class:`FaultConfig`): NaN burst, frozen sensor and blackout (telemetry stopped)
   on one telemetry topic or all of them, a wind gust step,
@@ -48,6 +57,7 @@ turns such a mapping into an :class:`AutopilotConfig` and raises ValueError nami
 :meth:`Autopilot.reconfigure` applies the run-time changeable ones.
 """
 
+from collections import deque
 from dataclasses import dataclass, field
 import math
 from typing import NamedTuple
@@ -65,9 +75,9 @@ from quadrnn_ros.plant import sensors
 from quadrnn_ros.plant.disturbance import (DrydenTurbulence, GustStep,
                                            PAPER_WIND_BLOWING_TOWARDS_DEG, PAPER_WIND_SPEED_MPS,
                                            SinusoidalDisturbance, Wind, wind_from_speed_direction)
-from quadrnn_ros.plant.model import QuadrotorModel
+from quadrnn_ros.plant.model import FirstOrderLag, QuadrotorModel
 
-ATTITUDE_EMULATIONS = ('backstepping', 'first_order')
+ATTITUDE_EMULATIONS = ('backstepping', 'first_order', 'second_order')
 
 #: Reasons a setpoint can be rejected (keys of ``Autopilot.stats['rejected_by_reason']``).
 REJECT_REASONS = ('axes_count', 'nonfinite', 'flag', 'unsupported', 'thrust', 'tilt')
@@ -119,6 +129,10 @@ def _sensor_specs():
             ParamSpec(f'{topic}.drop_probability', 0.0,
                       f'probability that a {topic} sample is lost', 0.0, 0.95, True),
         ]
+    specs.append(ParamSpec('local_position.noise_correlation_time', 0.0,
+                           'correlation time [s] of the local_position noise: 0 = white, '
+                           '> 0 = first-order Gauss-Markov (GNSS-like wander) with stationary '
+                           'standard deviation local_position.noise', 0.0, 100.0, True))
     specs.append(ParamSpec('imu.accel_noise', 0.0,
                            'noise standard deviation on the imu linear acceleration [m/s^2]',
                            0.0, 50.0, True))
@@ -137,8 +151,9 @@ PARAMETERS = tuple([
               -1000.0, 1000.0),
     ParamSpec('initial_yaw', 0.0, 'start ENU yaw [rad]', -math.pi, math.pi),
     ParamSpec('attitude_emulation', 'backstepping',
-              "the drone's attitude loop: 'backstepping' (the paper's attitude law) or "
-              "'first_order' (first-order response of each Euler angle)"),
+              "the drone's attitude loop: 'backstepping' (the paper's attitude law), "
+              "'first_order' or 'second_order' (first- or second-order response of each "
+              'Euler angle to its command)'),
     ParamSpec('model_error', -0.2,
               "relative error of the emulated attitude law's m, J, damping against the "
               'plant (-0.2: nominal 20 % below the plant)', -0.9, 1.0),
@@ -147,7 +162,28 @@ PARAMETERS = tuple([
               'classical law)'),
     ParamSpec('attitude_time_constant', [0.25, 0.25, 0.25],
               'first_order: time constants [s] of roll, pitch, yaw', 0.01, 5.0),
+    ParamSpec('attitude.natural_frequency', [7.07, 7.07, 4.0],
+              'second_order: natural frequencies wn [rad/s] of roll, pitch, yaw (default: '
+              'an identified M100 attitude loop)', 0.5, 100.0),
+    ParamSpec('attitude.damping', [1.0, 1.0, 1.0],
+              'second_order: damping ratios zeta [-] of roll, pitch, yaw', 0.05, 5.0),
+    ParamSpec('attitude.gain', [1.0, 1.0, 1.0],
+              'second_order: steady-state gain [-] from commanded to reached roll, pitch, '
+              'yaw (an M100 was measured at ~1.1 on roll and pitch)', 0.5, 1.5),
+    ParamSpec('attitude.delay', 0.0,
+              'transport delay [s] of the attitude command before the inner loop (whole '
+              'physics ticks), every attitude_emulation', 0.0, 0.2),
     ParamSpec('rotor_limits', True, 'pass the commanded u1..u4 through the rotor-speed limits'),
+    ParamSpec('motor.time_constant', 0.0,
+              'first-order lag [s] of each rotor speed towards the mixer command '
+              '(first_order/second_order: of the total thrust); 0 = instant', 0.0, 0.2),
+    ParamSpec('drag.rotor_coefficient', 0.0,
+              'rotor (induced) drag k [N s^2/(m rad)]: force -k sum(w_i) v_air in the body '
+              'x-y plane (w_i rotor speeds [rad/s], v_air air-relative velocity [m/s])',
+              0.0, 0.01, True),
+    ParamSpec('drag.quadratic', [0.0, 0.0, 0.0],
+              'quadratic drag c [N s^2/m^2] per ENU axis: force -c |v_air| v_air on each '
+              "world axis (on top of the vehicle's linear damping)", 0.0, 10.0, True),
     ParamSpec('ground_truth_rate_hz', 50.0,
               'rate [Hz] of the ground-truth odometry, wind and applied-input topics',
               1.0, 1000.0),
@@ -302,6 +338,13 @@ class AutopilotConfig:
     model_error: float = -0.2
     attitude_adaptive: bool = True
     attitude_time_constant: tuple = (0.25, 0.25, 0.25)
+    attitude_natural_frequency: tuple = (7.07, 7.07, 4.0)
+    attitude_damping: tuple = (1.0, 1.0, 1.0)
+    attitude_gain: tuple = (1.0, 1.0, 1.0)
+    attitude_delay: float = 0.0
+    motor_time_constant: float = 0.0
+    rotor_drag: float = 0.0
+    quadratic_drag: tuple = (0.0, 0.0, 0.0)
     attitude_gains: AttitudeGains = field(default_factory=lambda: AttitudeGains(
         m1=8.0, m2=10.0, beta=1.0, filter_bandwidth=30.0))
     rotor_limits: bool = True
@@ -417,6 +460,8 @@ def config_from_params(params):
         channels.append((topic, sensors.ChannelConfig(
             noise=p[f'{topic}.noise'],
             accel_noise=p['imu.accel_noise'] if topic == 'imu' else 0.0,
+            noise_correlation_time=(p['local_position.noise_correlation_time']
+                                    if topic == 'local_position' else 0.0),
             latency=p['telemetry.latency'] + p[f'{topic}.latency'],
             jitter=p['telemetry.jitter'] + p[f'{topic}.jitter'],
             drop_probability=p_drop)))
@@ -453,9 +498,47 @@ def config_from_params(params):
         attitude_emulation=p['attitude_emulation'], model_error=p['model_error'],
         attitude_adaptive=p['attitude_adaptive'],
         attitude_time_constant=tuple(p['attitude_time_constant']),
+        attitude_natural_frequency=tuple(p['attitude.natural_frequency']),
+        attitude_damping=tuple(p['attitude.damping']), attitude_gain=tuple(p['attitude.gain']),
+        attitude_delay=p['attitude.delay'], motor_time_constant=p['motor.time_constant'],
+        rotor_drag=p['drag.rotor_coefficient'], quadratic_drag=tuple(p['drag.quadratic']),
         rotor_limits=p['rotor_limits'], ground_truth_period=1.0 / p['ground_truth_rate_hz'],
         thrust_map=thrust_map, max_tilt=p['max_tilt'], setpoint_timeout=p['setpoint_timeout'],
         environment=environment, channels=tuple(channels), faults=faults)
+
+
+def second_order_transition(natural_frequency, damping, dt):
+    """Return the exact one-tick transition (2, 2) of ``e'' = -wn^2 e - 2 zeta wn e'``.
+
+    ``expm(A dt)`` with ``A = [[0, 1], [-wn^2, -2 zeta wn]]``, acting on (error [rad], rate
+    [rad/s]); exact for every damping (under-, critically and over-damped).
+
+    Args:
+        natural_frequency: wn [rad/s] > 0.
+        damping: zeta [-] >= 0.
+        dt: tick [s] > 0.
+    """
+    wn, zeta, dt = float(natural_frequency), float(damping), float(dt)
+    if not (math.isfinite(wn) and wn > 0.0 and math.isfinite(zeta) and zeta >= 0.0
+            and math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f'need wn > 0, zeta >= 0, dt > 0; got {wn}, {zeta}, {dt}')
+    sigma = zeta * wn
+    q2 = wn * wn * (zeta * zeta - 1.0)
+    x2 = q2 * dt * dt
+    if abs(x2) < 1e-8:
+        cosh_q = 1.0 + 0.5 * x2
+        sinh_q = dt * (1.0 + x2 / 6.0)
+    elif q2 > 0.0:
+        q = math.sqrt(q2)
+        cosh_q, sinh_q = math.cosh(q * dt), math.sinh(q * dt) / q
+    else:
+        q = math.sqrt(-q2)
+        cosh_q, sinh_q = math.cos(q * dt), math.sin(q * dt) / q
+    # expm(A dt) = exp(-sigma dt) (cosh(q dt) I + sinh(q dt)/q (A + sigma I)), (A + sigma I)^2
+    # = q^2 I.
+    decay = math.exp(-sigma * dt)
+    return decay * np.array([[cosh_q + sinh_q * sigma, sinh_q],
+                             [-sinh_q * wn * wn, cosh_q - sinh_q * sigma]])
 
 
 class CommandResult(NamedTuple):
@@ -517,7 +600,9 @@ class Autopilot:
         if cfg.attitude_emulation not in ATTITUDE_EMULATIONS:
             raise ValueError(f'attitude_emulation must be one of {list(ATTITUDE_EMULATIONS)}')
         self.plant = load_vehicle(cfg.vehicle)
-        self.model = QuadrotorModel(self.plant, rotor_limits=cfg.rotor_limits)
+        self.model = QuadrotorModel(self.plant, rotor_limits=cfg.rotor_limits,
+                                    rotor_drag=cfg.rotor_drag,
+                                    quadratic_drag=cfg.quadratic_drag)
         self.dt = float(cfg.physics_dt)
         self.tick = 0
         nominal = self.plant.scaled(cfg.model_error, cfg.model_error, cfg.model_error)
@@ -547,8 +632,25 @@ class Autopilot:
         self._build_channels()
         self._mass_in_effect = self.plant.mass
         self._first_order = cfg.attitude_emulation == 'first_order'
+        self._second_order = cfg.attitude_emulation == 'second_order'
         self._first_order_decay = np.exp(-self.dt / np.asarray(cfg.attitude_time_constant,
                                                                dtype=float))
+        self._second_order_gain = np.asarray(cfg.attitude_gain, dtype=float)
+        self._second_order_transition = np.array([
+            second_order_transition(wn, zeta, self.dt)
+            for wn, zeta in zip(cfg.attitude_natural_frequency, cfg.attitude_damping)])
+        delay_ticks = int(round(cfg.attitude_delay / self.dt))
+        self._command_fifo = (deque(np.array(self._desired) for _ in range(delay_ticks))
+                              if delay_ticks > 0 else None)
+        hover_speeds = self.model.mixer.speeds((self.plant.hover_thrust, 0.0, 0.0, 0.0),
+                                               cfg.rotor_limits)
+        self._speed_sum = float(np.sum(hover_speeds))
+        self._motor_lag = None
+        if cfg.motor_time_constant > 0.0:
+            emulated = self._first_order or self._second_order
+            self._motor_lag = FirstOrderLag(
+                cfg.motor_time_constant, self.dt,
+                self.plant.hover_thrust if emulated else hover_speeds)
         self._next_sample_tick = 0
         self._sample(0)
 
@@ -600,7 +702,9 @@ class Autopilot:
         """
         fixed = ('vehicle', 'seed', 'physics_dt', 'initial_position', 'initial_yaw',
                  'attitude_emulation', 'model_error', 'attitude_adaptive',
-                 'attitude_time_constant', 'rotor_limits', 'ground_truth_period')
+                 'attitude_time_constant', 'attitude_natural_frequency', 'attitude_damping',
+                 'attitude_gain', 'attitude_delay', 'motor_time_constant', 'rotor_limits',
+                 'ground_truth_period')
         changed = [name for name in fixed if getattr(config, name) != getattr(self.config, name)]
         if changed:
             raise ValueError(f'cannot change {", ".join(changed)} while running')
@@ -612,6 +716,7 @@ class Autopilot:
             self._build_environment()
         self._build_channels()
         self._loop_limits = Limits.for_vehicle(self.plant, tilt_max=min(config.max_tilt, 1.39))
+        self.model.set_drag(config.rotor_drag, config.quadratic_drag)
 
     # -- state ---------------------------------------------------------------------------------
     @property
@@ -819,19 +924,29 @@ class Autopilot:
         return thrust, np.array([roll, pitch, yaw_d])
 
     # -- physics ---------------------------------------------------------------------------------
-    def _actuate(self, u_cmd, t):
+    def _actuate(self, u_cmd, t, lag_speeds):
+        """Return (u [N, N m], w_bar [rad/s], sum of the rotor speeds [rad/s]) for ``u_cmd``.
+
+        ``lag_speeds``: pass the mixer's rotor speeds through the motor lag first.
+        """
         faults = self.config.faults
-        if faults.motor_index and t >= faults.motor_start:
-            model = self.model
-            mixer = model.mixer
-            if model.rotor_limits:
-                speeds = mixer.rotor_speeds(u_cmd)
-            else:
-                speeds = np.sqrt(np.maximum(mixer.inverse @ np.asarray(u_cmd, dtype=float), 0.0))
-            squares = speeds * speeds
+        model = self.model
+        mixer = model.mixer
+        failed = faults.motor_index and t >= faults.motor_start
+        if not failed and not lag_speeds:
+            u, w_bar = model.actuate(u_cmd)
+            speed_sum = self._speed_sum
+            if model.rotor_drag > 0.0:
+                speed_sum = float(np.sum(mixer.speeds(u_cmd, model.rotor_limits)))
+            return u, w_bar, speed_sum
+        speeds = mixer.speeds(u_cmd, model.rotor_limits)
+        if lag_speeds:
+            speeds = self._motor_lag.step(speeds)
+        squares = speeds * speeds
+        if failed:
             squares[faults.motor_index - 1] *= 1.0 - faults.motor_fraction
-            return mixer.allocation @ squares, mixer.gyro_speed(speeds)
-        return self.model.actuate(u_cmd)
+        return (mixer.allocation @ squares, mixer.gyro_speed(speeds),
+                float(np.sum(np.sqrt(squares))))
 
     def _physics_step(self):
         cfg = self.config
@@ -844,23 +959,41 @@ class Autopilot:
                 self.model.set_mass(mass)
                 self._mass_in_effect = mass
         active = self._resolve()
-        thrust, desired = self._targets(active, x)
+        thrust_cmd, desired = self._targets(active, x)
         dt = self.dt
-        first_order = self._first_order
-        if first_order:
+        fifo = self._command_fifo
+        inner = desired
+        if fifo is not None:
+            fifo.append(desired)
+            inner = fifo.popleft()
+        first_order, second_order = self._first_order, self._second_order
+        emulated = first_order or second_order
+        thrust = thrust_cmd
+        if emulated:
             torques = (0.0, 0.0, 0.0)
+            if self._motor_lag is not None:
+                thrust = float(self._motor_lag.step(thrust_cmd))
         else:
-            torques, _ = self.attitude_law.update(dt, x[ATT], x[RATE], desired)
-        u, w_bar = self._actuate((thrust, torques[0], torques[1], torques[2]), t)
+            torques, _ = self.attitude_law.update(dt, x[ATT], x[RATE], inner)
+        u, w_bar, speed_sum = self._actuate(
+            (thrust, torques[0], torques[1], torques[2]), t,
+            self._motor_lag is not None and not emulated)
         wind = self.wind.step(dt, x[POS], x[VEL])
         if self.gust is not None:
             wind = wind + self.gust.velocity(t)
-        x_new = self.model.step(x, u, w_bar, dt, t, wind, self.disturbance)
+        x_new = self.model.step(x, u, w_bar, dt, t, wind, self.disturbance, speed_sum)
         if first_order:
-            error = wrap_angle(x[ATT] - desired)
+            error = wrap_angle(x[ATT] - inner)
             decay = self._first_order_decay
-            x_new[ATT] = wrap_angle(desired + error * decay)
+            x_new[ATT] = wrap_angle(inner + error * decay)
             x_new[RATE] = -error * (1.0 - decay) / dt
+        elif second_order:
+            target = self._second_order_gain * inner
+            error = wrap_angle(x[ATT] - target)
+            rate = x[RATE]
+            phi = self._second_order_transition
+            x_new[ATT] = wrap_angle(target + phi[:, 0, 0] * error + phi[:, 0, 1] * rate)
+            x_new[RATE] = phi[:, 1, 0] * error + phi[:, 1, 1] * rate
         if x_new[2] < 0.0:
             x_new[2] = 0.0
             x_new[5] = max(x_new[5], 0.0)
@@ -871,7 +1004,8 @@ class Autopilot:
         self._u = u
         self._w_bar = w_bar
         self._wind_now = wind
-        self._thrust_cmd = thrust
+        self._speed_sum = speed_sum
+        self._thrust_cmd = thrust_cmd
         self._desired = desired
         self.tick += 1
 
@@ -920,7 +1054,8 @@ class Autopilot:
         d_p = d_a = (0.0, 0.0, 0.0)
         if self.disturbance is not None:
             d_p, d_a = self.disturbance.translational(t), self.disturbance.rotational(t)
-        accel = self.model.derivative(x, self._u, self._w_bar, self._wind_now, d_p, d_a)[VEL]
+        accel = self.model.derivative(x, self._u, self._w_bar, self._wind_now, d_p, d_a,
+                                      self._speed_sum)[VEL]
         cr, sr = math.cos(roll), math.sin(roll)
         cp, sp = math.cos(pitch), math.sin(pitch)
         cy, sy = math.cos(yaw), math.sin(yaw)

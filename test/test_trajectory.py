@@ -219,7 +219,7 @@ def test_make_trajectory_builds_lemniscate():
 
 
 @pytest.mark.parametrize('config,match', [
-    ({'shape': 'circle'}, 'shape'),
+    ({'shape': 'spiral'}, 'shape'),
     ({'shape': ['hover']}, 'shape'),
     ({'amplitude': 2.0}, 'shape'),
     ({'shape': 'lemniscate', 'amplitud': 2.0}, 'amplitud'),
@@ -231,3 +231,86 @@ def test_make_trajectory_builds_lemniscate():
 def test_make_trajectory_rejects_bad_config(config, match):
     with pytest.raises(ValueError, match=match):
         make_trajectory(config)
+
+
+# -- circle and heading along the path -------------------------------------------------------
+def _circle(heading='fixed'):
+    from quadrnn_ros.common.trajectory import Circle
+    return Circle(radius=1.5, period=PERIOD, altitude=1.5, centre=(0.5, -1.0), yaw=0.3,
+                  start_time=START, ramp_time=RAMP, heading=heading)
+
+
+def _paths():
+    return [_circle(), _circle('path'),
+            Lemniscate(amplitude=2.5, period=PERIOD, centre=(0.5, -1.0), yaw=0.3,
+                       start_time=START, ramp_time=RAMP, heading='path')]
+
+
+@pytest.mark.parametrize('field,derivative', [('position', 'velocity'),
+                                              ('velocity', 'acceleration'),
+                                              ('acceleration', 'jerk'),
+                                              ('yaw', 'yaw_rate'),
+                                              ('yaw_rate', 'yaw_acceleration')])
+def test_circle_and_heading_derivatives_match_finite_differences(field, derivative):
+    for traj in _paths():
+        worst = 0.0
+        for t in _times():
+            ahead = np.atleast_1d(getattr(traj.sample(t + FD_STEP), field))
+            behind = np.atleast_1d(getattr(traj.sample(t - FD_STEP), field))
+            step = ahead - behind
+            if field == 'yaw':
+                step = (step + math.pi) % (2.0 * math.pi) - math.pi
+            numeric = step / (2.0 * FD_STEP)
+            analytic = np.atleast_1d(getattr(traj.sample(t), derivative))
+            worst = max(worst, float(np.abs(numeric - analytic).max()))
+        assert worst < 1e-5, repr(traj)
+
+
+def test_circle_geometry_start_and_heading():
+    traj = _circle('path')
+    for t in np.linspace(0.0, 40.0, 81):
+        ref = traj.sample(t)
+        assert math.hypot(ref.position[0] - 0.5, ref.position[1] + 1.0) == pytest.approx(1.5)
+        assert ref.position[2] == 1.5
+        speed = math.hypot(*ref.velocity[:2])
+        if speed > 1e-3:   # the nose points along the velocity (plus the 0.3 rad offset)
+            direction = math.atan2(ref.velocity[1], ref.velocity[0]) + 0.3
+            assert math.cos(ref.yaw - direction) == pytest.approx(1.0)
+    start = traj.sample(0.0)
+    np.testing.assert_allclose(start.position, [2.0, -1.0, 1.5])
+    assert start.yaw == pytest.approx(math.pi / 2 + 0.3) and start.yaw_rate == 0.0
+    full = traj.sample(START + RAMP + 1.0)
+    assert math.hypot(*full.velocity[:2]) == pytest.approx(1.5 * 2 * math.pi / PERIOD)
+    assert full.yaw_rate == pytest.approx(2 * math.pi / PERIOD)
+    assert _circle().sample(START + RAMP + 1.0).yaw == 0.3
+
+
+def test_heading_lemniscate_peak_yaw_rate():
+    traj = Lemniscate(period=25.0, start_time=0.0, ramp_time=0.0, heading='path')
+    rates = [abs(traj.sample(t).yaw_rate) for t in np.linspace(0.0, 25.0, 5001)]
+    assert max(rates) == pytest.approx(3.17 * 2 * math.pi / 25.0, rel=0.01)   # ~0.8 rad/s
+    assert traj.sample(-1.0).yaw == pytest.approx(math.pi / 4)   # tangent at the centre
+
+
+def test_make_trajectory_builds_circle_and_refuses_bad_heading():
+    traj = make_trajectory({'shape': 'circle', 'radius': 2.0, 'period': 10.0,
+                            'heading': 'path'})
+    assert traj.radius == 2.0 and traj.heading == 'path'
+    assert traj.path(5).shape == (5, 3)
+    with pytest.raises(ValueError, match='heading'):
+        make_trajectory({'shape': 'lemniscate', 'heading': 'sideways'})
+    with pytest.raises(ValueError, match='radius'):
+        make_trajectory({'shape': 'circle', 'radius': 0.0})
+    with pytest.raises(ValueError, match='amplitude'):
+        make_trajectory({'shape': 'circle', 'amplitude': 1.0})
+
+
+def test_trajectory_node_offers_circle_and_heading():
+    from quadrnn_ros.nodes import trajectory_node
+    values = {name: spec[0] for name, spec in trajectory_node.PARAMETERS.items()}
+    values.update({'shape': 'circle', 'radius': 1.5, 'period': 8.0, 'heading': 'path'})
+    traj = trajectory_node.build_trajectory(values)
+    assert traj.radius == 1.5 and traj.heading == 'path'
+    values['heading'] = 'backwards'
+    with pytest.raises(ValueError, match='heading'):
+        trajectory_node.build_trajectory(values)

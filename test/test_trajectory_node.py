@@ -102,7 +102,7 @@ def test_path_is_latched_and_republished_on_change(rig):
     assert node.set_parameters([Parameter('amplitude', value=3.0)])[0].successful
     assert spin_until(executor, lambda: len(paths) >= 2)
     assert max(p.pose.position.x for p in paths[-1].poses) == pytest.approx(1.0 + 3.0, abs=1e-3)
-    result, = node.set_parameters([Parameter('shape', value='circle')])
+    result, = node.set_parameters([Parameter('shape', value='spiral')])
     assert not result.successful and 'shape' in result.reason
     result, = node.set_parameters([Parameter('centre', value=[1.0, 2.0, 3.0])])
     assert not result.successful and 'centre' in result.reason

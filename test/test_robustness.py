@@ -1,0 +1,251 @@
+"""Tests of the robustness matrix: the ROS-free loop, the limit-cycle detector, the summary."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from quadrnn_ros.common.params import load_vehicle
+from quadrnn_ros.common.trajectory import Lemniscate
+from quadrnn_ros.control.backstepping import Limits, PositionBackstepping, PositionGains
+from quadrnn_ros.tools import flight, robustness
+from quadrnn_ros.tools.cli import json_safe
+from quadrnn_ros.tools.metrics import limit_cycle
+
+RATE = 50.0
+
+
+def _ticks(duration=30.0):
+    return np.arange(1, int(duration * RATE) + 1) / RATE
+
+
+def _lemniscate_tilt(time, period=20.0):
+    """Small-angle tilt (roll, pitch) [rad] that flying the lemniscate at yaw 0 needs."""
+    path = Lemniscate(period=period, start_time=2.0, ramp_time=5.0)
+    accel = np.array([path.sample(t).acceleration for t in time])
+    return np.column_stack([-accel[:, 1] / 9.81, accel[:, 0] / 9.81])
+
+
+# -- the loop against the lockstep SIL ---------------------------------------------------------
+def test_loop_flies_like_the_lockstep_sil():
+    """Same case, same seed: the per-tick errors of the loop and of the SIL agree to 1 mm.
+
+    Both fly the same supervisor on the same autopilot with the same telemetry (latency, noise,
+    wind), and the loop rounds times and stamps to whole nanoseconds as the messages do, so
+    with the same inputs they compute the same floats (runs agree bit for bit over the first
+    ticks). What differs is when a message reaches the controller in the SIL's executor: the
+    trajectory node's reference of a tick may come after the controller's tick (which then
+    extrapolates the previous one over 20 ms without its jerk), and the executor's order of
+    callbacks can change from run to run. Each such event moves the command by micro-units; the
+    closed loop carries them along as sub-millimetre differences over these 6 s. 1 mm is five
+    times the largest seen, and a fiftieth of the errors themselves.
+    """
+    from quadrnn_ros.tools import sil
+    config = {'sim': {'telemetry.latency': 0.03, 'local_position.noise': 0.02,
+                      'wind.speed': 5.0}}
+    ros = sil.fly(config, duration=6.0, seed=3)
+    loop = flight.fly(sim=config['sim'], duration=6.0, seed=3,
+                      controller_file='controller.yaml')
+    sil_error = dict(zip(np.round(ros.time, 6), ros.position - ros.ref_position))
+    loop_error = dict(zip(np.round(loop.time, 6), loop.position - loop.ref_position))
+    common = sorted(set(sil_error) & set(loop_error))
+    assert len(common) >= 295 and common[-1] == pytest.approx(6.0)
+    difference = np.array([sil_error[k] - loop_error[k] for k in common])
+    assert np.abs(difference).max() < 1e-3
+    # The case is not trivial: the errors are centimetres (z: 10 cm at engagement).
+    assert np.abs(np.array([loop_error[k] for k in common])).max() > 0.05
+
+
+# -- limit-cycle detector ----------------------------------------------------------------------
+def test_limit_cycle_detects_a_sustained_tilt_oscillation():
+    time = _ticks()
+    rng = np.random.default_rng(0)
+    tilt = _lemniscate_tilt(time) + rng.normal(0.0, math.radians(0.3), (len(time), 2))
+    tilt[:, 0] += math.radians(2.0) * np.sin(2.0 * math.pi * 1.3 * time)
+    found = limit_cycle(time, tilt, start=5.0)
+    assert found['detected']
+    assert found['frequency_hz'] == pytest.approx(1.3, abs=0.1)
+    assert found['amplitude_deg'] == pytest.approx(2.0, rel=0.15)
+
+
+def test_limit_cycle_ignores_the_lemniscate_noise_and_a_decaying_transient():
+    time = _ticks()
+    clean = _lemniscate_tilt(time, period=10.0)
+    assert math.degrees(np.abs(clean).max()) > 5.0     # a real tilt, well above the threshold
+    assert not limit_cycle(time, clean, start=5.0)['detected']
+    rng = np.random.default_rng(1)
+    noisy = clean + rng.normal(0.0, math.radians(1.5), clean.shape)
+    assert not limit_cycle(time, noisy, start=5.0)['detected']
+    ringing = clean.copy()
+    ringing[:, 1] += math.radians(5.0) * np.exp(-(time - 5.0) / 2.0) * np.sin(
+        2.0 * math.pi * 1.0 * time)
+    assert not limit_cycle(time, ringing, start=5.0)['detected']
+
+
+def test_limit_cycle_not_found_on_a_clean_flight():
+    record = flight.fly(sim={'physics_rate_hz': 500.0, 'wind.turbulence': 0.0}, duration=20.0)
+    assert np.abs(record.tilt_command).max() > math.radians(3.0)   # it flew the lemniscate
+    found = limit_cycle(record.time, record.tilt_command, start=5.0)
+    assert not found['detected'] and found['amplitude_deg'] < 0.2
+
+
+# -- the matrix: JSON layout and summary logic -------------------------------------------------
+def _tiny_plant(settings):
+    return {'attitude_emulation': 'first_order', 'wind.speed': settings['wind'],
+            'wind.turbulence': 0.0, 'physics_rate_hz': 500.0}
+
+
+def test_tiny_matrix_layout_and_summary():
+    cells = [{'grid': 'B', 'trajectory': 'lemniscate_20s', 'wind': 0.0},
+             {'grid': 'B', 'trajectory': 'circle_8s', 'wind': 2.85}]
+    result = robustness.execute(cells, ['classical', 'pid'], jobs=1, duration=8.0,
+                                sim_overrides=_tiny_plant)
+    text = json.dumps(json_safe(result))
+    data = json.loads(text)
+    assert set(data) == {'cells', 'wall_s', 'summary'} and len(data['cells']) == 2
+    for cell, settings in zip(data['cells'], cells):
+        assert cell['settings'] == settings
+        assert set(cell['controllers']) == {'classical', 'pid'}
+        for metrics in cell['controllers'].values():
+            assert len(metrics['max_error_m']) == 3 and len(metrics['rms_error_m']) == 3
+            assert all(r <= m for r, m in zip(metrics['rms_error_m'], metrics['max_error_m']))
+            assert isinstance(metrics['diverged'], bool)
+            assert isinstance(metrics['limit_cycle'], bool)
+            assert 0.0 <= metrics['saturated_fraction'] <= 1.0
+            assert metrics['weights_max_abs'] == 0.0
+            assert metrics['flown_s'] == pytest.approx(8.0)
+    # The classical law sags under the 20 % mass error; pid integrates it away.
+    z_classical = [c['controllers']['classical']['max_error_m'][2] for c in data['cells']]
+    z_pid = [c['controllers']['pid']['max_error_m'][2] for c in data['cells']]
+    assert min(z_classical) > 0.2 and max(z_pid) < min(z_classical)
+    summary = data['summary']
+    assert summary['flights'] == 4
+    for name in ('classical', 'pid'):
+        entry = summary['controllers'][name]
+        assert entry['cells'] == 2 and entry['diverged'] == len(entry['diverged_cells'])
+        worst = max(max(c['controllers'][name]['max_error_m']) for c in data['cells'])
+        assert entry['worst_max_error_m'] == pytest.approx(worst)
+    # rnn was not flown: no acceptance verdict on any cell.
+    assert summary['acceptance']['failing_cells'] == []
+
+
+def _result(max_error, diverged=False, cycle=False, saturated=0.0):
+    return {'max_error_m': list(max_error), 'diverged': diverged, 'limit_cycle': cycle,
+            'saturated_fraction': saturated}
+
+
+def test_acceptance_conditions():
+    cells = [
+        # 0: within half of classical and within 1 cm of pid: passes.
+        {'controllers': {'rnn': _result([0.02, 0.02, 0.02]),
+                         'classical': _result([0.1, 0.1, 0.1]),
+                         'pid': _result([0.015, 0.015, 0.015])}},
+        # 1: more than half of classical on y (classical not saturated), 2 cm above pid.
+        {'controllers': {'rnn': _result([0.02, 0.06, 0.02]),
+                         'classical': _result([0.1, 0.1, 0.1]),
+                         'pid': _result([0.04, 0.04, 0.04])}},
+        # 2: classical saturates, so its ratio does not count; pid is beaten.
+        {'controllers': {'rnn': _result([0.3, 0.3, 0.3]),
+                         'classical': _result([0.2, 0.2, 0.2], saturated=0.1),
+                         'pid': _result([0.5, 0.5, 0.5])}},
+        # 3: a limit cycle fails even with small errors.
+        {'controllers': {'rnn': _result([0.01] * 3, cycle=True),
+                         'classical': _result([0.1] * 3), 'pid': _result([0.1] * 3)}},
+        # 4: everyone diverges: failing, but excludable.
+        {'controllers': {'rnn': _result([3.0] * 3, diverged=True),
+                         'classical': _result([3.0] * 3, diverged=True),
+                         'pid': _result([3.0] * 3, diverged=True)}},
+    ]
+    check = robustness.acceptance(cells)
+    failing = {entry['cell']: entry for entry in check['failing_cells']}
+    assert sorted(failing) == [1, 3, 4]
+    assert len(failing[1]['reasons']) == 2
+    assert failing[3]['reasons'] == ['limit_cycle']
+    assert failing[4]['excludable'] and check['excludable_cells'] == [4]
+    assert not check['passed']
+    assert robustness.acceptance(cells[:1] + cells[2:3] + cells[4:])['passed']
+
+
+def test_controller_table_builds_every_variant():
+    from quadrnn_ros.nodes.controller_node import build_supervisor_config
+    tasks, index = robustness.flight_tasks(
+        [{'grid': 'B', 'trajectory': 'lemniscate_20s', 'wind': 0.0}],
+        list(robustness.CONTROLLERS), sim_overrides=_tiny_plant)
+    configs = {name: build_supervisor_config(flight.controller_values(
+        tasks[index[(0, name)]]['controller'], robustness.BASE_FILE))
+        for name in robustness.CONTROLLERS}
+    assert configs['classical_integral'].gains.ki == (robustness.CLASSICAL_KI,) * 3
+    assert configs['delta_only'].rnn.eta_v == 0.0 and configs['delta_only'].rnn.eta_delta > 0
+    assert configs['delta_only'].rnn.zero_output_init
+    assert configs['rnn_only'].rnn.eta_delta == 0.0 and configs['rnn_only'].rnn.eta_v > 0
+    assert configs['pid'].controller == 'pid'
+    # Identical parameter sets fly once.
+    assert index[(0, 'rnn')] == index[(0, 'rnn_delta')] and len(tasks) == 6
+    assert len(robustness.grid_a()) == 72 and len(robustness.grid_b()) == 12
+    worst = {'natural_frequency': 5.0, 'delay': 0.04, 'motor_time_constant': 0.05,
+             'rotor_drag': True, 'wind': 5.0}
+    assert any(worst.items() <= cell.items() for cell in robustness.quick_cells())
+
+
+def test_plant_parameters_apply_the_cell_on_the_preset():
+    from quadrnn_ros.plant import presets
+    cell = {'grid': 'A', 'trajectory': 'lemniscate_20s', 'natural_frequency': 5.0,
+            'delay': 0.04, 'motor_time_constant': 0.0, 'rotor_drag': False, 'wind': 5.0}
+    params = robustness.plant_parameters(cell)
+    assert params['attitude.natural_frequency'][:2] == [5.0, 5.0]
+    assert params['attitude.delay'] == 0.04 and params['motor.time_constant'] == 0.0
+    assert params['drag.rotor_coefficient'] == 0.0 and params['wind.speed'] == 5.0
+    assert params['telemetry.latency'] == presets.REALISTIC_M100['telemetry.latency']
+    on = robustness.plant_parameters({**cell, 'rotor_drag': True})
+    assert on['drag.rotor_coefficient'] == presets.REALISTIC_M100['drag.rotor_coefficient'] > 0
+
+
+def test_cli_refuses_an_unknown_controller(capsys):
+    with pytest.raises(SystemExit) as stop:
+        robustness.main(['--controllers', 'rnn,lqr'])
+    assert stop.value.code == 2 and 'lqr' in capsys.readouterr().err
+
+
+# -- the integral option of the classical law --------------------------------------------------
+def _hover_sag(ki):
+    record = flight.fly(sim={'attitude_emulation': 'first_order', 'wind.speed': 0.0,
+                             'wind.turbulence': 0.0, 'physics_rate_hz': 500.0},
+                        controller={'controller': 'classical', 'ki': [ki] * 3,
+                                    'model_error': -0.2},
+                        trajectory={'shape': 'hover'}, duration=20.0)
+    late = record.time >= 15.0
+    return float(np.mean((record.position - record.ref_position)[late, 2]))
+
+
+def test_classical_integral_removes_the_mass_error_sag():
+    """Classical at hover with the nominal mass 20 % low: e_z = -(m / m_n - 1) g / (K1 K2 + 1).
+
+    With K1 = 2, K2 = 3 /s that is -0.25 * 9.81 / 7 = -35 cm; the integral (Ki = 1 /s^2) drives
+    it to zero.
+    """
+    expected = -(1.0 / 0.8 - 1.0) * 9.81 / (2.0 * 3.0 + 1.0)
+    assert _hover_sag(0.0) == pytest.approx(expected, rel=0.05)
+    assert abs(_hover_sag(1.0)) < 0.01
+
+
+def test_integral_clamp_and_freeze_under_saturation():
+    nominal = load_vehicle('m100')
+    law = PositionBackstepping(nominal, PositionGains(k1=2.0, k2=3.0, ki=1.0,
+                                                      integral_limit=0.5),
+                               Limits.for_vehicle(nominal))
+    zero = np.zeros(3)
+    for _ in range(200):   # 4 s at 1 m error: Ki * integral would reach 4 m/s
+        cmd = law.update(0.02, np.array([0.0, 0.0, 1.0]), zero, np.array([0.0, 0.0, 0.8]),
+                         zero, zero, 0.0)
+        assert not cmd.saturated
+    assert law.integral[2] == pytest.approx(0.5) and law.integral[0] == 0.0
+    law.reset()
+    assert np.all(law.integral == 0.0)
+    before = law.integral.copy()
+    cmd = law.update(0.02, np.array([20.0, 0.0, 2.0]), zero, np.array([0.0, 0.0, 2.0]), zero,
+                     zero, 0.0)
+    assert cmd.saturated and np.all(law.integral == before)
+    with pytest.raises(ValueError, match='ki'):
+        PositionGains(ki=-1.0)
+    with pytest.raises(ValueError, match='integral_limit'):
+        PositionGains(integral_limit=0.0)

@@ -212,8 +212,8 @@ def _hover_sag(ki):
                              'wind.turbulence': 0.0, 'physics_rate_hz': 500.0},
                         controller={'controller': 'classical', 'ki': [ki] * 3,
                                     'model_error': -0.2},
-                        trajectory={'shape': 'hover'}, duration=20.0)
-    late = record.time >= 15.0
+                        trajectory={'shape': 'hover'}, duration=14.0)
+    late = record.time >= 10.0
     return float(np.mean((record.position - record.ref_position)[late, 2]))
 
 

@@ -207,10 +207,13 @@ def flight_metrics(record, start=START_S):
 def run_task(task):
     """Fly one task of :func:`flight_tasks` and return its metrics (a worker's job)."""
     from quadrnn_ros.tools import flight
+    started = time.process_time()
     record = flight.fly(sim=task['sim'], controller=task['controller'],
                         trajectory=task['trajectory'], duration=task['duration'],
                         seed=task['seed'], controller_file=BASE_FILE)
-    return flight_metrics(record)
+    metrics = flight_metrics(record)
+    metrics['cpu_s'] = time.process_time() - started
+    return metrics
 
 
 def _work(item):

@@ -362,7 +362,7 @@ def table(result):
     cells = result['cells']
     names = list(cells[0]['controllers']) if cells else []
     width = max(10, *(len(n) + 1 for n in names)) if names else 10
-    lines = ['cell  settings' + ' ' * 52 + ''.join(f'{n:>{width}}' for n in names)]
+    lines = [f"{'cell':>4}  {'settings':<60}" + ''.join(f'{n:>{width - 2}}  ' for n in names)]
     for c, cell in enumerate(cells):
         row = f'{c:4d}  {_label(cell["settings"]):<60}'
         for name in names:

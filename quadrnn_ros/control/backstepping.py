@@ -84,6 +84,10 @@ class PositionGains:
             force error (e.g. the mass error's thrust sag) leaves no steady position error.
         integral_limit: anti-windup clamp [m/s] on each axis of ``Ki int(e1)``; the
             integral also stops while the thrust or tilt limit is active.
+        gamma: per-axis scaling [-] of the observer's adaptation: the update laws integrate
+            ``gamma * e2`` instead of e2 (the RNN's input stays e2). For the output weights
+            and Delta_hat this is exactly a per-axis learning rate (eta_v gamma_j, eta_4
+            gamma_j); the hidden layer sees the scaled error too. 1 = the paper's laws.
     """
 
     k1: tuple = (1.5, 1.5, 2.0)
@@ -91,13 +95,15 @@ class PositionGains:
     chi: tuple = (1.0, 1.0, 1.0)
     ki: tuple = (0.0, 0.0, 0.0)
     integral_limit: float = 2.0
+    gamma: tuple = (1.0, 1.0, 1.0)
 
     def __post_init__(self):
-        """Validate: K1, K2 positive; chi, Ki non-negative; integral_limit positive."""
+        """Validate: K1, K2 positive; chi, Ki, gamma non-negative; integral_limit positive."""
         object.__setattr__(self, 'k1', tuple(_gain('k1', self.k1)))
         object.__setattr__(self, 'k2', tuple(_gain('k2', self.k2)))
         object.__setattr__(self, 'chi', tuple(_nonneg_gain('chi', self.chi)))
         object.__setattr__(self, 'ki', tuple(_nonneg_gain('ki', self.ki)))
+        object.__setattr__(self, 'gamma', tuple(_nonneg_gain('gamma', self.gamma)))
         limit = float(self.integral_limit)
         if not math.isfinite(limit) or limit <= 0.0:
             raise ValueError(f'integral_limit must be finite and > 0 m/s, got '
@@ -273,6 +279,7 @@ class PositionBackstepping:
         self._k2 = np.array(self.gains.k2)
         self._chi = np.array(self.gains.chi)
         self._ki = np.array(self.gains.ki)
+        self._gamma = np.array(self.gains.gamma)
         self._integral_on = bool(np.any(self._ki > 0.0))
         self._integral_limit = self.gains.integral_limit
         # Ki * int(e1) [m/s], ENU (the integrator's contribution to the virtual velocity).
@@ -321,7 +328,8 @@ class PositionBackstepping:
                                                                     self.limits)
         delta = np.zeros(3)
         if self.observer is not None:
-            delta = self.observer.update(e2, dt, adapt=self.adapt and not saturated).copy()
+            delta = self.observer.update(self._gamma * e2, dt,
+                                         adapt=self.adapt and not saturated).copy()
         if self._integral_on and dt > 0.0 and not saturated:
             limit = self._integral_limit
             self.integral = np.clip(self.integral + self._ki * e1 * dt, -limit, limit)

@@ -71,6 +71,8 @@ PARAMETERS = {
            '(rnn and classical; 0 = no integrator, as in the paper)', (0.0, 50.0), False),
     'integral_limit': (2.0, 'anti-windup clamp [m/s] on Ki times the integral of the position '
                        'error, per axis', (0.01, 50.0), False),
+    'gamma': ([1.0, 1.0, 1.0], 'per-axis scaling [-] of the RNN observer adaptation (the update '
+              'laws integrate gamma * e2; 1 = the paper; rnn only)', (0.0, 100.0), False),
     'rnn.neurons': (5, 'hidden neurons of the RNN observer', (1, 50), False),
     'rnn.eta_v': (5.0, 'learning rate of the output weights v', (0.0, 1000.0), False),
     'rnn.eta_b': (0.05, 'learning rate of the widths b', (0.0, 100.0), False),
@@ -84,6 +86,9 @@ PARAMETERS = {
                   False),
     'rnn.weight_bound': (50.0, 'projection bound on every weight and on Delta',
                          (1.0, 1.0e6), False),
+    'rnn.delta_bound': (1.0e6, 'projection bound [m/s^2] on each axis of the robust bound Delta '
+                        '(a physical bound; above weight_bound it changes nothing)',
+                        (0.01, 1.0e6), False),
     'rnn.init_range': (1.0, 'initial v, c, w uniform in +-init_range', (0.0, 100.0), False),
     'rnn.seed': (0, 'seed of the initial weights', (0, 2 ** 31 - 1), False),
     'rnn.zero_output_init': (True, 'start the output weights v at zero, so engaging commands '
@@ -176,7 +181,7 @@ def build_supervisor_config(values):
                          f"{values['controller']!r}")
     rnn = RNNConfig(**{key: values['rnn.' + key] for key in (
         'neurons', 'eta_v', 'eta_b', 'eta_c', 'eta_w', 'eta_delta', 'b_init', 'b_min', 'sigma',
-        'weight_bound', 'init_range', 'seed', 'zero_output_init')})
+        'weight_bound', 'delta_bound', 'init_range', 'seed', 'zero_output_init')})
     thrust_map = dji.ThrustMap(**{key: values['thrust_map.' + key] for key in (
         'offset_percent', 'slope', 'min_percent', 'max_percent')})
     timeout = values['state_timeout']
@@ -184,7 +189,8 @@ def build_supervisor_config(values):
         control_rate=values['control_rate'], controller=values['controller'],
         gains=PositionGains(k1=tuple(values['k1']), k2=tuple(values['k2']),
                             chi=tuple(values['chi']), ki=tuple(values['ki']),
-                            integral_limit=values['integral_limit']),
+                            integral_limit=values['integral_limit'],
+                            gamma=tuple(values['gamma'])),
         rnn=rnn, thrust_map=thrust_map, tilt_max=math.radians(values['tilt_max_deg']),
         thrust_max_fraction=values['thrust_max_fraction'],
         yaw_rate_max=math.radians(values['yaw_rate_max_deg']), yaw_gain=values['yaw_gain'],

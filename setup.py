@@ -31,9 +31,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'controller = quadrnn_ros.nodes.controller_node:main',
-            'sim = quadrnn_ros.nodes.sim_node:main',
-            'trajectory = quadrnn_ros.nodes.trajectory_node:main',
+            'controller = quadrnn_ros.nodes:controller_main',
+            'sim = quadrnn_ros.nodes:sim_main',
+            'trajectory = quadrnn_ros.nodes:trajectory_main',
             'sil = quadrnn_ros.tools.sil:main',
             'evaluate = quadrnn_ros.tools.evaluate:main',
             'campaign = quadrnn_ros.tools.campaign:main',

@@ -9,9 +9,9 @@ import sys
 
 # command -> 'module:function'; the same targets as the console_scripts in setup.py.
 COMMANDS = {
-    'controller': 'quadrnn_ros.nodes.controller_node:main',
-    'sim': 'quadrnn_ros.nodes.sim_node:main',
-    'trajectory': 'quadrnn_ros.nodes.trajectory_node:main',
+    'controller': 'quadrnn_ros.nodes:controller_main',
+    'sim': 'quadrnn_ros.nodes:sim_main',
+    'trajectory': 'quadrnn_ros.nodes:trajectory_main',
     'sil': 'quadrnn_ros.tools.sil:main',
     'evaluate': 'quadrnn_ros.tools.evaluate:main',
     'campaign': 'quadrnn_ros.tools.campaign:main',

@@ -322,7 +322,9 @@ def test_saturation_freezes_adaptation():
     supervisor = make(require_in_air=False)
     supervisor.enable()
     ref = Sample(hover_reference((50.0, 0.0, 2.0)), 0.0)
-    supervisor = make(require_in_air=False, max_reference_jump=1e3, ramp_speed=1e3)
+    # No tilt slew (bumpless engagement) either: the command saturates at once.
+    supervisor = make(require_in_air=False, max_reference_jump=1e3, ramp_speed=1e3,
+                      tilt_slew_rate=1e3)
     supervisor.enable()
     supervisor.step(0.0, measurements(0.0), ref)
     weights = supervisor.observer.v.copy()

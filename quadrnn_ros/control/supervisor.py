@@ -13,7 +13,10 @@ What it does, in order, on each tick:
    with ``require_in_air``, while the flight status is known and not IN_AIR
    (``mode='waiting'``). When the supervisor becomes active it starts the commanded reference at
    the measured position (a ramp offset that decays to zero at ``ramp_speed``), so enabling
-   never commands a step.
+   never commands a step. Bumpless engagement: from the measured roll and pitch at engagement
+   (on enable, after a brake, after a parameter change, which rebuilds the supervisor and needs
+   an enable) and from the last command after :meth:`reset_observer`, the roll and pitch
+   commands move at no more than ``tilt_slew_rate`` [rad/s] until they meet the law's.
 2. State validity. Position, velocity and attitude (and, with ``require_in_air``, the flight
    status) must be present, finite, plausible (``max_position``, ``max_speed``) and younger
    than ``state_timeout`` (a stamp more than ``state_timeout`` ahead of ``t`` is invalid too).
@@ -171,6 +174,8 @@ class SupervisorConfig:
             None = the larger of 0.5 s and state_timeout.
         frozen_speed: speed [m/s] above which a repeated position or velocity is suspect.
         frozen_rate: Euler-angle rate [rad/s] above which a repeated attitude is suspect.
+        tilt_slew_rate: largest rate [rad/s] of the roll and pitch commands after engagement
+            or an observer reset, until they meet the law's (bumpless transfer).
 
     """
 
@@ -198,6 +203,7 @@ class SupervisorConfig:
     status_timeout: Optional[float] = None
     frozen_speed: float = 0.2
     frozen_rate: float = 0.1
+    tilt_slew_rate: float = 2.0
 
     def __post_init__(self):
         """Validate every field; raise ValueError naming the offending one."""
@@ -242,7 +248,7 @@ class SupervisorConfig:
         if not 0.0 <= frozen <= 10.0:
             raise ValueError(f'frozen_timeout must be in [0, 10] s, got {frozen}')
         object.__setattr__(self, 'frozen_timeout', frozen)
-        for name in ('frozen_speed', 'frozen_rate'):
+        for name in ('frozen_speed', 'frozen_rate', 'tilt_slew_rate'):
             object.__setattr__(self, name, _positive(name, getattr(self, name)))
         modes = dji.decode_flag(self.flag)
         if modes.horizontal != 'angle' or modes.vertical != 'thrust':
@@ -420,6 +426,9 @@ class OffboardSupervisor:
         # name -> (value tuple, stamp of the first sample with that value, stuck flag)
         self._repeats = {}
         self._plausible_cache = (None, False)   # (last Reference seen, its verdict)
+        # (t or None, roll, pitch) the slew limiter starts from; None: not limiting
+        self._slew = None
+        self._last_tilt = None          # (t, roll, pitch) of the last flown setpoint
 
     @staticmethod
     def _limits(nominal, config):
@@ -450,8 +459,14 @@ class OffboardSupervisor:
             self._failsafe = False
 
     def reset_observer(self):
-        """Return the observer (weights, recurrent state, robust term) to its initial state."""
+        """Return the observer (weights, recurrent state, robust term) to its initial state.
+
+        While flying, the roll and pitch commands then slew from the last ones at
+        ``tilt_slew_rate`` (the reset changes the law's output at once).
+        """
         self.law.reset()
+        if self._active and not self._failsafe and self._last_tilt is not None:
+            self._slew = self._last_tilt
 
     @property
     def mode(self):
@@ -687,6 +702,7 @@ class OffboardSupervisor:
         self._offset = position - target.position
         self._last_command = None
         self._last_law_t = None
+        self._slew = (None, float(euler[0]), float(euler[1]))
         self._active = True
         self._failsafe = False
 
@@ -731,6 +747,7 @@ class OffboardSupervisor:
         self._last_law_t = t
         cmd = self.law.update(dt, position, velocity, ref.position, ref.velocity,
                               ref.acceleration, float(euler[2]))
+        roll, pitch = self._slew_tilt(t, float(cmd.roll), float(cmd.pitch))
         saturated = bool(cmd.saturated) or cfg.thrust_map.saturated(cmd.thrust)
         if self._yaw_angle_mode:
             yaw = _wrap(float(ref.yaw))
@@ -760,7 +777,7 @@ class OffboardSupervisor:
         try:
             if not math.isfinite(cmd.thrust):
                 raise ValueError(f'thrust not finite ({cmd.thrust})')
-            setpoint = dji.Setpoint(cmd.roll, cmd.pitch, cfg.thrust_map.to_percent(cmd.thrust),
+            setpoint = dji.Setpoint(roll, pitch, cfg.thrust_map.to_percent(cmd.thrust),
                                     yaw, cfg.flag)
         except ValueError as error:
             self.nonfinite_rejected += 1
@@ -769,7 +786,27 @@ class OffboardSupervisor:
         tilt = math.acos(max(-1.0, min(1.0, math.cos(setpoint.roll) * math.cos(setpoint.pitch))))
         if tilt > cfg.tilt_max + 1e-9:
             return self._brake(diag, f'tilt {math.degrees(tilt):.1f} deg beyond the limit')
+        self._last_tilt = (t, setpoint.roll, setpoint.pitch)
         return StepResult(setpoint, diag)
+
+    def _slew_tilt(self, t, roll, pitch):
+        """Limit the roll and pitch commands [rad] to tilt_slew_rate from the slew start.
+
+        Returns the commands to fly; the limiter lets go once both meet the law's.
+        """
+        if self._slew is None or not (math.isfinite(roll) and math.isfinite(pitch)):
+            return roll, pitch
+        last_t, last_roll, last_pitch = self._slew
+        cfg = self.config
+        dt = cfg.period if last_t is None else min(max(t - last_t, 0.0), cfg.max_dt)
+        step = cfg.tilt_slew_rate * dt
+        slewed_roll = min(max(roll, last_roll - step), last_roll + step)
+        slewed_pitch = min(max(pitch, last_pitch - step), last_pitch + step)
+        if slewed_roll == roll and slewed_pitch == pitch:
+            self._slew = None
+        else:
+            self._slew = (t, slewed_roll, slewed_pitch)
+        return slewed_roll, slewed_pitch
 
     def _brake(self, diag, reason):
         """Enter (or stay in) failsafe and return the brake setpoint."""

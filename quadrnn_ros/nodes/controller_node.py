@@ -24,7 +24,7 @@ from quadrnn_ros.control.rnn import RNNConfig
 from quadrnn_ros.control.supervisor import (CONTROLLER_KINDS, Measurements, MODE_ACTIVE,
                                             MODE_FAILSAFE, OffboardSupervisor, Sample,
                                             SupervisorConfig)
-from quadrnn_ros.nodes import conversions, parameter_descriptor, run_node
+from quadrnn_ros.nodes import conversions, parameter_descriptor, run_node, usage
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
@@ -42,6 +42,9 @@ WORLD_FRAME = 'world'
 DIAGNOSTICS_PERIOD = 1.0
 #: Period [s] of the throttled warnings about stale state or a failsafe.
 WARN_PERIOD = 1.0
+#: Disagreement [s] between the newest state stamp and the node clock above which the node
+#: warns (once) that the clocks differ: use_sim_time unset beside a sim, or unsynchronised.
+CLOCK_MISMATCH = 1.0
 
 _DOUBLE = Parameter.Type.DOUBLE
 _DOUBLE_ARRAY = Parameter.Type.DOUBLE_ARRAY
@@ -91,6 +94,9 @@ PARAMETERS = {
                             (0.1, 1.0), False),
     'tilt_max_deg': (30.0, 'largest commanded tilt [deg] (DJI M100: 30-35)', (1.0, 45.0),
                      False),
+    'tilt_slew_rate': (2.0, 'largest rate [rad/s] of the roll and pitch commands after enable, '
+                       'a brake or reset_observer, until they meet the law (bumpless)',
+                       (0.01, 100.0), False),
     'yaw_rate_max_deg': (100.0, 'largest yaw-rate command [deg/s] (YAW_RATE flag only)',
                          (1.0, 300.0), False),
     'yaw_gain': (1.0, 'yaw-error gain [1/s] of the YAW_RATE command', (0.01, 20.0), False),
@@ -176,7 +182,7 @@ def build_supervisor_config(values):
         max_position=values['max_position'], max_speed=values['max_speed'],
         measurement_delay=values['measurement_delay'],
         acceleration_filter_gain=values['acceleration_filter_gain'],
-        frozen_timeout=values['frozen_timeout'],
+        frozen_timeout=values['frozen_timeout'], tilt_slew_rate=values['tilt_slew_rate'],
         status_timeout=values['status_timeout'] if values['status_timeout'] > 0.0 else None)
 
 
@@ -225,6 +231,7 @@ class ControllerNode(Node):
         self._compute_max = 0.0
         self._saturated_ticks = 0
         self._last_warn = -math.inf
+        self._clock_warned = False
 
         # No QoS event handlers (rclpy's default incompatible-QoS/-type loggers) except on the
         # reference subscription, the one QoS a publisher can get wrong (it must be reliable):
@@ -384,8 +391,12 @@ class ControllerNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_tick(self):
+        if not self.context.ok():
+            return  # shutting down: publishers are no longer valid
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
+        if not self._clock_warned:
+            self._check_clock(t)
         start = time.perf_counter()
         result = self.supervisor.step(t, self.measurements, self.reference)
         stamp = now.to_msg()
@@ -408,6 +419,23 @@ class ControllerNode(Node):
             self._publish_tuning(diag, stamp)
         elif diag.mode == MODE_FAILSAFE:
             self._warn(f'failsafe (brake): {diag.reason}')
+
+    def _check_clock(self, t):
+        """Warn once when the state stamps and the node clock disagree by > CLOCK_MISMATCH."""
+        sample = self.measurements.position or self.measurements.euler
+        if sample is None or not math.isfinite(sample.stamp):
+            return
+        lag = t - sample.stamp
+        if abs(lag) <= CLOCK_MISMATCH:
+            return
+        self._clock_warned = True
+        side = 'behind' if lag > 0.0 else 'ahead of'
+        clock = 'simulated time (/clock)' if self.get_parameter('use_sim_time').value \
+            else 'system time'
+        self.get_logger().warning(
+            f'state stamps are {abs(lag):.3g} s {side} the node clock ({clock}): is '
+            'use_sim_time set (true beside the sim, false on the drone), or are the clocks '
+            'synchronised? Every state counts as stale and the controller only brakes.')
 
     def _publish_tuning(self, diag, stamp):
         self.error_pub.publish(_vector3_stamped(diag.position_error, stamp))
@@ -467,14 +495,22 @@ class ControllerNode(Node):
         return status
 
     def _on_diagnostics(self):
+        if not self.context.ok():
+            return
         msg = DiagnosticArray(status=[self.diagnostic_status()])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(msg)
 
 
+def help_text():
+    """Return the ``--help`` text: usage and every parameter with its default."""
+    return usage(NODE_NAME, [(name, spec[0], spec[1]) for name, spec in PARAMETERS.items()],
+                 'The adaptive backstepping + RNN position controller on the dji_sdk topics.')
+
+
 def main(argv=None):
     """Run the controller node until shutdown (``ros2 run quadrnn_ros controller``)."""
-    return run_node(ControllerNode, 'controller', argv)
+    return run_node(ControllerNode, NODE_NAME, argv, help_text())
 
 
 if __name__ == '__main__':

@@ -38,7 +38,7 @@ import time
 from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from quadrnn_ros.common import dji
-from quadrnn_ros.nodes import conversions, run_node
+from quadrnn_ros.nodes import conversions, run_node, usage
 from quadrnn_ros.plant import autopilot as ap_core, sensors
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -51,9 +51,10 @@ from std_msgs.msg import Float32, UInt8
 
 #: geometry_msgs/WrenchStamped of the inputs the rotors produced (see the module docstring).
 TOPIC_SIM_INPUTS = '/quadrnn/sim/inputs'
-#: Frame ids as dji_sdk writes them.
+#: Frame ids as dji_sdk 3.x writes them: 'body_FLU' on attitude and imu, '/local' on
+#: local_position and velocity (the ENU frame at the take-off point).
 FRAME_BODY = 'body_FLU'
-FRAME_GROUND = 'ground_ENU'
+FRAME_GROUND = '/local'
 
 _NANO = 1_000_000_000
 
@@ -68,6 +69,10 @@ NODE_PARAMETERS = (
     ap_core.ParamSpec('lockstep_timeout', 1.0,
                       'wall time [s] to wait for an answer before advancing anyway',
                       0.001, 600.0, True),
+    ap_core.ParamSpec('lockstep_idle_pace', 1.0,
+                      'lockstep: simulated seconds per wall second while no controller answers '
+                      '(absent or disabled), after the first lockstep_timeout', 0.01, 100.0,
+                      True),
     ap_core.ParamSpec('autostart', True,
                       'start simulating by itself (false: the owner calls start(), as the SIL '
                       'runner does once the graph is matched)'),
@@ -196,6 +201,10 @@ class SimNode(Node):
         self._wait_started = 0.0
         self._created = time.monotonic()
         self._watchdog_calls = 0
+        self.idle = False               # lockstep, nobody answering: advancing at idle pace
+        self.idle_periods = 0
+        self._idle_timer = None
+        self._idle_stamp_ns = -1
         self._continue = self.create_guard_condition(self._advance)
         if self._node_params['lockstep']:
             timeout = self._node_params['lockstep_timeout']
@@ -295,13 +304,42 @@ class SimNode(Node):
         self._watchdog_calls += 1
         if self._watchdog_calls % 100 == 0:
             self._warn_if_not_alone()
-        if self._state == 'waiting' and now - self._wait_started > \
+        if self._state == 'waiting' and not self.idle and now - self._wait_started > \
                 self._node_params['lockstep_timeout']:
             self.lockstep_timeouts += 1
-            self.get_logger().warn(
-                f'no setpoint stamped {self._chunk_end_tick * self.autopilot.dt:.3f} s within '
-                f'{self._node_params["lockstep_timeout"]} s (wall); advancing with the last '
-                'command', throttle_duration_sec=2.0)
+            self._enter_idle()
+            self._start_chunk()
+
+    def _enter_idle(self):
+        """Nobody answers: advance at lockstep_idle_pace x real time until setpoints resume."""
+        pace = self._node_params['lockstep_idle_pace']
+        self.idle = True
+        self.idle_periods += 1
+        self._idle_stamp_ns = self._latest_stamp_ns
+        self.get_logger().warn(
+            f'no setpoint stamped {self._chunk_end_tick * self.autopilot.dt:.3f} s within '
+            f'{self._node_params["lockstep_timeout"]} s (wall): no controller answers (absent '
+            f'or disabled); advancing at {pace:g} x real time with the last command (the '
+            'autopilot brakes and holds after setpoint_timeout) until setpoints resume')
+        period = self._period_ticks * self.autopilot.dt / pace
+        self._idle_timer = self.create_timer(period, self._on_idle_pace)
+
+    def _on_idle_pace(self):
+        """Idle wall timer: leave idle on a new setpoint, else advance one chunk."""
+        if not self.idle:
+            return
+        if self._latest_stamp_ns > self._idle_stamp_ns:
+            self.idle = False
+            self._idle_timer.cancel()
+            self.destroy_timer(self._idle_timer)
+            self._idle_timer = None
+            self.get_logger().info(
+                f'setpoints resumed at {self.autopilot.time:.3f} s: lockstep again')
+            self._wait_started = time.monotonic()
+            if self._state == 'waiting':
+                self._try_release()
+            return
+        if self._state == 'waiting':
             self._start_chunk()
 
     @property
@@ -399,11 +437,15 @@ class SimNode(Node):
 
     # -- publishing -------------------------------------------------------------------------------
     def _publish_clock(self):
+        if not self.context.ok():
+            return  # shutting down: publishers are no longer valid
         _set_stamp(self._clock_msg.clock, self.autopilot.time)
         self._clock_pub.publish(self._clock_msg)
 
     def _publish(self, samples):
         """Turn telemetry samples into dji_sdk messages and publish them."""
+        if not self.context.ok():
+            return
         use_arrival = self._node_params['stamp_source'] == 'arrival'
         for sample in samples:
             topic, data = sample.topic, sample.data
@@ -455,9 +497,16 @@ class SimNode(Node):
         self._inputs_pub.publish(self._inputs_msg)
 
 
+def help_text():
+    """Return the ``--help`` text: usage and every parameter with its default."""
+    return usage('sim', [(spec.name, spec.default, spec.description)
+                         for spec in ap_core.PARAMETERS + NODE_PARAMETERS],
+                 'A simulated DJI Matrice 100 on the dji_sdk topics; it publishes /clock.')
+
+
 def main(argv=None):
     """Run the sim node: ``ros2 run quadrnn_ros sim [--ros-args --params-file sim.yaml]``."""
-    return run_node(SimNode, 'sim', argv)
+    return run_node(SimNode, 'sim', argv, help_text())
 
 
 if __name__ == '__main__':

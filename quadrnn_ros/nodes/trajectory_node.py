@@ -20,7 +20,7 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.trajectory import make_trajectory
-from quadrnn_ros.nodes import conversions, parameter_descriptor, run_node
+from quadrnn_ros.nodes import conversions, parameter_descriptor, run_node, usage
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
@@ -173,6 +173,8 @@ class TrajectoryNode(Node):
         self.path_pub.publish(self.path_msg())
 
     def _on_tick(self):
+        if not self.context.ok():
+            return  # shutting down: publishers are no longer valid
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
         reference = self.trajectory.sample(self.trajectory_time(t))
@@ -181,9 +183,15 @@ class TrajectoryNode(Node):
         self.reference_pub.publish(msg)
 
 
+def help_text():
+    """Return the ``--help`` text: usage and every parameter with its default."""
+    return usage(NODE_NAME, [(name, spec[0], spec[1]) for name, spec in PARAMETERS.items()],
+                 'The reference trajectory (lemniscate or hover) on /quadrnn/reference.')
+
+
 def main(argv=None):
     """Run the trajectory node until shutdown (``ros2 run quadrnn_ros trajectory``)."""
-    return run_node(TrajectoryNode, 'trajectory', argv)
+    return run_node(TrajectoryNode, NODE_NAME, argv, help_text())
 
 
 if __name__ == '__main__':

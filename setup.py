@@ -21,6 +21,9 @@ setup(
     ext_modules=[Extension(PACKAGE_NAME + '.control._rnn_kernel',
                            ['quadrnn_ros/control/_rnn_kernel.c'], optional=True)],
     install_requires=['setuptools'],
+    # colcon picks its pytest step (instead of unittest) from these; see README "colcon test".
+    tests_require=['pytest'],
+    extras_require={'test': ['pytest']},
     zip_safe=False,
     maintainer='quadrnn dev',
     maintainer_email='dev@quadrnn.invalid',

@@ -1,12 +1,42 @@
-"""Test-wide setup: keep ROS on this machine and on a domain of this test run's own.
+"""Test-wide setup: the installed package first; ROS on this machine, on a domain of its own.
 
 The environment is set here, at import of this conftest, so before any test module imports
 rclpy (rclpy and the DDS middleware read it when a context is initialised).
 """
 
+import importlib.machinery
 import os
+from pathlib import Path
+import sys
 
 import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _prefer_installed_package():
+    """Import quadrnn_ros from its install, not from the source tree, when both are found.
+
+    ``colcon test`` runs ``python -m pytest`` in the package's source folder with the install
+    prefix on PYTHONPATH; ``-m`` puts the working directory first on sys.path, so the tests
+    would import the source tree, where setup.py did not build the RNN kernel. When another
+    sys.path entry holds the package (a colcon or pip install), the source folder is dropped
+    from sys.path, and PYTHONSAFEPATH keeps the test's ``python -m`` subprocesses off it too.
+    With the editable install of ``make venv`` the package lives in the source tree and
+    nothing changes.
+    """
+    def is_repo(entry):
+        return Path(entry or os.getcwd()).resolve() == REPO
+
+    others = [entry for entry in sys.path if not is_repo(entry)]
+    spec = importlib.machinery.PathFinder.find_spec('quadrnn_ros', others)
+    if spec is None or spec.origin is None or Path(spec.origin).resolve().is_relative_to(REPO):
+        return
+    sys.path[:] = others
+    os.environ['PYTHONSAFEPATH'] = '1'
+
+
+_prefer_installed_package()
 
 # DDS discovery on loopback only; ROS_LOCALHOST_ONLY is the older, deprecated switch and would
 # conflict with it.

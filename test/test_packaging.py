@@ -305,3 +305,76 @@ def test_ros_context_fixture_is_isolated(ros_context):
         assert node.get_name() == 'packaging_probe'
     finally:
         node.destroy_node()
+
+
+# --- colcon test, and pytest beside launch_testing -------------------------------------------
+
+#: Fast test files `colcon test` runs in the slow test below (one checks the compiled kernel).
+COLCON_TEST_FILES = ('test/test_rnn_backends.py', 'test/test_dji.py', 'test/test_layout.py')
+
+
+@pytest.mark.slow
+def test_colcon_test_runs_pytest_on_the_installed_package(colcon_install):
+    """``colcon test`` picks pytest (setup.py declares it), imports the built package, passes."""
+    colcon = venv_tool('colcon')
+    workspace = colcon_install.parent
+    env = dict(os.environ)
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join(
+        filter(None, [sys.prefix, env.get('AMENT_PREFIX_PATH')]))
+    env.pop('PYTHONSAFEPATH', None)
+    paths = ['--base-paths', str(workspace / 'src'), '--build-base', str(workspace / 'build'),
+             '--install-base', str(colcon_install)]
+    result = subprocess.run(
+        [colcon, 'test', *paths, '--packages-select', PACKAGE,
+         '--event-handlers', 'console_direct-', '--pytest-args', *COLCON_TEST_FILES],
+        cwd=workspace, env=env, capture_output=True, text=True, timeout=600, check=False)
+    assert result.returncode == 0, result.stdout + result.stderr
+    report = subprocess.run(
+        [colcon, 'test-result', '--test-result-base', str(workspace / 'build'), '--all',
+         '--verbose'],
+        cwd=workspace, env=env, capture_output=True, text=True, timeout=120, check=False)
+    summary = [line for line in report.stdout.splitlines() if line.startswith('Summary:')]
+    assert len(summary) == 1, report.stdout + report.stderr
+    # 'Summary: 31 tests, 0 errors, 0 failures, 0 skipped'
+    counts = {word.rstrip(','): int(number)
+              for number, word in zip(summary[0].split()[1::2], summary[0].split()[2::2])}
+    assert counts['tests'] > 10, summary
+    assert counts['errors'] == counts['failures'] == 0, report.stdout
+    assert report.returncode == 0, report.stdout
+    xml = (workspace / 'build' / PACKAGE / 'pytest.xml').read_text(encoding='utf-8')
+    assert 'kernel' in xml and 'pytest.missing_result' not in xml
+
+
+LEGACY_PLUGIN = '''"""A pytest plugin with launch_testing's hook signature (py.path ``path``)."""
+
+
+def pytest_pycollect_makemodule(path, parent):
+    return None
+'''
+
+
+def test_pytest_starts_beside_a_plugin_with_the_legacy_path_hook_argument(tmp_path):
+    """launch_testing's plugin (on every Jazzy machine) must not stop the pinned pytest."""
+    site = tmp_path / 'site'
+    site.mkdir()
+    (site / 'legacy_path_plugin.py').write_text(LEGACY_PLUGIN, encoding='utf-8')
+    dist_info = site / 'legacy_path_plugin-1.0.dist-info'
+    dist_info.mkdir()
+    (dist_info / 'METADATA').write_text(
+        'Metadata-Version: 2.1\nName: legacy-path-plugin\nVersion: 1.0\n', encoding='utf-8')
+    (dist_info / 'entry_points.txt').write_text(
+        '[pytest11]\nlegacy_path_plugin = legacy_path_plugin\n', encoding='utf-8')
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        filter(None, [str(site), os.environ.get('PYTHONPATH')])))
+    env.pop('PYTEST_DISABLE_PLUGIN_AUTOLOAD', None)
+    result = subprocess.run(
+        [sys.executable, '-m', 'pytest', '--co', '-q', '-p', 'no:cacheprovider',
+         str(REPO / 'test' / 'test_dji.py')],
+        cwd=REPO, env=env, capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 0, result.stdout + result.stderr
+    # The plugin was loaded (pytest lists it), so the test above means something.
+    listing = subprocess.run(
+        [sys.executable, '-m', 'pytest', '--trace-config', '--co', '-q', '-p',
+         'no:cacheprovider', str(REPO / 'test' / 'test_dji.py')],
+        cwd=REPO, env=env, capture_output=True, text=True, timeout=120, check=False)
+    assert 'legacy_path_plugin' in listing.stdout + listing.stderr

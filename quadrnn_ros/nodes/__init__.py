@@ -151,7 +151,7 @@ def run_node(node_class, name, argv=None, help_text=None):
         rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as error:  # noqa: BLE001 - rclpy raises RCLError and others; one line
         first = str(error).strip().splitlines()[0] if str(error).strip() else repr(error)
-        print(f'{name}: cannot start ROS: {first}', file=sys.stderr)
+        print(f'{name}: cannot start ROS ({type(error).__name__}): {first}', file=sys.stderr)
         return 2
     node = None
     executor = None

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import json
 import math
 import os
+import signal
 import sys
 import time
 
@@ -430,6 +431,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
     from quadrnn_ros.nodes.controller_node import ControllerNode
     from quadrnn_ros.nodes.sim_node import SimNode
     from quadrnn_ros.nodes.trajectory_node import TrajectoryNode
@@ -443,7 +445,10 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
     overrides = run_overrides(config, seed, controller)
     _setup_environment()
     context = Context()
-    rclpy.init(context=context, args=[], domain_id=domain_id)
+    # No rclpy signal handlers: they would shut the context down under the loop below, which
+    # would then fly on without a controller; Ctrl-C raises KeyboardInterrupt here instead.
+    rclpy.init(context=context, args=[], domain_id=domain_id,
+               signal_handler_options=SignalHandlerOptions.NO)
     nodes = {}
     detached = {}
     bag = None
@@ -670,6 +675,12 @@ def _summary(metrics):
     return '\n'.join(lines)
 
 
+def _interrupt(signum, frame):
+    """SIGTERM handler: stop the flight like Ctrl-C (clean-up, status 130)."""
+    del signum, frame
+    raise KeyboardInterrupt
+
+
 def main(argv=None):
     """Run ``python -m quadrnn_ros sil``; return the exit status."""
     parser = argparse.ArgumentParser(prog='quadrnn_ros sil', description=__doc__.split('\n')[0])
@@ -688,6 +699,7 @@ def main(argv=None):
     parser.add_argument('--quiet', action='store_true', help='no progress output')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     _setup_environment()
+    signal.signal(signal.SIGTERM, _interrupt)
 
     def progress(sim_time, duration, wall):
         rtf = sim_time / wall if wall > 0.0 else 0.0
@@ -702,6 +714,7 @@ def main(argv=None):
         print(f'\nquadrnn_ros sil: {error}', file=sys.stderr)
         return 1
     except KeyboardInterrupt:
+        print('\nquadrnn_ros sil: interrupted; no results', file=sys.stderr)
         return 130
     if not args.quiet:
         print(file=sys.stderr)

@@ -1,0 +1,186 @@
+"""The nodes as separate processes, as ``ros2 run`` starts them (README, "one node at a time").
+
+Each test runs the executables as ``python -m quadrnn_ros <node>`` (what the console scripts
+call) with the README's arguments and watches them through real topics from a node of its own,
+on a ROS domain of its own.
+"""
+
+import contextlib
+import os
+from pathlib import Path
+import subprocess
+import sys
+import time
+
+import pytest
+from quadrnn_ros.common import dji
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+REPO = Path(__file__).resolve().parents[1]
+CONTROLLER_M100 = str(REPO / 'config' / 'controller_m100.yaml')
+
+
+@contextlib.contextmanager
+def processes(domain, *commands):
+    """Start ``python -m quadrnn_ros`` commands on ``domain``; yield their Popen objects."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    started = [subprocess.Popen([sys.executable, '-m', 'quadrnn_ros', *command], env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+               for command in commands]
+    try:
+        yield started
+    finally:
+        for process in started:
+            if process.poll() is None:
+                process.terminate()
+        for process in started:
+            try:
+                process.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.communicate()
+
+
+def stderr_of(process):
+    """Stop a process (SIGTERM) and return its stderr."""
+    process.terminate()
+    _, stderr = process.communicate(timeout=20)
+    assert process.returncode == 0, stderr
+    return stderr
+
+
+class Probe:
+    """A node of the test's own on ``domain``: records /clock (with wall times) and setpoints."""
+
+    def __init__(self, domain):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import Joy
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node('probe', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.clock = []        # (wall [s], simulated time [s])
+        self.setpoints = []    # (simulated stamp [s], axes)
+        self.answer = False    # publish a brake setpoint stamped with every /clock
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.setpoint_pub = self.node.create_publisher(Joy, dji.TOPIC_SETPOINT, qos)
+
+        def on_clock(msg):
+            stamp = msg.clock.sec + 1e-9 * msg.clock.nanosec
+            self.clock.append((time.monotonic(), stamp))
+            if self.answer:
+                joy = Joy(axes=dji.Setpoint.brake().to_axes())
+                joy.header.stamp = msg.clock
+                self.setpoint_pub.publish(joy)
+
+        def on_setpoint(msg):
+            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            self.setpoints.append((stamp, list(msg.axes)))
+
+        self.node.create_subscription(Clock, '/clock', on_clock, qos)
+        self.node.create_subscription(Joy, dji.TOPIC_SETPOINT, on_setpoint, qos)
+
+    def spin(self, seconds, until=None):
+        """Spin for ``seconds`` of wall time, or until ``until()`` is true; return it."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+            if until is not None and until():
+                return True
+        return until is None
+
+    def call_enable(self, value=True, timeout=20.0):
+        """Call /controller/enable; return the response."""
+        from std_srvs.srv import SetBool
+        client = self.node.create_client(SetBool, '/controller/enable')
+        assert self.spin(timeout, client.service_is_ready), '/controller/enable never came up'
+        future = client.call_async(SetBool.Request(data=value))
+        assert self.spin(timeout, future.done), 'no answer from /controller/enable'
+        return future.result()
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+@pytest.fixture
+def probe_on(request):
+    made = []
+
+    def make(domain):
+        made.append(Probe(domain))
+        return made[-1]
+
+    yield make
+    for probe in made:
+        probe.close()
+
+
+def test_lockstep_sim_without_controller_runs_at_real_time_and_warns_once(probe_on):
+    domain = 56
+    probe = probe_on(domain)
+    with processes(domain, ('sim', '--ros-args', '-p', 'wait_for_controller:=0.5')) as (sim,):
+        assert probe.spin(30.0, lambda: len(probe.clock) > 0), 'no /clock from the sim'
+        # Past the first lockstep_timeout (1 s), then 5 s of wall time at the idle pace.
+        probe.spin(2.0)
+        first = len(probe.clock)
+        probe.spin(5.0)
+        (wall0, sim0), (wall1, sim1) = probe.clock[first], probe.clock[-1]
+        pace = (sim1 - sim0) / (wall1 - wall0)
+        assert 0.75 <= pace <= 1.25, f'simulated time at {pace:.2f} x real time'
+        # An answering controller (a brake setpoint stamped with each /clock): lockstep again,
+        # faster than real time here.
+        probe.answer = True
+        probe.spin(1.0)
+        resumed = len(probe.clock)
+        probe.spin(2.0)
+        (wall0, sim0), (wall1, sim1) = probe.clock[resumed], probe.clock[-1]
+        assert (sim1 - sim0) / (wall1 - wall0) > 1.5
+        stderr = stderr_of(sim)
+    assert stderr.count('no controller answers') == 1, stderr
+    assert stderr.count('setpoints resumed') == 1, stderr
+    assert 'advancing with the last command' not in stderr
+
+
+def test_separate_sim_trajectory_and_controller_fly_after_enable(probe_on):
+    """README: sim, trajectory and controller with -p use_sim_time:=true, then ~/enable."""
+    domain = 57
+    probe = probe_on(domain)
+    with processes(domain, ('sim',),
+                   ('trajectory', '--ros-args', '-p', 'use_sim_time:=true'),
+                   ('controller', '--ros-args', '--params-file', CONTROLLER_M100,
+                    '-p', 'use_sim_time:=true')) as (_, _, controller):
+        assert probe.spin(30.0, lambda: len(probe.clock) > 0), 'no /clock from the sim'
+        assert probe.call_enable(True).success
+        flying = probe.spin(30.0, lambda: sum(
+            1 for _, axes in probe.setpoints if int(axes[4]) != dji.BRAKE_FLAG) >= 50)
+        flown = [axes for _, axes in probe.setpoints if int(axes[4]) != dji.BRAKE_FLAG]
+        assert flying, f'{len(flown)} non-brake setpoints of {len(probe.setpoints)}'
+        assert all(int(axes[4]) == dji.DEFAULT_FLAG for axes in flown)
+        # On simulated time: the setpoint stamps are /clock times, not wall-clock ones.
+        assert max(stamp for stamp, _ in probe.setpoints) < 1.0e6
+        stderr = stderr_of(controller)
+    assert 'state stamps are' not in stderr
+
+
+def test_controller_without_use_sim_time_beside_the_sim_warns_once(probe_on):
+    domain = 58
+    probe = probe_on(domain)
+    with processes(domain, ('sim', '--ros-args', '-p', 'wait_for_controller:=0.5'),
+                   ('controller', '--ros-args', '--params-file', CONTROLLER_M100)) \
+            as (_, controller):
+        assert probe.spin(30.0, lambda: len(probe.clock) > 20), 'no /clock from the sim'
+        probe.spin(3.0)
+        stderr = stderr_of(controller)
+    warnings = [line for line in stderr.splitlines() if 'state stamps are' in line]
+    assert len(warnings) == 1, stderr
+    assert 'behind the node clock' in warnings[0] and 'use_sim_time' in warnings[0]
+    assert 'e+09 s' in warnings[0]

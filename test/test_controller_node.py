@@ -487,3 +487,68 @@ def test_nodes_refuse_bad_parameters_at_start_with_the_reason_and_status_2(comma
         capture_output=True, text=True, timeout=60, env=dict(os.environ))
     assert result.returncode == 2, result.stdout + result.stderr
     assert bad.split(':=')[0] in result.stderr and 'Traceback' not in result.stderr
+
+
+@pytest.mark.ros
+def test_parameter_descriptors_carry_their_ranges_over_the_describe_service(rig):
+    from rcl_interfaces.srv import DescribeParameters
+    item = rig()
+    names = ['k1', 'chi', 'control_rate', 'tilt_slew_rate', 'rnn.neurons', 'controller']
+    response = call(item, DescribeParameters, '/controller/describe_parameters',
+                    DescribeParameters.Request(names=names))
+    descriptors = dict(zip(names, response.descriptors))
+    assert descriptors['k1'].additional_constraints == '3 elements, each in [0.01, 50.0]'
+    assert descriptors['chi'].additional_constraints == '3 elements, each in [0.0, 50.0]'
+    assert not descriptors['k1'].floating_point_range
+    (rate,) = descriptors['control_rate'].floating_point_range
+    assert (rate.from_value, rate.to_value) == (1.0, 100.0)
+    (slew,) = descriptors['tilt_slew_rate'].floating_point_range
+    assert (slew.from_value, slew.to_value) == (0.01, 100.0)
+    (neurons,) = descriptors['rnn.neurons'].integer_range
+    assert (neurons.from_value, neurons.to_value, neurons.step) == (1, 50, 1)
+    assert 'rnn' in descriptors['controller'].description
+    assert descriptors['control_rate'].read_only and not descriptors['k1'].read_only
+
+
+@pytest.mark.ros
+def test_enable_and_reset_observer_over_topics_slew_the_tilt_command(rig):
+    """Enable, then reset_observer: roll/pitch move by at most tilt_slew_rate x period a tick.
+
+    The reference moves at 1.5 m/s past a vehicle at rest, so the law wants a large tilt.
+    """
+    from quadrnn_ros.common.trajectory import Reference
+    item = rig([Parameter('auto_enable', value=False), Parameter('tilt_max_deg', value=30.0)])
+    drone = item.drone
+    drone.reference = Reference(POSITION, (1.5, 0.0, 0.0), np.zeros(3), np.zeros(3),
+                                REFERENCE_YAW)
+    item.step(10)
+    assert drone.joys == []     # disabled: nothing published
+    # tilt_slew_rate default [rad/s] x control period [s], plus the float32 of Joy.axes
+    largest = 2.0 * 0.02 + 1e-6
+
+    def steps_after(event_index, previous):
+        flown = [dji.Setpoint.from_axes(axes) for _, axes in drone.joys[event_index:]]
+        flown = [setpoint for setpoint in flown if not setpoint.is_brake]
+        assert len(flown) >= 45, len(flown)
+        steps = []
+        for setpoint in flown:
+            steps.append(max(abs(setpoint.roll - previous[0]),
+                             abs(setpoint.pitch - previous[1])))
+            previous = (setpoint.roll, setpoint.pitch)
+        return steps, previous
+
+    assert call(item, SetBool, '/controller/enable', SetBool.Request(data=True)).success
+    item.step(100)              # 1 s
+    steps, last = steps_after(0, (0.0, 0.0))   # from the measured (level) attitude
+    assert max(steps) <= largest, max(steps)
+    # The law wanted far more than one step: the limiter was at work.
+    assert math.hypot(*last) > 5 * largest
+    observer = item.controller.supervisor.observer
+    observer.v[:] = 0.5 * observer.config.weight_bound   # a large learnt estimate
+    item.step(4)
+    index = len(drone.joys)
+    before = dji.Setpoint.from_axes(drone.joys[-1][1])
+    assert call(item, Trigger, '/controller/reset_observer', Trigger.Request()).success
+    item.step(100)
+    steps, _ = steps_after(index, (before.roll, before.pitch))
+    assert max(steps) <= largest, max(steps)

@@ -601,3 +601,61 @@ def test_a_short_flight_status_gap_does_not_brake_but_a_long_one_does():
     assert 'flight status' in result.diagnostics.reason
     with pytest.raises(ValueError, match='status_timeout'):
         SupervisorConfig(state_timeout=0.2, status_timeout=0.1)
+
+
+# -- bumpless engagement -------------------------------------------------------------------------
+def _largest_tilt_step(event, slew_rate, controller='rnn'):
+    """Fly the lemniscate; return the largest roll/pitch step [rad] a tick after ``event``.
+
+    ``event`` is 'enable', 'brake', 'reset_observer' or 'parameters'; the steps are those of
+    the first second after it, from the measured attitude at the event (the last command for
+    reset_observer, which keeps flying) to the first command, then tick to tick.
+    """
+    plant = Plant()
+    trajectory = Lemniscate(amplitude=2.0, period=20.0, altitude=2.0, ramp_time=3.0)
+    overrides = {'require_in_air': False, 'tilt_slew_rate': slew_rate, 'controller': controller}
+    supervisor = make(**overrides)
+    event_t = 6.0
+    if event != 'enable':
+        supervisor.enable()
+    previous, last_command, steps = None, None, []
+    for _ in range(int(round(8.0 / PERIOD))):
+        t = plant.t
+        state = plant.measurements()
+        at_event = abs(t - event_t) < PERIOD / 2
+        if event == 'enable' and at_event:
+            supervisor.enable()
+        elif event == 'brake' and event_t - 0.5 <= t < event_t:
+            state = plant.measurements(event_t - 0.5)    # stale for 0.5 s: brake
+        elif event == 'reset_observer' and at_event:
+            supervisor.reset_observer()
+        elif event == 'parameters' and event_t - 0.5 <= t < event_t:
+            supervisor.enable(False)        # disabled for 0.5 s: the drone brakes
+        elif event == 'parameters' and at_event:
+            # What the node does on a parameter change (only accepted while disabled).
+            config = SupervisorConfig(gains=PositionGains(k1=4.0, k2=5.0, chi=2.0), **overrides)
+            supervisor = OffboardSupervisor(nominal(), config)
+            supervisor.enable()
+        result = supervisor.step(t, state, Sample(trajectory.sample(t), t))
+        setpoint = result.setpoint if result.setpoint is not None else dji.Setpoint.brake()
+        if at_event:
+            euler = plant.state.euler
+            previous = last_command if event == 'reset_observer' else (euler[0], euler[1])
+        if previous is not None and t < event_t + 1.0 and not setpoint.is_brake:
+            steps.append(max(abs(setpoint.roll - previous[0]),
+                             abs(setpoint.pitch - previous[1])))
+            previous = (setpoint.roll, setpoint.pitch)
+        if not setpoint.is_brake:
+            last_command = (setpoint.roll, setpoint.pitch)
+        plant.fly(setpoint, PERIOD)
+    assert len(steps) >= 45, steps
+    return max(steps)
+
+
+@pytest.mark.parametrize('event', ['enable', 'brake', 'reset_observer', 'parameters'])
+def test_engagement_is_bumpless_within_the_tilt_slew_rate(event):
+    slew = 2.0
+    assert SupervisorConfig().tilt_slew_rate == slew
+    assert _largest_tilt_step(event, slew) <= slew * PERIOD + 1e-9
+    # Without the limiter the same event kicks: the test above can fail.
+    assert _largest_tilt_step(event, 1.0e3) > 1.5 * slew * PERIOD

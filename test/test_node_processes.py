@@ -134,3 +134,20 @@ def test_sigint_and_sigterm_at_random_moments_end_cleanly(node):
                 failures.append(f'{signum.name} at {delay:.2f} s: status {process.returncode}'
                                 f', stderr {stderr[-800:]!r}')
     assert not failures, '\n'.join(failures)
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_the_one_process_sil_stops_on_sigint_and_sigterm_without_results(signum):
+    """Ctrl-C or SIGTERM stops ``sil`` mid-flight: status 130, no traceback, no metrics."""
+    env = dict(os.environ, ROS_DOMAIN_ID='59')
+    process = subprocess.Popen(node_command('sil', '--duration', '600', '--quiet'), env=env,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)
+    process.send_signal(signum)
+    stdout, stderr = process.communicate(timeout=30)
+    assert process.returncode == 130, stderr
+    assert 'interrupted; no results' in stderr
+    assert not [line for line in stderr.splitlines() if any(w in line for w in BAD_WORDS)]
+    assert 'RMS' not in stdout

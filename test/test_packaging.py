@@ -118,6 +118,7 @@ def test_colcon_installs_share_files(colcon_install):
     share = prefix / 'share' / PACKAGE
     assert (share / 'package.xml').read_bytes() == (REPO / 'package.xml').read_bytes()
     assert (share / 'launch' / 'sil.launch.py').is_file()
+    assert (share / 'launch' / 'controller.launch.py').is_file()
     configs = sorted(path.name for path in (REPO / 'config').glob('*.yaml'))
     assert configs, 'config/ holds no .yaml file'
     assert sorted(path.name for path in (share / 'config').glob('*.yaml')) == configs
@@ -202,34 +203,82 @@ def test_package_xml_lists_every_imported_ros_and_python_package():
 
 # --- launch file -----------------------------------------------------------------------------
 
-def test_launch_file_starts_the_three_nodes_with_their_configs(monkeypatch):
-    """Run generate_launch_description() against stand-ins for launch and launch_ros.
+class _Action:
+    """Stand-in of a launch action or substitution: records its arguments."""
 
-    Neither is on PyPI, so the real ones cannot be imported here; the stand-ins record what
-    the launch file asks for, which is checked against setup.py and config/.
+    def __init__(self, *args, **kwargs):
+        self.args, self.kwargs = args, kwargs
+
+
+def _load_launch_file(monkeypatch, name):
+    """Run generate_launch_description() of launch/<name> against stand-ins; return actions.
+
+    Neither launch nor launch_ros is on PyPI, so the real ones cannot be imported here; the
+    stand-ins record what the launch file asks for, which is checked against setup.py and
+    config/.
     """
-    class Node:
-
-        def __init__(self, **kwargs):
-            self.kwargs = kwargs
-
+    kinds = {kind: type(kind, (_Action,), {}) for kind in (
+        'Node', 'DeclareLaunchArgument', 'ExecuteProcess', 'Shutdown', 'TimerAction',
+        'IfCondition', 'LaunchConfiguration', 'PythonExpression')}
     stand_ins = {
         'launch': types.SimpleNamespace(LaunchDescription=list),
+        'launch.actions': types.SimpleNamespace(**{k: kinds[k] for k in (
+            'DeclareLaunchArgument', 'ExecuteProcess', 'Shutdown', 'TimerAction')}),
+        'launch.conditions': types.SimpleNamespace(IfCondition=kinds['IfCondition']),
+        'launch.substitutions': types.SimpleNamespace(
+            LaunchConfiguration=kinds['LaunchConfiguration'],
+            PythonExpression=kinds['PythonExpression']),
         'launch_ros': types.SimpleNamespace(),
-        'launch_ros.actions': types.SimpleNamespace(Node=Node),
+        'launch_ros.actions': types.SimpleNamespace(Node=kinds['Node']),
         'ament_index_python': types.SimpleNamespace(),
         'ament_index_python.packages': types.SimpleNamespace(
             get_package_share_directory=lambda package: str(REPO)),
     }
-    for name, module in stand_ins.items():
-        monkeypatch.setitem(sys.modules, name, module)
-    path = REPO / 'launch' / 'sil.launch.py'
-    namespace = {'__file__': str(path), '__name__': 'sil_launch'}
+    for module_name, module in stand_ins.items():
+        monkeypatch.setitem(sys.modules, module_name, module)
+    path = REPO / 'launch' / name
+    namespace = {'__file__': str(path), '__name__': name.replace('.', '_')}
     exec(compile(path.read_text(encoding='utf-8'), str(path), 'exec'), namespace)
-    nodes = [action.kwargs for action in namespace['generate_launch_description']()]
+    actions = namespace['generate_launch_description']()
+    by_kind = {}
+    for action in actions:
+        by_kind.setdefault(type(action).__name__, []).append(action)
+    return by_kind
 
+
+def _arguments(by_kind):
+    return {action.args[0]: action.kwargs['default_value']
+            for action in by_kind['DeclareLaunchArgument']}
+
+
+def _config(name):
+    import yaml
+    with open(REPO / 'config' / name, encoding='utf-8') as stream:
+        return yaml.safe_load(stream)
+
+
+def _flat(values, prefix=''):
+    flat = {}
+    for key, value in values.items():
+        if isinstance(value, dict):
+            flat.update(_flat(value, prefix + key + '.'))
+        else:
+            flat[prefix + key] = value
+    return flat
+
+
+def test_sil_launch_file_starts_the_three_nodes_with_configs_and_arguments(monkeypatch):
+    by_kind = _load_launch_file(monkeypatch, 'sil.launch.py')
+    nodes = [action.kwargs for action in by_kind['Node']]
     scripts = console_scripts()
     assert sorted(node['executable'] for node in nodes) == ['controller', 'sim', 'trajectory']
+    arguments = _arguments(by_kind)
+    assert {'controller', 'wind_speed', 'model_error', 'duration', 'record'} <= set(arguments)
+    from quadrnn_ros.nodes import controller_node
+    from quadrnn_ros.plant import autopilot
+    declared = {'controller': set(controller_node.PARAMETERS),
+                'sim': {spec.name for spec in autopilot.PARAMETERS},
+                'trajectory': set()}
     for node in nodes:
         assert node['package'] == PACKAGE
         assert node['executable'] in scripts
@@ -238,7 +287,40 @@ def test_launch_file_starts_the_three_nodes_with_their_configs(monkeypatch):
         assert Path(config).is_file(), 'the launch file needs config/{}'.format(
             Path(config).name)
         # The simulator publishes /clock; the others follow it.
-        assert overrides == {'use_sim_time': node['executable'] != 'sim'}
+        assert overrides.pop('use_sim_time') == (node['executable'] != 'sim')
+        for parameter, value in overrides.items():
+            assert parameter in declared[node['executable']], parameter
+            assert value.args[0] in arguments
+    # The argument defaults are the config files' values: no argument changes the default run.
+    sim = _flat(_config('sim.yaml')['sim']['ros__parameters'])
+    controller = _config('controller.yaml')['controller']['ros__parameters']
+    assert float(arguments['wind_speed']) == pytest.approx(sim['wind.speed'])
+    assert float(arguments['model_error']) == controller['model_error']
+    assert arguments['controller'] == controller['controller']
+    (record,) = by_kind['ExecuteProcess']
+    assert record.kwargs['cmd'][:4] == ['ros2', 'bag', 'record', '-a']
+    assert record.kwargs['condition'].args[0].args[0] == 'record'
+    (timer,) = by_kind['TimerAction']
+    assert timer.kwargs['period'].args[0] == 'duration'
+    assert type(timer.kwargs['actions'][0]).__name__ == 'Shutdown'
+
+
+def test_controller_launch_file_runs_the_real_drone_configuration(monkeypatch):
+    by_kind = _load_launch_file(monkeypatch, 'controller.launch.py')
+    (node,) = [action.kwargs for action in by_kind['Node']]
+    assert node['package'] == PACKAGE and node['executable'] == 'controller'
+    assert node['executable'] in console_scripts()
+    arguments = _arguments(by_kind)
+    assert Path(arguments['params_file']) == REPO / 'config' / 'controller_m100.yaml'
+    assert Path(arguments['params_file']).is_file()
+    assert arguments['namespace'] == '' and arguments['use_sim_time'] == 'false'
+    assert node['namespace'].args[0] == 'namespace'
+    params_file, overrides = node['parameters']
+    assert params_file.args[0] == 'params_file'
+    assert overrides['use_sim_time'].args[0] == 'use_sim_time'
+    assert 'TimerAction' not in by_kind and 'ExecuteProcess' not in by_kind
+    values = _config('controller_m100.yaml')['controller']['ros__parameters']
+    assert values['auto_enable'] is False
 
 
 # --- python -m quadrnn_ros -------------------------------------------------------------------

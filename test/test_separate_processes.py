@@ -84,7 +84,11 @@ class Probe:
             stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
             self.setpoints.append((stamp, list(msg.axes)))
 
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.diagnostics = []
         self.node.create_subscription(Clock, '/clock', on_clock, qos)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics',
+                                      lambda msg: self.diagnostics.append(time.monotonic()), 10)
         self.node.create_subscription(Joy, dji.TOPIC_SETPOINT, on_setpoint, qos)
 
     def spin(self, seconds, until=None):
@@ -159,6 +163,12 @@ def test_separate_sim_trajectory_and_controller_fly_after_enable(probe_on):
                    ('controller', '--ros-args', '--params-file', CONTROLLER_M100,
                     '-p', 'use_sim_time:=true')) as (_, _, controller):
         assert probe.spin(30.0, lambda: len(probe.clock) > 0), 'no /clock from the sim'
+        # Disabled, the controller does not answer: the sim goes on at real time and the
+        # controller's 1 Hz /diagnostics (on simulated time) keep coming.
+        probe.spin(2.0)
+        count = len(probe.diagnostics)
+        probe.spin(4.0)
+        assert len(probe.diagnostics) - count >= 2, 'no /diagnostics while disabled'
         assert probe.call_enable(True).success
         flying = probe.spin(30.0, lambda: sum(
             1 for _, axes in probe.setpoints if int(axes[4]) != dji.BRAKE_FLAG) >= 50)

@@ -107,6 +107,16 @@ def test_lossy_telemetry_with_the_default_state_timeout_brakes_often_but_safely(
     flight = fly(LOSSY, {'measurement_delay': 0.05}, duration=12.0)
     assert_setpoints_safe(flight)
     assert flight.metrics['failsafe_activations'] >= 20
+    # The flight oscillates between brakes; after each one the tilt command slews back at
+    # tilt_slew_rate (bumpless engagement), which lets the swings grow past what an instant
+    # re-engagement gives (see test_the_tilt_slew_is_what_widens_the_lossy_swings).
+    assert (errors(flight).max(axis=0) < 1.2).all()
+
+
+def test_the_tilt_slew_is_what_widens_the_lossy_swings():
+    # The same lossy flight with a tilt slew fast enough to never act: the old bound holds.
+    flight = fly(LOSSY, {'measurement_delay': 0.05, 'tilt_slew_rate': 100.0}, duration=12.0)
+    assert_setpoints_safe(flight)
     assert (errors(flight).max(axis=0) < 0.60).all()
 
 
@@ -124,7 +134,9 @@ def test_nan_burst_brakes_never_publishes_nan_and_the_flight_resumes(topic):
     assert len(brakes) >= round(burst / PERIOD) - 1
     assert flight.metrics['failsafe_activations'] == 1
     assert (window_max(flight, FAULT_TIME) < 0.15).all()
-    assert (window_max(flight, FAULT_TIME + burst + 1.5) < 0.04).all()  # resumed tracking
+    # Resumed tracking; the tilt command slews from the braking attitude at tilt_slew_rate
+    # (bumpless), so the error left by the brake closes more slowly than with a tilt step.
+    assert (window_max(flight, FAULT_TIME + burst + 1.5) < 0.10).all()
 
 
 def test_nan_burst_on_the_rates_needs_no_brake():

@@ -15,8 +15,9 @@ What it does, in order, on each tick:
    the measured position (a ramp offset that decays to zero at ``ramp_speed``), so enabling
    never commands a step. Bumpless engagement: from the measured roll and pitch at engagement
    (on enable, after a brake, after a parameter change, which rebuilds the supervisor and needs
-   an enable) and from the last command after :meth:`reset_observer`, the roll and pitch
-   commands move at no more than ``tilt_slew_rate`` [rad/s] until they meet the law's.
+   an enable), from the last command after :meth:`reset_observer` or a brake shorter than
+   0.1 s, the roll and pitch commands move at no more than ``tilt_slew_rate`` [rad/s] until
+   they meet the law's.
 2. State validity. Position, velocity and attitude (and, with ``require_in_air``, the flight
    status) must be present, finite, plausible (``max_position``, ``max_speed``) and younger
    than ``state_timeout`` (a stamp more than ``state_timeout`` ahead of ``t`` is invalid too).
@@ -97,6 +98,11 @@ def _wrap(angle):
 def _norm(vector):
     """Euclidean norm of a (3,) array."""
     return math.sqrt(float(vector @ vector))
+
+
+#: Age [s] of the last flown command below which engaging slews from it rather than from the
+#: measured attitude (a brake of a tick or two: the attitude loop still tracks that command).
+_SLEW_FROM_LAST_COMMAND = 0.1
 
 
 class Sample(NamedTuple):
@@ -702,7 +708,13 @@ class OffboardSupervisor:
         self._offset = position - target.position
         self._last_command = None
         self._last_law_t = None
-        self._slew = (None, float(euler[0]), float(euler[1]))
+        last = self._last_tilt
+        if last is not None and 0.0 <= t - last[0] <= _SLEW_FROM_LAST_COMMAND:
+            # A short brake: the attitude loop still tracks the last command (the measured
+            # attitude lags it), so carry on from that command.
+            self._slew = last
+        else:
+            self._slew = (None, float(euler[0]), float(euler[1]))
         self._active = True
         self._failsafe = False
 

@@ -151,3 +151,10 @@ def test_the_one_process_sil_stops_on_sigint_and_sigterm_without_results(signum)
     assert 'interrupted; no results' in stderr
     assert not [line for line in stderr.splitlines() if any(w in line for w in BAD_WORDS)]
     assert 'RMS' not in stdout
+
+
+@pytest.mark.parametrize('tool', ['sil', 'evaluate', 'campaign', 'bench'])
+def test_the_tools_answer_help_too(tool):
+    result = run(tool, '--help')
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith('usage:') and result.stderr == ''

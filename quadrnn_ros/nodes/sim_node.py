@@ -18,8 +18,10 @@ After publishing the telemetry and ``/clock`` for the chunk's end T, it waits, w
 (the executor keeps spinning the other nodes), for a setpoint stamped after ``T - period`` (for a
 controller ticking on the same grid: stamped T). That setpoint is applied from T and the next
 chunk is advanced at once, from the setpoint callback. A wall timer checks the wait: after
-``lockstep_timeout`` wall seconds without an answer it warns (throttled) and advances holding the
-last command. The first chunk is not waited for (no controller can answer before time starts).
+``lockstep_timeout`` wall seconds without an answer (no controller, or a disabled one) it warns
+once and advances at ``lockstep_idle_pace`` x real time holding the last command (the autopilot
+brakes and holds after its setpoint_timeout), until a new setpoint arrives: then it logs that
+lockstep resumes. The first chunk is not waited for (no controller can answer before time starts).
 In lockstep the node first waits up to ``wait_for_controller`` wall seconds for a setpoint
 publisher and a /clock subscriber, so the first telemetry is not lost to discovery.
 

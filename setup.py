@@ -21,6 +21,9 @@ setup(
     ext_modules=[Extension(PACKAGE_NAME + '.control._rnn_kernel',
                            ['quadrnn_ros/control/_rnn_kernel.c'], optional=True)],
     install_requires=['setuptools'],
+    # colcon picks its pytest step (instead of unittest) from these; see README "colcon test".
+    tests_require=['pytest'],
+    extras_require={'test': ['pytest']},
     zip_safe=False,
     maintainer='quadrnn dev',
     maintainer_email='dev@quadrnn.invalid',
@@ -31,9 +34,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'controller = quadrnn_ros.nodes.controller_node:main',
-            'sim = quadrnn_ros.nodes.sim_node:main',
-            'trajectory = quadrnn_ros.nodes.trajectory_node:main',
+            'controller = quadrnn_ros.nodes:controller_main',
+            'sim = quadrnn_ros.nodes:sim_main',
+            'trajectory = quadrnn_ros.nodes:trajectory_main',
             'bridge = quadrnn_ros.nodes.bridge_node:main',
             'sil = quadrnn_ros.tools.sil:main',
             'evaluate = quadrnn_ros.tools.evaluate:main',

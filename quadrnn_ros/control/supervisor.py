@@ -17,7 +17,11 @@ What it does, in order, on each tick:
    then nothing. :meth:`OffboardSupervisor.request_enable` and
    :meth:`OffboardSupervisor.request_reset` are the rate-limited commands of the node's
    services (``min_toggle_interval``, ``min_reset_interval``); a reset is bumpless (the learned
-   compensation becomes a trim, see :meth:`OffboardSupervisor.reset_observer`).
+   compensation becomes a trim, see :meth:`OffboardSupervisor.reset_observer`). Bumpless
+   engagement: from the measured roll and pitch at engagement (on enable, after a brake, after a
+   parameter change, which rebuilds the supervisor and needs an enable), from the last command
+   after :meth:`reset_observer` or a brake shorter than 0.1 s, the roll and pitch commands move
+   at no more than ``tilt_slew_rate`` [rad/s] until they meet the law's.
 2. State validity. Position, velocity and attitude (and, with ``require_in_air``, the flight
    status) must be present, finite, plausible (``max_position``, ``max_speed``) and younger
    than ``state_timeout`` (a stamp more than ``state_timeout`` ahead of ``t`` is invalid too).
@@ -114,6 +118,11 @@ def _norm(vector):
     return math.sqrt(float(vector @ vector))
 
 
+#: Age [s] of the last flown command below which engaging slews from it rather than from the
+#: measured attitude (a brake of a tick or two: the attitude loop still tracks that command).
+_SLEW_FROM_LAST_COMMAND = 0.1
+
+
 class Sample(NamedTuple):
     """A measurement or reference with the stamp [s] of the message that carried it."""
 
@@ -195,6 +204,8 @@ class SupervisorConfig:
             (:meth:`OffboardSupervisor.request_enable`); 0 = no limit.
         min_reset_interval: shortest time [s] between two accepted observer resets
             (:meth:`OffboardSupervisor.request_reset`); 0 = no limit.
+        tilt_slew_rate: largest rate [rad/s] of the roll and pitch commands after engagement
+            or an observer reset, until they meet the law's (bumpless transfer).
 
     """
 
@@ -225,6 +236,7 @@ class SupervisorConfig:
     max_state_tilt: float = math.radians(60.0)
     min_toggle_interval: float = 0.5
     min_reset_interval: float = 1.0
+    tilt_slew_rate: float = 2.0
 
     def __post_init__(self):
         """Validate every field; raise ValueError naming the offending one."""
@@ -269,7 +281,7 @@ class SupervisorConfig:
         if not 0.0 <= frozen <= 10.0:
             raise ValueError(f'frozen_timeout must be in [0, 10] s, got {frozen}')
         object.__setattr__(self, 'frozen_timeout', frozen)
-        for name in ('frozen_speed', 'frozen_rate'):
+        for name in ('frozen_speed', 'frozen_rate', 'tilt_slew_rate'):
             object.__setattr__(self, name, _positive(name, getattr(self, name)))
         max_tilt = float(self.max_state_tilt)
         if not 0.0 < max_tilt <= math.pi:
@@ -494,6 +506,9 @@ class OffboardSupervisor:
         self._trim = np.zeros(3)        # compensation [m/s^2] kept across observer resets
         self._compensation = np.zeros(3)  # the observer's d_hat + Delta of the last law call
         self._last_e2 = np.zeros(3)     # the law's e2 [m/s] of the last call
+        # (t or None, roll, pitch) the slew limiter starts from; None: not limiting
+        self._slew = None
+        self._last_tilt = None          # (t, roll, pitch) of the last flown setpoint
 
     @staticmethod
     def _limits(nominal, config):
@@ -578,7 +593,9 @@ class OffboardSupervisor:
         [m/s^2] ENU) is added to a trim the law keeps applying. Its vertical part (the hover
         thrust the observer had learned, e.g. a mass error) is kept; its horizontal part decays
         with time constant :data:`TRIM_DECAY_TIME` while the reset observer learns the
-        uncertainty again. So a reset, or many, never drops the vehicle.
+        uncertainty again. So a reset, or many, never drops the vehicle. While flying, the roll
+        and pitch commands then slew from the last ones at ``tilt_slew_rate`` (the reset
+        changes the law's output at once).
         """
         self.law.reset()
         observer = self.law.observer
@@ -590,6 +607,8 @@ class OffboardSupervisor:
                 self._trim = np.clip(self._trim + self._compensation - fresh,
                                      -_MAX_ESTIMATED_ACCELERATION, _MAX_ESTIMATED_ACCELERATION)
             self._compensation = fresh
+        if self._active and not self._failsafe and self._last_tilt is not None:
+            self._slew = self._last_tilt
 
     def note_sample(self, name, value, stamp):
         """Record one received sample of ``name`` ('position', 'velocity' or 'euler').
@@ -879,6 +898,13 @@ class OffboardSupervisor:
         self._offset = position - target.position
         self._last_command = None
         self._last_law_t = None
+        last = self._last_tilt
+        if last is not None and 0.0 <= t - last[0] <= _SLEW_FROM_LAST_COMMAND:
+            # A short brake: the attitude loop still tracks the last command (the measured
+            # attitude lags it), so carry on from that command.
+            self._slew = last
+        else:
+            self._slew = (None, float(euler[0]), float(euler[1]))
         self._active = True
         self._failsafe = False
 
@@ -933,6 +959,7 @@ class OffboardSupervisor:
         if self.law.observer is not None:
             self._compensation = cmd.d_hat + cmd.delta
             self._last_e2 = np.array(cmd.e2, dtype=float)
+        roll, pitch = self._slew_tilt(t, float(cmd.roll), float(cmd.pitch))
         saturated = bool(cmd.saturated) or cfg.thrust_map.saturated(cmd.thrust)
         if self._yaw_angle_mode:
             yaw = _wrap(float(ref.yaw))
@@ -962,7 +989,7 @@ class OffboardSupervisor:
         try:
             if not math.isfinite(cmd.thrust):
                 raise ValueError(f'thrust not finite ({cmd.thrust})')
-            setpoint = dji.Setpoint(_float32_inward(cmd.roll), _float32_inward(cmd.pitch),
+            setpoint = dji.Setpoint(_float32_inward(roll), _float32_inward(pitch),
                                     cfg.thrust_map.to_percent(cmd.thrust), yaw, cfg.flag)
         except ValueError as error:
             self.nonfinite_rejected += 1
@@ -971,7 +998,27 @@ class OffboardSupervisor:
         tilt = math.acos(max(-1.0, min(1.0, math.cos(setpoint.roll) * math.cos(setpoint.pitch))))
         if tilt > cfg.tilt_max * (1.0 + _FLOAT32_TOLERANCE):
             return self._brake(diag, f'tilt {math.degrees(tilt):.1f} deg beyond the limit')
+        self._last_tilt = (t, setpoint.roll, setpoint.pitch)
         return StepResult(setpoint, diag)
+
+    def _slew_tilt(self, t, roll, pitch):
+        """Limit the roll and pitch commands [rad] to tilt_slew_rate from the slew start.
+
+        Returns the commands to fly; the limiter lets go once both meet the law's.
+        """
+        if self._slew is None or not (math.isfinite(roll) and math.isfinite(pitch)):
+            return roll, pitch
+        last_t, last_roll, last_pitch = self._slew
+        cfg = self.config
+        dt = cfg.period if last_t is None else min(max(t - last_t, 0.0), cfg.max_dt)
+        step = cfg.tilt_slew_rate * dt
+        slewed_roll = min(max(roll, last_roll - step), last_roll + step)
+        slewed_pitch = min(max(pitch, last_pitch - step), last_pitch + step)
+        if slewed_roll == roll and slewed_pitch == pitch:
+            self._slew = None
+        else:
+            self._slew = (t, slewed_roll, slewed_pitch)
+        return slewed_roll, slewed_pitch
 
     def _brake(self, diag, reason):
         """Enter (or stay in) failsafe and return the brake setpoint."""

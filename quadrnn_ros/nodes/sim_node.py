@@ -18,8 +18,10 @@ After publishing the telemetry and ``/clock`` for the chunk's end T, it waits, w
 (the executor keeps spinning the other nodes), for a setpoint stamped after ``T - period`` (for a
 controller ticking on the same grid: stamped T). That setpoint is applied from T and the next
 chunk is advanced at once, from the setpoint callback. A wall timer checks the wait: after
-``lockstep_timeout`` wall seconds without an answer it warns (throttled) and advances holding the
-last command. The first chunk is not waited for (no controller can answer before time starts).
+``lockstep_timeout`` wall seconds without an answer (no controller, or a disabled one) it warns
+once and advances at ``lockstep_idle_pace`` x real time holding the last command (the autopilot
+brakes and holds after its setpoint_timeout), until a new setpoint arrives: then it logs that
+lockstep resumes. The first chunk is not waited for (no controller can answer before time starts).
 In lockstep the node first waits up to ``wait_for_controller`` wall seconds for a setpoint
 publisher and a /clock subscriber, so the first telemetry is not lost to discovery.
 
@@ -39,7 +41,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from quadrnn_ros.common import dji
-from quadrnn_ros.nodes import conversions, run_node
+from quadrnn_ros.nodes import conversions, run_node, usage
 from quadrnn_ros.plant import autopilot as ap_core, sensors
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -52,9 +54,10 @@ from std_msgs.msg import Float32, UInt8
 
 #: geometry_msgs/WrenchStamped of the inputs the rotors produced (see the module docstring).
 TOPIC_SIM_INPUTS = '/quadrnn/sim/inputs'
-#: Frame ids as dji_sdk writes them.
+#: Frame ids as dji_sdk 3.x writes them: 'body_FLU' on attitude and imu, '/local' on
+#: local_position and velocity (the ENU frame at the take-off point).
 FRAME_BODY = 'body_FLU'
-FRAME_GROUND = 'ground_ENU'
+FRAME_GROUND = '/local'
 
 _NANO = 1_000_000_000
 #: Wall period [s] of the check for other /clock publishers and of /diagnostics.
@@ -73,6 +76,10 @@ NODE_PARAMETERS = (
     ap_core.ParamSpec('lockstep_timeout', 1.0,
                       'wall time [s] to wait for an answer before advancing anyway',
                       0.001, 600.0, True),
+    ap_core.ParamSpec('lockstep_idle_pace', 1.0,
+                      'lockstep: simulated seconds per wall second while no controller answers '
+                      '(absent or disabled), after the first lockstep_timeout', 0.01, 100.0,
+                      True),
     ap_core.ParamSpec('autostart', True,
                       'start simulating by itself (false: the owner calls start(), as the SIL '
                       'runner does once the graph is matched)'),
@@ -207,6 +214,10 @@ class SimNode(Node):
         self._wait_started = 0.0
         self._created = time.monotonic()
         self._last_clock_error = -math.inf
+        self.idle = False               # lockstep, nobody answering: advancing at idle pace
+        self.idle_periods = 0
+        self._idle_timer = None
+        self._idle_stamp_ns = -1
         self._continue = self.create_guard_condition(self._advance)
         if self._node_params['lockstep']:
             timeout = self._node_params['lockstep_timeout']
@@ -326,13 +337,42 @@ class SimNode(Node):
             return
         if now - self._last_check >= CHECK_PERIOD:
             self._on_check()
-        if self._state == 'waiting' and now - self._wait_started > \
+        if self._state == 'waiting' and not self.idle and now - self._wait_started > \
                 self._node_params['lockstep_timeout']:
             self.lockstep_timeouts += 1
-            self.get_logger().warn(
-                f'no setpoint stamped {self._chunk_end_tick * self.autopilot.dt:.3f} s within '
-                f'{self._node_params["lockstep_timeout"]} s (wall); advancing with the last '
-                'command', throttle_duration_sec=2.0)
+            self._enter_idle()
+            self._start_chunk()
+
+    def _enter_idle(self):
+        """Nobody answers: advance at lockstep_idle_pace x real time until setpoints resume."""
+        pace = self._node_params['lockstep_idle_pace']
+        self.idle = True
+        self.idle_periods += 1
+        self._idle_stamp_ns = self._latest_stamp_ns
+        self.get_logger().warn(
+            f'no setpoint stamped {self._chunk_end_tick * self.autopilot.dt:.3f} s within '
+            f'{self._node_params["lockstep_timeout"]} s (wall): no controller answers (absent '
+            f'or disabled); advancing at {pace:g} x real time with the last command (the '
+            'autopilot brakes and holds after setpoint_timeout) until setpoints resume')
+        period = self._period_ticks * self.autopilot.dt / pace
+        self._idle_timer = self.create_timer(period, self._on_idle_pace)
+
+    def _on_idle_pace(self):
+        """Idle wall timer: leave idle on a new setpoint, else advance one chunk."""
+        if not self.idle:
+            return
+        if self._latest_stamp_ns > self._idle_stamp_ns:
+            self.idle = False
+            self._idle_timer.cancel()
+            self.destroy_timer(self._idle_timer)
+            self._idle_timer = None
+            self.get_logger().info(
+                f'setpoints resumed at {self.autopilot.time:.3f} s: lockstep again')
+            self._wait_started = time.monotonic()
+            if self._state == 'waiting':
+                self._try_release()
+            return
+        if self._state == 'waiting':
             self._start_chunk()
 
     @property
@@ -471,6 +511,8 @@ class SimNode(Node):
 
     # -- publishing -------------------------------------------------------------------------------
     def _publish_clock(self):
+        if not self.context.ok():
+            return  # shutting down: publishers are no longer valid
         _set_stamp(self._clock_msg.clock, self.autopilot.time)
         clock = self._clock_msg.clock
         self._clock_ns = clock.sec * _NANO + clock.nanosec
@@ -478,6 +520,8 @@ class SimNode(Node):
 
     def _publish(self, samples):
         """Turn telemetry samples into dji_sdk messages and publish them."""
+        if not self.context.ok():
+            return
         use_arrival = self._node_params['stamp_source'] == 'arrival'
         for sample in samples:
             topic, data = sample.topic, sample.data
@@ -529,9 +573,16 @@ class SimNode(Node):
         self._inputs_pub.publish(self._inputs_msg)
 
 
+def help_text():
+    """Return the ``--help`` text: usage and every parameter with its default."""
+    return usage('sim', [(spec.name, spec.default, spec.description)
+                         for spec in ap_core.PARAMETERS + NODE_PARAMETERS],
+                 'A simulated DJI Matrice 100 on the dji_sdk topics; it publishes /clock.')
+
+
 def main(argv=None):
     """Run the sim node: ``ros2 run quadrnn_ros sim [--ros-args --params-file sim.yaml]``."""
-    return run_node(SimNode, 'sim', argv)
+    return run_node(SimNode, 'sim', argv, help_text())
 
 
 if __name__ == '__main__':

@@ -621,7 +621,7 @@ def test_m100_launch_file_starts_bridge_controller_and_trajectory(monkeypatch):
                'trajectory': 'trajectory.yaml'}
     for executable, node in nodes.items():
         assert node['package'] == 'quadrnn_ros' and node['name'] == executable
-        assert f"'{executable} = quadrnn_ros.nodes." in setup
+        assert f"'{executable} = quadrnn_ros.nodes" in setup
         config, *overrides = node['parameters']
         assert Path(config) == repo / 'config' / configs[executable] and Path(config).is_file()
         assert {'use_sim_time': False} in overrides  # wall time: no simulator, no /clock

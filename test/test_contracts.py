@@ -208,6 +208,9 @@ TRAJECTORIES = {
     trajectory.Lemniscate: lambda: trajectory.Lemniscate(amplitude=2.0, period=20.0,
                                                          altitude=2.0, start_time=1.0,
                                                          ramp_time=5.0),
+    trajectory.Circle: lambda: trajectory.Circle(radius=1.5, period=8.0, altitude=2.0,
+                                                 start_time=1.0, ramp_time=5.0,
+                                                 heading='path'),
 }
 
 

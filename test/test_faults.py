@@ -342,7 +342,11 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
     stats = sim.autopilot.stats
     assert stats['received'] >= 60 and stats['rejected'] > 0 and stats['accepted'] > 0
     assert 0 < sum(unanswered) < len(unanswered)
-    assert sim.lockstep_timeouts == sum(unanswered)
+    # Each run of unanswered chunks is one lockstep timeout: after it the sim advances at its
+    # idle pace (no more timeouts) until an accepted setpoint resumes lockstep.
+    runs = sum(1 for i, flag in enumerate(unanswered)
+               if flag and (i == 0 or not unanswered[i - 1]))
+    assert sim.lockstep_timeouts == sim.idle_periods == runs
     sim.destroy_node()
     source.destroy_node()
 

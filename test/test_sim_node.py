@@ -305,13 +305,16 @@ def test_a_setpoint_stamped_in_the_future_never_releases_lockstep(ros_context, a
     # 90 % thrust would climb) and, once the answers stop, every chunk waits for its timeout.
     assert sim.future_setpoints == 1
     forger.answering = False
+    # Once the answers stop the sim waits one lockstep_timeout, then advances at its idle pace
+    # (1 x real time): the forged stamp does not release it to run free.
+    spin_until(executor, lambda: sim.idle, timeout=10.0)
+    assert sim.lockstep_timeouts == 1
     started = time.monotonic()
     time_before = sim.autopilot.time
-    spin_until(executor, lambda: sim.lockstep_timeouts >= 3, timeout=10.0)
+    spin_until(executor, lambda: time.monotonic() - started >= 1.0, timeout=10.0)
     wall = time.monotonic() - started
     assert sim.autopilot.stats['accepted'] == accepted
-    assert sim.autopilot.time - time_before <= 0.02 * (sim.lockstep_timeouts + 1) + 1e-9
-    assert wall >= 0.2 * 2
+    assert sim.autopilot.time - time_before <= 1.5 * wall
     assert abs(sim.autopilot.state.velocity[2]) < 0.5
     sim.destroy_node()
     forger.destroy_node()

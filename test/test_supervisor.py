@@ -833,6 +833,9 @@ def _largest_tilt_step(event, slew_rate, controller='rnn'):
 def test_engagement_is_bumpless_within_the_tilt_slew_rate(event):
     slew = 2.0
     assert SupervisorConfig().tilt_slew_rate == slew
-    assert _largest_tilt_step(event, slew) <= slew * PERIOD + 1e-9
-    # Without the limiter the same event kicks: the test above can fail.
-    assert _largest_tilt_step(event, 1.0e3) > 1.5 * slew * PERIOD
+    # The setpoint's roll and pitch are float32-rounded (towards zero) after the limiter.
+    assert _largest_tilt_step(event, slew) <= slew * PERIOD + 1e-6
+    # Without the limiter the same event kicks: the test above can fail. (An observer reset
+    # alone is already smooth: the learned compensation is handed to the trim.)
+    if event != 'reset_observer':
+        assert _largest_tilt_step(event, 1.0e3) > 1.5 * slew * PERIOD

@@ -234,7 +234,8 @@ def test_setpoints_on_the_real_topics(rig):
 
 def test_tilt_inside_the_limit_and_custom_flag(rig):
     flag = dji.VERTICAL_THRUST | dji.HORIZONTAL_ANGLE | dji.YAW_ANGLE | dji.HORIZONTAL_GROUND
-    rig = rig([Parameter('setpoint_flag', value=flag)])
+    limit = 8.0   # deg: below what the correction asks for with the shipped gains
+    rig = rig([Parameter('setpoint_flag', value=flag), Parameter('tilt_max_deg', value=limit)])
     drone = rig.drone
     # A reference 0.45 m away (below the 0.5 m jump limit): strong correction, tilt limited.
     drone.reference = Hover((0.75, -0.2, 2.0), REFERENCE_YAW).sample(0.0)
@@ -243,7 +244,7 @@ def test_tilt_inside_the_limit_and_custom_flag(rig):
     for _, axes in drone.joys:
         setpoint = assert_flying_setpoint(axes, flag)
         tilts.append(math.degrees(math.acos(math.cos(setpoint.roll) * math.cos(setpoint.pitch))))
-    assert max(tilts) == pytest.approx(TILT_MAX_DEG, abs=1e-3)  # saturates at the limit
+    assert max(tilts) == pytest.approx(limit, abs=1e-3)  # saturates at the limit
 
 
 def test_odometry_input(rig):
@@ -545,7 +546,7 @@ def test_configurations_outside_the_flight_envelope_are_refused_with_the_reason(
         result, = set_parameters([Parameter(name, value=value)])
         assert not result.successful, name
         assert result.reason.startswith(name) and 'validated' in result.reason, result.reason
-    assert controller.supervisor.config.rnn.eta_v == 5.0
+    assert controller.supervisor.config.rnn.eta_v == 0.3   # the shipped default, unchanged
     # Explicitly allowed: accepted (with a warning naming what is not validated).
     result = set_atomically([Parameter('allow_unvalidated_gains', value=True),
                              Parameter('rnn.eta_v', value=30.0)])

@@ -37,8 +37,9 @@ def test_loop_flies_like_the_lockstep_sil():
     trajectory node's reference of a tick may come after the controller's tick (which then
     extrapolates the previous one over 20 ms without its jerk), and the executor's order of
     callbacks can change from run to run. Each such event moves the command by micro-units; the
-    closed loop carries them along as sub-millimetre differences over these 6 s. 1 mm is five
-    times the largest seen, and a fiftieth of the errors themselves.
+    closed loop carries them along as millimetre-size differences over these 6 s (the largest
+    seen: 0.2 mm with the paper's rates, 1.8 mm with the real-drone design, whose slower loop
+    keeps them longer). 5 mm is about three times that, and a tenth of the errors themselves.
     """
     from quadrnn_ros.tools import sil
     config = {'sim': {'telemetry.latency': 0.03, 'local_position.noise': 0.02,
@@ -51,7 +52,7 @@ def test_loop_flies_like_the_lockstep_sil():
     common = sorted(set(sil_error) & set(loop_error))
     assert len(common) >= 295 and common[-1] == pytest.approx(6.0)
     difference = np.array([sil_error[k] - loop_error[k] for k in common])
-    assert np.abs(difference).max() < 1e-3
+    assert np.abs(difference).max() < 5e-3
     # The case is not trivial: the errors are centimetres (z: 10 cm at engagement).
     assert np.abs(np.array([loop_error[k] for k in common])).max() > 0.05
 
@@ -179,8 +180,9 @@ def test_controller_table_builds_every_variant():
     assert configs['delta_only'].rnn.zero_output_init
     assert configs['rnn_only'].rnn.eta_delta == 0.0 and configs['rnn_only'].rnn.eta_v > 0
     assert configs['pid'].controller == 'pid'
-    # Identical parameter sets fly once.
-    assert index[(0, 'rnn')] == index[(0, 'rnn_delta')] and len(tasks) == 6
+    # The paper's rates as first shipped differ from the default; identical sets fly once.
+    assert configs['rnn_delta'].rnn.eta_v == 5.0 and configs['rnn'].rnn.eta_v == 0.3
+    assert index[(0, 'rnn')] != index[(0, 'rnn_delta')] and len(tasks) == 7
     assert len(robustness.grid_a()) == 72 and len(robustness.grid_b()) == 12
     worst = {'natural_frequency': 5.0, 'delay': 0.04, 'motor_time_constant': 0.05,
              'rotor_drag': True, 'wind': 5.0}
@@ -249,3 +251,29 @@ def test_integral_clamp_and_freeze_under_saturation():
         PositionGains(ki=-1.0)
     with pytest.raises(ValueError, match='integral_limit'):
         PositionGains(integral_limit=0.0)
+
+
+# -- the default controller on the quick subset ---------------------------------------------------
+@pytest.mark.slow
+def test_quick_matrix_default_never_diverges_or_limit_cycles_and_beats_classical_in_wind():
+    """The shipped real-drone design on the quick subset (the worst corners included).
+
+    Stability: no divergence, no limit cycle in any cell. Quality where the evidence supports a
+    claim: in every cell with wind, the default's largest per-axis max error is at most half of
+    classical's with the same gains. (The full acceptance check is reported, not asserted:
+    docs/results.md lists the cells where it fails and why.)
+    """
+    cells = robustness.quick_cells()
+    result = robustness.execute(cells, ['rnn', 'classical'], jobs=2)
+    for cell in result['cells']:
+        mine, classical = cell['controllers']['rnn'], cell['controllers']['classical']
+        label = robustness._label(cell['settings'])
+        assert not mine['diverged'] and not mine['limit_cycle'], label
+        assert mine['weights_max_abs'] < robustness_weight_bound(), label
+        if cell['settings']['wind'] > 0.0:
+            assert max(mine['max_error_m']) <= 0.5 * max(classical['max_error_m']), label
+
+
+def robustness_weight_bound():
+    from quadrnn_ros.tools.flight import controller_values
+    return controller_values({}, robustness.BASE_FILE)['rnn.weight_bound']

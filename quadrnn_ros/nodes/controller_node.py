@@ -66,22 +66,22 @@ PARAMETERS = {
     'controller': ('rnn', "position law: 'rnn' (adaptive, RNN observer), 'classical' (same "
                    "law without observer) or 'pid' (flight-stack baseline; k1, k2, chi unused)",
                    None, False),
-    'k1': ([2.0, 2.0, 2.0], 'position gain K1 [1/s] per ENU axis x, y, z', (0.01, 50.0), False),
-    'k2': ([3.0, 3.0, 3.0], 'velocity-error gain K2 [1/s] per ENU axis', (0.01, 50.0), False),
-    'chi': ([1.0, 1.0, 1.0], 'robust gain chi [1/s] per ENU axis (rnn only)', (0.0, 50.0),
+    'k1': ([1.0, 1.0, 2.0], 'position gain K1 [1/s] per ENU axis x, y, z', (0.01, 50.0), False),
+    'k2': ([2.0, 2.0, 3.0], 'velocity-error gain K2 [1/s] per ENU axis', (0.01, 50.0), False),
+    'chi': ([0.0, 0.0, 0.5], 'robust gain chi [1/s] per ENU axis (rnn only)', (0.0, 50.0),
             False),
     'ki': ([0.0, 0.0, 0.0], 'integral gain Ki [1/s^2] on the position error per ENU axis '
            '(rnn and classical; 0 = no integrator, as in the paper)', (0.0, 50.0), False),
     'integral_limit': (2.0, 'anti-windup clamp [m/s] on Ki times the integral of the position '
                        'error, per axis', (0.01, 50.0), False),
-    'gamma': ([1.0, 1.0, 1.0], 'per-axis scaling [-] of the RNN observer adaptation (the update '
+    'gamma': ([1.0, 1.0, 10.0], 'per-axis scaling [-] of the RNN observer adaptation (the update '
               'laws integrate gamma * e2; 1 = the paper; rnn only)', (0.0, 100.0), False),
     'rnn.neurons': (5, 'hidden neurons of the RNN observer', (1, 50), False),
-    'rnn.eta_v': (5.0, 'learning rate of the output weights v', (0.0, 1000.0), False),
+    'rnn.eta_v': (0.3, 'learning rate of the output weights v', (0.0, 1000.0), False),
     'rnn.eta_b': (0.05, 'learning rate of the widths b', (0.0, 100.0), False),
     'rnn.eta_c': (0.05, 'learning rate of the centres c', (0.0, 100.0), False),
     'rnn.eta_w': (0.05, 'learning rate of the self-feedback weights w', (0.0, 100.0), False),
-    'rnn.eta_delta': (10.0, 'learning rate of the robust bound Delta [1/s^2 per m/s]',
+    'rnn.eta_delta': (0.3, 'learning rate of the robust bound Delta [1/s^2 per m/s]',
                       (0.0, 1000.0), False),
     'rnn.b_init': (2.0, 'initial Gaussian width [m/s]', (0.01, 100.0), False),
     'rnn.b_min': (0.2, 'floor on the widths [m/s]', (0.001, 100.0), False),
@@ -89,7 +89,7 @@ PARAMETERS = {
                   False),
     'rnn.weight_bound': (50.0, 'projection bound on every weight and on Delta',
                          (1.0, 1.0e6), False),
-    'rnn.delta_bound': (1.0e6, 'projection bound [m/s^2] on each axis of the robust bound Delta '
+    'rnn.delta_bound': (3.0, 'projection bound [m/s^2] on each axis of the robust bound Delta '
                         '(a physical bound; above weight_bound it changes nothing)',
                         (0.01, 1.0e6), False),
     'rnn.init_range': (1.0, 'initial v, c, w uniform in +-init_range', (0.0, 100.0), False),
@@ -123,7 +123,7 @@ PARAMETERS = {
                    (0.01, 10.0), False),
     'max_position': (1.0e4, 'largest plausible |position| per axis [m]', (1.0, 1.0e6), False),
     'max_speed': (50.0, 'largest plausible |velocity| per axis [m/s]', (0.1, 1000.0), False),
-    'measurement_delay': (0.0, 'telemetry transport delay [s] the stamps do not show (dji_sdk '
+    'measurement_delay': (0.03, 'telemetry transport delay [s] the stamps do not show (dji_sdk '
                           'stamps on reception); added to the age for the state prediction',
                           (0.0, 1.0), False),
     'acceleration_filter_gain': (0.3, 'low-pass gain of the acceleration estimate (velocity '

@@ -63,8 +63,11 @@ CONTROLLERS = {
     'delta_only': {'controller': 'rnn', 'rnn.zero_output_init': True, **_RNN_RATES_OFF},
     # RNN adapting, the robust bound Delta_hat held at zero (chi e2 stays).
     'rnn_only': {'controller': 'rnn', 'rnn.eta_delta': 0.0},
-    # The paper's structure: RNN and Delta_hat both adapting.
-    'rnn_delta': {'controller': 'rnn'},
+    # The paper's structure and rates as first shipped: K1 = 2, K2 = 3, chi = 1 on every axis,
+    # eta_v = 5, eta_delta = 10, no per-axis scaling, no physical bound on Delta_hat.
+    'rnn_delta': {'controller': 'rnn', 'k1': [2.0] * 3, 'k2': [3.0] * 3, 'chi': [1.0] * 3,
+                  'gamma': [1.0] * 3, 'rnn.eta_v': 5.0, 'rnn.eta_delta': 10.0,
+                  'rnn.delta_bound': 1.0e6, 'allow_unvalidated_gains': True},
 }
 
 #: Simulated seconds of a flight; errors count from START_S on.

@@ -1,0 +1,37 @@
+"""The controller's defaults live once: the node's parameter table is the real-drone file."""
+
+import pathlib
+
+import pytest
+from quadrnn_ros.nodes import controller_node
+from quadrnn_ros.tools.flight import flatten
+import yaml
+
+CONFIG = pathlib.Path(__file__).resolve().parents[1] / 'config'
+
+
+def _parameters(name):
+    data = yaml.safe_load((CONFIG / name).read_text(encoding='utf-8'))
+    return flatten(data['controller']['ros__parameters'])
+
+
+def test_the_real_drone_file_is_the_node_defaults():
+    values = _parameters('controller_m100.yaml')
+    differing = {name: (controller_node.PARAMETERS[name][0], value)
+                 for name, value in values.items()
+                 if controller_node.PARAMETERS[name][0] != value}
+    assert differing == {}
+
+
+@pytest.mark.parametrize('name', ['controller.yaml', 'controller_m100.yaml'])
+def test_every_controller_file_names_known_parameters_of_the_right_type(name):
+    for key, value in _parameters(name).items():
+        assert key in controller_node.PARAMETERS, key
+        default = controller_node.PARAMETERS[key][0]
+        assert isinstance(value, type(default)) or (
+            isinstance(default, float) and isinstance(value, int)), key
+
+
+def test_the_sil_file_differs_from_the_drone_file_only_where_it_says():
+    sil, drone = _parameters('controller.yaml'), _parameters('controller_m100.yaml')
+    assert {key for key in sil if sil[key] != drone.get(key)} == {'model_error', 'auto_enable'}

@@ -32,6 +32,21 @@ def test_every_controller_file_names_known_parameters_of_the_right_type(name):
             isinstance(default, float) and isinstance(value, int)), key
 
 
+#: The real-drone design (docs/method.md): where controller.yaml, the ideal-simulator
+#: configuration, keeps the paper's gains and rates instead.
+DESIGN = ('k1', 'k2', 'chi', 'gamma', 'rnn.eta_v', 'rnn.eta_delta', 'rnn.delta_bound',
+          'measurement_delay')
+
+
 def test_the_sil_file_differs_from_the_drone_file_only_where_it_says():
     sil, drone = _parameters('controller.yaml'), _parameters('controller_m100.yaml')
-    assert {key for key in sil if sil[key] != drone.get(key)} == {'model_error', 'auto_enable'}
+    assert {key for key in sil if sil[key] != drone.get(key)} == {
+        'model_error', 'auto_enable', *DESIGN}
+
+
+def test_the_realistic_sil_file_is_the_preset_and_the_real_drone_design():
+    from quadrnn_ros.plant.presets import REALISTIC_M100
+    data = yaml.safe_load((CONFIG / 'sil_realistic.yaml').read_text(encoding='utf-8'))
+    assert flatten(data['sim']['ros__parameters']) == REALISTIC_M100
+    drone = _parameters('controller_m100.yaml')
+    assert flatten(data['controller']['ros__parameters']) == {key: drone[key] for key in DESIGN}

@@ -1,6 +1,6 @@
 """Adaptive and classical backstepping laws (paper section IV), and the controller contract.
 
-Sign convention (``shared/method-notes.md``): ``e1 = x1 - x1d`` and ``e3 = zeta1 - zeta1d``;
+Sign convention (``docs/method.md``): ``e1 = x1 - x1d`` and ``e3 = zeta1 - zeta1d``;
 the paper's eq. 16 and 52 print the opposite sign, but its eqs. 18-29 only hold with this one.
 
 Position subsystem (eq. 15-28, 37-39)::

@@ -9,7 +9,7 @@ rad/s). With inputs ``x`` (m = 3), n hidden neurons and the previous tick's acti
     net_i = sum_j z_ij^2 / b_ij^2,    h_i = exp(-net_i),    D_hat = v^T H
 
 Update laws (eq. 40 with the signs that follow from the Lyapunov function eq. 41, see
-``shared/method-notes.md``), integrated with explicit Euler once per control tick::
+``docs/method.md``), integrated with explicit Euler once per control tick::
 
     v_dot     = eta_v * H e^T
     b_dot_ij  = eta_1 * dh_i/db_ij * (v e)_i

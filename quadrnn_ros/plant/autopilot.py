@@ -283,7 +283,7 @@ class VelocityLoopConfig:
 
 @dataclass(frozen=True)
 class FaultConfig:
-    """Injected faults (issue 4). Times are simulated seconds.
+    """Injected faults. Times are simulated seconds.
 
     Attributes:
         nan: :class:`~quadrnn_ros.plant.sensors.FaultWindow` of a NaN burst.

@@ -44,7 +44,7 @@ import numpy as np
 from quadrnn_ros.tools import report
 from quadrnn_ros.tools.cli import json_safe
 
-#: Targets from issue 2 (tick, offline run) and issue 3 (latency, sim in the loop).
+#: Targets: controller tick and offline run (compute), latency and sim in the loop.
 TARGETS = {
     'tick_median_us_5_neurons': 100.0,
     'regulation_duration_s': 20.0,
@@ -384,7 +384,7 @@ def measure_offline(config, progress):
     return {'what': ("`scenarios.run(REGULATION, 'rnn', duration)`: controller and physics at "
                      f'{report.fmt(1.0 / scenarios.REGULATION.dt)} Hz in one Python loop, wall '
                      'time of the whole call (set-up included) with `time.perf_counter`. The '
-                     f'target of issue 2, a {report.fmt(TARGETS["regulation_duration_s"])} s run '
+                     f'target, a {report.fmt(TARGETS["regulation_duration_s"])} s run '
                      f'in at most {report.fmt(TARGETS["regulation_wall_s"])} s, is a real-time '
                      f'factor of at least {report.fmt(target_rtf)}.'),
             'label': 'regulation, rnn', 'rnn_backend': rnn.DEFAULT_BACKEND,
@@ -394,7 +394,7 @@ def measure_offline(config, progress):
             'check': check(timed['real_time_factor'], target_rtf, '>=')}
 
 
-#: Label of the in-node latency row (issue 3's "state message arriving -> setpoint published").
+#: Label of the in-node latency row ("state message arriving -> setpoint published").
 IN_NODE_LABEL = ('controller node, one process, inside the node: state message arriving -> '
                  'setpoint published')
 #: Controller parameters of the latency benchmark (see :func:`measure_latency`).
@@ -693,7 +693,7 @@ def measure_latency(config, progress):
         in_node = row.pop('in_node', None)
         rows.append(row)
         if index == 0 and in_node is not None:
-            # The issue's definition: from a state message arriving to the setpoint being
+            # The target's definition: from a state message arriving to the setpoint being
             # published, timed inside the node; the target applies to it.
             in_node = {'label': IN_NODE_LABEL, **in_node}
             in_node['check'] = check(in_node['median_ms'],
@@ -723,10 +723,11 @@ def measure_latency(config, progress):
             '(which also carries a reference message) are not timed.')
     what += (' The echo node has the same subscriptions and answers each /clock message with a '
              'constant Joy at once: the part of the figure that is rclpy and DDS, not the '
-             'controller. The last row is the definition of issue 3, timed inside the node '
+             'controller. The last row is the definition of the latency target, timed inside the '
+             'node '
              'in the one-process run: from the callback of the newest state message of the '
              'tick to the return of the setpoint publish() (`ControllerNode.'
-             "last_state_to_setpoint_ns`); the issue's target applies to it. The rows above "
+             'last_state_to_setpoint_ns`); the latency target applies to it. The rows above '
              'it also count the driver publishing five messages and the setpoint transport '
              'back: they are the stricter round trip.')
     return {'what': what, 'control_rate_hz': rate, 'warmup': LATENCY_WARMUP, 'rows': rows,

@@ -35,7 +35,7 @@ Errors are measured against the reference published for the same instant, on the
 after the engagement transient: from :data:`ENGAGEMENT_TRANSIENT_S` (2 s: the hover the
 lemniscate starts from, before it begins to move; shortened to half the flight for flights
 shorter than twice that) to the end. ``max_error_from_start_m`` keeps the figure over the whole
-flight. The bounds (issue 4): no divergence, no non-finite setpoint, no failed run, every run's
+flight. The bounds: no divergence, no non-finite setpoint, no failed run, every run's
 maximum error below :data:`MAX_ERROR_BOUND_M` on every axis, and the telemetry runs at most
 :data:`TELEMETRY_ERROR_BOUND_M`.
 
@@ -66,9 +66,9 @@ DEFAULT_DURATION = 20.0
 DEFAULT_RUNS = 50
 #: Errors are measured from this time [s] on (see the module docstring).
 ENGAGEMENT_TRANSIENT_S = 2.0
-#: Largest maximum error [m] per axis a run may have (issue 4: "below 30 cm").
+#: Largest maximum error [m] per axis a run may have (the campaign's bound: below 30 cm).
 MAX_ERROR_BOUND_M = 0.30
-#: Largest maximum error [m] per axis of a telemetry (drops + latency) run (issue 4: 20 cm).
+#: Largest maximum error [m] per axis of a telemetry (drops + latency) run (20 cm).
 TELEMETRY_ERROR_BOUND_M = 0.20
 WIND_SPEED_RANGE_MPS = (0.0, 8.0)
 #: Turbulence intensity sigma_u = sigma_v as a fraction of the mean wind speed.
@@ -102,7 +102,7 @@ FAULT_ONSET_FRACTION = 0.5
 DOMAIN_POOL = tuple(range(215, 233)) + (100, 101)
 #: Valid ROS domain ids on Linux (DDS port ranges).
 VALID_DOMAINS = frozenset(range(0, 102)) | frozenset(range(215, 233))
-#: Keys every run result has (issue 4's list, plus the fault, the brake and tilt counts).
+#: Keys every run result has (the metrics, plus the fault, the brake and tilt counts).
 RESULT_KEYS = ('case', 'seed', 'fault', 'max_error_m', 'rms_error_m', 'max_error_from_start_m',
                'failsafe_activations', 'brake_setpoints', 'nonfinite_setpoints',
                'weights_max_abs', 'tilt_max_deg', 'diverged')

@@ -39,7 +39,7 @@ import sys
 from quadrnn_ros.tools.cli import int_at_least, json_safe, positive_float
 from quadrnn_ros.tools.scenarios import CONTROLLERS, SCENARIOS
 
-#: Keys of one --json object (issue 2), in this order; ``seed`` and ``wall_time_s`` follow.
+#: Keys of one --json object, in this order; ``seed`` and ``wall_time_s`` follow.
 JSON_KEYS = ('scenario', 'controller', 'duration_s', 'rms_error_m', 'max_error_m',
              'steady_rms_error_m', 'yaw_rms_error_rad', 'u_rms', 'weights_max_abs', 'diverged')
 

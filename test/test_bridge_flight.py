@@ -23,7 +23,10 @@ import pytest
 from quadrnn_ros.common import dji
 from std_srvs.srv import SetBool
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+# Real-time flights of four processes on wall time: on a 2-core machine that the rest of the
+# suite loads they failed in about 2 of 7 full runs (process stalls of 150-480 ms read as stale
+# state), and passed alone. They run with `make bench` (marker long), not in `make test`.
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.long]
 
 CONTROL_PERIOD = 0.02
 #: The physics runs at 500 Hz in these real-time flights (half the SIL's CPU).

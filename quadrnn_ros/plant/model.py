@@ -1,15 +1,6 @@
 """Quadrotor plant of the paper (eq. 1, 2): Newton-Euler dynamics, rotor mixing, RK4.
 
-State layout (ENU world, ZYX Euler angles; see :mod:`quadrnn_ros.common.rotations`):
-
-========  =========  ===========================================
-slice     symbol     meaning
-========  =========  ===========================================
-``POS``   x1         position [m], ENU
-``VEL``   x2         velocity [m/s], ENU
-``ATT``   zeta1      Euler angles (roll, pitch, yaw) [rad]
-``RATE``  zeta2      Euler-angle rates [rad/s] (the paper uses them as body rates)
-========  =========  ===========================================
+The state vector is laid out as :mod:`quadrnn_ros.common.state` says (POS, VEL, ATT, RATE).
 
 Rotor numbering follows eq. 2: rotor 1 front-left, 2 front-right, 3 back-right,
 4 back-left (body FLU). ``u2`` (roll torque) grows with rotors 1 and 4 (the +y side),

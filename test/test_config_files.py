@@ -50,3 +50,18 @@ def test_the_realistic_sil_file_is_the_preset_and_the_real_drone_design():
     assert flatten(data['sim']['ros__parameters']) == REALISTIC_M100
     drone = _parameters('controller_m100.yaml')
     assert flatten(data['controller']['ros__parameters']) == {key: drone[key] for key in DESIGN}
+
+
+def test_the_controller_parameter_table_in_the_docs_matches_the_node():
+    """docs/interfaces.md lists every controller parameter with the node's default."""
+    import re
+    text = (CONFIG.parent / 'docs' / 'interfaces.md').read_text(encoding='utf-8')
+    start = text.index('| name | default | range | read-only | description |')
+    rows = {}
+    for line in text[start:text.index('\n\n', start)].split('\n')[2:]:
+        match = re.match(r'\| `([^`]+)` \| `([^`]*)`', line)
+        rows[match.group(1)] = match.group(2)
+    assert set(rows) == set(controller_node.PARAMETERS)
+    for name, (default, *_) in controller_node.PARAMETERS.items():
+        documented = rows[name].split(' (')[0]   # '34 (0x22)' -> '34'
+        assert documented == str(default), name

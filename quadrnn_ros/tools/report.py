@@ -336,7 +336,7 @@ def render(data):
              '',
              'Every figure below was measured in that run and is stored in '
              f'`{data.get("json_name", "results.json")}` (the same values, unrounded); nothing is '
-             'typed in except the targets of issues 2 and 3 (stored with the results) and the '
+             'typed in except the compute and latency targets (stored with the results) and the '
              "paper's hardware figures, which are quoted and labelled so. All our flights are "
              'simulated: the offline simulator (numpy, RK4 at 1 kHz) or the ROS '
              'sim-in-the-loop; none is a flight of a real vehicle.',

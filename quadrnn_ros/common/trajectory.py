@@ -199,7 +199,96 @@ def _path_heading(x_s, y_s, phase, offset):
     return yaw, psi_s * sd, psi_ss * sd * sd + psi_s * sdd
 
 
-class Lemniscate(Trajectory):
+class _Loop(Trajectory):
+    """What the periodic planar paths share: period, altitude, centre, yaw, ramped phase, heading.
+
+    The phase ``s(t)`` [rad] is :func:`_ramped_phase`: 0 until ``start_time``, then its rate
+    ramps from 0 to ``2 pi / period`` over ``ramp_time`` and stays there.
+    """
+
+    def _init_loop(self, period, altitude, centre, yaw, start_time, ramp_time, heading):
+        """Validate and store the shared parameters (units as in the subclasses' docstrings)."""
+        self._period = _finite('period', period)
+        if self._period <= 0.0:
+            raise ValueError(f'period must be > 0 s, got {self._period}')
+        self._altitude = _finite('altitude', altitude)
+        self._centre = _finite_vector('centre', centre, 2)
+        self._yaw = _finite('yaw', yaw)
+        self._start_time = _finite('start_time', start_time)
+        self._ramp_time = _finite('ramp_time', ramp_time)
+        if self._ramp_time < 0.0:
+            raise ValueError(f'ramp_time must be >= 0 s, got {self._ramp_time}')
+        self._heading = _check_heading(heading)
+        self._omega = 2.0 * math.pi / self._period
+
+    @property
+    def period(self) -> float:
+        """Time of one loop at full speed [s]."""
+        return self._period
+
+    @property
+    def omega(self) -> float:
+        """Full-speed phase rate 2 pi / period [rad/s]."""
+        return self._omega
+
+    @property
+    def altitude(self) -> float:
+        """Altitude of the path [m], ENU z."""
+        return self._altitude
+
+    @property
+    def centre(self) -> np.ndarray:
+        """Centre (cx, cy) [m], ENU east/north, read-only (2,) array."""
+        return self._centre
+
+    @property
+    def yaw(self) -> float:
+        """ENU yaw [rad]: held with heading 'fixed', the offset from the tangent with 'path'."""
+        return self._yaw
+
+    @property
+    def start_time(self) -> float:
+        """Time [s] at which the ramp-up begins."""
+        return self._start_time
+
+    @property
+    def ramp_time(self) -> float:
+        """Duration [s] of the phase-rate ramp."""
+        return self._ramp_time
+
+    @property
+    def heading(self) -> str:
+        """'fixed' (yaw held) or 'path' (yaw along the tangent)."""
+        return self._heading
+
+    @property
+    def duration(self) -> None:
+        """Always None: the path repeats indefinitely after the ramp."""
+        return None
+
+    def phase(self, t: float) -> tuple[float, float, float, float]:
+        """Return ``(s, s_dot, s_ddot, s_dddot)`` at ``t`` [s]: rad, rad/s, rad/s^2, rad/s^3."""
+        return _ramped_phase(t, self._start_time, self._ramp_time, self._omega)
+
+    def _loop_points(self, n, x, y):
+        """Return the (n, 3) closed path [m, ENU] of ``x(s)``, ``y(s)`` offsets over one loop."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
+            raise ValueError(f'n must be an integer >= 2, got {n!r}')
+        s = np.linspace(0.0, 2.0 * math.pi, int(n))
+        out = np.empty((int(n), 3))
+        out[:, 0] = self._centre[0] + x(s)
+        out[:, 1] = self._centre[1] + y(s)
+        out[:, 2] = self._altitude
+        return out
+
+    def _repr_fields(self):
+        return (f'period={self._period}, altitude={self._altitude}, '
+                f'centre={self._centre.tolist()}, yaw={self._yaw}, '
+                f'start_time={self._start_time}, ramp_time={self._ramp_time}, '
+                f'heading={self._heading!r}')
+
+
+class Lemniscate(_Loop):
     """Gerono lemniscate (figure-eight) in the horizontal plane at fixed altitude.
 
     ``x = cx + A sin(s)``, ``y = cy + (A/2) sin(2 s)``, ``z = altitude`` (ENU, m),
@@ -235,83 +324,12 @@ class Lemniscate(Trajectory):
         self._amplitude = _finite('amplitude', amplitude)
         if self._amplitude <= 0.0:
             raise ValueError(f'amplitude must be > 0 m, got {self._amplitude}')
-        self._period = _finite('period', period)
-        if self._period <= 0.0:
-            raise ValueError(f'period must be > 0 s, got {self._period}')
-        self._altitude = _finite('altitude', altitude)
-        self._centre = _finite_vector('centre', centre, 2)
-        self._yaw = _finite('yaw', yaw)
-        self._start_time = _finite('start_time', start_time)
-        self._ramp_time = _finite('ramp_time', ramp_time)
-        if self._ramp_time < 0.0:
-            raise ValueError(f'ramp_time must be >= 0 s, got {self._ramp_time}')
-        self._heading = _check_heading(heading)
-        self._omega = 2.0 * math.pi / self._period
-        self._ramp_end_phase = 0.5 * self._omega * self._ramp_time
+        self._init_loop(period, altitude, centre, yaw, start_time, ramp_time, heading)
 
     @property
     def amplitude(self) -> float:
         """Half-width A of the figure in x [m]."""
         return self._amplitude
-
-    @property
-    def period(self) -> float:
-        """Time of one loop at full speed [s]."""
-        return self._period
-
-    @property
-    def omega(self) -> float:
-        """Full-speed phase rate 2 pi / period [rad/s]."""
-        return self._omega
-
-    @property
-    def altitude(self) -> float:
-        """Altitude of the figure [m], ENU z."""
-        return self._altitude
-
-    @property
-    def centre(self) -> np.ndarray:
-        """Centre (cx, cy) [m], ENU east/north, read-only (2,) array."""
-        return self._centre
-
-    @property
-    def yaw(self) -> float:
-        """Constant ENU yaw [rad]."""
-        return self._yaw
-
-    @property
-    def start_time(self) -> float:
-        """Time [s] at which the ramp-up begins."""
-        return self._start_time
-
-    @property
-    def ramp_time(self) -> float:
-        """Duration [s] of the phase-rate ramp."""
-        return self._ramp_time
-
-    @property
-    def heading(self) -> str:
-        """'fixed' (yaw held) or 'path' (yaw along the tangent)."""
-        return self._heading
-
-    @property
-    def duration(self) -> None:
-        """Always None: the figure repeats indefinitely after the ramp."""
-        return None
-
-    def phase(self, t: float) -> tuple[float, float, float, float]:
-        """Return ``(s, s_dot, s_ddot, s_dddot)`` at ``t`` [s]: rad, rad/s, rad/s^2, rad/s^3."""
-        t = _finite('t', t)
-        elapsed = t - self._start_time
-        if elapsed <= 0.0:
-            return 0.0, 0.0, 0.0, 0.0
-        omega = self._omega
-        ramp = self._ramp_time
-        if elapsed < ramp:
-            integral, value, first, second = _smootherstep_phase(elapsed / ramp)
-            return (omega * ramp * integral, omega * value, omega * first / ramp,
-                    omega * second / (ramp * ramp))
-        return omega * (elapsed - ramp) + self._ramp_end_phase, omega, 0.0, 0.0
 
     def sample(self, t: float) -> Reference:
         """Return the reference at ``t`` [s] (see the class docstring)."""
@@ -337,24 +355,15 @@ class Lemniscate(Trajectory):
 
     def path(self, n: int = 200) -> np.ndarray:
         """Return an (n, 3) array [m, ENU] of one full loop, closed (first row == last row)."""
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
-            raise ValueError(f'n must be an integer >= 2, got {n!r}')
-        s = np.linspace(0.0, 2.0 * math.pi, int(n))
-        out = np.empty((int(n), 3))
-        out[:, 0] = self._centre[0] + self._amplitude * np.sin(s)
-        out[:, 1] = self._centre[1] + 0.5 * self._amplitude * np.sin(2.0 * s)
-        out[:, 2] = self._altitude
-        return out
+        a = self._amplitude
+        return self._loop_points(n, lambda s: a * np.sin(s), lambda s: 0.5 * a * np.sin(2.0 * s))
 
     def __repr__(self):
         """Return a readable constructor-like representation."""
-        return (f'Lemniscate(amplitude={self._amplitude}, period={self._period}, '
-                f'altitude={self._altitude}, centre={self._centre.tolist()}, yaw={self._yaw}, '
-                f'start_time={self._start_time}, ramp_time={self._ramp_time}, '
-                f'heading={self._heading!r})')
+        return f'Lemniscate(amplitude={self._amplitude}, {self._repr_fields()})'
 
 
-class Circle(Trajectory):
+class Circle(_Loop):
     """Horizontal circle at fixed altitude, flown counter-clockwise (seen from above).
 
     ``x = cx + R cos(s)``, ``y = cy + R sin(s)``, ``z = altitude`` (ENU, m), with the phase
@@ -383,42 +392,12 @@ class Circle(Trajectory):
         self._radius = _finite('radius', radius)
         if self._radius <= 0.0:
             raise ValueError(f'radius must be > 0 m, got {self._radius}')
-        self._period = _finite('period', period)
-        if self._period <= 0.0:
-            raise ValueError(f'period must be > 0 s, got {self._period}')
-        self._altitude = _finite('altitude', altitude)
-        self._centre = _finite_vector('centre', centre, 2)
-        self._yaw = _finite('yaw', yaw)
-        self._start_time = _finite('start_time', start_time)
-        self._ramp_time = _finite('ramp_time', ramp_time)
-        if self._ramp_time < 0.0:
-            raise ValueError(f'ramp_time must be >= 0 s, got {self._ramp_time}')
-        self._heading = _check_heading(heading)
-        self._omega = 2.0 * math.pi / self._period
+        self._init_loop(period, altitude, centre, yaw, start_time, ramp_time, heading)
 
     @property
     def radius(self) -> float:
         """Radius R [m]."""
         return self._radius
-
-    @property
-    def omega(self) -> float:
-        """Full-speed phase rate 2 pi / period [rad/s]."""
-        return self._omega
-
-    @property
-    def heading(self) -> str:
-        """'fixed' (yaw held) or 'path' (yaw along the tangent)."""
-        return self._heading
-
-    @property
-    def duration(self) -> None:
-        """Always None: the circle repeats indefinitely after the ramp."""
-        return None
-
-    def phase(self, t: float) -> tuple[float, float, float, float]:
-        """Return ``(s, s_dot, s_ddot, s_dddot)`` at ``t`` [s]: rad, rad/s, rad/s^2, rad/s^3."""
-        return _ramped_phase(t, self._start_time, self._ramp_time, self._omega)
 
     def sample(self, t: float) -> Reference:
         """Return the reference at ``t`` [s] (see the class docstring)."""
@@ -449,21 +428,12 @@ class Circle(Trajectory):
 
     def path(self, n: int = 200) -> np.ndarray:
         """Return an (n, 3) array [m, ENU] of one full lap, closed (first row == last row)."""
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
-            raise ValueError(f'n must be an integer >= 2, got {n!r}')
-        s = np.linspace(0.0, 2.0 * math.pi, int(n))
-        out = np.empty((int(n), 3))
-        out[:, 0] = self._centre[0] + self._radius * np.cos(s)
-        out[:, 1] = self._centre[1] + self._radius * np.sin(s)
-        out[:, 2] = self._altitude
-        return out
+        r = self._radius
+        return self._loop_points(n, lambda s: r * np.cos(s), lambda s: r * np.sin(s))
 
     def __repr__(self):
         """Return a readable constructor-like representation."""
-        return (f'Circle(radius={self._radius}, period={self._period}, '
-                f'altitude={self._altitude}, centre={self._centre.tolist()}, yaw={self._yaw}, '
-                f'start_time={self._start_time}, ramp_time={self._ramp_time}, '
-                f'heading={self._heading!r})')
+        return f'Circle(radius={self._radius}, {self._repr_fields()})'
 
 
 _SHAPES = {'hover': Hover, 'lemniscate': Lemniscate, 'circle': Circle}

@@ -297,9 +297,9 @@ def test_stale_state_brakes_within_three_periods_and_resumes(rig):
         assert_flying_setpoint(axes)
 
 
-def test_invalid_parameters_refused_with_a_reason(rig):
-    rig = rig()
-    executor, controller = rig.executor, rig.controller
+def _parameter_client(rig):
+    """Return (set_parameters, set_atomically) of the controller, through its real services."""
+    executor = rig.executor
     client = AsyncParameterClient(rig.drone, 'controller')
     assert spin_until(executor, client.services_are_ready)
 
@@ -307,6 +307,19 @@ def test_invalid_parameters_refused_with_a_reason(rig):
         future = client.set_parameters(parameters)
         assert spin_until(executor, future.done)
         return future.result().results
+
+    def set_atomically(parameters):
+        future = client.set_parameters_atomically(parameters)
+        assert spin_until(executor, future.done)
+        return future.result().result
+
+    return set_parameters, set_atomically
+
+
+def test_invalid_parameters_refused_with_a_reason(rig):
+    rig = rig()
+    controller = rig.controller
+    set_parameters, set_atomically = _parameter_client(rig)
 
     # Enabled: gains cannot change.
     result, = set_parameters([Parameter('k1', value=[1.0, 1.0, 1.0])])
@@ -324,10 +337,8 @@ def test_invalid_parameters_refused_with_a_reason(rig):
     assert not result.successful and 'HORIZONTAL_ANGLE' in result.reason
     result, = set_parameters([Parameter('thrust_map.max_percent', value=5.0)])
     assert not result.successful and 'min_percent < max_percent' in result.reason
-    future = client.set_parameters_atomically([Parameter('thrust_map.min_percent', value=60.0),
-                                               Parameter('thrust_map.max_percent', value=50.0)])
-    assert spin_until(executor, future.done)
-    result = future.result().result
+    result = set_atomically([Parameter('thrust_map.min_percent', value=60.0),
+                             Parameter('thrust_map.max_percent', value=50.0)])
     assert not result.successful and 'min_percent < max_percent' in result.reason
     assert controller.get_parameter('thrust_map.min_percent').value == 10.0
     assert controller.get_parameter('thrust_map.max_percent').value == 100.0
@@ -504,19 +515,8 @@ def test_nodes_refuse_bad_parameters_at_start_with_the_reason_and_status_2(comma
 
 def test_configurations_outside_the_flight_envelope_are_refused_with_the_reason(rig):
     rig = rig()
-    executor, controller = rig.executor, rig.controller
-    client = AsyncParameterClient(rig.drone, 'controller')
-    assert spin_until(executor, client.services_are_ready)
-
-    def set_parameters(parameters):
-        future = client.set_parameters(parameters)
-        assert spin_until(executor, future.done)
-        return future.result().results
-
-    def set_atomically(parameters):
-        future = client.set_parameters_atomically(parameters)
-        assert spin_until(executor, future.done)
-        return future.result().result
+    controller = rig.controller
+    set_parameters, set_atomically = _parameter_client(rig)
 
     # Enabled: the clock source cannot change under a flying vehicle.
     result, = set_parameters([Parameter('use_sim_time', value=False)])

@@ -67,7 +67,7 @@ CONTROLLERS = {
     # eta_v = 5, eta_delta = 10, no per-axis scaling, no physical bound on Delta_hat.
     'rnn_delta': {'controller': 'rnn', 'k1': [2.0] * 3, 'k2': [3.0] * 3, 'chi': [1.0] * 3,
                   'gamma': [1.0] * 3, 'rnn.eta_v': 5.0, 'rnn.eta_delta': 10.0,
-                  'rnn.delta_bound': 1.0e6, 'allow_unvalidated_gains': True},
+                  'rnn.delta_bound': 1.0e6},
 }
 
 #: Simulated seconds of a flight; errors count from START_S on.

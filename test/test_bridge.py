@@ -439,6 +439,30 @@ def test_telemetry_is_republished_restamped_into_the_local_clock(bridged):
 
 
 @pytest.mark.ros
+def test_a_connection_that_opens_before_the_node_listens_is_still_taken(bridged, monkeypatch):
+    import roslibpy
+
+    # roslibpy.Ros starts connecting in its constructor. Under load the link can open before
+    # the node has attached its handlers; hold the node's thread there until it has.
+    original = roslibpy.Ros.__init__
+    opened = []
+
+    def slow_init(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+        self.factory.manager.run()  # the reactor runs (a no-op when an earlier test started it)
+        opened.append(self.factory)
+        deadline = time.monotonic() + 10.0
+        while not self.factory.is_connected and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.2)  # the websocket handshake is done too
+
+    monkeypatch.setattr(roslibpy.Ros, '__init__', slow_init)
+    b = bridged()
+    b.wait_for(lambda: b.node.link_up and b.node.clock_offset_ns is not None, 20, 'the link')
+    assert opened and opened[0].is_connected and b.node.connects == 1
+
+
+@pytest.mark.ros
 def test_malformed_oversized_and_fragmented_messages_are_counted_not_fatal(bridged):
     from std_msgs.msg import Float32
 

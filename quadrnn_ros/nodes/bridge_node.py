@@ -220,6 +220,7 @@ class BridgeNode(Node):
         self._call_id = 0
         self._proto = None
         self._link_state = 'connecting'
+        self._taken_proto = None  # the connection _on_ready last set up (reactor thread only)
         self._closing = False
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -256,15 +257,30 @@ class BridgeNode(Node):
         factory.maxDelay = self._values['reconnect_max_delay']
         factory.factor = 2.0
         factory.resetDelay()
-        factory.on('ready', self._on_ready)
-        factory.on('close', self._on_close)
         self._ros = ros
         factory.manager.run()
+        # roslibpy.Ros has already queued the connection; it may open before handlers added
+        # from this thread exist (then its 'ready' would be missed and the link never used).
+        # Attach them on the reactor thread, where every factory event runs, and take a
+        # connection that is already open there.
+        from twisted.internet import reactor
+
+        reactor.callFromThread(self._attach, factory)
+
+    def _attach(self, factory):
+        """Reactor thread: follow the factory's connections, including one already open."""
+        factory.on('ready', self._on_ready)
+        factory.on('close', self._on_close)
+        # Now if already open, else once more at the first 'ready' (_on_ready takes a connection
+        # once). A handler of its own: roslibpy keys listeners by function, so passing
+        # self._on_ready here would replace the lasting one above with a one-shot one.
+        factory.on_ready(lambda proto: self._on_ready(proto))
 
     def _on_ready(self, proto):
         """Reactor thread: a connection opened; take its messages, subscribe, advertise."""
-        if self._closing:
+        if self._closing or proto is self._taken_proto:
             return
+        self._taken_proto = proto
         original = proto.on_message
 
         def on_message(payload):

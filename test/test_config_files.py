@@ -23,6 +23,16 @@ def test_the_real_drone_file_is_the_node_defaults():
     assert differing == {}
 
 
+def test_the_node_defaults_are_the_cores():
+    from quadrnn_ros.control.backstepping import PositionGains
+    from quadrnn_ros.control.supervisor import SupervisorConfig
+
+    defaults = {name: entry[0] for name, entry in controller_node.PARAMETERS.items()}
+    assert controller_node.build_supervisor_config(defaults) == SupervisorConfig()
+    assert defaults['k1'] == list(PositionGains().k1) == [1.0, 1.0, 2.0]
+    assert all(type(value) is float for value in defaults['k1'] + defaults['gamma'])
+
+
 @pytest.mark.parametrize('name', ['controller.yaml', 'controller_m100.yaml'])
 def test_every_controller_file_names_known_parameters_of_the_right_type(name):
     for key, value in _parameters(name).items():

@@ -23,7 +23,7 @@ from quadrnn_ros.control.rnn import RNNConfig, RNNObserver
 from quadrnn_ros.plant.model import QuadrotorModel
 
 WIDE = Limits(thrust_min=0.1, thrust_max=1e3, tilt_max=math.radians(75.0))
-GAINS = PositionGains(k1=(1.5, 2.0, 2.5), k2=(3.0, 2.5, 4.0), chi=(0.5, 1.0, 1.5))
+GAINS = PositionGains(k1=(1.5, 2.0, 2.5), k2=(3.0, 2.5, 4.0), chi=(0.5, 1.0, 1.5), gamma=1.0)
 
 
 class KnownDisturbance:

@@ -23,15 +23,20 @@ from quadrnn_ros.plant.model import QuadrotorModel
 
 PERIOD = 0.02
 TILT_MAX = math.radians(30.0)
-GAINS = PositionGains(k1=2.0, k2=3.0, chi=1.0)
+GAINS = PositionGains(k1=2.0, k2=3.0, chi=1.0, gamma=1.0)
 
 
 def nominal():
     return load_vehicle('m100').scaled(-0.2, -0.2, -0.2)
 
 
+# The unit tests fix the law they exercise (the paper's adaptation rates, stamps trusted)
+# rather than inherit the real-drone defaults.
+SETTINGS = {'gains': GAINS, 'rnn': RNNConfig(weight_bound=50.0), 'measurement_delay': 0.0}
+
+
 def make(**overrides):
-    config = SupervisorConfig(gains=GAINS, **overrides)
+    config = SupervisorConfig(**dict(SETTINGS, **overrides))
     supervisor = OffboardSupervisor(nominal(), config)
     return supervisor
 
@@ -810,8 +815,8 @@ def _largest_tilt_step(event, slew_rate, controller='rnn'):
             supervisor.enable(False)        # disabled for 0.5 s: the drone brakes
         elif event == 'parameters' and at_event:
             # What the node does on a parameter change (only accepted while disabled).
-            config = SupervisorConfig(gains=PositionGains(k1=4.0, k2=5.0, chi=2.0), **overrides)
-            supervisor = OffboardSupervisor(nominal(), config)
+            gains = PositionGains(k1=4.0, k2=5.0, chi=2.0, gamma=1.0)
+            supervisor = make(**dict(overrides, gains=gains))
             supervisor.enable()
         result = supervisor.step(t, state, Sample(trajectory.sample(t), t))
         setpoint = result.setpoint if result.setpoint is not None else dji.Setpoint.brake()

@@ -88,14 +88,18 @@ class PositionGains:
             ``gamma * e2`` instead of e2 (the RNN's input stays e2). For the output weights
             and Delta_hat this is exactly a per-axis learning rate (eta_v gamma_j, eta_4
             gamma_j); the hidden layer sees the scaled error too. 1 = the paper's laws.
+
+    The defaults are the real-drone design (the controller node's defaults), validated on
+    the plant family of docs/robustness.md; docs/method.md gives the evidence. The paper's
+    section V/VI studies set their own gains (``tools/scenarios.py``).
     """
 
-    k1: tuple = (1.5, 1.5, 2.0)
-    k2: tuple = (3.0, 3.0, 4.0)
-    chi: tuple = (1.0, 1.0, 1.0)
+    k1: tuple = (1.0, 1.0, 2.0)
+    k2: tuple = (2.0, 2.0, 3.0)
+    chi: tuple = (0.0, 0.0, 0.5)
     ki: tuple = (0.0, 0.0, 0.0)
     integral_limit: float = 2.0
-    gamma: tuple = (1.0, 1.0, 1.0)
+    gamma: tuple = (1.0, 1.0, 10.0)
 
     def __post_init__(self):
         """Validate: K1, K2 positive; chi, Ki, gamma non-negative; integral_limit positive."""

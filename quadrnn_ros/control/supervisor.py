@@ -157,6 +157,13 @@ def _positive(name, value):
     return value
 
 
+#: The observer of the real-drone design (the controller node's defaults): the paper's
+#: structure with slow adaptation (eta_v = eta_delta = 0.3 instead of 5 and 10), Delta_hat
+#: projected to a physical bound and v starting at zero; docs/method.md gives the evidence.
+REAL_DRONE_RNN = RNNConfig(eta_v=0.3, eta_delta=0.3, weight_bound=50.0, delta_bound=3.0,
+                           zero_output_init=True)
+
+
 @dataclass(frozen=True)
 class SupervisorConfig:
     """Configuration of :class:`OffboardSupervisor` (validated on construction).
@@ -166,7 +173,8 @@ class SupervisorConfig:
         controller: 'rnn' (adaptive, the paper's), 'classical' (no observer, no robust term)
             or 'pid' (the core's cascaded PID position loops, PIDGains defaults; gains unused).
         gains: position gains K1, K2, chi [1/s], the integral gain Ki [1/s^2] and its clamp.
-        rnn: observer configuration (its weight_bound is the projection bound).
+        rnn: observer configuration (its weight_bound is the projection bound); default
+            :data:`REAL_DRONE_RNN`.
         thrust_map: thrust [N] -> DJI thrust command [%].
         tilt_max: largest commanded tilt [rad], in (0, 45 deg].
         thrust_max_fraction: the law's thrust ceiling as a fraction of the nominal vehicle's
@@ -187,7 +195,8 @@ class SupervisorConfig:
         max_speed: largest plausible |velocity| [m/s] per axis (measured or reference).
         measurement_delay: transport delay [s] of the telemetry that its stamps do not show
             (dji_sdk stamps on reception); added to each measurement's age for the prediction.
-            0 = trust the stamps.
+            0 = trust the stamps. The default is the M100's telemetry latency (20-40 ms,
+            docs/method.md).
         acceleration_filter_gain: low-pass gain in [0, 1] of the acceleration estimate (finite
             differences of the velocity samples) that predicts the velocity and position over
             their age; 0 = predict the position with the velocity only.
@@ -212,7 +221,7 @@ class SupervisorConfig:
     control_rate: float = dji.RATE_SETPOINT_HZ
     controller: str = 'rnn'
     gains: PositionGains = field(default_factory=PositionGains)
-    rnn: RNNConfig = field(default_factory=lambda: RNNConfig(weight_bound=50.0))
+    rnn: RNNConfig = field(default_factory=lambda: REAL_DRONE_RNN)
     thrust_map: dji.ThrustMap = field(default_factory=dji.ThrustMap)
     tilt_max: float = math.radians(30.0)
     thrust_max_fraction: float = 0.9
@@ -227,7 +236,7 @@ class SupervisorConfig:
     max_dt: float = 0.1
     max_position: float = 1.0e4
     max_speed: float = 50.0
-    measurement_delay: float = 0.0
+    measurement_delay: float = 0.03
     acceleration_filter_gain: float = 0.3
     frozen_timeout: float = 0.25
     status_timeout: Optional[float] = None

@@ -56,109 +56,152 @@ _INTEGER = Parameter.Type.INTEGER
 _BOOL = Parameter.Type.BOOL
 _STRING = Parameter.Type.STRING
 
+_D = SupervisorConfig()  # the defaults are the core's, written once there
+
+
+def _floats(values):
+    """Return a sequence of numbers as a list of Python floats (a ROS double array)."""
+    return [float(value) for value in values]
+
+
+def _degrees(angle):
+    """Return an angle [rad] in degrees, rounded to 1e-9 deg (30.0, not 29.999999999999996)."""
+    return round(math.degrees(angle), 9)
+
+
 # name -> (default, description, (min, max) or None, read_only). Ranges are enforced by the
 # descriptor for scalars and by the on-set callback for arrays; cross-field checks are done by
 # building the supervisor's configuration (SupervisorConfig, ThrustMap, RNNConfig, PositionGains
 # raise ValueError with a reason).
 PARAMETERS = {
-    'control_rate': (50.0, 'control and setpoint rate [Hz] (DJI recommends 50, its maximum)',
+    'control_rate': (_D.control_rate,
+                     'control and setpoint rate [Hz] (DJI recommends 50, its maximum)',
                      (1.0, 100.0), True),
-    'controller': ('rnn', "position law: 'rnn' (adaptive, RNN observer), 'classical' (same "
-                   "law without observer) or 'pid' (flight-stack baseline; k1, k2, chi unused)",
-                   None, False),
-    'k1': ([1.0, 1.0, 2.0], 'position gain K1 [1/s] per ENU axis x, y, z', (0.01, 50.0), False),
-    'k2': ([2.0, 2.0, 3.0], 'velocity-error gain K2 [1/s] per ENU axis', (0.01, 50.0), False),
-    'chi': ([0.0, 0.0, 0.5], 'robust gain chi [1/s] per ENU axis (rnn only)', (0.0, 50.0),
-            False),
-    'ki': ([0.0, 0.0, 0.0], 'integral gain Ki [1/s^2] on the position error per ENU axis '
-           '(rnn and classical; 0 = no integrator, as in the paper)', (0.0, 50.0), False),
-    'integral_limit': (2.0, 'anti-windup clamp [m/s] on Ki times the integral of the position '
-                       'error, per axis', (0.01, 50.0), False),
-    'gamma': ([1.0, 1.0, 10.0], 'per-axis scaling [-] of the RNN observer adaptation (the update '
-              'laws integrate gamma * e2; 1 = the paper; rnn only)', (0.0, 100.0), False),
-    'rnn.neurons': (5, 'hidden neurons of the RNN observer', (1, 50), False),
-    'rnn.eta_v': (0.3, 'learning rate of the output weights v', (0.0, 1000.0), False),
-    'rnn.eta_b': (0.05, 'learning rate of the widths b', (0.0, 100.0), False),
-    'rnn.eta_c': (0.05, 'learning rate of the centres c', (0.0, 100.0), False),
-    'rnn.eta_w': (0.05, 'learning rate of the self-feedback weights w', (0.0, 100.0), False),
-    'rnn.eta_delta': (0.3, 'learning rate of the robust bound Delta [1/s^2 per m/s]',
+    'controller': (_D.controller,
+                   "position law: 'rnn' (adaptive, RNN observer), 'classical' (same law without "
+                   "observer) or 'pid' (flight-stack baseline; k1, k2, chi unused)", None, False),
+    'k1': (_floats(_D.gains.k1), 'position gain K1 [1/s] per ENU axis x, y, z', (0.01, 50.0),
+           False),
+    'k2': (_floats(_D.gains.k2), 'velocity-error gain K2 [1/s] per ENU axis', (0.01, 50.0), False),
+    'chi': (_floats(_D.gains.chi),
+            'robust gain chi [1/s] per ENU axis (rnn only)', (0.0, 50.0), False),
+    'ki': (_floats(_D.gains.ki),
+           'integral gain Ki [1/s^2] on the position error per ENU axis (rnn and classical; 0 = no'
+           ' integrator, as in the paper)', (0.0, 50.0), False),
+    'integral_limit': (_D.gains.integral_limit,
+                       'anti-windup clamp [m/s] on Ki times the integral of the position error, '
+                       'per axis', (0.01, 50.0), False),
+    'gamma': (_floats(_D.gains.gamma),
+              'per-axis scaling [-] of the RNN observer adaptation (the update laws integrate '
+              'gamma * e2; 1 = the paper; rnn only)', (0.0, 100.0), False),
+    'rnn.neurons': (_D.rnn.neurons, 'hidden neurons of the RNN observer', (1, 50), False),
+    'rnn.eta_v': (_D.rnn.eta_v, 'learning rate of the output weights v', (0.0, 1000.0), False),
+    'rnn.eta_b': (_D.rnn.eta_b, 'learning rate of the widths b', (0.0, 100.0), False),
+    'rnn.eta_c': (_D.rnn.eta_c, 'learning rate of the centres c', (0.0, 100.0), False),
+    'rnn.eta_w': (_D.rnn.eta_w,
+                  'learning rate of the self-feedback weights w', (0.0, 100.0), False),
+    'rnn.eta_delta': (_D.rnn.eta_delta,
+                      'learning rate of the robust bound Delta [1/s^2 per m/s]',
                       (0.0, 1000.0), False),
-    'rnn.b_init': (2.0, 'initial Gaussian width [m/s]', (0.01, 100.0), False),
-    'rnn.b_min': (0.2, 'floor on the widths [m/s]', (0.001, 100.0), False),
-    'rnn.sigma': (0.0, 'sigma-modification leak [1/s] (0 = paper-faithful)', (0.0, 100.0),
-                  False),
-    'rnn.weight_bound': (50.0, 'projection bound on every weight and on Delta',
-                         (1.0, 1.0e6), False),
-    'rnn.delta_bound': (3.0, 'projection bound [m/s^2] on each axis of the robust bound Delta '
-                        '(a physical bound; above weight_bound it changes nothing)',
+    'rnn.b_init': (_D.rnn.b_init, 'initial Gaussian width [m/s]', (0.01, 100.0), False),
+    'rnn.b_min': (_D.rnn.b_min, 'floor on the widths [m/s]', (0.001, 100.0), False),
+    'rnn.sigma': (_D.rnn.sigma,
+                  'sigma-modification leak [1/s] (0 = paper-faithful)', (0.0, 100.0), False),
+    'rnn.weight_bound': (_D.rnn.weight_bound,
+                         'projection bound on every weight and on Delta', (1.0, 1.0e6), False),
+    'rnn.delta_bound': (_D.rnn.delta_bound,
+                        'projection bound [m/s^2] on each axis of the robust bound Delta (a '
+                        'physical bound; above weight_bound it changes nothing)',
                         (0.01, 1.0e6), False),
-    'rnn.init_range': (1.0, 'initial v, c, w uniform in +-init_range', (0.0, 100.0), False),
-    'rnn.seed': (0, 'seed of the initial weights', (0, 2 ** 31 - 1), False),
-    'rnn.zero_output_init': (True, 'start the output weights v at zero, so engaging commands '
-                             'no tilt from the untrained network (false: the paper, v random)',
+    'rnn.init_range': (_D.rnn.init_range,
+                       'initial v, c, w uniform in +-init_range', (0.0, 100.0), False),
+    'rnn.seed': (_D.rnn.seed, 'seed of the initial weights', (0, 2 ** 31 - 1), False),
+    'rnn.zero_output_init': (_D.rnn.zero_output_init,
+                             'start the output weights v at zero, so engaging commands no tilt '
+                             'from the untrained network (false: the paper, v random)',
                              None, False),
-    'thrust_map.offset_percent': (8.945, 'thrust command at zero thrust [%]', (-100.0, 100.0),
-                                  False),
-    'thrust_map.slope': (0.7389, 'thrust command per newton [%/N]', (0.001, 100.0), False),
-    'thrust_map.min_percent': (10.0, 'lowest thrust command [%] (DJI advises >= 10)',
+    'thrust_map.offset_percent': (_D.thrust_map.offset_percent,
+                                  'thrust command at zero thrust [%]', (-100.0, 100.0), False),
+    'thrust_map.slope': (_D.thrust_map.slope,
+                         'thrust command per newton [%/N]', (0.001, 100.0), False),
+    'thrust_map.min_percent': (_D.thrust_map.min_percent,
+                               'lowest thrust command [%] (DJI advises >= 10)',
                                (0.0, 100.0), False),
-    'thrust_map.max_percent': (100.0, 'highest thrust command [%]', (0.0, 100.0), False),
-    'thrust_max_fraction': (0.9, "law's thrust ceiling as a fraction of the rotors' maximum",
+    'thrust_map.max_percent': (_D.thrust_map.max_percent,
+                               'highest thrust command [%]', (0.0, 100.0), False),
+    'thrust_max_fraction': (_D.thrust_max_fraction,
+                            "law's thrust ceiling as a fraction of the rotors' maximum",
                             (0.1, 1.0), False),
-    'tilt_max_deg': (30.0, 'largest commanded tilt [deg] (DJI M100: 30-35)', (1.0, 45.0),
-                     False),
-    'tilt_slew_rate': (2.0, 'largest rate [rad/s] of the roll and pitch commands after enable, '
-                       'a brake or reset_observer, until they meet the law (bumpless)',
+    'tilt_max_deg': (_degrees(_D.tilt_max),
+                     'largest commanded tilt [deg] (DJI M100: 30-35)', (1.0, 45.0), False),
+    'tilt_slew_rate': (_D.tilt_slew_rate,
+                       'largest rate [rad/s] of the roll and pitch commands after enable, a brake '
+                       'or reset_observer, until they meet the law (bumpless)',
                        (0.01, 100.0), False),
-    'yaw_rate_max_deg': (100.0, 'largest yaw-rate command [deg/s] (YAW_RATE flag only)',
+    'yaw_rate_max_deg': (_degrees(_D.yaw_rate_max),
+                         'largest yaw-rate command [deg/s] (YAW_RATE flag only)',
                          (1.0, 300.0), False),
-    'yaw_gain': (1.0, 'yaw-error gain [1/s] of the YAW_RATE command', (0.01, 20.0), False),
-    'state_timeout': (0.0, 'largest state age [s] before braking; 0 = 3 control periods',
+    'yaw_gain': (_D.yaw_gain, 'yaw-error gain [1/s] of the YAW_RATE command', (0.01, 20.0), False),
+    'state_timeout': (0.0,
+                      'largest state age [s] before braking; 0 = 3 control periods',
                       (0.0, 5.0), False),
-    'reference_timeout': (0.5, 'reference age [s] after which its last point is held',
+    'reference_timeout': (_D.reference_timeout,
+                          'reference age [s] after which its last point is held',
                           (0.01, 60.0), False),
-    'max_reference_jump': (0.5, 'reference step [m] above which the step is ramped',
+    'max_reference_jump': (_D.max_reference_jump,
+                           'reference step [m] above which the step is ramped',
                            (0.01, 100.0), False),
-    'ramp_speed': (0.5, 'speed [m/s] of the ramp after enabling, resuming or a jump',
+    'ramp_speed': (_D.ramp_speed,
+                   'speed [m/s] of the ramp after enabling, resuming or a jump',
                    (0.01, 10.0), False),
-    'max_position': (1.0e4, 'largest plausible |position| per axis [m]', (1.0, 1.0e6), False),
-    'max_speed': (50.0, 'largest plausible |velocity| per axis [m/s]', (0.1, 1000.0), False),
-    'measurement_delay': (0.03, 'telemetry transport delay [s] the stamps do not show (dji_sdk '
-                          'stamps on reception); added to the age for the state prediction',
+    'max_position': (_D.max_position,
+                     'largest plausible |position| per axis [m]', (1.0, 1.0e6), False),
+    'max_speed': (_D.max_speed,
+                  'largest plausible |velocity| per axis [m/s]', (0.1, 1000.0), False),
+    'measurement_delay': (_D.measurement_delay,
+                          'telemetry transport delay [s] the stamps do not show (dji_sdk stamps on'
+                          ' reception); added to the age for the state prediction',
                           (0.0, 1.0), False),
-    'acceleration_filter_gain': (0.3, 'low-pass gain of the acceleration estimate (velocity '
+    'acceleration_filter_gain': (_D.acceleration_filter_gain,
+                                 'low-pass gain of the acceleration estimate (velocity '
                                  'differences) that predicts the state over its age; 0 = off',
                                  (0.0, 1.0), False),
-    'status_timeout': (0.0, 'largest flight-status age [s] (it only gates engagement); '
-                       '0 = the larger of 0.5 s and state_timeout', (0.0, 10.0), False),
-    'frozen_timeout': (0.25, 'how long [s] position, velocity or attitude may repeat exactly '
-                       'while moving before it counts as a stuck sensor (brake); 0 = off',
+    'status_timeout': (0.0,
+                       'largest flight-status age [s] (it only gates engagement); 0 = the larger '
+                       'of 0.5 s and state_timeout', (0.0, 10.0), False),
+    'frozen_timeout': (_D.frozen_timeout,
+                       'how long [s] position, velocity or attitude may repeat exactly while '
+                       'moving before it counts as a stuck sensor (brake); 0 = off',
                        (0.0, 10.0), False),
-    'max_state_tilt_deg': (60.0, 'largest plausible measured tilt [deg]; a larger one (e.g. '
-                           'upside down) is invalid state (brake); >= tilt_max_deg',
-                           (1.0, 180.0), False),
-    'min_toggle_interval': (0.5, 'shortest time [s, node clock] between two accepted '
-                            'enable/disable changes; 0 = no limit', (0.0, 60.0), False),
-    'min_reset_interval': (1.0, 'shortest time [s, node clock] between two accepted '
-                           '~/reset_observer calls; 0 = no limit', (0.0, 60.0), False),
-    'allow_unvalidated_gains': (False, 'accept gains and learning rates outside the validated '
-                                'region (docs/safety.md) with a warning instead of refusing',
+    'max_state_tilt_deg': (_degrees(_D.max_state_tilt),
+                           'largest plausible measured tilt [deg]; a larger one (e.g. upside down)'
+                           ' is invalid state (brake); >= tilt_max_deg', (1.0, 180.0), False),
+    'min_toggle_interval': (_D.min_toggle_interval,
+                            'shortest time [s, node clock] between two accepted enable/disable '
+                            'changes; 0 = no limit', (0.0, 60.0), False),
+    'min_reset_interval': (_D.min_reset_interval,
+                           'shortest time [s, node clock] between two accepted ~/reset_observer '
+                           'calls; 0 = no limit', (0.0, 60.0), False),
+    'allow_unvalidated_gains': (False,
+                                'accept gains and learning rates outside the validated region '
+                                '(docs/safety.md) with a warning instead of refusing',
                                 None, False),
-    'setpoint_flag': (dji.DEFAULT_FLAG, 'dji_sdk flag; must be HORIZONTAL_ANGLE | '
-                      'VERTICAL_THRUST (0x22 default: + YAW_ANGLE | HORIZONTAL_BODY)', (0, 255),
-                      False),
-    'require_in_air': (True, 'publish only while /dji_sdk/flight_status is 3 (in air)', None,
-                       False),
-    'auto_enable': (False, 'enable at start (for sim-in-the-loop); else call ~/enable', None,
-                    True),
-    'use_odometry': (False, 'read position, velocity, attitude and rates from odometry_topic '
+    'setpoint_flag': (_D.flag,
+                      'dji_sdk flag; must be HORIZONTAL_ANGLE | VERTICAL_THRUST (0x22 default: + '
+                      'YAW_ANGLE | HORIZONTAL_BODY)', (0, 255), False),
+    'require_in_air': (_D.require_in_air,
+                       'publish only while /dji_sdk/flight_status is 3 (in air)', None, False),
+    'auto_enable': (False,
+                    'enable at start (for sim-in-the-loop); else call ~/enable', None, True),
+    'use_odometry': (False,
+                     'read position, velocity, attitude and rates from odometry_topic '
                      '(nav_msgs/Odometry, REP-105) instead of the dji_sdk topics', None, True),
-    'odometry_topic': (dji.TOPIC_ODOMETRY, 'Odometry topic used when use_odometry is true',
-                       None, True),
-    'vehicle': ('m100', "vehicle parameter set: 'm100', 'literature' or a YAML path", None,
-                True),
-    'model_error': (0.0, "relative error of the controller's m, J, damping against the "
-                    'vehicle (-0.2: nominal 20 % below it)', (-0.9, 1.0), True),
+    'odometry_topic': (dji.TOPIC_ODOMETRY,
+                       'Odometry topic used when use_odometry is true', None, True),
+    'vehicle': ('m100', "vehicle parameter set: 'm100', 'literature' or a YAML path", None, True),
+    'model_error': (0.0,
+                    "relative error of the controller's m, J, damping against the vehicle (-0.2: "
+                    'nominal 20 % below it)', (-0.9, 1.0), True),
 }
 
 

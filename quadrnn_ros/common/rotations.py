@@ -13,12 +13,14 @@ import math
 
 import numpy as np
 
+_TWO_PI = 2.0 * math.pi
+
 
 def wrap_angle(angle):
-    """Wrap an angle [rad] (scalar or array) into [-pi, pi)."""
-    if not isinstance(angle, np.ndarray):
-        angle = np.asarray(angle)
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+    """Wrap an angle [rad] into [-pi, pi): a float for a Python number, else an array."""
+    if isinstance(angle, (float, int)):
+        return (angle + math.pi) % _TWO_PI - math.pi
+    return (np.asarray(angle) + math.pi) % _TWO_PI - math.pi
 
 
 def euler_to_matrix(roll, pitch, yaw):

@@ -28,6 +28,7 @@ import math
 import numpy as np
 
 from quadrnn_ros.common.checks import finite_number as _finite, finite_vector as _finite_vector
+from quadrnn_ros.common.rotations import wrap_angle
 
 _VECTOR_FIELDS = ('position', 'velocity', 'acceleration', 'jerk')
 _SCALAR_FIELDS = ('yaw', 'yaw_rate', 'yaw_acceleration')
@@ -195,7 +196,7 @@ def _path_heading(x_s, y_s, phase, offset):
     norm2_s = 2.0 * (x1 * x2 + y1 * y2)
     psi_s = curvature / norm2
     psi_ss = (curvature_s * norm2 - curvature * norm2_s) / (norm2 * norm2)
-    yaw = (math.atan2(y1, x1) + offset + math.pi) % (2.0 * math.pi) - math.pi
+    yaw = wrap_angle(math.atan2(y1, x1) + offset)
     return yaw, psi_s * sd, psi_ss * sd * sd + psi_s * sdd
 
 

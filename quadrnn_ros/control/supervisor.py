@@ -67,6 +67,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from quadrnn_ros.common import dji
+from quadrnn_ros.common.rotations import wrap_angle
 from quadrnn_ros.common.state import State
 from quadrnn_ros.common.trajectory import Reference
 from quadrnn_ros.control import envelope
@@ -97,7 +98,6 @@ _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 _NAN3 = np.full(3, math.nan)
 _NAN3.flags.writeable = False
-_TWO_PI = 2.0 * math.pi
 # Relative tolerance of the tilt checks: the Joy axes are float32, so an angle at the limit may
 # come back one float32 rounding above it.
 _FLOAT32_TOLERANCE = 4.0 * float(np.finfo(np.float32).eps)
@@ -106,11 +106,6 @@ _FLOAT32_TOLERANCE = 4.0 * float(np.finfo(np.float32).eps)
 #: again (bumpless reset). The vertical part, the hover thrust, is kept.
 TRIM_DECAY_TIME = 5.0
 _TRIM_DECAYS = np.array([1.0, 1.0, 0.0])
-
-
-def _wrap(angle):
-    """Wrap a scalar angle [rad] into [-pi, pi)."""
-    return (angle + math.pi) % _TWO_PI - math.pi
 
 
 def _norm(vector):
@@ -873,7 +868,7 @@ class OffboardSupervisor:
                     dt = age
                     position = ref.position + ref.velocity * dt + 0.5 * ref.acceleration * dt * dt
                     velocity = ref.velocity + ref.acceleration * dt
-                    yaw = _wrap(ref.yaw + ref.yaw_rate * dt)
+                    yaw = wrap_angle(ref.yaw + ref.yaw_rate * dt)
                     live = _Target(position, velocity, ref.acceleration, yaw, ref.yaw_rate)
                     return live, 'live', age
                 return _Target(ref.position, _ZERO3, _ZERO3, ref.yaw, 0.0), 'held', age
@@ -971,9 +966,9 @@ class OffboardSupervisor:
         roll, pitch = self._slew_tilt(t, float(cmd.roll), float(cmd.pitch))
         saturated = bool(cmd.saturated) or cfg.thrust_map.saturated(cmd.thrust)
         if self._yaw_angle_mode:
-            yaw = _wrap(float(ref.yaw))
+            yaw = wrap_angle(float(ref.yaw))
         else:
-            error = _wrap(float(ref.yaw - euler[2]))
+            error = wrap_angle(float(ref.yaw - euler[2]))
             yaw = min(cfg.yaw_rate_max, max(-cfg.yaw_rate_max,
                                             ref.yaw_rate + cfg.yaw_gain * error))
         diag.mode, diag.reason = MODE_ACTIVE, 'flying'

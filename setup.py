@@ -37,7 +37,7 @@ setup(
             'controller = quadrnn_ros.nodes:controller_main',
             'sim = quadrnn_ros.nodes:sim_main',
             'trajectory = quadrnn_ros.nodes:trajectory_main',
-            'bridge = quadrnn_ros.nodes.bridge_node:main',
+            'bridge = quadrnn_ros.nodes:bridge_main',
             'sil = quadrnn_ros.tools.sil:main',
             'evaluate = quadrnn_ros.tools.evaluate:main',
             'campaign = quadrnn_ros.tools.campaign:main',

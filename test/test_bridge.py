@@ -275,10 +275,11 @@ def test_drop_log_counts_every_drop_and_logs_each_kind_once_per_period():
 def test_help_prints_usage_without_ros():
     for command in ([sys.executable, '-m', 'quadrnn_ros', 'bridge', '--help'],
                     [sys.executable, '-c', 'import sys; from quadrnn_ros.nodes.bridge_node '
-                     'import main; sys.exit(main(["--help"]))']):
+                     'import main; sys.exit(main(["bridge", "--help"]))']):
         result = subprocess.run(command, capture_output=True, text=True, timeout=60)
         assert result.returncode == 0, result.stderr
-        assert result.stdout.startswith('usage: bridge') and '/bridge/takeoff' in result.stdout
+        assert result.stdout.startswith('usage: ros2 run quadrnn_ros bridge')
+        assert '/bridge/takeoff' in result.stdout and 'setpoint_timeout' in result.stdout
 
 
 @pytest.mark.ros

@@ -13,9 +13,10 @@ import time
 
 import pytest
 
-NODES = ('controller', 'sim', 'trajectory')
+NODES = ('controller', 'sim', 'trajectory', 'bridge')
 #: A parameter each node's --help must list.
-LISTED = {'controller': 'tilt_slew_rate', 'sim': 'lockstep_idle_pace', 'trajectory': 'amplitude'}
+LISTED = {'controller': 'tilt_slew_rate', 'sim': 'lockstep_idle_pace', 'trajectory': 'amplitude',
+          'bridge': 'setpoint_timeout'}
 #: Words that must never reach stderr on a shutdown.
 BAD_WORDS = ('Traceback', 'Failed to publish', 'Error', '[ERROR]')
 

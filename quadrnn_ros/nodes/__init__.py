@@ -116,7 +116,7 @@ def _check_args(name, args):
     return None, None
 
 
-def run_node(node_class, name, argv=None, help_text=None):
+def run_node(node_class, name, argv=None, help_text=None, executor_class=None):
     """Init rclpy, spin one ``node_class()`` until SIGINT/SIGTERM, clean up; return the status.
 
     ``argv`` is the whole command line (``sys.argv`` by default, program name first).
@@ -125,7 +125,8 @@ def run_node(node_class, name, argv=None, help_text=None):
     its parameters (ValueError, rclpy ParameterException) logs the reason and returns 2.
     SIGINT and SIGTERM end the spin loop between callbacks (rclpy's own handlers are not
     installed), then the node is destroyed and the context shut down: status 0, no traceback
-    and no publication on a dead context.
+    and no publication on a dead context. ``executor_class(context=...)`` builds the executor
+    (default rclpy's SingleThreadedExecutor).
     """
     argv = list(sys.argv if argv is None else argv)
     status, message = _check_args(name, argv[1:])
@@ -159,7 +160,7 @@ def run_node(node_class, name, argv=None, help_text=None):
         if stop_requested():
             return 0
         node = node_class(context=context)
-        executor = SingleThreadedExecutor(context=context)
+        executor = (executor_class or SingleThreadedExecutor)(context=context)
         executor.add_node(node)
         while not stop_requested() and context.ok():
             executor.spin_once(timeout_sec=SPIN_PERIOD)
@@ -197,6 +198,11 @@ def controller_main():
 def sim_main():
     """Console script ``sim``: the simulated M100 (handlers before imports)."""
     return _entry('quadrnn_ros.nodes.sim_node')
+
+
+def bridge_main():
+    """Console script ``bridge``: the rosbridge link to DJI's ROS 1 driver (handlers first)."""
+    return _entry('quadrnn_ros.nodes.bridge_node')
 
 
 def trajectory_main():

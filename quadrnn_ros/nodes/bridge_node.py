@@ -46,6 +46,7 @@ from that thread; setpoints, timers and services run on the executor (a MultiThr
 so a service waiting for dji_sdk never stalls the watchdog).
 """
 
+import functools
 import sys
 import threading
 import time
@@ -54,7 +55,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped
 from quadrnn_ros.common import dji, rosbridge
 from quadrnn_ros.common.rosbridge import MessageError
-from quadrnn_ros.nodes import parameter_descriptor
+from quadrnn_ros.nodes import parameter_descriptor, run_node, usage
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -65,20 +66,10 @@ from std_srvs.srv import SetBool, Trigger
 NODE_NAME = 'bridge'
 STAMP_SOURCES = ('manifold', 'arrival')
 
-USAGE = """usage: bridge [--help] [--ros-args -p NAME:=VALUE ...]
+SERVICES_HELP = """
 
-Connect to rosbridge_server on the M100's Manifold (ROS 1, dji_sdk 3.8.1) and carry the dji_sdk
-telemetry, setpoints and bring-up services into ROS 2 under the same names.
-
-parameters (ros2 param describe /bridge NAME for ranges):
-  host, port                 rosbridge address (default 127.0.0.1:9090)
-  throttle_rate.<topic>      ms between messages rosbridge sends (default 0)
-  queue_length.<topic>       rosbridge queue for throttled messages (default 0)
-  setpoint_timeout           s without a setpoint before the bridge brakes (default 0.15)
-  stamp_source               manifold (stamp + clock offset) | arrival
 services: /bridge/obtain_authority (SetBool), /bridge/set_local_pos_ref, /bridge/takeoff,
-  /bridge/land, /bridge/go_home (Trigger). Topics and timing: docs/deployment.md.
-"""
+  /bridge/land, /bridge/go_home (Trigger). Topics and timing: docs/deployment.md."""
 
 # name -> (default, description, (min, max) or None, read_only)
 PARAMETERS = {
@@ -609,38 +600,33 @@ class BridgeNode(Node):
         return super().destroy_node()
 
 
-def main(argv=None):
-    """Run the bridge node until shutdown (``ros2 run quadrnn_ros bridge``); return the status."""
-    import rclpy
-    from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+def help_text():
+    """Return the ``--help`` text: usage, every parameter with its default, the services."""
+    text = usage(NODE_NAME, [(name, spec[0], spec[1]) for name, spec in PARAMETERS.items()],
+                 "Carry the M100's dji_sdk 3.8.1 telemetry, setpoints and bring-up services "
+                 'between rosbridge_server on the Manifold (ROS 1) and ROS 2, same names.')
+    return text + SERVICES_HELP
 
-    args = sys.argv[1:] if argv is None else list(argv)
-    own = args[:args.index('--ros-args')] if '--ros-args' in args else args
-    if '-h' in own or '--help' in own:
-        print(USAGE)
-        return 0
-    rclpy.init(args=argv)
-    node = None
+
+def _stop_reactor():
+    """Stop roslibpy's Twisted reactor thread if this process started it."""
+    reactor = sys.modules.get('twisted.internet.reactor')
+    if reactor is not None and reactor.running:
+        reactor.callFromThread(reactor.stop)
+
+
+def main(argv=None):
+    """Run the bridge node until shutdown (``ros2 run quadrnn_ros bridge``); return the status.
+
+    ``argv`` is the whole command line (``sys.argv`` by default, program name first).
+    """
+    from rclpy.executors import MultiThreadedExecutor
+
     try:
-        node = BridgeNode()
-        executor = MultiThreadedExecutor(num_threads=3)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as error:
-        rclpy.logging.get_logger(NODE_NAME).error(str(error))
-        return 2
+        return run_node(BridgeNode, NODE_NAME, argv, help_text(),
+                        functools.partial(MultiThreadedExecutor, num_threads=3))
     finally:
-        if node is not None:
-            node.destroy_node()
-            try:
-                node._ros.terminate()
-            except Exception:  # noqa: BLE001 - the reactor may already be stopped
-                pass
-        rclpy.try_shutdown()
-    return 0
+        _stop_reactor()
 
 
 if __name__ == '__main__':

@@ -501,9 +501,7 @@ class ControllerNode(Node):
         result = self.supervisor.step(t, self.measurements, self.reference)
         stamp = now.to_msg()
         if result.setpoint is not None:
-            joy = Joy(axes=result.setpoint.to_axes())
-            joy.header.stamp = stamp
-            self.setpoint_pub.publish(joy)
+            self.setpoint_pub.publish(conversions.setpoint_to_joy(result.setpoint, stamp))
             self._published += 1
             if self._state_arrival_ns is not None:
                 self.last_state_to_setpoint_ns = time.perf_counter_ns() - self._state_arrival_ns

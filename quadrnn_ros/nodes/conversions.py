@@ -246,11 +246,14 @@ def state_to_odometry(position, velocity, euler, euler_rate, stamp, frame_id='wo
 
 # --- setpoint <-> Joy ----------------------------------------------------------------------------
 def setpoint_to_joy(setpoint, stamp, frame_id=''):
-    """Return the sensor_msgs/Joy of a :class:`~quadrnn_ros.common.dji.Setpoint` at ``stamp`` [s].
+    """Return the sensor_msgs/Joy of a :class:`~quadrnn_ros.common.dji.Setpoint`.
 
-    ``axes = [x, y, z, yaw, flag]`` (see :mod:`quadrnn_ros.common.dji` for units per flag).
+    ``stamp`` is seconds [s] or a builtin_interfaces/Time; ``axes = [x, y, z, yaw, flag]``
+    (see :mod:`quadrnn_ros.common.dji` for units per flag).
     """
-    return Joy(header=make_header(stamp, frame_id), axes=setpoint.to_axes(), buttons=[])
+    header = (make_header(stamp, frame_id) if isinstance(stamp, (int, float))
+              else Header(stamp=stamp, frame_id=frame_id))
+    return Joy(header=header, axes=setpoint.to_axes(), buttons=[])
 
 
 def joy_to_setpoint(msg):

@@ -36,8 +36,13 @@ import math
 import numpy as np
 
 from quadrnn_ros.common.rotations import wrap_angle
+from quadrnn_ros.common.trajectory import Reference
 from quadrnn_ros.control.backstepping import (Controller, ControlOutput, Limits,
-                                              thrust_vector_to_attitude, validate_inputs)
+                                              PositionCommand, thrust_vector_to_attitude,
+                                              validate_inputs)
+
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
 
 #: Field groups of :class:`PIDGains` by the check they get.
 _POSITIVE_VECTORS = ('pos_p', 'vel_p', 'att_p', 'max_rate', 'rate_p')
@@ -228,6 +233,50 @@ class CascadedPID(Controller):
         scale = self._mass * specific / g
         return np.array([scale * a_sp[0], scale * a_sp[1], self._mass * specific])
 
+    def _filter_velocity(self, velocity, dt):
+        """Advance the low-passed acceleration estimate [m/s^2] by one step of ``dt`` [s]."""
+        if dt > 0.0:
+            a = _lowpass_alpha(self.gains.vel_d_cutoff, dt)
+            self._accel += a * ((velocity - self._last_velocity) / dt - self._accel)
+        self._last_velocity = velocity.copy()
+
+    def _position_loop(self, dt, position, velocity, ref, yaw):
+        """Position P -> velocity PID -> acceleration -> thrust vector (nominal mass).
+
+        Return (u1 [N], roll_d, pitch_d [rad], u_p [N, ENU], saturated, v_sp [m/s], a_sp
+        [m/s^2]); the velocity integrator advances by ``dt`` [s] unless a limit is active.
+        """
+        v_sp = self._velocity_setpoint(position, ref)
+        v_err = v_sp - velocity
+        a_sp = (ref.acceleration + self._vel_p * v_err + self.velocity_integral
+                - self._vel_d * self._accel)
+        u1, roll_d, pitch_d, u_p, saturated = thrust_vector_to_attitude(
+            self._thrust_vector(a_sp), yaw, self.limits)
+        if dt > 0.0 and not saturated:
+            self.velocity_integral = np.clip(self.velocity_integral + self._vel_i * v_err * dt,
+                                             -self._vel_i_limit, self._vel_i_limit)
+        return u1, roll_d, pitch_d, u_p, saturated, v_sp, a_sp
+
+    def update_position(self, t, position, velocity, ref, yaw):
+        """Run the position half only, at time ``t`` [s]: what an autopilot's angle mode needs.
+
+        Args:
+            t: time [s] (the integrators advance by its increase, at most ``max_dt``).
+            position, velocity: (3,) ENU [m], [m/s].
+            ref: :class:`~quadrnn_ros.common.trajectory.Reference` (position, velocity and
+                acceleration are used).
+            yaw: measured yaw [rad] (ZYX), to resolve the thrust vector into roll and pitch.
+
+        Returns:
+            (u1 [N], roll_d [rad], pitch_d [rad], u_p [N, ENU thrust vector], saturated).
+        """
+        dt = self._step(t)
+        velocity = np.asarray(velocity, dtype=float)
+        self._filter_velocity(velocity, dt)
+        u1, roll_d, pitch_d, u_p, saturated, _, _ = self._position_loop(
+            dt, np.asarray(position, dtype=float), velocity, ref, float(yaw))
+        return u1, roll_d, pitch_d, u_p, saturated
+
     def update(self, t, state, ref):
         """Run the cascade at time ``t`` [s]; the contract of ``backstepping.Controller``.
 
@@ -237,24 +286,13 @@ class CascadedPID(Controller):
         dt = self._step(t)
         velocity = np.asarray(state.velocity, dtype=float)
         rate = np.asarray(state.euler_rate, dtype=float)
+        self._filter_velocity(velocity, dt)
         if dt > 0.0:
-            a = _lowpass_alpha(self.gains.vel_d_cutoff, dt)
-            self._accel += a * ((velocity - self._last_velocity) / dt - self._accel)
             a = _lowpass_alpha(self.gains.rate_d_cutoff, dt)
             self._angular_accel += a * ((rate - self._last_rate) / dt - self._angular_accel)
-        self._last_velocity, self._last_rate = velocity.copy(), rate.copy()
-
-        # Position P -> velocity PID -> acceleration -> thrust vector (nominal mass).
-        v_sp = self._velocity_setpoint(np.asarray(state.position, dtype=float), ref)
-        v_err = v_sp - velocity
-        a_sp = (ref.acceleration + self._vel_p * v_err + self.velocity_integral
-                - self._vel_d * self._accel)
-        yaw = float(state.euler[2])
-        u1, roll_d, pitch_d, u_p, saturated = thrust_vector_to_attitude(
-            self._thrust_vector(a_sp), yaw, self.limits)
-        if dt > 0.0 and not saturated:
-            self.velocity_integral = np.clip(self.velocity_integral + self._vel_i * v_err * dt,
-                                             -self._vel_i_limit, self._vel_i_limit)
+        self._last_rate = rate.copy()
+        u1, roll_d, pitch_d, u_p, saturated, v_sp, a_sp = self._position_loop(
+            dt, np.asarray(state.position, dtype=float), velocity, ref, float(state.euler[2]))
 
         # Attitude P -> rate PID -> torques (nominal inertia).
         desired = np.array([roll_d, pitch_d, float(ref.yaw)])
@@ -278,4 +316,44 @@ class CascadedPID(Controller):
         return ControlOutput(u, roll_d, pitch_d, float(ref.yaw), info)
 
 
-__all__ = ['CascadedPID', 'PIDGains']
+class PIDPositionLaw:
+    """The position half of :class:`CascadedPID` behind PositionBackstepping's interface.
+
+    Position P, velocity PID with acceleration feed-forward and conditional integration, thrust
+    vector with the nominal mass, then the same thrust and tilt limits (eq. 48-50): the
+    flight-stack baseline of the controller node (``controller: pid``, :class:`PIDGains`
+    defaults, see docs/baselines.md). The attitude and rate loops are not used: the drone's
+    autopilot flies the angles. The integrator advances only on ticks it is called with
+    ``dt > 0``, so a brake interval (law not called) and a resume (dt = 0) leave it as it was.
+    """
+
+    observer = None
+    adapt = True
+
+    def __init__(self, nominal, limits, gains=None):
+        """Build the cascade for the nominal vehicle (VehicleParams) and the Limits."""
+        self.pid = CascadedPID(nominal, gains, limits)
+        self._t = 0.0
+
+    def reset(self):
+        """Zero the integrators and filters."""
+        self.pid.reset()
+
+    def update(self, dt, position, velocity, ref_position, ref_velocity, ref_acceleration,
+               yaw):
+        """Return a PositionCommand (thrust N, roll, pitch rad; e1 [m], e2 = velocity error).
+
+        Arguments as :meth:`PositionBackstepping.update`: dt [s], position and velocity and
+        their references (ENU [m], [m/s], [m/s^2]), yaw [rad].
+        """
+        self._t += max(0.0, float(dt))
+        position = np.asarray(position, dtype=float)
+        velocity = np.asarray(velocity, dtype=float)
+        ref = Reference(ref_position, ref_velocity, ref_acceleration, _ZERO3, yaw)
+        u1, roll, pitch, u_p, saturated = self.pid.update_position(
+            self._t, position, velocity, ref, yaw)
+        return PositionCommand(float(u1), roll, pitch, yaw, u_p, position - ref.position,
+                               velocity - ref.velocity, _ZERO3, _ZERO3, bool(saturated))
+
+
+__all__ = ['CascadedPID', 'PIDGains', 'PIDPositionLaw']

@@ -50,7 +50,8 @@ What it does, in order, on each tick:
    own velocity) is not stepped: the ramp offset absorbs the jump and decays at ``ramp_speed``.
 5. Law. :class:`~quadrnn_ros.control.backstepping.PositionBackstepping` (``'rnn'``: with an
    :class:`~quadrnn_ros.control.rnn.RNNObserver`, projection bound ``rnn.weight_bound``;
-   ``'classical'``: without; ``'pid'``: the flight-stack baseline :class:`PIDPositionLaw`)
+   ``'classical'``: without; ``'pid'``: the flight-stack baseline
+   :class:`~quadrnn_ros.control.pid.PIDPositionLaw`)
    gives thrust [N], roll and pitch [rad] for the measured yaw, within the tilt limit and the
    thrust range that the thrust map can express; the core freezes the observer (and the PID
    its integrator) while thrust or tilt saturates.
@@ -68,12 +69,10 @@ import numpy as np
 
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.rotations import wrap_angle
-from quadrnn_ros.common.state import State
 from quadrnn_ros.common.trajectory import Reference
 from quadrnn_ros.control import envelope
-from quadrnn_ros.control.backstepping import (Limits, PositionBackstepping, PositionCommand,
-                                              PositionGains)
-from quadrnn_ros.control.pid import CascadedPID
+from quadrnn_ros.control.backstepping import Limits, PositionBackstepping, PositionGains
+from quadrnn_ros.control.pid import PIDPositionLaw
 from quadrnn_ros.control.rnn import RNNConfig, RNNObserver
 
 #: Position-law kinds the supervisor can run.
@@ -427,43 +426,6 @@ def _finite_stamp(sample):
     except (TypeError, ValueError, AttributeError):
         return None
     return stamp if math.isfinite(stamp) else None
-
-
-class PIDPositionLaw:
-    """The position half of the core's CascadedPID behind PositionBackstepping's interface.
-
-    Position P, velocity PID with acceleration feed-forward and conditional integration, thrust
-    vector with the nominal mass, then the same thrust and tilt limits (eq. 48-50): the
-    flight-stack baseline (``controller: pid``, gains :class:`~quadrnn_ros.control.pid.PIDGains`
-    defaults, see docs/baselines.md). Its attitude and rate loops are not used: the drone's
-    autopilot flies the angles. The integrator advances only on ticks it is called with
-    ``dt > 0``, so a brake interval (law not called) and a resume (dt = 0) leave it as it was.
-    """
-
-    observer = None
-    adapt = True
-
-    def __init__(self, nominal, limits, gains=None):
-        """Build the cascade for the nominal vehicle (VehicleParams) and the Limits."""
-        self.pid = CascadedPID(nominal, gains, limits)
-        self._t = 0.0
-
-    def reset(self):
-        """Zero the integrators and filters."""
-        self.pid.reset()
-
-    def update(self, dt, position, velocity, ref_position, ref_velocity, ref_acceleration,
-               yaw):
-        """Return a PositionCommand (thrust N, roll, pitch rad; e1 [m], e2 = velocity error)."""
-        self._t += max(0.0, float(dt))
-        state = State(np.asarray(position, dtype=float), np.asarray(velocity, dtype=float),
-                      np.array([0.0, 0.0, yaw]), np.zeros(3))
-        ref = Reference(ref_position, ref_velocity, ref_acceleration, _ZERO3, yaw)
-        out = self.pid.update(self._t, state, ref)
-        info = out.info
-        return PositionCommand(float(out.u[0]), out.roll, out.pitch, yaw, info['u_p'],
-                               state.position - ref.position, state.velocity - ref.velocity,
-                               _ZERO3, _ZERO3, bool(info['saturated']))
 
 
 class OffboardSupervisor:

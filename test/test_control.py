@@ -168,9 +168,9 @@ def test_nominal_lyapunov_attitude_law_on_the_plant_model():
     m1 = np.array(gains.m1)
 
     def deriv(x):
-        torque, info = law.update(0.0, x[ATT], x[RATE], desired)
-        assert np.allclose(info['desired'], desired)
-        u = (params.hover_thrust, *torque)
+        command = law.update(0.0, x[ATT], x[RATE], desired)
+        assert np.allclose(command.desired, desired)
+        u = (params.hover_thrust, *command.torque)
         return model.derivative(x, u, 0.0)
 
     def lyapunov(x):

@@ -97,7 +97,7 @@ class Plant:
             thrust = self.thrust_map.to_newtons(setpoint.z)
         for _ in range(int(round(duration / dt))):
             state = self.state
-            torque, _ = self.attitude.update(dt, state.euler, state.euler_rate, desired)
+            torque = self.attitude.update(dt, state.euler, state.euler_rate, desired).torque
             u, w_bar = self.model.actuate(np.array([thrust, *torque]))
             self.x = self.model.step(self.x, u, w_bar, dt, self.t)
             self.t += dt

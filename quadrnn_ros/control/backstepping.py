@@ -393,6 +393,28 @@ class CommandFilter:
         return self.x, self.xd, np.array(xdd)
 
 
+@dataclass(frozen=True)
+class AttitudeCommand:
+    """Output of the attitude law.
+
+    Attributes:
+        torque: (u2, u3, u4) [N m] about body x, y, z (FLU), after the torque limit.
+        desired: command-filtered desired Euler angles (phi_d, theta_d, psi_d) [rad].
+        e3: attitude error [rad] (wrapped), e4 = e3_dot + M1 e3 [rad/s].
+        d_hat: observer estimate of the lumped uncertainty D_a [rad/s^2] (zeros if none).
+        delta: robust term's bound [rad/s^2] (zeros if none).
+        saturated: True if a torque limit was active on this step.
+    """
+
+    torque: np.ndarray
+    desired: np.ndarray
+    e3: np.ndarray
+    e4: np.ndarray
+    d_hat: np.ndarray
+    delta: np.ndarray
+    saturated: bool
+
+
 class AttitudeBackstepping:
     """Attitude law of section IV-B, adaptive (with an observer) or classical (without)."""
 
@@ -404,12 +426,6 @@ class AttitudeBackstepping:
         self.observer = observer
         self.robust = bool(robust and observer is not None)
         self.filter = CommandFilter(self.gains.filter_bandwidth)
-        self._m1 = np.array(self.gains.m1)
-        self._m2 = np.array(self.gains.m2)
-        self._beta = np.array(self.gains.beta)
-        self._j = np.array(nominal.inertia)
-        self._rho = np.array(nominal.damping_rotational)
-        self._torque_max = np.array(self.limits.torque_max)
         # Plain-float copies for the per-axis loop of update() (it runs at the physics rate).
         self._jf = tuple(float(v) for v in nominal.inertia)
         self._m1f = tuple(float(v) for v in self.gains.m1)
@@ -435,7 +451,7 @@ class AttitudeBackstepping:
             desired: (phi_d, theta_d, psi_d) [rad], filtered here for their derivatives.
 
         Returns:
-            (torques (3,) [N m], info dict with e3, e4, d_hat, delta, saturated).
+            :class:`AttitudeCommand` (torques [N m] and the law's internals).
         """
         if not self.filter.initialised:
             self.filter.reset(euler)
@@ -472,8 +488,8 @@ class AttitudeBackstepping:
         delta = np.zeros(3)
         if self.observer is not None:
             delta = self.observer.update(e4_arr, dt, adapt=self.adapt and not saturated).copy()
-        return np.array(torque), {'e3': np.array(e3), 'e4': e4_arr, 'd_hat': d_hat,
-                                  'delta': delta, 'saturated': saturated, 'desired': zd}
+        return AttitudeCommand(np.array(torque), np.asarray(zd), np.array(e3), e4_arr, d_hat,
+                               delta, saturated)
 
 
 class Controller(abc.ABC):
@@ -592,8 +608,8 @@ class BacksteppingController(Controller):
         cmd = self.position.update(dt, state.position, state.velocity, ref.position,
                                    ref.velocity, ref.acceleration, float(state.euler[2]))
         desired = np.array([cmd.roll, cmd.pitch, ref.yaw])
-        torque, att = self.attitude.update(dt, state.euler, state.euler_rate, desired)
-        u = np.array([cmd.thrust, torque[0], torque[1], torque[2]])
+        att = self.attitude.update(dt, state.euler, state.euler_rate, desired)
+        u = np.array([cmd.thrust, att.torque[0], att.torque[1], att.torque[2]])
         return ControlOutput(u, cmd.roll, cmd.pitch, float(ref.yaw),
                              {'position': cmd, 'attitude': att})
 

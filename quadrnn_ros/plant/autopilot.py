@@ -974,7 +974,7 @@ class Autopilot:
             if self._motor_lag is not None:
                 thrust = float(self._motor_lag.step(thrust_cmd))
         else:
-            torques, _ = self.attitude_law.update(dt, x[ATT], x[RATE], inner)
+            torques = self.attitude_law.update(dt, x[ATT], x[RATE], inner).torque
         u, w_bar, speed_sum = self._actuate(
             (thrust, torques[0], torques[1], torques[2]), t,
             self._motor_lag is not None and not emulated)

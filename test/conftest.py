@@ -37,15 +37,11 @@ def _prefer_installed_package():
 
 
 _prefer_installed_package()
+from quadrnn_ros.nodes import use_local_ros  # noqa: E402 - after the path choice above
 
-# DDS discovery on loopback only; ROS_LOCALHOST_ONLY is the older, deprecated switch and would
-# conflict with it.
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.pop('ROS_LOCALHOST_ONLY', None)
-# `make test` exports a ROS_DOMAIN_ID; a bare `pytest` run gets one from its PID, in 10..99
-# (valid domain ids are 0-101 and 215-232), so that parallel runs do not cross-talk.
-if not os.environ.get('ROS_DOMAIN_ID', '').strip():
-    os.environ['ROS_DOMAIN_ID'] = str(os.getpid() % 90 + 10)
+# DDS discovery on loopback only, on the domain `make test` exports (a bare `pytest` run gets
+# one from its PID), so that parallel runs do not cross-talk.
+use_local_ros()
 
 
 @pytest.fixture

@@ -49,10 +49,20 @@ def test_sil_lemniscate_in_the_section_vi_wind_meets_the_thresholds():
 
 
 def test_sil_is_deterministic():
+    # Same seed, same flight. DDS delivers each topic on its own, so on a loaded machine one
+    # telemetry sample can reach the controller after the /clock tick it precedes; the tick then
+    # predicts it from the previous one. That moves the errors by well under a micrometre
+    # (seen: 4e-7 m), far below anything a change of seed or of the law does (millimetres).
     first = sil.run_sil(duration=2.0, seed=3)
     again = sil.run_sil(duration=2.0, seed=3)
+    other = sil.run_sil(duration=2.0, seed=4)
     for key in EVALUATE_KEYS:
-        assert first[key] == again[key], key
+        if isinstance(first[key], (str, bool)):
+            assert first[key] == again[key], key
+        else:
+            np.testing.assert_allclose(again[key], first[key], rtol=1e-4, atol=1e-6,
+                                       err_msg=key)
+    assert np.abs(np.subtract(other['rms_error_m'], first['rms_error_m'])).max() > 1e-4
 
 
 def test_a_controller_that_does_not_answer_does_not_stall_the_run():

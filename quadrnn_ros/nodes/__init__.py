@@ -1,11 +1,13 @@
 """ROS 2 nodes of quadrnn_ros: thin glue between messages and the ROS-free core.
 
-The console scripts ``controller``, ``sim`` and ``trajectory`` enter through
-:func:`controller_main`, :func:`sim_main` and :func:`trajectory_main` here, which install the
-shutdown signal handlers before the node module (and rclpy) is imported, so Ctrl-C or SIGTERM
-at any moment, start-up included, ends the process quietly with status 0.
+The console scripts ``controller``, ``sim``, ``trajectory`` and ``bridge`` enter through
+:func:`controller_main`, :func:`sim_main`, :func:`trajectory_main` and :func:`bridge_main`
+here, which install the shutdown signal handlers before the node module (and rclpy) is
+imported, so Ctrl-C or SIGTERM at any moment, start-up included, ends the process quietly with
+status 0. :func:`use_local_ros` is the one place the DDS environment of our tools is set.
 """
 
+import os
 import signal
 import sys
 
@@ -13,6 +15,26 @@ import sys
 DOCS = 'docs/interfaces.md (installed: share/quadrnn_ros/); configs in share/quadrnn_ros/config'
 #: Wall period [s] at which the spin loop looks at the stop request.
 SPIN_PERIOD = 0.05
+
+
+def use_local_ros(domain=None):
+    """Keep DDS discovery on this machine and on one domain; call before ``rclpy.init``.
+
+    Sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and removes the deprecated
+    ``ROS_LOCALHOST_ONLY`` (it conflicts with the range). ``ROS_DOMAIN_ID`` becomes ``domain``
+    if given, else stays as the caller set it, else is derived from the process id in 10..99
+    (valid ids are 0-101 and 215-232), so that parallel runs do not cross-talk.
+
+    Returns:
+        The domain id in use (int).
+    """
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.pop('ROS_LOCALHOST_ONLY', None)
+    if domain is not None:
+        os.environ['ROS_DOMAIN_ID'] = str(int(domain))
+    elif not os.environ.get('ROS_DOMAIN_ID', '').strip():
+        os.environ['ROS_DOMAIN_ID'] = str(os.getpid() % 90 + 10)
+    return int(os.environ['ROS_DOMAIN_ID'])
 
 
 class _StopRequest:

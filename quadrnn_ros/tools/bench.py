@@ -40,6 +40,7 @@ import sys
 import time
 
 import numpy as np
+from quadrnn_ros.nodes import use_local_ros
 
 from quadrnn_ros.tools import report
 from quadrnn_ros.tools.cli import json_safe
@@ -672,9 +673,7 @@ def measure_latency(config, progress):
     if missing:
         return missing
     from quadrnn_ros.nodes import controller_node
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    if not os.environ.get('ROS_DOMAIN_ID', '').strip():
-        os.environ['ROS_DOMAIN_ID'] = str(os.getpid() % 90 + 10)
+    use_local_ros()
     rate = float(controller_node.PARAMETERS['control_rate'][0])
     period_ns = int(round(1e9 / rate))
     paths = (

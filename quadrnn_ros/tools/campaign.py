@@ -56,6 +56,7 @@ import sys
 import tempfile
 import time
 
+from quadrnn_ros.nodes import use_local_ros
 from quadrnn_ros.tools.cli import int_at_least, json_safe, positive_float
 
 #: Fault kinds, assigned to the cases in turn (case i gets FAULT_KINDS[i % 8]).
@@ -375,10 +376,7 @@ def _init_worker(domains, spares, log_path):
     no worker holds, so a worker whose domain turns out to be shared with another graph retries
     on one of them.
     """
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.pop('ROS_LOCALHOST_ONLY', None)
-    domain = domains.get()
-    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    domain = use_local_ros(domains.get())
     _WORKER['domain'] = domain
     _WORKER['spares'] = list(spares)
     if log_path:

@@ -34,6 +34,7 @@ import sys
 import time
 
 import numpy as np
+from quadrnn_ros.nodes import use_local_ros
 
 #: Nodes of the flight and the package config file each one reads first.
 NODE_NAMES = ('sim', 'trajectory', 'controller')
@@ -47,13 +48,6 @@ ALONE_CHECK_TICKS = 1000
 #: Stop early once the position error exceeds this [m] (a diverged run).
 STOP_ERROR_M = 10.0
 _NANO = 1_000_000_000
-
-
-def _setup_environment():
-    """Keep DDS on this machine and on a domain of its own (must precede rclpy.init)."""
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    if not os.environ.get('ROS_DOMAIN_ID', '').strip():
-        os.environ['ROS_DOMAIN_ID'] = str(os.getpid() % 90 + 10)
 
 
 def _node_defaults():
@@ -446,7 +440,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
     if params_file is not None and not os.path.isfile(params_file):
         raise ValueError(f'params file not found: {params_file}')
     overrides = run_overrides(config, seed, controller)
-    _setup_environment()
+    use_local_ros()
     context = Context()
     # No rclpy signal handlers: they would shut the context down under the loop below, which
     # would then fly on without a controller; Ctrl-C raises KeyboardInterrupt here instead.
@@ -703,7 +697,7 @@ def main(argv=None):
     parser.add_argument('--seed', type=int, default=0, help='run seed (default 0)')
     parser.add_argument('--quiet', action='store_true', help='no progress output')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    _setup_environment()
+    use_local_ros()
     signal.signal(signal.SIGTERM, _interrupt)
 
     def progress(sim_time, duration, wall):

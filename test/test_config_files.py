@@ -62,16 +62,24 @@ def test_the_realistic_sil_file_is_the_preset_and_the_real_drone_design():
     assert flatten(data['controller']['ros__parameters']) == {key: drone[key] for key in DESIGN}
 
 
-def test_the_controller_parameter_table_in_the_docs_matches_the_node():
-    """docs/interfaces.md lists every controller parameter with the node's default."""
+def _documented_defaults(heading):
+    """Return {name: default text} of the parameter table under ``heading`` in interfaces.md."""
     import re
     text = (CONFIG.parent / 'docs' / 'interfaces.md').read_text(encoding='utf-8')
-    start = text.index('| name | default | range | read-only | description |')
+    start = text.index('| name | default |', text.index(heading))
     rows = {}
     for line in text[start:text.index('\n\n', start)].split('\n')[2:]:
         match = re.match(r'\| `([^`]+)` \| `([^`]*)`', line)
-        rows[match.group(1)] = match.group(2)
-    assert set(rows) == set(controller_node.PARAMETERS)
-    for name, (default, *_) in controller_node.PARAMETERS.items():
-        documented = rows[name].split(' (')[0]   # '34 (0x22)' -> '34'
-        assert documented == str(default), name
+        rows[match.group(1)] = match.group(2).split(' (')[0]   # '34 (0x22)' -> '34'
+    return rows
+
+
+@pytest.mark.parametrize('node', ['controller', 'trajectory'])
+def test_the_parameter_tables_in_the_docs_match_the_nodes(node):
+    """docs/interfaces.md lists every parameter of the node with the node's default."""
+    import importlib
+    table = importlib.import_module(f'quadrnn_ros.nodes.{node}_node').PARAMETERS
+    rows = _documented_defaults(f'### Parameters (`config/{node}.yaml`')
+    assert set(rows) == set(table)
+    for name, (default, *_) in table.items():
+        assert rows[name] == str(default), name

@@ -1,6 +1,6 @@
 """Contract tests (rotorpy style): every implementation of each kind of part, one contract.
 
-* Controllers: every concrete :class:`~quadrnn_ros.control.backstepping.Controller` that
+* Controllers: every concrete :class:`~quadrnn_ros.control.contract.Controller` that
   ``scenarios.CONTROLLERS`` can build. ``update(t, State, Reference)`` returns a ControlOutput
   with a finite u (4,) within the limits, the desired yaw equal to the reference yaw, does
   not modify its inputs, refuses non-finite inputs with a ValueError naming the field
@@ -25,7 +25,7 @@ from quadrnn_ros.common.params import config_dir, load_vehicle, VehicleParams
 from quadrnn_ros.common.state import State
 from quadrnn_ros.common.trajectory import Reference
 from quadrnn_ros.control import backstepping as control
-from quadrnn_ros.control.backstepping import Controller, ControlOutput, Limits, validate_inputs
+from quadrnn_ros.control.contract import Controller, ControlOutput, Limits, validate_inputs
 from quadrnn_ros.tools import scenarios
 
 SCENARIOS = [scenarios.LEMNISCATE, scenarios.REGULATION]

@@ -16,9 +16,9 @@ from quadrnn_ros.common.rotations import thrust_direction
 from quadrnn_ros.common.state import ATT, RATE, State, STATE_SIZE
 from quadrnn_ros.common.trajectory import Hover, Reference
 from quadrnn_ros.control.backstepping import (AttitudeBackstepping, AttitudeGains,
-                                              BacksteppingController, CommandFilter, Limits,
-                                              PositionBackstepping, PositionGains,
-                                              thrust_vector_to_attitude, validate_inputs)
+                                              BacksteppingController, CommandFilter,
+                                              PositionBackstepping, PositionGains)
+from quadrnn_ros.control.contract import Limits, thrust_vector_to_attitude, validate_inputs
 from quadrnn_ros.control.rnn import RNNConfig, RNNObserver
 from quadrnn_ros.plant.model import QuadrotorModel
 

@@ -8,7 +8,7 @@ import pytest
 from quadrnn_ros.common.params import load_vehicle
 from quadrnn_ros.common.state import State
 from quadrnn_ros.common.trajectory import Hover, Reference
-from quadrnn_ros.control.backstepping import Limits
+from quadrnn_ros.control.contract import Limits
 from quadrnn_ros.control.pid import CascadedPID, PIDGains
 from quadrnn_ros.tools.scenarios import build_controller, SCENARIOS
 from quadrnn_ros.tools.sim import simulate

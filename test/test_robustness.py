@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from quadrnn_ros.common.params import load_vehicle
 from quadrnn_ros.common.trajectory import Lemniscate
-from quadrnn_ros.control.backstepping import Limits, PositionBackstepping, PositionGains
+from quadrnn_ros.control.backstepping import PositionBackstepping, PositionGains
+from quadrnn_ros.control.contract import Limits
 from quadrnn_ros.tools import flight, robustness
 from quadrnn_ros.tools.cli import json_safe
 from quadrnn_ros.tools.metrics import limit_cycle

@@ -13,8 +13,8 @@ from quadrnn_ros.common import dji
 from quadrnn_ros.common.params import load_vehicle
 from quadrnn_ros.common.state import State
 from quadrnn_ros.common.trajectory import Hover, Lemniscate, Reference
-from quadrnn_ros.control.backstepping import (AttitudeBackstepping, AttitudeGains, Limits,
-                                              PositionGains)
+from quadrnn_ros.control.backstepping import AttitudeBackstepping, AttitudeGains, PositionGains
+from quadrnn_ros.control.contract import Limits
 from quadrnn_ros.control.rnn import RNNConfig
 from quadrnn_ros.control.supervisor import (Measurements, MODE_ACTIVE, MODE_DISABLED,
                                             MODE_FAILSAFE, MODE_WAITING, OffboardSupervisor,

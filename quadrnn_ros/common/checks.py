@@ -37,3 +37,27 @@ def finite_vector(name, value, size=3):
         raise ValueError(f'{name} must be finite, got {arr.tolist()}')
     arr.flags.writeable = False
     return arr
+
+
+def vector3(name, value):
+    """Return ``value`` (one number or 3 numbers) as a new (3,) float array.
+
+    Non-finite entries are kept (the caller decides); ValueError names ``name`` otherwise.
+    """
+    try:
+        return np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be one number or 3 numbers, got {value!r}') from None
+
+
+def gain_vector(name, value, positive=True):
+    """Return a gain (one number or 3 numbers) as a tuple of 3 finite floats.
+
+    ``positive``: every entry > 0, else >= 0. ValueError names ``name``.
+    """
+    arr = vector3(name, value)
+    bad = (arr <= 0.0) if positive else (arr < 0.0)
+    if not np.all(np.isfinite(arr)) or bad.any():
+        kind = 'positive' if positive else 'non-negative'
+        raise ValueError(f'{name} must be finite and {kind}, got {arr.tolist()}')
+    return tuple(float(v) for v in arr)

@@ -1,4 +1,4 @@
-"""Adaptive and classical backstepping laws (paper section IV), and the controller contract.
+"""Adaptive and classical backstepping laws (paper section IV).
 
 Sign convention (``docs/method.md``): ``e1 = x1 - x1d`` and ``e3 = zeta1 - zeta1d``;
 the paper's eq. 16 and 52 print the opposite sign, but its eqs. 18-29 only hold with this one.
@@ -25,49 +25,20 @@ accelerations of phi_d, theta_d, psi_d come from :class:`CommandFilter`. The cla
 baseline is the same law with no observer and no robust term (D_hat = Delta_hat = 0, chi =
 beta = 0): the paper's section V comparison.
 
-Contract of every controller (:class:`Controller`): ``update(t, state, ref)`` takes the time
-t [s] (monotonic, the caller's clock), a :class:`~quadrnn_ros.common.state.State` and a
-:class:`~quadrnn_ros.common.trajectory.Reference`, and returns a :class:`ControlOutput`.
+The contract the laws fulfil (limits, commands, :class:`~quadrnn_ros.control.contract.Controller`)
+is in :mod:`quadrnn_ros.control.contract`.
 """
 
-import abc
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import math
 
 import numpy as np
 
+from quadrnn_ros.common.checks import gain_vector
+from quadrnn_ros.control.contract import (AttitudeCommand, check_finite_inputs, Controller,
+                                          ControlOutput, Limits, PositionCommand,
+                                          thrust_vector_to_attitude)
 from quadrnn_ros.control.rnn import RNNObserver
-
-
-def _as_vector3(name, value):
-    """Return ``value`` (a scalar or 3 numbers) as a (3,) float array; ValueError names it."""
-    try:
-        return np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a number or 3 numbers, got {value!r}') from None
-
-
-def _gain(name, value):
-    arr = _as_vector3(name, value)
-    if not np.all(np.isfinite(arr)) or (arr <= 0.0).any():
-        raise ValueError(f'{name} must be finite and positive, got {arr.tolist()}')
-    return arr
-
-
-def _nonneg_gain(name, value):
-    arr = _as_vector3(name, value)
-    if not np.all(np.isfinite(arr)) or (arr < 0.0).any():
-        raise ValueError(f'{name} must be finite and non-negative, got {arr.tolist()}')
-    return arr
-
-
-def _finite(name, value, shape=(3,)):
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != shape:
-        raise ValueError(f'{name} must have shape {shape}, got {arr.shape}')
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f'{name} must be finite, got {arr.tolist()}')
-    return arr
 
 
 @dataclass(frozen=True)
@@ -103,11 +74,11 @@ class PositionGains:
 
     def __post_init__(self):
         """Validate: K1, K2 positive; chi, Ki, gamma non-negative; integral_limit positive."""
-        object.__setattr__(self, 'k1', tuple(_gain('k1', self.k1)))
-        object.__setattr__(self, 'k2', tuple(_gain('k2', self.k2)))
-        object.__setattr__(self, 'chi', tuple(_nonneg_gain('chi', self.chi)))
-        object.__setattr__(self, 'ki', tuple(_nonneg_gain('ki', self.ki)))
-        object.__setattr__(self, 'gamma', tuple(_nonneg_gain('gamma', self.gamma)))
+        object.__setattr__(self, 'k1', gain_vector('k1', self.k1))
+        object.__setattr__(self, 'k2', gain_vector('k2', self.k2))
+        object.__setattr__(self, 'chi', gain_vector('chi', self.chi, positive=False))
+        object.__setattr__(self, 'ki', gain_vector('ki', self.ki, positive=False))
+        object.__setattr__(self, 'gamma', gain_vector('gamma', self.gamma, positive=False))
         limit = float(self.integral_limit)
         if not math.isfinite(limit) or limit <= 0.0:
             raise ValueError(f'integral_limit must be finite and > 0 m/s, got '
@@ -134,131 +105,12 @@ class AttitudeGains:
 
     def __post_init__(self):
         """Validate: M1, M2 and the bandwidth positive; beta non-negative."""
-        object.__setattr__(self, 'm1', tuple(_gain('m1', self.m1)))
-        object.__setattr__(self, 'm2', tuple(_gain('m2', self.m2)))
-        object.__setattr__(self, 'beta', tuple(_nonneg_gain('beta', self.beta)))
+        object.__setattr__(self, 'm1', gain_vector('m1', self.m1))
+        object.__setattr__(self, 'm2', gain_vector('m2', self.m2))
+        object.__setattr__(self, 'beta', gain_vector('beta', self.beta, positive=False))
         if not math.isfinite(self.filter_bandwidth) or self.filter_bandwidth <= 0.0:
             raise ValueError(f'filter_bandwidth must be finite and positive, got '
                              f'{self.filter_bandwidth}')
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Actuation limits applied by the position and attitude laws.
-
-    Attributes:
-        thrust_min: lowest collective thrust u1 [N] (> 0 keeps attitude controllable).
-        thrust_max: highest collective thrust u1 [N].
-        tilt_max: largest commanded tilt of the thrust vector from vertical [rad].
-        torque_max: largest |u2|, |u3|, |u4| [N m] (inf: left to the mixer).
-    """
-
-    thrust_min: float = 2.0
-    thrust_max: float = 60.0
-    tilt_max: float = math.radians(30.0)
-    torque_max: tuple = (math.inf, math.inf, math.inf)
-
-    @classmethod
-    def for_vehicle(cls, params, tilt_max=math.radians(30.0), thrust_fraction=0.9):
-        """Return limits that fit a vehicle.
-
-        Thrust up to ``thrust_fraction`` of the rotors' maximum [N], roll/pitch torque
-        ``b l w_max^2`` and yaw torque ``d w_max^2`` [N m], tilt ``tilt_max`` [rad].
-        """
-        w2 = params.rotor_speed_max ** 2
-        roll_pitch = params.thrust_coefficient * params.arm_length * w2
-        return cls(thrust_min=0.1 * params.hover_thrust,
-                   thrust_max=thrust_fraction * params.max_thrust, tilt_max=tilt_max,
-                   torque_max=(roll_pitch, roll_pitch, params.drag_coefficient * w2))
-
-    def __post_init__(self):
-        """Validate the limits; raise ValueError naming the field."""
-        if not math.isfinite(self.thrust_min) or self.thrust_min <= 0.0:
-            raise ValueError(f'thrust_min must be finite and > 0, got {self.thrust_min}')
-        if not math.isfinite(self.thrust_max) or self.thrust_max <= self.thrust_min:
-            raise ValueError(f'thrust_max must be finite and > thrust_min, got '
-                             f'{self.thrust_max}')
-        if not 0.0 < self.tilt_max < math.radians(80.0):
-            raise ValueError(f'tilt_max must be in (0, 80 deg), got {self.tilt_max} rad')
-        torque = _as_vector3('torque_max', self.torque_max)
-        if np.isnan(torque).any() or (torque <= 0.0).any():
-            raise ValueError(f'torque_max must be positive, got {torque.tolist()}')
-        object.__setattr__(self, 'torque_max', tuple(float(v) for v in torque))
-
-
-@dataclass
-class PositionCommand:
-    """Output of the position law.
-
-    Attributes:
-        thrust: collective thrust u1 [N], along body +z.
-        roll: desired roll phi_d [rad].
-        pitch: desired pitch theta_d [rad].
-        yaw: heading [rad] (ENU) for which roll and pitch were computed (the measured yaw).
-        u_p: virtual control (ux, uy, uz) [N], ENU, after the limits.
-        e1: position error x1 - x1d [m], ENU.
-        e2: velocity error x2 - Omega [m/s], ENU.
-        d_hat: observer estimate of the lumped uncertainty D_p [m/s^2] (zeros if none).
-        delta: robust term's bound Delta_hat [m/s^2] (zeros if none).
-        saturated: True if a thrust or tilt limit was active on this tick.
-    """
-
-    thrust: float
-    roll: float
-    pitch: float
-    yaw: float
-    u_p: np.ndarray
-    e1: np.ndarray
-    e2: np.ndarray
-    d_hat: np.ndarray
-    delta: np.ndarray
-    saturated: bool
-
-
-@dataclass
-class ControlOutput:
-    """What a full controller commands on one tick.
-
-    Attributes:
-        u: (u1 [N], u2, u3, u4 [N m]): thrust and body torques (paper eq. 2).
-        roll: desired roll [rad]; pitch: desired pitch [rad]; yaw: desired yaw [rad].
-        info: diagnostics (errors, estimates), free-form by controller.
-    """
-
-    u: np.ndarray
-    roll: float
-    pitch: float
-    yaw: float
-    info: dict = field(default_factory=dict)
-
-
-def thrust_vector_to_attitude(u_p, yaw, limits):
-    """Apply thrust and tilt limits to u_p [N] and return (u1, roll, pitch, u_p, saturated).
-
-    The tilt limit scales the horizontal part of u_p so that the thrust vector stays
-    within ``limits.tilt_max`` of vertical; uz is kept above ``thrust_min * cos(tilt_max)``.
-    Then u1 = |u_p| is clamped to [thrust_min, thrust_max] (scaling u_p, so the
-    direction is kept) and eq. 49-50 give the desired roll and pitch [rad].
-    """
-    ux, uy, uz = float(u_p[0]), float(u_p[1]), float(u_p[2])
-    saturated = False
-    tan_tilt = math.tan(limits.tilt_max)
-    uz_min = limits.thrust_min * math.cos(limits.tilt_max)
-    if uz < uz_min:
-        uz, saturated = uz_min, True
-    horizontal = math.hypot(ux, uy)
-    if horizontal > uz * tan_tilt:
-        scale = uz * tan_tilt / horizontal
-        ux, uy, saturated = ux * scale, uy * scale, True
-    u1 = math.sqrt(ux * ux + uy * uy + uz * uz)
-    if u1 > limits.thrust_max or u1 < limits.thrust_min:
-        target = min(max(u1, limits.thrust_min), limits.thrust_max)
-        scale = target / u1
-        ux, uy, uz, u1, saturated = ux * scale, uy * scale, uz * scale, target, True
-    sy, cy = math.sin(yaw), math.cos(yaw)
-    roll = math.asin(max(-1.0, min(1.0, (ux * sy - uy * cy) / u1)))
-    pitch = math.atan2(ux * cy + uy * sy, uz)
-    return u1, roll, pitch, np.array([ux, uy, uz]), saturated
 
 
 class PositionBackstepping:
@@ -393,28 +245,6 @@ class CommandFilter:
         return self.x, self.xd, np.array(xdd)
 
 
-@dataclass(frozen=True)
-class AttitudeCommand:
-    """Output of the attitude law.
-
-    Attributes:
-        torque: (u2, u3, u4) [N m] about body x, y, z (FLU), after the torque limit.
-        desired: command-filtered desired Euler angles (phi_d, theta_d, psi_d) [rad].
-        e3: attitude error [rad] (wrapped), e4 = e3_dot + M1 e3 [rad/s].
-        d_hat: observer estimate of the lumped uncertainty D_a [rad/s^2] (zeros if none).
-        delta: robust term's bound [rad/s^2] (zeros if none).
-        saturated: True if a torque limit was active on this step.
-    """
-
-    torque: np.ndarray
-    desired: np.ndarray
-    e3: np.ndarray
-    e4: np.ndarray
-    d_hat: np.ndarray
-    delta: np.ndarray
-    saturated: bool
-
-
 class AttitudeBackstepping:
     """Attitude law of section IV-B, adaptive (with an observer) or classical (without)."""
 
@@ -492,53 +322,6 @@ class AttitudeBackstepping:
                                delta, saturated)
 
 
-class Controller(abc.ABC):
-    """Contract of a full controller (position and attitude).
-
-    Implementations take plain numpy values and the time as arguments and never touch
-    ROS, so any simulator or node can drive them.
-    """
-
-    name = 'controller'
-
-    @abc.abstractmethod
-    def update(self, t, state, ref):
-        """Return a :class:`ControlOutput` for time ``t`` [s], a State and a Reference."""
-
-    @abc.abstractmethod
-    def reset(self):
-        """Return to the initial internal state (observers, integrators, filters)."""
-
-    def weights_max_abs(self):
-        """Largest absolute adaptive weight (0 for non-adaptive controllers)."""
-        return 0.0
-
-
-def validate_inputs(t, state, ref):
-    """Raise ValueError naming the first non-finite or mis-shaped input field."""
-    if not math.isfinite(t):
-        raise ValueError(f't must be finite, got {t}')
-    state.validate()
-    for name in ('position', 'velocity', 'acceleration'):
-        _finite(f'ref.{name}', getattr(ref, name))
-    if not math.isfinite(ref.yaw):
-        raise ValueError(f'ref.yaw must be finite, got {ref.yaw}')
-
-
-def _check_finite(t, state, ref):
-    """Cheap finiteness test of every input; on failure raise the named ValueError.
-
-    A single sum over the inputs is finite exactly when every input is (NaN and inf
-    propagate), so the usual case costs one concatenation; the slow path names the field.
-    """
-    total = t + ref.yaw + float(np.concatenate(
-        (state.position, state.velocity, state.euler, state.euler_rate, ref.position,
-         ref.velocity, ref.acceleration)).sum())
-    if not math.isfinite(total):
-        validate_inputs(t, state, ref)
-        raise ValueError('inputs must be finite')
-
-
 class _Clock:
     """Turn absolute times into non-negative steps, capped at ``max_dt`` [s]."""
 
@@ -603,7 +386,7 @@ class BacksteppingController(Controller):
 
     def update(self, t, state, ref):
         """Run both laws for time ``t`` [s]; see :class:`Controller`."""
-        _check_finite(t, state, ref)
+        check_finite_inputs(t, state, ref)
         dt = self._clock.step(t)
         cmd = self.position.update(dt, state.position, state.velocity, ref.position,
                                    ref.velocity, ref.acceleration, float(state.euler[2]))

@@ -35,11 +35,11 @@ import math
 
 import numpy as np
 
+from quadrnn_ros.common.checks import gain_vector
 from quadrnn_ros.common.rotations import wrap_angle
 from quadrnn_ros.common.trajectory import Reference
-from quadrnn_ros.control.backstepping import (Controller, ControlOutput, Limits,
-                                              PositionCommand, thrust_vector_to_attitude,
-                                              validate_inputs)
+from quadrnn_ros.control.contract import (Controller, ControlOutput, Limits, PositionCommand,
+                                          thrust_vector_to_attitude, validate_inputs)
 
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
@@ -49,18 +49,6 @@ _POSITIVE_VECTORS = ('pos_p', 'vel_p', 'att_p', 'max_rate', 'rate_p')
 _NONNEG_VECTORS = ('vel_i', 'vel_d', 'vel_i_limit', 'rate_i', 'rate_d', 'rate_i_limit')
 _POSITIVE_SCALARS = ('max_velocity_xy', 'max_velocity_up', 'max_velocity_down',
                      'vel_d_cutoff', 'rate_d_cutoff')
-
-
-def _vector(name, value, positive):
-    try:
-        arr = np.broadcast_to(np.asarray(value, dtype=float), (3,))
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be one number or 3 numbers, got {value!r}') from None
-    bad = (arr <= 0.0) if positive else (arr < 0.0)
-    if not np.all(np.isfinite(arr)) or bad.any():
-        kind = 'positive' if positive else 'non-negative'
-        raise ValueError(f'{name} must be finite and {kind}, got {arr.tolist()}')
-    return tuple(float(v) for v in arr)
 
 
 @dataclass(frozen=True)
@@ -114,9 +102,9 @@ class PIDGains:
     def __post_init__(self):
         """Validate every field; raise ValueError naming the first bad one."""
         for name in _POSITIVE_VECTORS:
-            object.__setattr__(self, name, _vector(name, getattr(self, name), True))
+            object.__setattr__(self, name, gain_vector(name, getattr(self, name)))
         for name in _NONNEG_VECTORS:
-            object.__setattr__(self, name, _vector(name, getattr(self, name), False))
+            object.__setattr__(self, name, gain_vector(name, getattr(self, name), positive=False))
         for name in _POSITIVE_SCALARS:
             value = getattr(self, name)
             try:
@@ -146,7 +134,7 @@ def _lowpass_alpha(cutoff_hz, dt):
 class CascadedPID(Controller):
     """Position P / velocity PID / attitude P / rate PID cascade (see the module docstring).
 
-    Implements the :class:`~quadrnn_ros.control.backstepping.Controller` contract: ``update(t,
+    Implements the :class:`~quadrnn_ros.control.contract.Controller` contract: ``update(t,
     state, ref)`` with t [s], a State (ENU, ZYX Euler) and a Reference returns a
     ControlOutput (u1 [N], u2..u4 [N m], desired roll, pitch, yaw [rad]).
     """
@@ -160,7 +148,7 @@ class CascadedPID(Controller):
             nominal: the controller's model (VehicleParams): its mass [kg] scales the thrust,
                 its inertia [kg m^2] the torques, its gravity [m/s^2] the feed-forward.
             gains: :class:`PIDGains`, a mapping of its fields, or None (defaults).
-            limits: :class:`~quadrnn_ros.control.backstepping.Limits` (thrust, tilt, torque);
+            limits: :class:`~quadrnn_ros.control.contract.Limits` (thrust, tilt, torque);
                 None gives ``Limits.for_vehicle(nominal)``.
             max_dt: longest step [s] the integrators and filters take at once.
         """
@@ -278,7 +266,7 @@ class CascadedPID(Controller):
         return u1, roll_d, pitch_d, u_p, saturated
 
     def update(self, t, state, ref):
-        """Run the cascade at time ``t`` [s]; the contract of ``backstepping.Controller``.
+        """Run the cascade at time ``t`` [s]; the contract of ``contract.Controller``.
 
         Raises ValueError naming the field if ``t``, the state or the reference is not finite.
         """

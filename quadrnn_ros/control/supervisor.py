@@ -71,7 +71,8 @@ from quadrnn_ros.common import dji
 from quadrnn_ros.common.rotations import wrap_angle
 from quadrnn_ros.common.trajectory import Reference
 from quadrnn_ros.control import envelope
-from quadrnn_ros.control.backstepping import Limits, PositionBackstepping, PositionGains
+from quadrnn_ros.control.backstepping import PositionBackstepping, PositionGains
+from quadrnn_ros.control.contract import Limits
 from quadrnn_ros.control.pid import PIDPositionLaw
 from quadrnn_ros.control.rnn import RNNConfig, RNNObserver
 

@@ -68,8 +68,8 @@ from quadrnn_ros.common import dji
 from quadrnn_ros.common.params import load_vehicle
 from quadrnn_ros.common.rotations import euler_rates_to_body_rates, euler_to_quaternion, wrap_angle
 from quadrnn_ros.common.state import ATT, POS, RATE, State, VEL
-from quadrnn_ros.control.backstepping import (AttitudeBackstepping, AttitudeGains, Limits,
-                                              thrust_vector_to_attitude)
+from quadrnn_ros.control.backstepping import AttitudeBackstepping, AttitudeGains
+from quadrnn_ros.control.contract import Limits, thrust_vector_to_attitude
 from quadrnn_ros.control.rnn import RNNConfig, RNNObserver
 from quadrnn_ros.plant import sensors
 from quadrnn_ros.plant.disturbance import (DrydenTurbulence, GustStep,

@@ -18,8 +18,8 @@ import math
 from quadrnn_ros.common.params import load_vehicle
 from quadrnn_ros.common.state import ATT, POS, State
 from quadrnn_ros.common.trajectory import Hover, make_trajectory
-from quadrnn_ros.control.backstepping import (AttitudeGains, BacksteppingController, Limits,
-                                              PositionGains)
+from quadrnn_ros.control.backstepping import AttitudeGains, BacksteppingController, PositionGains
+from quadrnn_ros.control.contract import Limits
 from quadrnn_ros.control.rnn import RNNConfig
 from quadrnn_ros.plant.disturbance import (DrydenTurbulence, PAPER_WIND_BLOWING_TOWARDS_DEG,
                                            PAPER_WIND_SPEED_MPS, SinusoidalDisturbance, Wind,

@@ -57,7 +57,7 @@ def simulate(plant, controller, trajectory, duration, dt=1e-3, control_dt=1e-3,
 
     Args:
         plant: VehicleParams of the simulated vehicle (the truth).
-        controller: a :class:`~quadrnn_ros.control.backstepping.Controller`.
+        controller: a :class:`~quadrnn_ros.control.contract.Controller`.
         trajectory: a :class:`~quadrnn_ros.common.trajectory.Trajectory`.
         duration: simulated time [s].
         dt: physics step [s] (RK4). control_dt: controller period [s], a multiple of dt.

@@ -222,8 +222,10 @@ def test_an_invalid_start_configuration_is_refused(ros_context, parameter, words
 
 
 def test_real_time_mode_follows_the_wall_clock(ros_context):
+    # 200 Hz physics: a fifth of the default's CPU, so that a loaded machine can keep pace.
     sim = SimNode(context=ros_context, parameter_overrides=CALM + [
-        Parameter('lockstep', value=False), Parameter('real_time_factor', value=2.0)])
+        Parameter('lockstep', value=False), Parameter('real_time_factor', value=2.0),
+        Parameter('physics_rate_hz', value=200.0)])
     counter = Node('counter', context=ros_context)
     clocks = []
     counter.create_subscription(Clock, '/clock', lambda msg: clocks.append(
@@ -237,9 +239,9 @@ def test_real_time_mode_follows_the_wall_clock(ros_context):
         executor.spin_once(timeout_sec=0.01)
     elapsed = time.monotonic() - started
     # Paced by the wall clock: never ahead of real_time_factor x wall time (a lockstep or
-    # free-running sim would be far ahead), and not far behind it (a loaded 2-core machine was
-    # seen 12 % behind, so 30 % is the margin).
-    assert 0.7 * 2.0 * elapsed <= sim.autopilot.time <= 2.0 * elapsed + 0.1
+    # free-running sim would be far ahead), and well above 1 x (the idle pace of lockstep). A
+    # 2-core machine loaded with other test runs was seen 31 % behind at 1 kHz physics.
+    assert 0.6 * 2.0 * elapsed <= sim.autopilot.time <= 2.0 * elapsed + 0.1
     assert clocks and clocks == sorted(clocks)
     # With no setpoint at all the autopilot brakes and hovers where it started.
     assert sim.autopilot.mode == 'brake'

@@ -13,14 +13,14 @@ bridge node can be tested without either. Not product code.
   stepped in real time (wall clock). Its telemetry goes out as dji_sdk 3.8 publishes it, in ROS 1
   JSON (``header.seq``, ``stamp.secs/nsecs``), stamped with the "Manifold" clock: this machine's
   clock plus ``clock_offset`` seconds, at the sample's arrival time (dji_sdk stamps on
-  reception). ``/dji_sdk/gps_health`` (10 Hz) and ``/dji_sdk/rc`` (50 Hz, axes [roll, pitch,
-  yaw, throttle, mode, gear], mode -8000 = F) are synthesised.
-* dji_sdk 3.8 service semantics: ``/dji_sdk/sdk_control_authority`` (fails unless the remote is
-  in F mode), ``/dji_sdk/drone_task_control`` (needs authority; take off from the ground climbs
-  to 1.2 m, flight status 2 then 3; land descends, 4 then 1; go home is emulated as a landing
-  where it is), ``/dji_sdk/set_local_pos_ref`` (needs GPS health > 3; ``local_position`` is
-  published only after it), ``/rosapi/get_time``. Setpoints fly only with authority and in the
-  air; with none for the autopilot's ``setpoint_timeout`` it brakes and hovers.
+  reception). ``/dji_sdk/gps_health`` (10 Hz) and ``/dji_sdk/rc`` (50 Hz, the product's
+  :meth:`~quadrnn_ros.plant.flight_tasks.FlightTasks.rc_axes`) are synthesised.
+* dji_sdk 3.8 service semantics, answered by the product's bring-up state machine
+  (:class:`quadrnn_ros.plant.flight_tasks.FlightTasks`, the one the sim node exposes):
+  ``/dji_sdk/sdk_control_authority``, ``/dji_sdk/drone_task_control`` (4, 6, 1),
+  ``/dji_sdk/set_local_pos_ref``; ``local_position`` only after it; plus ``/rosapi/get_time``.
+  Setpoints fly only with authority and in the air; with none for the autopilot's
+  ``setpoint_timeout`` it brakes and hovers.
 * Link faults: one-way ``latency`` + uniform ``jitter`` [s] in each direction (order kept, as
   TCP does), ``drop_probability`` of telemetry, ``link_down(duration, mode)`` ('disconnect':
   connections aborted and refused; 'silent': nothing passes either way), ``inject`` of raw text
@@ -29,28 +29,24 @@ bridge node can be tested without either. Not product code.
 
 import asyncio
 import collections
+from dataclasses import replace
 import json
 import math
 import random
 import threading
 import time
 
-import numpy as np
 from quadrnn_ros.common import dji, rosbridge
 from quadrnn_ros.plant import autopilot as ap_core
+from quadrnn_ros.plant.flight_tasks import FlightTasks
 import websockets
 from websockets.asyncio.server import serve
 
 NANO = 1_000_000_000
 #: Path of the test's control channel (not part of rosbridge).
 CONTROL_PATH = '/control'
-TAKEOFF_HEIGHT = 1.2
-#: Horizontal velocity 0 (ground), vertical position, yaw rate 0, stable: hold while taking off.
-TAKEOFF_FLAG = (dji.HORIZONTAL_VELOCITY | dji.VERTICAL_POSITION | dji.YAW_RATE
-                | dji.HORIZONTAL_GROUND | dji.STABLE_ENABLE)
-LAND_SPEED = 0.8
-RC_MODE_F = -8000.0
-RC_MODE_P = 8000.0
+_TASKS = {rosbridge.TASK_TAKEOFF: 'takeoff', rosbridge.TASK_LAND: 'land',
+          rosbridge.TASK_GO_HOME: 'go_home'}
 
 TOPIC_TYPES = {entry.topic: entry.ros_type for entry in rosbridge.TELEMETRY}
 TOPIC_TYPES[dji.TOPIC_SETPOINT] = rosbridge.SETPOINT_TYPE
@@ -65,24 +61,24 @@ def _xyz(values):
 
 
 class M100:
-    """The dji_sdk side: the emulated autopilot, flight status, authority, services."""
+    """The dji_sdk side: the product's emulated autopilot and its bring-up state machine.
+
+    :class:`quadrnn_ros.plant.flight_tasks.FlightTasks` answers the services and gates the
+    setpoints exactly as the sim node does; this class only translates to dji_sdk's ROS 1 types.
+    """
 
     def __init__(self, params=None, start_in_air=True, gps_health=5, rc_mode_f=True,
                  clock_offset=-1234.5):
         """Build the vehicle; ``params`` override :func:`ap_core.default_params`."""
         values = ap_core.default_params()
+        values.update({'start_in_air': bool(start_in_air), 'gps.health': int(gps_health),
+                       'rc.mode': 'F' if rc_mode_f else 'P'})
         if not start_in_air:
             values['initial_position'] = [0.0, 0.0, 0.0]
         values.update(params or {})
         self.autopilot = ap_core.Autopilot(ap_core.config_from_params(values))
-        self.gps_health = int(gps_health)
-        self.rc_mode_f = bool(rc_mode_f)
+        self.tasks = FlightTasks(self.autopilot)
         self.clock_offset_ns = int(round(clock_offset * NANO))
-        self.status = dji.STATUS_IN_AIR if start_in_air else dji.STATUS_ON_GROUND
-        self.authority = False
-        self.local_ref = np.zeros(3) if start_in_air else None
-        self.task = None  # 'takeoff' | 'land' while DJI flies a task itself
-        self.hold_after_takeoff = False
         self.wall_start_ns = None
         self.seq = collections.Counter()
         self.counts = collections.Counter()
@@ -91,6 +87,31 @@ class M100:
         self._next_truth = 0
         self._next_gps = 0
         self._next_rc = 0
+
+    # -- the bring-up state (the product's) -------------------------------------------------------
+    @property
+    def status(self):
+        """The flight status now (M100 codes)."""
+        return self.tasks.status
+
+    @property
+    def authority(self):
+        """True while control authority is held."""
+        return self.tasks.authority
+
+    @property
+    def local_ref(self):
+        """ENU position [m] of the local reference, or None."""
+        return self.tasks.local_ref
+
+    @property
+    def gps_health(self):
+        """GPS health 0..5 (settable: the sim parameter gps.health)."""
+        return self.tasks.gps_health
+
+    @gps_health.setter
+    def gps_health(self, value):
+        self.autopilot.reconfigure(replace(self.autopilot.config, gps_health=int(value)))
 
     # -- clock ------------------------------------------------------------------------------------
     def start(self, wall_ns):
@@ -116,9 +137,8 @@ class M100:
             target = ap.tick + 1
         out = []
         while ap.tick < target:
-            self._task_step()
             step_to = min(max(ap.next_event_tick(), ap.tick + 1), target)
-            ap.step_ticks(step_to - ap.tick)
+            self.tasks.step_ticks(step_to - ap.tick)
             for sample in ap.pop_telemetry():
                 message = self._message(sample)
                 if message is not None:
@@ -142,9 +162,8 @@ class M100:
                 'frame_id': frame_id}
 
     def _rc(self, sim_time):
-        mode = RC_MODE_F if self.rc_mode_f else RC_MODE_P
         return {'header': self._header(rosbridge.TOPIC_RC, sim_time, 'rc'),
-                'axes': [0.0, 0.0, 0.0, 0.0, mode, -5000.0], 'buttons': []}
+                'axes': self.tasks.rc_axes(), 'buttons': []}
 
     def _message(self, sample):
         topic, data, t = sample.topic, sample.data, sample.arrival_time
@@ -167,9 +186,9 @@ class M100:
             return dji.TOPIC_VELOCITY, {'header': self._header(topic, t, 'ground_ENU'),
                                         'vector': _xyz(data['velocity'])}
         if topic == 'local_position':
-            if self.local_ref is None:
+            position = self.tasks.local_position(data['position'])
+            if position is None:
                 return None  # dji_sdk publishes it only after set_local_pos_ref
-            position = np.asarray(data['position']) - self.local_ref
             return dji.TOPIC_LOCAL_POSITION, {'header': self._header(topic, t, '/local'),
                                               'point': _xyz(position)}
         if topic == 'height_above_takeoff':
@@ -178,34 +197,16 @@ class M100:
             return dji.TOPIC_FLIGHT_STATUS, {'data': self.status}
         return None
 
-    def _task_step(self):
-        """Fly DJI's own take-off / landing, and the hover hold after take-off."""
-        ap = self.autopilot
-        z = float(ap.state.position[2])
-        if self.task == 'takeoff':
-            if z >= TAKEOFF_HEIGHT - 0.1:
-                self.task, self.status, self.hold_after_takeoff = None, dji.STATUS_IN_AIR, True
-            else:
-                ap.command([0.0, 0.0, TAKEOFF_HEIGHT, 0.0, float(TAKEOFF_FLAG)])
-        elif self.task == 'land':
-            if z <= 0.02:
-                self.task, self.status = None, dji.STATUS_ON_GROUND
-            else:
-                ap.command([0.0, 0.0, -LAND_SPEED, 0.0, float(dji.BRAKE_FLAG)])
-        if self.hold_after_takeoff and ap.tick % 20 == 0:
-            ap.command([0.0, 0.0, TAKEOFF_HEIGHT, 0.0, float(TAKEOFF_FLAG)])
-
     # -- setpoints and services -------------------------------------------------------------------
     def setpoint(self, msg, wall):
         """Apply an external ROS 1 Joy setpoint, as DJI would (authority, in the air)."""
         axes = msg.get('axes') if isinstance(msg, dict) else None
-        if not self.authority or self.status != dji.STATUS_IN_AIR or self.task is not None:
+        result = self.tasks.setpoint(axes if isinstance(axes, list) else [])
+        if result is None:
             self.counts['setpoints_ignored'] += 1
             return
-        result = self.autopilot.command(axes if isinstance(axes, list) else [])
         self.counts['setpoints_accepted' if result.accepted else 'setpoints_rejected'] += 1
         if result.accepted:
-            self.hold_after_takeoff = False
             self.applied.append((wall, [float(v) for v in axes]))
 
     def call(self, service, args):
@@ -218,27 +219,16 @@ class M100:
             enable = args.get('control_enable')
             if enable not in (0, 1) or isinstance(enable, bool):
                 return False, f'control_enable must be a uint8, got {enable!r}'
-            if not self.rc_mode_f:
-                return True, {'result': False, 'cmd_set': 1, 'cmd_id': 0, 'ack_data': 0}
-            self.authority = enable == 1
-            return True, {'result': True, 'cmd_set': 1, 'cmd_id': 0,
-                          'ack_data': 2 if enable else 4}
+            result = self.tasks.request_authority(enable == 1)
+            ack = (2 if enable else 4) if result.success else 0
+            return True, {'result': result.success, 'cmd_set': 1, 'cmd_id': 0,
+                          'ack_data': ack}
         if service == rosbridge.SERVICE_TASK:
-            task = args.get('task')
-            ok = self.authority
-            if task == rosbridge.TASK_TAKEOFF and ok and self.status == dji.STATUS_ON_GROUND:
-                self.task, self.status = 'takeoff', dji.STATUS_TAKING_OFF
-            elif task in (rosbridge.TASK_LAND, rosbridge.TASK_GO_HOME) and ok \
-                    and self.status == dji.STATUS_IN_AIR:
-                self.task, self.status, self.hold_after_takeoff = 'land', dji.STATUS_LANDING, False
-            else:
-                ok = False
+            name = _TASKS.get(args.get('task'))
+            ok = name is not None and self.tasks.call_task(name).success
             return True, {'result': ok}
         if service == rosbridge.SERVICE_LOCAL_POS_REF:
-            if self.gps_health <= 3:
-                return True, {'result': False}
-            self.local_ref = self.autopilot.state.position.copy()
-            return True, {'result': True}
+            return True, {'result': self.tasks.set_local_pos_ref().success}
         return False, f'Service {service} does not exist'
 
 

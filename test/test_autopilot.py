@@ -153,8 +153,8 @@ def test_velocity_and_position_are_enu():
     ([0.0, 0.0, 30.0, 0.0, 0x100], 'flag', '0..255'),
     ([0.0, 0.0, 30.0, 0.0, 0xC0 | 0x20], 'flag', 'ANGULAR_RATE'),
     ([0.0, 0.0, 30.0, 0.0, 0x80 | 0x10], 'unsupported', 'HORIZONTAL_POSITION'),
-    ([0.0, 0.0, 120.0, 0.0, 34.0], 'thrust', '[0, 100]'),
-    ([0.0, 0.0, -5.0, 0.0, 34.0], 'thrust', '[0, 100]'),
+    ([0.0, 0.0, 120.0, 0.0, 34.0], 'thrust', '[10, 100]'),
+    ([0.0, 0.0, 5.0, 0.0, 34.0], 'thrust', '[10, 100]'),
     ([0.5, 0.5, 30.0, 0.0, 34.0], 'tilt', 'max_tilt'),
 ])
 def test_invalid_setpoints_are_rejected_with_the_reason_and_the_last_valid_is_held(

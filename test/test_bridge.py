@@ -427,7 +427,7 @@ def test_telemetry_is_republished_restamped_into_the_local_clock(bridged):
     attitude = got['attitude'][-1][1]
     assert attitude.header.frame_id == 'body_FLU'
     assert attitude.quaternion.w == pytest.approx(1.0, abs=0.05)
-    assert got['gps'][-1] == 5 and got['rc'][-1].axes[4] == -8000.0
+    assert got['gps'][-1] == 5 and got['rc'][-1].axes[4] == dji.RC_MODE_F
     # Only telemetry that came before the first clock sample may have been held back.
     assert set(b.node.drops) <= {'unsynced'}
     status = b.node.diagnostic_status()

@@ -112,9 +112,9 @@ def test_a_joy_in_gives_telemetry_at_the_m100_rates_and_conventions(ros_context)
     np.testing.assert_allclose(body_x, euler_to_matrix(0.0, PITCH, NORTH)[:, 0], atol=0.01)
     assert body_x[2] < -0.09  # the nose points down
     assert responder.last[dji.TOPIC_ATTITUDE].header.frame_id == 'body_FLU'
-    # dji_sdk 3.x frame names: '/local' for the ENU position and velocity.
+    # dji_sdk 3.8 frame names: '/local' for the local position, 'ground_ENU' for velocity.
     assert responder.last[dji.TOPIC_LOCAL_POSITION].header.frame_id == '/local'
-    assert responder.last[dji.TOPIC_VELOCITY].header.frame_id == '/local'
+    assert responder.last[dji.TOPIC_VELOCITY].header.frame_id == 'ground_ENU'
     # Velocity and position in ENU: flying forward when facing north is +y.
     velocity = responder.last[dji.TOPIC_VELOCITY].vector
     position = responder.last[dji.TOPIC_LOCAL_POSITION].point

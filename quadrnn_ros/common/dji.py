@@ -35,6 +35,53 @@ TOPIC_HEIGHT = '/dji_sdk/height_above_takeoff'
 TOPIC_FLIGHT_STATUS = '/dji_sdk/flight_status'
 #: sensor_msgs/Joy, axes [x, y, z, yaw, flag] (see the module docstring).
 TOPIC_SETPOINT = '/dji_sdk/flight_control_setpoint_generic'
+#: std_msgs/UInt8, GPS signal health 0..5 (5 best), 50 Hz (dji_sdk 3.8 publish50HzData).
+TOPIC_GPS_HEALTH = '/dji_sdk/gps_health'
+#: sensor_msgs/Joy, the remote controller, 50 Hz: axes [roll, pitch, yaw, throttle, mode, gear];
+#: the sticks scaled to -1..1 (raw / 10000), mode and gear raw (see RC_MODE_*).
+TOPIC_RC = '/dji_sdk/rc'
+
+# --- bring-up services on the ROS 2 side (std_srvs; the same names on the sim and the bridge) ---
+#: std_srvs/SetBool: true obtains, false releases control authority (dji_sdk
+#: sdk_control_authority); refused unless the remote's mode switch is in F.
+SERVICE_AUTHORITY = '/dji_sdk/sdk_control_authority'
+#: std_srvs/Trigger: dji_sdk set_local_pos_ref (needs GPS health > 3).
+SERVICE_LOCAL_POS_REF = '/dji_sdk/set_local_pos_ref'
+#: std_srvs/Trigger each: dji_sdk drone_task_control tasks 4 (take off), 6 (land), 1 (go home).
+SERVICE_TAKEOFF = '/dji_sdk/drone_task_control/takeoff'
+SERVICE_LAND = '/dji_sdk/drone_task_control/land'
+SERVICE_GO_HOME = '/dji_sdk/drone_task_control/go_home'
+
+# --- remote controller (Onboard SDK 3.x appendix, RC channels) -----------------------------------
+#: Raw mode-switch values of /dji_sdk/rc axes[4]: P -8000, A 0, F 8000. API control needs F.
+RC_MODE_P = -8000.0
+RC_MODE_A = 0.0
+RC_MODE_F = 8000.0
+RC_MODE_VALUES = {'P': RC_MODE_P, 'A': RC_MODE_A, 'F': RC_MODE_F}
+#: Raw gear-switch values of axes[5]: -4545 gear down, -10000 gear up.
+RC_GEAR_DOWN = -4545.0
+RC_GEAR_UP = -10000.0
+#: Index of the mode switch in /dji_sdk/rc axes.
+RC_AXIS_MODE = 4
+
+
+def rc_mode_name(value):
+    """Return 'P', 'A' or 'F' for a raw mode-switch value of /dji_sdk/rc, or 'unknown'."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        return 'unknown'
+    for name, raw in RC_MODE_VALUES.items():
+        if abs(value - raw) <= 1000.0:
+            return name
+    return 'unknown'
+
+
+# --- GPS (Onboard SDK 3.x appendix, control-mode entry conditions) -------------------------------
+#: HORIZONTAL_VELOCITY (and POSITION) need GPS health >= 3 (or a working Guidance system).
+GPS_HEALTH_FOR_VELOCITY = 3
+#: dji_sdk's set_local_pos_ref succeeds only with GPS health > 3.
+GPS_HEALTH_FOR_LOCAL_REF = 3
 
 # --- telemetry rates of the M100 [Hz] ------------------------------------------------------------
 RATE_ATTITUDE_HZ = 100.0
@@ -111,6 +158,16 @@ STABLE_DISABLE = 0x00
 STABLE_ENABLE = 0x01
 STABLE_MASK = 0x01
 
+#: What the M100's documented setpoint ranges are (Onboard SDK 3.x appendix, combinations of
+#: control modes): tilt -30..30 deg, thrust 10..100 %, vertical velocity -4..4 m/s, horizontal
+#: velocity -10..10 m/s, yaw rate -100..100 deg/s. Later headers quote 35 deg, 0..100 %, 5 m/s,
+#: 30 m/s and 150 deg/s for newer aircraft.
+M100_MAX_TILT_DEG = 30.0
+M100_THRUST_RANGE_PERCENT = (10.0, 100.0)
+M100_MAX_VERTICAL_SPEED = 4.0
+M100_MAX_HORIZONTAL_SPEED = 10.0
+M100_MAX_YAW_RATE_DEG = 100.0
+
 #: Every bit that a flag may carry.
 KNOWN_BITS = HORIZONTAL_MASK | VERTICAL_MASK | YAW_MASK | FRAME_MASK | STABLE_MASK
 
@@ -120,6 +177,11 @@ DEFAULT_FLAG = VERTICAL_THRUST | HORIZONTAL_ANGLE | YAW_ANGLE | HORIZONTAL_BODY
 #: (0x49), sent with axes [0, 0, 0, 0, BRAKE_FLAG].
 BRAKE_FLAG = (HORIZONTAL_VELOCITY | VERTICAL_VELOCITY | YAW_RATE | HORIZONTAL_GROUND
               | STABLE_ENABLE)
+
+#: A hold that needs no GPS: level attitude (zero roll and pitch), zero vertical velocity and
+#: yaw rate (0x0A), sent with axes [0, 0, 0, 0, LEVEL_HOLD_FLAG]. The vehicle drifts with the
+#: wind; what a failsafe can ask of the M100 when GPS health is below 3.
+LEVEL_HOLD_FLAG = HORIZONTAL_ANGLE | VERTICAL_VELOCITY | YAW_RATE | HORIZONTAL_BODY
 
 _HORIZONTAL_NAMES = {HORIZONTAL_ANGLE: 'angle', HORIZONTAL_VELOCITY: 'velocity',
                      HORIZONTAL_POSITION: 'position', HORIZONTAL_ANGULAR_RATE: 'angular_rate'}
@@ -328,3 +390,43 @@ class Setpoint:
     def brake(cls):
         """Return DJI's brake setpoint: axes [0, 0, 0, 0, BRAKE_FLAG]."""
         return cls(0.0, 0.0, 0.0, 0.0, BRAKE_FLAG)
+
+    @classmethod
+    def level_hold(cls):
+        """Return the GPS-free hold: axes [0, 0, 0, 0, LEVEL_HOLD_FLAG]."""
+        return cls(0.0, 0.0, 0.0, 0.0, LEVEL_HOLD_FLAG)
+
+
+def ground_to_body_angles(roll, pitch, yaw):
+    """Return the body-frame (roll, pitch) [rad] of a ground-frame angle setpoint at ``yaw``.
+
+    DJI references HORIZONTAL_ANGLE roll and pitch to the ground frame or to the body frame by
+    the HORIZONTAL_GROUND / HORIZONTAL_BODY bit. A ground-frame (roll, pitch) tilts the thrust
+    as the ZYX Euler angles (roll, pitch) would at yaw 0, i.e. about the ENU x (east) and y
+    (north) axes; at yaw 90 deg a ground-frame roll therefore pitches the vehicle. The result is
+    the body-frame ZYX (roll, pitch) at ``yaw`` [rad, ENU] with the same thrust direction (the
+    tilt magnitude is kept exactly).
+    """
+    roll, pitch, yaw = float(roll), float(pitch), float(yaw)
+    # Thrust direction of Ry(pitch) Rx(roll) e3 in ENU, then into the yaw-aligned frame.
+    cr = math.cos(roll)
+    dx, dy, dz = cr * math.sin(pitch), -math.sin(roll), cr * math.cos(pitch)
+    c, s = math.cos(yaw), math.sin(yaw)
+    hx, hy = c * dx + s * dy, -s * dx + c * dy
+    body_roll = math.asin(max(-1.0, min(1.0, -hy)))
+    body_pitch = math.atan2(hx, dz)
+    return body_roll, body_pitch
+
+
+def body_to_ground_angles(roll, pitch, yaw):
+    """Return the ground-frame (roll, pitch) [rad] of body-frame ZYX angles at ``yaw`` [rad].
+
+    The inverse of :func:`ground_to_body_angles`: what a HORIZONTAL_GROUND angle setpoint must
+    carry for the thrust direction of the body ZYX (roll, pitch) at the vehicle's ENU yaw.
+    """
+    roll, pitch, yaw = float(roll), float(pitch), float(yaw)
+    cr = math.cos(roll)
+    hx, hy, dz = cr * math.sin(pitch), -math.sin(roll), cr * math.cos(pitch)
+    c, s = math.cos(yaw), math.sin(yaw)
+    dx, dy = c * hx - s * hy, s * hx + c * hy
+    return math.asin(max(-1.0, min(1.0, -dy))), math.atan2(dx, dz)

@@ -26,11 +26,11 @@ from quadrnn_ros.common import dji
 
 NANO = 1_000_000_000
 
-# --- dji_sdk 3.8 names not flown by the sim (see quadrnn_ros.common.dji for the others) --------
+# --- dji_sdk 3.8 names on the ROS 1 side (see quadrnn_ros.common.dji for the others) -----------
 #: std_msgs/UInt8, GPS signal health 0..5 (set_local_pos_ref needs > 3).
-TOPIC_GPS_HEALTH = '/dji_sdk/gps_health'
+TOPIC_GPS_HEALTH = dji.TOPIC_GPS_HEALTH
 #: sensor_msgs/Joy, the remote controller: axes [roll, pitch, yaw, throttle, mode, gear].
-TOPIC_RC = '/dji_sdk/rc'
+TOPIC_RC = dji.TOPIC_RC
 
 SERVICE_AUTHORITY = '/dji_sdk/sdk_control_authority'
 SERVICE_AUTHORITY_TYPE = 'dji_sdk/SDKControlAuthority'

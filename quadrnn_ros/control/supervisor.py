@@ -25,7 +25,9 @@ What it does, in order, on each tick:
 2. State validity. Position, velocity and attitude (and, with ``require_in_air``, the flight
    status) must be present, finite, plausible (``max_position``, ``max_speed``) and younger
    than ``state_timeout`` (a stamp more than ``state_timeout`` ahead of ``t`` is invalid too).
-   Otherwise the tick returns DJI's brake setpoint ``[0, 0, 0, 0, BRAKE_FLAG]``
+   Otherwise the tick returns DJI's brake setpoint ``[0, 0, 0, 0, BRAKE_FLAG]``, or, with a
+   GPS health below 3 received (the M100 flies no horizontal velocity then), the level hold
+   ``[0, 0, 0, 0, LEVEL_HOLD_FLAG]`` (:meth:`OffboardSupervisor.failsafe_setpoint`)
    (``mode='failsafe'``), the law is not run (so its adaptation is frozen), and when valid
    state returns the reference ramp restarts from the measured position and the law's first
    step has dt = 0: no jump.
@@ -140,6 +142,8 @@ class Measurements:
         euler: (3,) ZYX (roll, pitch, yaw) [rad], body FLU -> world ENU.
         euler_rate: (3,) Euler-angle rates [rad/s] (not needed by the position law).
         flight_status: int, dji_sdk flight status (3 = in air on the M100).
+        gps_health: int 0..5, ``/dji_sdk/gps_health``; below 3 the M100 cannot fly DJI's
+            horizontal-velocity brake, so the failsafe holds a level attitude instead.
 
     """
 
@@ -148,6 +152,7 @@ class Measurements:
     euler: Optional[Sample] = None
     euler_rate: Optional[Sample] = None
     flight_status: Optional[Sample] = None
+    gps_health: Optional[Sample] = None
 
 
 def _positive(name, value):
@@ -180,7 +185,11 @@ class SupervisorConfig:
         ramp_speed: speed [m/s] at which the ramp offset decays to zero.
         require_in_air: publish only while the flight status is IN_AIR.
         flag: setpoint flag; must be HORIZONTAL_ANGLE and VERTICAL_THRUST (the law commands
-            angles and thrust), yaw angle or rate, either frame, stable on or off.
+            angles and thrust), yaw angle or rate, stable on or off, either frame: with
+            HORIZONTAL_BODY the law's body ZYX roll and pitch are sent, with HORIZONTAL_GROUND
+            they are rotated into ground-frame angles by the measured yaw
+            (:func:`~quadrnn_ros.common.dji.body_to_ground_angles`), so DJI flies what the law
+            means either way.
         max_dt: longest step [s] the update laws integrate at once.
         max_position: largest plausible |position| and |reference position| [m] per axis;
             beyond it a measurement counts as invalid (brake) and a reference as missing.
@@ -483,7 +492,10 @@ class OffboardSupervisor:
         else:
             observer = RNNObserver(self.config.rnn) if self.config.controller == 'rnn' else None
             self.law = PositionBackstepping(nominal, self.config.gains, self.limits, observer)
-        self._yaw_angle_mode = dji.decode_flag(self.config.flag).yaw == 'angle'
+        modes = dji.decode_flag(self.config.flag)
+        self._yaw_angle_mode = modes.yaw == 'angle'
+        self._ground_frame = modes.frame == 'ground'
+        self._gps_health = None         # latest /dji_sdk/gps_health (None: never received)
         self.enabled = False
         self.failsafe_activations = 0
         self.nonfinite_rejected = 0
@@ -648,6 +660,11 @@ class OffboardSupervisor:
         """
         t = float(t)
         cfg = self.config
+        if measurements.gps_health is not None:
+            try:
+                self._gps_health = int(measurements.gps_health.value)
+            except (TypeError, ValueError):
+                self._gps_health = None
         ages = self._ages(t, measurements)
         diag = Diagnostics(t=t, mode=MODE_DISABLED, reason='disabled', state_ages=ages,
                            failsafe_activations=self.failsafe_activations,
@@ -657,7 +674,7 @@ class OffboardSupervisor:
             if self._hand_over:
                 self._hand_over = False
                 diag.reason = 'disabled: one brake setpoint hands the vehicle to its autopilot'
-                return StepResult(dji.Setpoint.brake(), diag)
+                return StepResult(self.failsafe_setpoint(), diag)
             return StepResult(None, diag)
         self._hand_over = False
         if not math.isfinite(t):
@@ -986,6 +1003,9 @@ class OffboardSupervisor:
             norms['max_abs'] = max_abs
             diag.weight_norms = norms
         diag.observer_resets = self.observer_resets
+        body_tilt = (roll, pitch)
+        if self._ground_frame:
+            roll, pitch = dji.body_to_ground_angles(roll, pitch, float(euler[2]))
         try:
             if not math.isfinite(cmd.thrust):
                 raise ValueError(f'thrust not finite ({cmd.thrust})')
@@ -998,7 +1018,7 @@ class OffboardSupervisor:
         tilt = math.acos(max(-1.0, min(1.0, math.cos(setpoint.roll) * math.cos(setpoint.pitch))))
         if tilt > cfg.tilt_max * (1.0 + _FLOAT32_TOLERANCE):
             return self._brake(diag, f'tilt {math.degrees(tilt):.1f} deg beyond the limit')
-        self._last_tilt = (t, setpoint.roll, setpoint.pitch)
+        self._last_tilt = (t, body_tilt[0], body_tilt[1])
         return StepResult(setpoint, diag)
 
     def _slew_tilt(self, t, roll, pitch):
@@ -1020,12 +1040,32 @@ class OffboardSupervisor:
             self._slew = (t, slewed_roll, slewed_pitch)
         return slewed_roll, slewed_pitch
 
+    @property
+    def gps_health(self):
+        """Latest GPS health 0..5 received, or None."""
+        return self._gps_health
+
+    def failsafe_setpoint(self):
+        """Return the hold the failsafe sends: DJI's brake, or the level hold without GPS.
+
+        DJI's brake is a horizontal-velocity setpoint, which the M100 flies only with GPS health
+        >= 3 (or Guidance; Onboard SDK 3.x appendix). With a GPS health below 3 received, the
+        failsafe sends :meth:`~quadrnn_ros.common.dji.Setpoint.level_hold` (level attitude, zero
+        vertical velocity and yaw rate: it needs no GPS; the vehicle drifts with the wind).
+        """
+        if self._gps_health is not None and self._gps_health < dji.GPS_HEALTH_FOR_VELOCITY:
+            return dji.Setpoint.level_hold()
+        return dji.Setpoint.brake()
+
     def _brake(self, diag, reason):
-        """Enter (or stay in) failsafe and return the brake setpoint."""
+        """Enter (or stay in) failsafe and return the failsafe setpoint."""
         if not self._failsafe:
             self.failsafe_activations += 1
         self._failsafe = True
         self._last_law_t = None
+        setpoint = self.failsafe_setpoint()
+        if not setpoint.is_brake:
+            reason += f' (level hold: GPS health {self._gps_health})'
         diag.mode, diag.reason = MODE_FAILSAFE, reason
         diag.failsafe_activations = self.failsafe_activations
-        return StepResult(dji.Setpoint.brake(), diag)
+        return StepResult(setpoint, diag)

@@ -299,6 +299,12 @@ class ControllerNode(Node):
         # flight_status has no header: it is stamped with the node clock on arrival.
         self.create_subscription(UInt8, dji.TOPIC_FLIGHT_STATUS, self._on_flight_status,
                                  sensor_qos, **sub_events)
+        # GPS health (failsafe: DJI's brake needs >= 3) and the remote (its mode switch is
+        # reported in /diagnostics: API control needs F).
+        self.rc_mode = 'unknown'
+        self.create_subscription(UInt8, dji.TOPIC_GPS_HEALTH, self._on_gps_health,
+                                 sensor_qos, **sub_events)
+        self.create_subscription(Joy, dji.TOPIC_RC, self._on_rc, sensor_qos, **sub_events)
         self.create_subscription(MultiDOFJointTrajectory, dji.TOPIC_REFERENCE,
                                  self._on_reference,
                                  QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
@@ -418,6 +424,14 @@ class ControllerNode(Node):
     def _on_flight_status(self, msg):
         self.measurements.flight_status = Sample(int(msg.data), self._now())
 
+    def _on_gps_health(self, msg):
+        self.measurements.gps_health = Sample(int(msg.data), self._now())
+
+    def _on_rc(self, msg):
+        axes = msg.axes
+        self.rc_mode = (dji.rc_mode_name(axes[dji.RC_AXIS_MODE])
+                        if len(axes) > dji.RC_AXIS_MODE else 'unknown')
+
     def _on_reference(self, msg):
         try:
             self.reference = Sample(*conversions.msg_to_reference(msg))
@@ -536,6 +550,8 @@ class ControllerNode(Node):
             'nonfinite_rejected': str(self.supervisor.nonfinite_rejected),
             'compute_mean_ms': f'{1e3 * self._compute_seconds / max(self._ticks, 1):.3f}',
             'compute_max_ms': f'{1e3 * self._compute_max:.3f}',
+            'rc_mode': self.rc_mode,
+            'gps_health': str(self.supervisor.gps_health),
         }
         observer = self.supervisor.observer
         if observer is not None:

@@ -29,6 +29,16 @@ Real time (``lockstep: false``): a wall timer advances simulated time by
 ``real_time_factor`` x the wall time elapsed, publishing the telemetry as it falls due; setpoints
 apply when they arrive.
 
+Bring-up (:mod:`quadrnn_ros.plant.flight_tasks`, dji_sdk 3.8's semantics): the services
+``/dji_sdk/sdk_control_authority`` (std_srvs/SetBool: true obtains, false releases; refused
+unless ``rc.mode`` is F), ``/dji_sdk/set_local_pos_ref`` (Trigger; needs GPS health > 3) and
+``/dji_sdk/drone_task_control/takeoff``, ``/land``, ``/go_home`` (Trigger; need authority) are
+the names and semantics the bridge node offers too. ``/dji_sdk/local_position`` is published
+only once the local reference is set (frame ``/local``), ``/dji_sdk/gps_health`` (UInt8) and
+``/dji_sdk/rc`` (Joy) at 50 Hz. Setpoints fly only with authority in flight status 3 and while
+no task flies; others are ignored (counted, throttled warning). ``start_in_air`` (default true)
+starts hovering with authority and the local reference already in place.
+
 Stamps: ``stamp_source: arrival`` (default) stamps a message with the simulated time it reaches
 the companion computer, as dji_sdk stamps with ``ros::Time::now()`` on reception (latency is
 then invisible in the stamp); ``sample`` stamps with the time the vehicle was measured.
@@ -43,6 +53,7 @@ from nav_msgs.msg import Odometry
 from quadrnn_ros.common import dji
 from quadrnn_ros.nodes import conversions, run_node, usage
 from quadrnn_ros.plant import autopilot as ap_core, sensors
+from quadrnn_ros.plant.flight_tasks import FlightTasks
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.event_handler import PublisherEventCallbacks
@@ -51,13 +62,17 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, Joy
 from std_msgs.msg import Float32, UInt8
+from std_srvs.srv import SetBool, Trigger
 
 #: geometry_msgs/WrenchStamped of the inputs the rotors produced (see the module docstring).
 TOPIC_SIM_INPUTS = '/quadrnn/sim/inputs'
-#: Frame ids as dji_sdk 3.x writes them: 'body_FLU' on attitude and imu, '/local' on
-#: local_position and velocity (the ENU frame at the take-off point).
+#: Frame ids as dji_sdk 3.8 writes them: 'body_FLU' on attitude and imu, '/local' on
+#: local_position (the ENU frame at the local reference), 'ground_ENU' on velocity.
 FRAME_BODY = 'body_FLU'
 FRAME_GROUND = '/local'
+FRAME_VELOCITY = 'ground_ENU'
+#: Period [s] of simulated time of /dji_sdk/gps_health and /dji_sdk/rc (dji_sdk: 50 Hz).
+AUX_PERIOD = 0.02
 
 _NANO = 1_000_000_000
 #: Wall period [s] of the check for other /clock publishers and of /diagnostics.
@@ -149,6 +164,7 @@ class SimNode(Node):
         self._params = {spec.name: self.get_parameter(spec.name).value
                         for spec in ap_core.PARAMETERS}
         self.autopilot = ap_core.Autopilot(ap_core.config_from_params(self._params))
+        self.tasks = FlightTasks(self.autopilot)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         dt = self.autopilot.dt
@@ -180,6 +196,19 @@ class SimNode(Node):
         self._wind_pub = publisher(Vector3Stamped, dji.TOPIC_SIM_WIND)
         self._inputs_pub = publisher(WrenchStamped, TOPIC_SIM_INPUTS)
         self._clock_pub = publisher(Clock, '/clock')
+        self._gps_pub = publisher(UInt8, dji.TOPIC_GPS_HEALTH)
+        self._rc_pub = publisher(Joy, dji.TOPIC_RC)
+        self._gps_msg = UInt8()
+        self._rc_msg = Joy()
+        self._rc_msg.header.frame_id = 'rc'
+        self._aux_period_ticks = int(round(AUX_PERIOD / self.autopilot.dt))
+        self._next_aux_tick = 0
+        self.ignored_setpoints = 0
+        self.create_service(SetBool, dji.SERVICE_AUTHORITY, self._on_authority)
+        self.create_service(Trigger, dji.SERVICE_LOCAL_POS_REF, self._on_local_pos_ref)
+        for name, service in (('takeoff', dji.SERVICE_TAKEOFF), ('land', dji.SERVICE_LAND),
+                              ('go_home', dji.SERVICE_GO_HOME)):
+            self.create_service(Trigger, service, self._task_handler(name))
         self._msg = {
             'attitude': QuaternionStamped(), 'imu': Imu(), 'local_position': PointStamped(),
             'velocity': Vector3Stamped(), 'height_above_takeoff': Float32(),
@@ -187,8 +216,8 @@ class SimNode(Node):
         }
         for topic in ('attitude', 'imu'):
             self._msg[topic].header.frame_id = FRAME_BODY
-        for topic in ('local_position', 'velocity'):
-            self._msg[topic].header.frame_id = FRAME_GROUND
+        self._msg['local_position'].header.frame_id = FRAME_GROUND
+        self._msg['velocity'].header.frame_id = FRAME_VELOCITY
         self._wind_msg = Vector3Stamped()
         self._wind_msg.header.frame_id = FRAME_GROUND
         self._inputs_msg = WrenchStamped()
@@ -281,11 +310,12 @@ class SimNode(Node):
         self._on_setpoint(sec * _NANO + nanosec, axes)
 
     def _on_setpoint(self, stamp_ns, axes):
-        """Fly a Joy setpoint (validated by the autopilot) and release a lockstep wait.
+        """Fly a Joy setpoint (bring-up gate, autopilot checks); release a lockstep wait.
 
         A setpoint stamped after the latest /clock cannot answer any state the sim published
         (a controller on another clock, or a forged stamp): it is refused, not flown, and
-        logged. Only an accepted setpoint counts as the controller's answer for lockstep.
+        logged. An accepted setpoint, or one DJI ignores (no authority, not in air, a task
+        flying), counts as the controller's answer for lockstep; a rejected one does not.
         """
         if stamp_ns > self._clock_ns:
             self.future_setpoints += 1
@@ -295,11 +325,17 @@ class SimNode(Node):
                 throttle_duration_sec=2.0)
             return
         try:
-            result = self.autopilot.command(axes)
+            result = self.tasks.setpoint(axes)
         except Exception as error:  # noqa: BLE001 - a message must never stop the sim
             self.get_logger().warn(f'setpoint ignored: {error!r}', throttle_duration_sec=2.0)
             return
-        if not result.accepted:
+        if result is None:
+            # As DJI: not flown (no authority, not in air, a task flies). It still answers the
+            # latest state, so lockstep goes on.
+            self.ignored_setpoints += 1
+            self.get_logger().warn(f'setpoint ignored: {self.tasks.ignore_reason}',
+                                   throttle_duration_sec=2.0)
+        elif not result.accepted:
             self.get_logger().warn(f'setpoint rejected, holding the last valid one: '
                                    f'{result.reason}', throttle_duration_sec=2.0)
             return
@@ -317,6 +353,27 @@ class SimNode(Node):
         period_ns = self._period_ticks * self._dt_ns
         if self._latest_stamp_ns >= end_ns - period_ns + self._dt_ns:
             self._start_chunk(defer)
+
+    # -- bring-up services -----------------------------------------------------------------------
+    def _on_authority(self, request, response):
+        result = self.tasks.request_authority(bool(request.data))
+        response.success, response.message = result.success, result.message
+        self.get_logger().info(f'sdk_control_authority({bool(request.data)}): {result.message}')
+        return response
+
+    def _on_local_pos_ref(self, request, response):
+        result = self.tasks.set_local_pos_ref()
+        response.success, response.message = result.success, result.message
+        self.get_logger().info(f'set_local_pos_ref: {result.message}')
+        return response
+
+    def _task_handler(self, name):
+        def handler(request, response):
+            result = self.tasks.call_task(name)
+            response.success, response.message = result.success, result.message
+            self.get_logger().info(f'drone_task_control {name}: {result.message}')
+            return response
+        return handler
 
     # -- lockstep --------------------------------------------------------------------------------
     def _on_watchdog(self):
@@ -435,6 +492,13 @@ class SimNode(Node):
                   'setpoints_received': str(stats['received']),
                   'setpoints_rejected': str(stats['rejected']),
                   'future_setpoints': str(self.future_setpoints),
+                  'setpoints_ignored': str(self.ignored_setpoints),
+                  'flight_status': str(self.tasks.status),
+                  'task': str(self.tasks.task or ''),
+                  'authority': str(self.tasks.authority),
+                  'local_reference_set': str(self.tasks.local_ref is not None),
+                  'gps_health': str(self.tasks.gps_health),
+                  'rc_mode': self.tasks.rc_mode,
                   'lockstep_timeouts': str(self.lockstep_timeouts)}
         status = DiagnosticStatus(level=level, name=f'{self.get_name()}: simulated M100',
                                   message=message, hardware_id=str(self._params['vehicle']))
@@ -468,7 +532,7 @@ class SimNode(Node):
         end = self._chunk_end_tick
         while autopilot.tick < end:
             target = min(max(autopilot.next_event_tick(), autopilot.tick + 1), end)
-            autopilot.step_ticks(target - autopilot.tick)
+            self.tasks.step_ticks(target - autopilot.tick)
             samples = autopilot.pop_telemetry()
             if autopilot.tick == end:
                 self._publish(samples)
@@ -505,7 +569,7 @@ class SimNode(Node):
             target = autopilot.tick + 1
         while autopilot.tick < target:
             step_to = min(max(autopilot.next_event_tick(), autopilot.tick + 1), target)
-            autopilot.step_ticks(step_to - autopilot.tick)
+            self.tasks.step_ticks(step_to - autopilot.tick)
             self._publish(autopilot.pop_telemetry())
         self._publish_clock()
 
@@ -513,7 +577,15 @@ class SimNode(Node):
     def _publish_clock(self):
         if not self.context.ok():
             return  # shutting down: publishers are no longer valid
-        _set_stamp(self._clock_msg.clock, self.autopilot.time)
+        autopilot = self.autopilot
+        if autopilot.tick >= self._next_aux_tick:
+            self._next_aux_tick = autopilot.tick + self._aux_period_ticks
+            self._gps_msg.data = int(self.tasks.gps_health)
+            self._gps_pub.publish(self._gps_msg)
+            _set_stamp(self._rc_msg.header.stamp, autopilot.time)
+            self._rc_msg.axes = self.tasks.rc_axes()
+            self._rc_pub.publish(self._rc_msg)
+        _set_stamp(self._clock_msg.clock, autopilot.time)
         clock = self._clock_msg.clock
         self._clock_ns = clock.sec * _NANO + clock.nanosec
         self._clock_pub.publish(self._clock_msg)
@@ -526,8 +598,8 @@ class SimNode(Node):
         for sample in samples:
             topic, data = sample.topic, sample.data
             stamp = sample.arrival_time if use_arrival else sample.sample_time
-            self.published[topic] += 1
             if topic == sensors.GROUND_TRUTH:
+                self.published[topic] += 1
                 self._publish_truth(sample.sample_time, data)
                 continue
             msg = self._msg[topic]
@@ -544,8 +616,11 @@ class SimNode(Node):
                 _vector(msg.angular_velocity, data['angular_velocity'])
                 _vector(msg.linear_acceleration, data['linear_acceleration'])
             elif topic == 'local_position':
+                local = self.tasks.local_position(data['position'])
+                if local is None:
+                    continue  # dji_sdk publishes it only after set_local_pos_ref
                 _set_stamp(msg.header.stamp, stamp)
-                _vector(msg.point, data['position'])
+                _vector(msg.point, local)
             elif topic == 'velocity':
                 _set_stamp(msg.header.stamp, stamp)
                 _vector(msg.vector, data['velocity'])
@@ -553,6 +628,7 @@ class SimNode(Node):
                 msg.data = float(data['height'][0])
             else:
                 msg.data = int(data['status'][0])
+            self.published[topic] += 1
             self._pub[topic].publish(msg)
 
     def _publish_truth(self, stamp, data):

@@ -8,22 +8,33 @@ What it emulates
 * **Setpoint validation** (:meth:`Autopilot.command`): the Joy axes ``[x, y, z, yaw, flag]`` of
   ``/dji_sdk/flight_control_setpoint_generic`` go through :meth:`quadrnn_ros.common.dji.Setpoint.
   from_axes` (5 finite axes, known and supported flag), then through the autopilot's own checks:
-  HORIZONTAL_POSITION is not emulated; in VERTICAL_THRUST mode the thrust must lie in [0, 100] %;
-  in HORIZONTAL_ANGLE mode the tilt of the commanded attitude, ``acos(cos roll cos pitch)``,
-  must not exceed ``max_tilt``. A rejected setpoint changes nothing (the last valid command is
-  held) and the result says why. Velocities and yaw rates are clamped to the M100's limits,
-  not rejected (DJI clamps them too).
+  HORIZONTAL_POSITION is not emulated; in VERTICAL_THRUST mode the thrust must lie in
+  [``limits.thrust_min_percent``, ``limits.thrust_max_percent``] (10..100 %); in HORIZONTAL_ANGLE
+  mode the tilt of the commanded attitude, ``acos(cos roll cos pitch)``, must not exceed
+  ``max_tilt`` (30 deg); horizontal velocity needs GPS health >= 3 or ``guidance`` (the
+  Onboard SDK 3.x appendix's entry condition). A rejected setpoint changes nothing (the last
+  valid command is held) and the result says why. Vertical velocities (+-4 m/s), each horizontal
+  velocity axis (+-10 m/s) and yaw rates (+-100 deg/s) are clamped, not rejected (counted in
+  ``stats['clamped']``). The defaults are the M100's documented ranges (Onboard SDK 3.x
+  appendix); DJI documents the ranges but not what the flight controller does beyond them, so
+  reject (angle, thrust) versus clamp (velocities, yaw rate) is this emulation's assumption.
 * **Setpoint timeout**: with no valid setpoint for ``setpoint_timeout`` seconds (and before the
   first one) the autopilot brakes and hovers: zero ground-frame velocity, zero yaw rate, stable
-  mode (it holds the position where the brake began), like the M100's own autopilot.
-* **Modes** (flag bits of :mod:`quadrnn_ros.common.dji`): horizontal ANGLE (roll, pitch [rad],
-  FLU / ZYX Euler) or VELOCITY ([m/s], ENU ground frame or FLU body frame rotated by the yaw);
-  vertical THRUST ([%] -> N through the autopilot's own
-  :class:`~quadrnn_ros.common.dji.ThrustMap`, so a mismatch with the controller's map can be
-  set), VELOCITY ([m/s] up) or POSITION (height above take-off [m]); yaw ANGLE (ENU [rad]) or RATE
-  ([rad/s], integrated into a yaw target). The velocity loops (PI per axis with the airframe's own
-  mass, plus a position hold in stable mode while the commanded velocity is zero) stand in for
-  DJI's; their gains are :class:`VelocityLoopConfig`.
+  mode (it holds the position where the brake began), like the M100's own autopilot. Without
+  GPS (health < 3, no ``guidance``) it holds a level attitude with zero vertical velocity and
+  yaw rate instead and drifts with the wind (an assumption: DJI does not document it).
+* **Flight status, authority, GPS, remote**: :mod:`quadrnn_ros.plant.flight_tasks` runs the
+  bring-up (take-off, landing, go home, control authority, local reference) on top of this
+  class and sets :attr:`Autopilot.reported_status`.
+* **Modes** (flag bits of :mod:`quadrnn_ros.common.dji`): horizontal ANGLE (roll, pitch [rad]: with
+  HORIZONTAL_BODY the FLU / ZYX Euler angles, with HORIZONTAL_GROUND tilts about the ENU axes that
+  rotate with the yaw, :func:`~quadrnn_ros.common.dji.ground_to_body_angles`) or VELOCITY ([m/s],
+  ENU ground frame or FLU body frame rotated by the yaw); vertical THRUST ([%] -> N through the
+  autopilot's own :class:`~quadrnn_ros.common.dji.ThrustMap`, so a mismatch with the controller's
+  map can be set), VELOCITY ([m/s] up) or POSITION (height above take-off [m]); yaw ANGLE (ENU
+  [rad]) or RATE ([rad/s], integrated into a yaw target). The velocity loops (PI per axis with the
+  airframe's own mass, plus a position hold in stable mode while the commanded velocity is zero)
+  stand in for DJI's; their gains are :class:`VelocityLoopConfig`.
 * **Attitude loop**, run at the physics rate: ``'backstepping'`` is the paper's attitude law
   (:class:`~quadrnn_ros.control.backstepping.AttitudeBackstepping`, with its RNN observer by
   default) on a nominal model ``model_error`` away from the plant; ``'first_order'`` replaces the
@@ -80,7 +91,9 @@ from quadrnn_ros.plant.model import FirstOrderLag, QuadrotorModel
 ATTITUDE_EMULATIONS = ('backstepping', 'first_order', 'second_order')
 
 #: Reasons a setpoint can be rejected (keys of ``Autopilot.stats['rejected_by_reason']``).
-REJECT_REASONS = ('axes_count', 'nonfinite', 'flag', 'unsupported', 'thrust', 'tilt')
+REJECT_REASONS = ('axes_count', 'nonfinite', 'flag', 'unsupported', 'thrust', 'tilt', 'gps')
+#: Slack [rad] on the max_tilt check (float rounding of a setpoint exactly at the limit).
+TILT_TOLERANCE = 1e-6
 
 _DEG = math.pi / 180.0
 
@@ -191,9 +204,39 @@ PARAMETERS = tuple([
               "autopilot's own map: thrust command [%] at zero thrust", -50.0, 50.0, True),
     ParamSpec('thrust_map.slope', 0.7389,
               "autopilot's own map: thrust command per newton [%/N]", 0.05, 10.0, True),
-    ParamSpec('max_tilt', 35.0 * _DEG,
+    ParamSpec('max_tilt', dji.M100_MAX_TILT_DEG * _DEG,
               'largest accepted tilt acos(cos roll cos pitch) of an angle setpoint [rad]; '
-              'also the tilt limit of the velocity loops', 0.05, 1.2, True),
+              'larger ones are rejected; also the tilt limit of the velocity loops (default '
+              '30 deg: the M100 range of the Onboard SDK 3.x appendix)', 0.05, 1.2, True),
+    ParamSpec('limits.thrust_min_percent', dji.M100_THRUST_RANGE_PERCENT[0],
+              'lowest accepted thrust setpoint [%]; lower ones are rejected (default 10: the '
+              'M100 range of the Onboard SDK 3.x appendix)', 0.0, 100.0, True),
+    ParamSpec('limits.thrust_max_percent', dji.M100_THRUST_RANGE_PERCENT[1],
+              'highest accepted thrust setpoint [%]; higher ones are rejected (default 100: '
+              'Onboard SDK 3.x appendix)', 0.0, 100.0, True),
+    ParamSpec('limits.max_vertical_speed', dji.M100_MAX_VERTICAL_SPEED,
+              'vertical velocity setpoints [m/s] are clamped to +-this (default 4: Onboard SDK '
+              '3.x appendix, M100)', 0.1, 10.0, True),
+    ParamSpec('limits.max_horizontal_speed', dji.M100_MAX_HORIZONTAL_SPEED,
+              'each horizontal velocity setpoint axis [m/s] is clamped to +-this (default 10: '
+              'Onboard SDK 3.x appendix, M100)', 0.1, 30.0, True),
+    ParamSpec('limits.max_yaw_rate', dji.M100_MAX_YAW_RATE_DEG * _DEG,
+              'yaw-rate setpoints [rad/s] are clamped to +-this (default 100 deg/s: Onboard '
+              'SDK 3.x appendix, M100)', 0.1, 5.0, True),
+    ParamSpec('start_in_air', True,
+              'start hovering at initial_position with control authority held and the local '
+              'reference set (flight status 3); false: on the ground (initial_position z must '
+              'be 0), flight status 1, authority, local reference and take-off through the '
+              'bring-up services'),
+    ParamSpec('gps.health', 5,
+              'GPS signal health 0..5 on /dji_sdk/gps_health (set_local_pos_ref needs > 3, '
+              'horizontal velocity setpoints >= 3)', 0, 5, True),
+    ParamSpec('guidance', False,
+              'a working Guidance system is fitted: horizontal velocity setpoints fly without '
+              'GPS (Onboard SDK 3.x appendix)', None, None, True),
+    ParamSpec('rc.mode', 'F',
+              "remote controller mode switch: 'F' (API control allowed), 'A' or 'P'; leaving "
+              'F revokes control authority', None, None, True),
     ParamSpec('setpoint_timeout', 0.5,
               'with no valid setpoint for this long [s] the autopilot brakes and hovers',
               0.02, 10.0, True),
@@ -243,6 +286,10 @@ PARAMETERS = tuple([
     ParamSpec('faults.payload.mass', 0.0,
               'mass added to the plant from the step on [kg] (negative: dropped)',
               -1.0, 3.0, True),
+    ParamSpec('faults.gps.start', 0.0, 'GPS degradation start [s]', 0.0, 1.0e6, True),
+    ParamSpec('faults.gps.duration', 0.0, 'GPS degradation length [s]', 0.0, 1.0e6, True),
+    ParamSpec('faults.gps.health', 0,
+              'GPS health 0..5 during the degradation window', 0, 5, True),
 ])
 
 PARAMETER_SPECS = {spec.name: spec for spec in PARAMETERS}
@@ -264,8 +311,9 @@ class VelocityLoopConfig:
         vertical_gain: [1/s]; vertical_integral: [1/s^2].
         position_hold_gain: stable mode: position error to velocity [1/s].
         height_gain: VERTICAL_POSITION: height error to vertical velocity [1/s].
-        max_horizontal_speed: [m/s]; max_vertical_speed: [m/s]; max_yaw_rate: [rad/s]
-            (the M100's limits as quoted by DJI).
+        max_horizontal_speed: per horizontal axis [m/s]; max_vertical_speed: [m/s];
+            max_yaw_rate: [rad/s] (the M100's setpoint ranges of the Onboard SDK 3.x appendix;
+            commands beyond them are clamped).
         integral_limit: bound on each integrator's acceleration contribution [m/s^2].
     """
 
@@ -277,7 +325,7 @@ class VelocityLoopConfig:
     height_gain: float = 1.2
     max_horizontal_speed: float = 10.0
     max_vertical_speed: float = 4.0
-    max_yaw_rate: float = 150.0 * _DEG
+    max_yaw_rate: float = dji.M100_MAX_YAW_RATE_DEG * _DEG
     integral_limit: float = 3.0
 
 
@@ -293,6 +341,7 @@ class FaultConfig:
         motor_index: 1..4 (rotor numbering of plant.model), 0 = none; motor_start [s];
             motor_fraction: thrust fraction lost, 0..1.
         payload_start [s]; payload_mass: mass added [kg].
+        gps_start, gps_duration [s]; gps_health: GPS health 0..5 inside that window.
     """
 
     nan: sensors.FaultWindow = field(default_factory=sensors.FaultWindow)
@@ -305,6 +354,9 @@ class FaultConfig:
     motor_fraction: float = 0.0
     payload_start: float = 0.0
     payload_mass: float = 0.0
+    gps_start: float = 0.0
+    gps_duration: float = 0.0
+    gps_health: int = 0
 
 
 @dataclass(frozen=True)
@@ -350,7 +402,12 @@ class AutopilotConfig:
     rotor_limits: bool = True
     ground_truth_period: float = 0.02
     thrust_map: dji.ThrustMap = field(default_factory=dji.ThrustMap)
-    max_tilt: float = 35.0 * _DEG
+    max_tilt: float = dji.M100_MAX_TILT_DEG * _DEG
+    thrust_range: tuple = dji.M100_THRUST_RANGE_PERCENT
+    start_in_air: bool = True
+    gps_health: int = 5
+    guidance: bool = False
+    rc_mode: str = 'F'
     setpoint_timeout: float = 0.5
     velocity_loop: VelocityLoopConfig = field(default_factory=VelocityLoopConfig)
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
@@ -474,6 +531,16 @@ def config_from_params(params):
     if p['faults.motor.index'] and not 0.0 < p['faults.motor.fraction'] <= 1.0:
         raise ValueError('faults.motor.fraction must be in (0, 1] when faults.motor.index is '
                          f'set, got {p["faults.motor.fraction"]}')
+    if p['limits.thrust_min_percent'] >= p['limits.thrust_max_percent']:
+        raise ValueError('limits.thrust_min_percent must be below limits.thrust_max_percent, '
+                         f"got {p['limits.thrust_min_percent']} .. "
+                         f"{p['limits.thrust_max_percent']}")
+    if p['rc.mode'] not in dji.RC_MODE_VALUES:
+        raise ValueError(f'rc.mode must be one of {list(dji.RC_MODE_VALUES)}, got '
+                         f"{p['rc.mode']!r}")
+    if not p['start_in_air'] and p['initial_position'][2] != 0.0:
+        raise ValueError('start_in_air false starts on the ground: initial_position z must be '
+                         f"0, got {p['initial_position'][2]}")
     if plant.mass + p['faults.payload.mass'] <= 0.1 * plant.mass:
         raise ValueError(f'faults.payload.mass ({p["faults.payload.mass"]} kg) would leave '
                          f'the {plant.mass} kg vehicle without mass')
@@ -487,7 +554,8 @@ def config_from_params(params):
         gust_start=p['faults.gust.start'], gust_velocity=tuple(p['faults.gust.velocity']),
         motor_index=p['faults.motor.index'], motor_start=p['faults.motor.start'],
         motor_fraction=p['faults.motor.fraction'], payload_start=p['faults.payload.start'],
-        payload_mass=p['faults.payload.mass'])
+        payload_mass=p['faults.payload.mass'], gps_start=p['faults.gps.start'],
+        gps_duration=p['faults.gps.duration'], gps_health=p['faults.gps.health'])
     environment = EnvironmentConfig(
         wind_speed=p['wind.speed'], wind_towards_deg=p['wind.towards_deg'],
         turbulence=p['wind.turbulence'], sinusoid=p['sinusoid.enabled'],
@@ -503,7 +571,14 @@ def config_from_params(params):
         attitude_delay=p['attitude.delay'], motor_time_constant=p['motor.time_constant'],
         rotor_drag=p['drag.rotor_coefficient'], quadratic_drag=tuple(p['drag.quadratic']),
         rotor_limits=p['rotor_limits'], ground_truth_period=1.0 / p['ground_truth_rate_hz'],
-        thrust_map=thrust_map, max_tilt=p['max_tilt'], setpoint_timeout=p['setpoint_timeout'],
+        thrust_map=thrust_map, max_tilt=p['max_tilt'],
+        thrust_range=(p['limits.thrust_min_percent'], p['limits.thrust_max_percent']),
+        start_in_air=p['start_in_air'], gps_health=p['gps.health'], guidance=p['guidance'],
+        rc_mode=p['rc.mode'], setpoint_timeout=p['setpoint_timeout'],
+        velocity_loop=VelocityLoopConfig(
+            max_horizontal_speed=p['limits.max_horizontal_speed'],
+            max_vertical_speed=p['limits.max_vertical_speed'],
+            max_yaw_rate=p['limits.max_yaw_rate']),
         environment=environment, channels=tuple(channels), faults=faults)
 
 
@@ -572,19 +647,22 @@ class _Active:
 
 
 _BRAKE = dji.Setpoint.brake()
+#: The autopilot's own hold without GPS (assumption: the M100 cannot hold a horizontal velocity
+#: then, so it holds a level attitude and drifts with the wind, as in its ATTI mode).
+_LEVEL_HOLD = dji.Setpoint.level_hold()
 
 
 def _decode(setpoint, brake=False, thrust_map=None):
     """Return the :class:`_Active` of a setpoint.
 
-    For angle + thrust + yaw angle (the controller's 0x22) the targets do not depend on the
-    state, so (thrust [N], desired (roll, pitch, yaw) [rad]) is computed once here.
+    For angle + thrust + yaw angle in the body frame (the controller's 0x22) the targets do not
+    depend on the state, so (thrust [N], desired (roll, pitch, yaw) [rad]) is computed once here.
     """
     modes = setpoint.modes
     active = _Active(setpoint, modes.horizontal, modes.vertical, modes.yaw, modes.frame,
                      modes.stable, brake)
-    if thrust_map is not None and (modes.horizontal, modes.vertical, modes.yaw) == (
-            'angle', 'thrust', 'angle'):
+    if thrust_map is not None and (modes.horizontal, modes.vertical, modes.yaw, modes.frame) == (
+            'angle', 'thrust', 'angle', 'body'):
         thrust = max(0.0, thrust_map.to_newtons(setpoint.z))
         active.direct = (thrust, np.array([setpoint.roll, setpoint.pitch, setpoint.yaw]))
     return active
@@ -625,7 +703,11 @@ class Autopilot:
         self._loop_reset(self._x)
         self.stats = {'received': 0, 'accepted': 0, 'rejected': 0,
                       'rejected_by_reason': dict.fromkeys(REJECT_REASONS, 0),
-                      'last_reject_reason': '', 'controller_brakes': 0, 'timeout_brakes': 0}
+                      'last_reject_reason': '', 'controller_brakes': 0, 'timeout_brakes': 0,
+                      'clamped': 0}
+        #: Flight status the telemetry reports (set by the bring-up state machine of
+        #: :mod:`quadrnn_ros.plant.flight_tasks`); None: 1 on the ground, else 3.
+        self.reported_status = None
         self._was_controller_brake = False
         self._channels = []
         self._build_environment()
@@ -704,7 +786,7 @@ class Autopilot:
                  'attitude_emulation', 'model_error', 'attitude_adaptive',
                  'attitude_time_constant', 'attitude_natural_frequency', 'attitude_damping',
                  'attitude_gain', 'attitude_delay', 'motor_time_constant', 'rotor_limits',
-                 'ground_truth_period')
+                 'ground_truth_period', 'start_in_air')
         changed = [name for name in fixed if getattr(config, name) != getattr(self.config, name)]
         if changed:
             raise ValueError(f'cannot change {", ".join(changed)} while running')
@@ -755,12 +837,22 @@ class Autopilot:
         self.attitude_law.filter.reset()
 
     # -- setpoints -----------------------------------------------------------------------------
-    def command(self, axes):
+    def command(self, axes, internal=False):
         """Validate the Joy axes ``[x, y, z, yaw, flag]`` and fly them from now on.
+
+        ``internal``: a command of the vehicle itself (a DJI task of
+        :mod:`quadrnn_ros.plant.flight_tasks`), not counted in :attr:`stats`.
 
         Returns:
             :class:`CommandResult`; when rejected, the last valid command is kept.
         """
+        if internal:
+            result = self._validate(axes)
+            if result.accepted:
+                self._command = _decode(result.setpoint, thrust_map=self.config.thrust_map)
+                self._command_tick = self.tick
+                self._was_controller_brake = False
+            return result
         stats = self.stats
         stats['received'] += 1
         result = self._validate(axes)
@@ -771,6 +863,8 @@ class Autopilot:
             return result
         stats['accepted'] += 1
         setpoint = result.setpoint
+        if self._beyond_clamp(setpoint):
+            stats['clamped'] += 1
         is_brake = setpoint.is_brake
         if is_brake and not self._was_controller_brake:
             stats['controller_brakes'] += 1
@@ -778,6 +872,31 @@ class Autopilot:
         self._command = _decode(setpoint, thrust_map=self.config.thrust_map)
         self._command_tick = self.tick
         return result
+
+    def _beyond_clamp(self, setpoint):
+        """Return True if a velocity or yaw-rate axis of ``setpoint`` will be clamped."""
+        loop = self.config.velocity_loop
+        modes = setpoint.modes
+        return ((modes.horizontal == 'velocity'
+                 and max(abs(setpoint.roll), abs(setpoint.pitch)) > loop.max_horizontal_speed)
+                or (modes.vertical == 'velocity' and abs(setpoint.z) > loop.max_vertical_speed)
+                or (modes.yaw == 'rate' and abs(setpoint.yaw) > loop.max_yaw_rate))
+
+    @property
+    def gps_health(self):
+        """GPS signal health 0..5 now (``gps.health``, or the fault's inside its window)."""
+        cfg = self.config
+        faults = cfg.faults
+        t = self.tick * self.dt
+        if faults.gps_duration > 0.0 and faults.gps_start <= t < \
+                faults.gps_start + faults.gps_duration:
+            return int(faults.gps_health)
+        return int(cfg.gps_health)
+
+    @property
+    def gps_usable(self):
+        """True when horizontal velocity control is available (GPS health >= 3 or Guidance)."""
+        return self.config.guidance or self.gps_health >= dji.GPS_HEALTH_FOR_VELOCITY
 
     def _validate(self, axes):
         try:
@@ -802,13 +921,20 @@ class Autopilot:
         if modes.horizontal == 'position':
             return CommandResult(False, f'flag 0x{setpoint.flag:02X}: HORIZONTAL_POSITION is not '
                                  'emulated by the sim', 'unsupported', setpoint)
-        if modes.vertical == 'thrust' and not 0.0 <= setpoint.z <= 100.0:
-            return CommandResult(False, f'thrust {setpoint.z:.4g} % outside [0, 100] %',
-                                 'thrust', setpoint)
+        low, high = self.config.thrust_range
+        if modes.vertical == 'thrust' and not low <= setpoint.z <= high:
+            return CommandResult(False, f'thrust {setpoint.z:.4g} % outside [{low:g}, '
+                                 f'{high:g}] %', 'thrust', setpoint)
+        if modes.horizontal in ('velocity', 'position') and not self.gps_usable:
+            return CommandResult(False, f'flag 0x{setpoint.flag:02X}: horizontal '
+                                 f'{modes.horizontal} needs GPS health >= '
+                                 f'{dji.GPS_HEALTH_FOR_VELOCITY} or Guidance (health '
+                                 f'{self.gps_health})', 'gps', setpoint)
         if modes.horizontal == 'angle':
             tilt = math.acos(max(-1.0, min(1.0, math.cos(setpoint.roll)
                                            * math.cos(setpoint.pitch))))
-            if tilt > self.config.max_tilt or abs(setpoint.roll) > 0.5 * math.pi \
+            if tilt > self.config.max_tilt + TILT_TOLERANCE \
+                    or abs(setpoint.roll) > 0.5 * math.pi \
                     or abs(setpoint.pitch) > 0.5 * math.pi:
                 return CommandResult(False, f'tilt {tilt:.3f} rad (roll {setpoint.roll:.3f}, '
                                      f'pitch {setpoint.pitch:.3f}) beyond max_tilt '
@@ -820,10 +946,12 @@ class Autopilot:
         cmd = self._command
         timeout_ticks = self.config.setpoint_timeout / self.dt
         if cmd is None or self.tick - self._command_tick > timeout_ticks + 1e-9:
-            if self._active is None or not self._active.brake:
-                if cmd is not None:
+            hold = _BRAKE if self.gps_usable else _LEVEL_HOLD
+            if self._active is None or not self._active.brake \
+                    or self._active.setpoint is not hold:
+                if cmd is not None and (self._active is None or not self._active.brake):
                     self.stats['timeout_brakes'] += 1
-                self._active = _decode(_BRAKE, brake=True)
+                self._active = _decode(hold, brake=True)
                 self._loop_reset(self._x)
             return self._active
         previous = self._active
@@ -850,14 +978,12 @@ class Autopilot:
         dt = self.dt
         accel = [None, None, None]
         if active.horizontal == 'velocity':
-            vx_d, vy_d = sp.roll, sp.pitch
+            limit = loop.max_horizontal_speed
+            vx_d = max(-limit, min(limit, sp.roll))
+            vy_d = max(-limit, min(limit, sp.pitch))
             if active.frame == 'body':
                 c, s = math.cos(x[8]), math.sin(x[8])
                 vx_d, vy_d = c * vx_d - s * vy_d, s * vx_d + c * vy_d
-            speed = math.hypot(vx_d, vy_d)
-            if speed > loop.max_horizontal_speed:
-                vx_d *= loop.max_horizontal_speed / speed
-                vy_d *= loop.max_horizontal_speed / speed
             if active.stable and vx_d == 0.0 and vy_d == 0.0:
                 if self._hold_xy is None:
                     self._hold_xy = (float(x[0]), float(x[1]))
@@ -916,6 +1042,8 @@ class Autopilot:
                 thrust = u1
         else:
             roll, pitch = sp.roll, sp.pitch
+            if active.frame == 'ground':
+                roll, pitch = dji.ground_to_body_angles(roll, pitch, x[8])
             if thrust is None:
                 tilt_cos = max(math.cos(roll) * math.cos(pitch), 0.5)
                 thrust = mass * (gravity + az) / tilt_cos
@@ -1067,7 +1195,9 @@ class Autopilot:
             (cy * sp * cr + sy * sr) * fx + (sy * sp * cr - cy * sr) * fy + cp * cr * fz,
         )
         on_ground = position[2] <= 0.0 and self._u[0] < self._mass_in_effect * self.plant.gravity
-        status = dji.STATUS_ON_GROUND if on_ground else dji.STATUS_IN_AIR
+        status = self.reported_status
+        if status is None:
+            status = dji.STATUS_ON_GROUND if on_ground else dji.STATUS_IN_AIR
         return {
             'attitude': {'euler': (roll, pitch, yaw)},
             'imu': {'quaternion': quaternion,

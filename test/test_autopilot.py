@@ -419,3 +419,102 @@ def test_blackout_stops_telemetry_and_all_applies_to_every_topic():
                if 0.5 <= s.sample_time < 0.55 - 1e-9)
     assert all(math.isnan(s.data['quaternion'][3]) for s in of(samples, 'attitude')
                if 0.5 <= s.sample_time < 0.55 - 1e-9)
+
+
+# -- the M100's documented edges -------------------------------------------------------------
+def test_the_default_limits_are_the_m100_ranges_of_the_onboard_sdk_appendix():
+    config = config_from_params({})
+    assert math.degrees(config.max_tilt) == pytest.approx(30.0)
+    assert config.thrust_range == (10.0, 100.0)
+    loop = config.velocity_loop
+    assert (loop.max_vertical_speed, loop.max_horizontal_speed) == (4.0, 10.0)
+    assert math.degrees(loop.max_yaw_rate) == pytest.approx(100.0)
+
+
+@pytest.mark.parametrize('axes, category', [
+    ([math.radians(31.0), 0.0, 40.0, 0.0, dji.DEFAULT_FLAG], 'tilt'),
+    ([0.0, math.radians(-31.0), 40.0, 0.0, dji.DEFAULT_FLAG], 'tilt'),
+    ([0.0, 0.0, 9.9, 0.0, dji.DEFAULT_FLAG], 'thrust'),
+    ([0.0, 0.0, 100.1, 0.0, dji.DEFAULT_FLAG], 'thrust'),
+])
+def test_angle_and_thrust_beyond_the_m100_ranges_are_rejected(axes, category):
+    autopilot = make()
+    result = autopilot.command(axes)
+    assert not result.accepted and result.category == category
+    # Exactly at the limits they are accepted (30 deg, 10 % and 100 %).
+    for edge in ([math.radians(30.0), 0.0, 40.0, 0.0, dji.DEFAULT_FLAG],
+                 [0.0, 0.0, 10.0, 0.0, dji.DEFAULT_FLAG],
+                 [0.0, 0.0, 100.0, 0.0, dji.DEFAULT_FLAG]):
+        assert autopilot.command(edge).accepted
+
+
+def test_velocities_and_yaw_rate_beyond_the_m100_ranges_are_clamped():
+    """Beyond the range flies exactly like at the range's edge (4 m/s, 10 m/s, 100 deg/s)."""
+    flag = dji.HORIZONTAL_VELOCITY | dji.VERTICAL_VELOCITY | dji.YAW_RATE
+    for beyond, edge in (([0.0, 0.0, 6.0, 0.0], [0.0, 0.0, 4.0, 0.0]),
+                         ([0.0, 0.0, -6.0, 0.0], [0.0, 0.0, -4.0, 0.0]),
+                         ([14.0, -12.0, 0.0, 0.0], [10.0, -10.0, 0.0, 0.0]),
+                         ([0.0, 0.0, 0.0, math.radians(150.0)],
+                          [0.0, 0.0, 0.0, math.radians(100.0)])):
+        states = []
+        for axes in (beyond, edge):
+            autopilot = make(initial_position=[0.0, 0.0, 30.0])
+            fly(autopilot, axes + [float(flag)], 2.0)
+            states.append(autopilot.state.to_vector())
+        np.testing.assert_allclose(states[0], states[1], atol=1e-9)
+        autopilot = make()
+        autopilot.command(beyond + [float(flag)])
+        autopilot.command(edge + [float(flag)])
+        assert autopilot.stats['clamped'] == 1 and autopilot.stats['rejected'] == 0
+    autopilot = make()
+    fly(autopilot, [0.0, 0.0, 6.0, 0.0, float(flag)], 3.0)
+    assert autopilot.state.velocity[2] == pytest.approx(4.0, abs=0.15)
+
+
+def test_a_ground_frame_roll_at_yaw_90_deg_pitches_the_vehicle():
+    roll = math.radians(10.0)
+    ground = dji.VERTICAL_THRUST | dji.HORIZONTAL_ANGLE | dji.YAW_ANGLE | dji.HORIZONTAL_GROUND
+    north = math.pi / 2.0
+    for flag, expected in ((ground, (0.0, -roll)), (dji.DEFAULT_FLAG, (roll, 0.0))):
+        autopilot = make(initial_yaw=north, attitude_emulation='first_order')
+        fly(autopilot, [roll, 0.0, hover_percent(autopilot, roll), north, flag], 2.0)
+        euler = autopilot.state.euler
+        assert (euler[0], euler[1]) == pytest.approx(expected, abs=0.01)
+        assert euler[2] == pytest.approx(north, abs=0.01)
+    # Ground roll tilts about east: the thrust leans south (-y) whatever the yaw.
+    autopilot = make(initial_yaw=north, attitude_emulation='first_order')
+    fly(autopilot, [roll, 0.0, hover_percent(autopilot, roll), north, ground], 2.0)
+    assert autopilot.state.velocity[1] < -0.5 and abs(autopilot.state.velocity[0]) < 0.05
+
+
+def test_ground_and_body_angle_conversions_are_inverse_and_keep_the_tilt():
+    for roll, pitch, yaw in ((0.2, -0.1, 0.7), (-0.3, 0.25, -2.5), (0.0, 0.4, math.pi)):
+        body = dji.ground_to_body_angles(roll, pitch, yaw)
+        assert dji.body_to_ground_angles(*body, yaw) == pytest.approx((roll, pitch), abs=1e-12)
+        assert math.cos(body[0]) * math.cos(body[1]) == pytest.approx(
+            math.cos(roll) * math.cos(pitch), abs=1e-12)
+        assert dji.ground_to_body_angles(roll, pitch, 0.0) == pytest.approx((roll, pitch))
+
+
+def test_horizontal_velocity_needs_gps_health_3_or_guidance_and_the_hold_levels_without():
+    velocity = [1.0, 0.0, 0.0, 0.0, float(dji.BRAKE_FLAG)]
+    assert make(gps__health=3).command(velocity).accepted
+    for health in (0, 2):
+        refused = make(gps__health=health).command(velocity)
+        assert not refused.accepted and refused.category == 'gps'
+        assert 'GPS health' in refused.reason
+    assert make(gps__health=0, guidance=True).command(velocity).accepted
+    # The GPS fault window: refused inside, accepted after.
+    autopilot = make(faults__gps__start=0.0, faults__gps__duration=1.0)
+    assert autopilot.gps_health == 0 and not autopilot.command(velocity).accepted
+    autopilot.step(1.0)
+    assert autopilot.gps_health == 5 and autopilot.command(velocity).accepted
+    # The autopilot's own hold without GPS: level attitude, no horizontal position hold, so
+    # the wind carries it away (with GPS the same brake holds the position).
+    drift = {}
+    for health in (5, 0):
+        autopilot = make(gps__health=health, wind__speed=3.0, wind__towards_deg=0.0)
+        fly(autopilot, None, 6.0)
+        drift[health] = autopilot.state.position[0]
+        assert abs(autopilot.state.euler[0]) < 0.2 and abs(autopilot.state.euler[1]) < 0.2
+    assert abs(drift[5]) < 0.3 and drift[0] > 1.0

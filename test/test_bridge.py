@@ -562,14 +562,15 @@ def test_bring_up_sequence_through_the_services(bridged):
     time.sleep(0.2)
     assert positions == []
     m100.gps_health = 5
-    assert b.call(Trigger, '/bridge/set_local_pos_ref', Trigger.Request()).success
+    # The sim's names reach the same dji_sdk services.
+    assert b.call(Trigger, dji.SERVICE_LOCAL_POS_REF, Trigger.Request()).success
     b.wait_for(lambda: positions, 5, 'local_position')
-    assert b.call(Trigger, '/bridge/takeoff', Trigger.Request()).success
+    assert b.call(Trigger, dji.SERVICE_TAKEOFF, Trigger.Request()).success
     b.wait_for(lambda: status[-1] == dji.STATUS_IN_AIR, 20, 'in air')
     assert dji.STATUS_TAKING_OFF in status and positions[-1] > 1.0
     assert b.call(Trigger, '/bridge/land', Trigger.Request()).success
     b.wait_for(lambda: status[-1] == dji.STATUS_ON_GROUND, 20, 'landed')
-    assert dji.STATUS_LANDING in status
+    assert dji.STATUS_LANDING in status and dji.STATUS_FINISHING_LANDING in status
     released = b.call(SetBool, '/bridge/obtain_authority', SetBool.Request(data=False))
     assert released.success and not m100.authority and not b.node.authority_held
     # Go home while on the ground: refused, with DJI's result.

@@ -27,7 +27,10 @@ like the sim node (same topic names, types and QoS: reliable, depth 10):
   ``/bridge/obtain_authority`` (std_srvs/SetBool; true obtains, false releases;
   ``/dji_sdk/sdk_control_authority``), ``/bridge/set_local_pos_ref`` (Trigger), and
   ``/bridge/takeoff``, ``/bridge/land``, ``/bridge/go_home`` (Trigger;
-  ``/dji_sdk/drone_task_control`` task 4, 6, 1).
+  ``/dji_sdk/drone_task_control`` task 4, 6, 1). The same services are also offered under the
+  names the sim node uses (:mod:`quadrnn_ros.common.dji`: ``/dji_sdk/sdk_control_authority``,
+  ``/dji_sdk/set_local_pos_ref``, ``/dji_sdk/drone_task_control/takeoff``, ``/land``,
+  ``/go_home``), so a user or a script sees one interface on the sim and on the drone.
 * **Time**: every ``time_sync_period`` seconds ``/rosapi/get_time`` is called; the offset
   ``local - Manifold`` and the round trip are estimated NTP-style
   (:class:`quadrnn_ros.common.rosbridge.ClockSync`). Telemetry is held back until the first
@@ -77,7 +80,9 @@ parameters (ros2 param describe /bridge NAME for ranges):
   setpoint_timeout           s without a setpoint before the bridge brakes (default 0.15)
   stamp_source               manifold (stamp + clock offset) | arrival
 services: /bridge/obtain_authority (SetBool), /bridge/set_local_pos_ref, /bridge/takeoff,
-  /bridge/land, /bridge/go_home (Trigger). Topics and timing: docs/deployment.md.
+  /bridge/land, /bridge/go_home (Trigger), also as /dji_sdk/sdk_control_authority,
+  /dji_sdk/set_local_pos_ref, /dji_sdk/drone_task_control/{takeoff,land,go_home} (the sim's
+  names). Topics and timing: docs/deployment.md.
 """
 
 # name -> (default, description, (min, max) or None, read_only)
@@ -230,14 +235,17 @@ class BridgeNode(Node):
         self.create_subscription(Joy, dji.TOPIC_SETPOINT, self._on_setpoint, qos)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         services = MutuallyExclusiveCallbackGroup()
-        self.create_service(SetBool, '~/obtain_authority', self._on_authority,
-                            callback_group=services)
-        self.create_service(Trigger, '~/set_local_pos_ref', self._on_local_pos_ref,
-                            callback_group=services)
-        for name, task in (('takeoff', rosbridge.TASK_TAKEOFF), ('land', rosbridge.TASK_LAND),
-                           ('go_home', rosbridge.TASK_GO_HOME)):
-            self.create_service(Trigger, '~/' + name, self._task_handler(task),
-                                callback_group=services)
+        for name in ('~/obtain_authority', dji.SERVICE_AUTHORITY):
+            self.create_service(SetBool, name, self._on_authority, callback_group=services)
+        for name in ('~/set_local_pos_ref', dji.SERVICE_LOCAL_POS_REF):
+            self.create_service(Trigger, name, self._on_local_pos_ref, callback_group=services)
+        for name, shared, task in (
+                ('takeoff', dji.SERVICE_TAKEOFF, rosbridge.TASK_TAKEOFF),
+                ('land', dji.SERVICE_LAND, rosbridge.TASK_LAND),
+                ('go_home', dji.SERVICE_GO_HOME, rosbridge.TASK_GO_HOME)):
+            for service in ('~/' + name, shared):
+                self.create_service(Trigger, service, self._task_handler(task),
+                                    callback_group=services)
         self.create_timer(1.0 / values['brake_rate'], self._on_watchdog)
         self.create_timer(values['time_sync_period'], self._on_time_sync)
         self.create_timer(min(0.1, values['link_timeout'] / 2.0), self._on_link_check)

@@ -707,7 +707,7 @@ class Autopilot:
                       'clamped': 0}
         #: Flight status the telemetry reports (set by the bring-up state machine of
         #: :mod:`quadrnn_ros.plant.flight_tasks`); None: 1 on the ground, else 3.
-        self.reported_status = None
+        self.reported_status = None if cfg.start_in_air else dji.STATUS_ON_GROUND
         self._was_controller_brake = False
         self._channels = []
         self._build_environment()

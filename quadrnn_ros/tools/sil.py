@@ -1,7 +1,7 @@
 """Sim in the loop: the sim, trajectory and controller nodes in one process, lockstep.
 
 ``python -m quadrnn_ros sil [--duration S] [--json FILE] [--plot DIR] [--record FILE.mcap]
-[--params-file FILE] [--controller rnn|classical] [--seed N]``
+[--params-file FILE] [--controller rnn|classical] [--seed N] [--bring-up]``
 
 The three nodes run in ONE process on one rclpy ``SingleThreadedExecutor`` (measured faster
 than the ``MultiThreadedExecutor`` on two cores, see docs/interfaces.md), with the parameters of
@@ -15,6 +15,15 @@ with light Dryden turbulence.
 
 A passive recorder node keeps the ground truth (``/quadrnn/sim/ground_truth``), the applied
 inputs, the reference (``/quadrnn/reference``), the setpoints and the observer's weight norms.
+With ``--bring-up`` (``bring_up=True``) the vehicle starts on the ground (``start_in_air``
+false, flight status 1) and the runner flies the M100 bring-up through the sim's services, as a
+user would on the drone: ``/dji_sdk/sdk_control_authority`` (true), ``/dji_sdk/set_local_pos_ref``,
+``/dji_sdk/drone_task_control/takeoff`` (status 1 -> 2 -> 3 at ~1.2 m); the controller engages on
+status 3 by its own rules and ramps onto the reference; the flight phase starts when it is active
+and its ramp is over and lasts ``duration``; then ``/dji_sdk/drone_task_control/land`` (3 -> 4 ->
+5 -> 1). Tracking metrics and plots cover the flight phase only; ``bring_up`` in the metrics gives
+the phase times and the flight statuses seen.
+
 The metrics pair the ground truth with the reference of the same stamp (every 20 ms) and are the
 keys of ``evaluate`` (:func:`quadrnn_ros.tools.metrics.tracking_metrics`) plus ``wall_s`` and
 ``real_time_factor`` and the sim's counters.
@@ -46,6 +55,8 @@ IDLE_S = 0.005
 ALONE_CHECK_TICKS = 1000
 #: Stop early once the position error exceeds this [m] (a diverged run).
 STOP_ERROR_M = 10.0
+#: Bring-up: simulated seconds allowed for take-off plus engagement, and for the landing.
+BRING_UP_LIMIT_S = 20.0
 _NANO = 1_000_000_000
 
 
@@ -218,16 +229,18 @@ class _Recorder:
             self.weights_max_abs = max(self.weights_max_abs, value) \
                 if math.isfinite(value) else math.inf
 
-    def flight(self, until_ns=None):
+    def flight(self, until_ns=None, since_ns=None):
         """Return a :class:`Flight` of the samples that have both truth and reference.
 
-        ``until_ns``: keep the samples stamped at or before this time [ns] only.
+        ``until_ns``, ``since_ns``: keep the samples stamped in [since_ns, until_ns] [ns] only.
         """
         keys = sorted(k for k in set(self.truth) & set(self.reference)
-                      if until_ns is None or k <= until_ns)
+                      if (until_ns is None or k <= until_ns)
+                      and (since_ns is None or k >= since_ns))
         zero4 = (0.0, 0.0, 0.0, 0.0)
         limit = math.inf if until_ns is None else until_ns / _NANO + 1e-9
-        kept = [(t, a) for t, a in self.setpoints if t <= limit]
+        start = -math.inf if since_ns is None else since_ns / _NANO - 1e-9
+        kept = [(t, a) for t, a in self.setpoints if start <= t <= limit]
         setpoint_time = np.array([t for t, _ in kept])
         setpoints = np.array([a for _, a in kept]).reshape(-1, 5)
         return Flight(
@@ -365,6 +378,94 @@ def _check_alone(sim):
             'ROS_DOMAIN_ID (e.g. one per worker)')
 
 
+class _BringUp:
+    """The runner's side of the bring-up: service calls through a client node, phase times.
+
+    :meth:`poll` is called once per executor turn; ``phase`` goes 'calls' (authority, local
+    reference, take-off, one after the other), 'climbing' (until flight status 3), 'engaging'
+    (until the controller is active and its ramp is over), 'flying' (``duration``), 'landing'
+    (until status 1), 'done'. Times are simulated seconds.
+    """
+
+    CALLS = ('authority', 'local_pos_ref', 'takeoff')
+
+    def __init__(self, node, duration):
+        from quadrnn_ros.common import dji
+        from std_srvs.srv import SetBool, Trigger
+        self._set_bool, self._trigger = SetBool, Trigger
+        self.clients = {
+            'authority': node.create_client(SetBool, dji.SERVICE_AUTHORITY),
+            'local_pos_ref': node.create_client(Trigger, dji.SERVICE_LOCAL_POS_REF),
+            'takeoff': node.create_client(Trigger, dji.SERVICE_TAKEOFF),
+            'land': node.create_client(Trigger, dji.SERVICE_LAND)}
+        self.duration = float(duration)
+        self.phase = 'calls'
+        self.times = {}
+        self.statuses = []
+        self.answers = {}
+        self._pending = None
+        self._next_call = 0
+
+    def ready(self):
+        """Return True once every service has a server (discovery)."""
+        return all(client.service_is_ready() for client in self.clients.values())
+
+    def _call(self, name):
+        if name == 'authority':
+            request = self._set_bool.Request(data=True)
+        else:
+            request = self._trigger.Request()
+        self._pending = (name, self.clients[name].call_async(request))
+
+    def _answered(self):
+        """Return the pending call's response once it arrived (None while waiting)."""
+        name, future = self._pending
+        if not future.done():
+            return None
+        response = future.result()
+        self.answers[name] = response.message
+        if not response.success:
+            raise RuntimeError(f'bring-up: {name} refused: {response.message}')
+        self._pending = None
+        return response
+
+    def poll(self, t, sim, controller):
+        """Advance the bring-up at simulated time ``t`` [s]; return the phase."""
+        status = sim.tasks.status
+        if not self.statuses or self.statuses[-1] != status:
+            self.statuses.append(status)
+        if self.phase == 'calls':
+            if self._pending is None:
+                self._call(self.CALLS[self._next_call])
+            elif self._answered() is not None:
+                self._next_call += 1
+                if self._next_call == len(self.CALLS):
+                    self.times['takeoff_call_s'] = t
+                    self.phase = 'climbing'
+        elif self.phase == 'climbing':
+            if status == 3:
+                self.times['in_air_s'] = t
+                self.phase = 'engaging'
+        elif self.phase == 'engaging':
+            result = controller._last_result
+            if result is not None and result.diagnostics.mode == 'active' \
+                    and not result.diagnostics.ramping:
+                self.times['flight_start_s'] = t
+                self.phase = 'flying'
+        elif self.phase == 'flying':
+            if t >= self.times['flight_start_s'] + self.duration - 1e-9:
+                self.times['flight_end_s'] = t
+                self._call('land')
+                self.phase = 'landing'
+        elif self.phase == 'landing':
+            if self._pending is not None:
+                self._answered()
+            elif status == 1:
+                self.times['landed_s'] = t
+                self.phase = 'done'
+        return self.phase
+
+
 def _wait_for_graph(executor, sim, nodes, timeout=10.0):
     """Spin until every publisher the flight needs is matched (in-process discovery)."""
     from quadrnn_ros.common import dji
@@ -409,12 +510,14 @@ def _turn(executor):
 
 
 def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_file=None,
-        record=None, progress=None, domain_id=None, hook=None):
+        record=None, progress=None, domain_id=None, hook=None, bring_up=False):
     """Fly one SIL run and return its :class:`Flight` (metrics in ``flight.metrics``).
 
     Args:
         config: per-node parameter values (see :func:`run_overrides`).
-        duration: simulated time [s] to fly.
+        duration: simulated time [s] to fly (with ``bring_up``: of the flight phase).
+        bring_up: start on the ground and fly the bring-up through the services (see the
+            module docstring); False: start in the air (the configuration's start).
         seed: run seed (see :func:`run_overrides`).
         controller: 'rnn' | 'classical' | None (the configuration's).
         params_file: optional ROS parameter YAML applied over the package's config files.
@@ -446,6 +549,10 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
     if params_file is not None and not os.path.isfile(params_file):
         raise ValueError(f'params file not found: {params_file}')
     overrides = run_overrides(config, seed, controller)
+    if bring_up:
+        overrides['sim']['start_in_air'] = False
+        position = list(overrides['sim'].get('initial_position', [0.0, 0.0, 0.0]))
+        overrides['sim']['initial_position'] = [float(position[0]), float(position[1]), 0.0]
     _setup_environment()
     context = Context()
     # No rclpy signal handlers: they would shut the context down under the loop below, which
@@ -472,6 +579,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
                                           start_parameter_services=False)
         nodes['recorder'] = recorder_node
         recorder = _Recorder(recorder_node)
+        bring = _BringUp(recorder_node, duration) if bring_up else None
         sim = nodes['sim']
         for name, node in nodes.items():
             detached[name] = _detach_event_handlers(node)
@@ -479,6 +587,11 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         for name in NODE_NAMES + ('recorder',):
             executor.add_node(nodes[name])
         _wait_for_graph(executor, sim, nodes)
+        deadline = time.monotonic() + 10.0
+        while bring is not None and not bring.ready():
+            if time.monotonic() > deadline:
+                raise RuntimeError('SIL: the sim offers no bring-up services')
+            _turn(executor)
         if record is not None:
             bag = _BagRecorder(recorder_node, record, lambda: sim.autopilot.tick * sim._dt_ns)
             bag.subscribe_all()
@@ -486,13 +599,22 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
                 _turn(executor)
         sim.start()
         end_tick = int(round(duration / sim.autopilot.dt))
-        wall_limit = WALL_LIMIT_PER_SIM_S * duration + 30.0
+        total = duration + (2.0 * BRING_UP_LIMIT_S if bring_up else 0.0)
+        wall_limit = WALL_LIMIT_PER_SIM_S * total + 30.0
         started = time.monotonic()
         next_report = 0.0
         diverged_early = False
-        while sim.autopilot.tick < end_tick:
+        while (bring.phase != 'done') if bring is not None else sim.autopilot.tick < end_tick:
             if hook is not None:
                 hook(nodes)
+            if bring is not None:
+                now_s = sim.autopilot.time
+                bring.poll(now_s, sim, nodes['controller'])
+                limit = bring.times.get('flight_end_s', bring.times.get(
+                    'takeoff_call_s', 0.0) + duration) + BRING_UP_LIMIT_S
+                if now_s > limit:
+                    raise RuntimeError(f'SIL bring-up stuck in phase {bring.phase} at '
+                                       f'{now_s:.2f} s (flight statuses {bring.statuses})')
             if not _turn(executor) and sim.waiting:
                 # Every node is in this executor and delivery is synchronous: an idle executor
                 # means the controller decided not to answer (disabled, waiting for in-air
@@ -511,6 +633,10 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
                 raise RuntimeError(f'SIL stuck: {sim.autopilot.time:.2f} s of {duration} s '
                                    f'simulated after {now - started:.1f} s wall')
         end_ns = end_tick * sim._dt_ns
+        since_ns = None
+        if bring is not None:
+            since_ns = int(round(bring.times['flight_start_s'] * _NANO))
+            end_ns = int(round(bring.times['flight_end_s'] * _NANO))
         for _ in range(20):  # until the reference of the last instant reaches the recorder
             if end_ns in recorder.reference or diverged_early:
                 break
@@ -518,20 +644,20 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         wall = time.monotonic() - started
         if progress is not None:
             progress(min(sim.autopilot.time, duration), duration, wall)
-        flight = recorder.flight(until_ns=end_ns)
+        flight = recorder.flight(until_ns=end_ns, since_ns=since_ns)
         if len(flight.time) < 2:
             raise RuntimeError('SIL recorded no paired ground truth and reference')
         metrics = tracking_metrics(flight.time, flight.position, flight.ref_position,
                                    flight.euler[:, 2], flight.ref_yaw, flight.inputs,
                                    recorder.weights_max_abs)
         stats = sim.autopilot.stats
-        flown = min(sim.autopilot.time, duration)
+        flown = sim.autopilot.time if bring is not None else min(sim.autopilot.time, duration)
         controller_values = nodes['controller']._values
         flight.metrics = {
             'scenario': 'sil_lemniscate' if nodes['trajectory']._values['shape'] == 'lemniscate'
             else 'sil_' + str(nodes['trajectory']._values['shape']),
             'controller': controller_values['controller'],
-            'duration_s': float(flight.time[-1]),
+            'duration_s': float(flight.time[-1] - (flight.time[0] if bring is not None else 0.0)),
             **metrics,
             'diverged': bool(metrics['diverged'] or diverged_early),
             'wall_s': wall,
@@ -545,6 +671,9 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
             'lockstep_timeouts': int(sim.lockstep_timeouts),
             'unanswered_chunks': int(sim.unanswered_chunks),
         }
+        if bring is not None:
+            flight.metrics['bring_up'] = {**bring.times, 'flight_statuses': bring.statuses,
+                                          'setpoints_ignored': int(sim.ignored_setpoints)}
         if bag is not None:
             flight.metrics['bag_messages'] = bag.messages
             bag.close()
@@ -702,6 +831,9 @@ def main(argv=None):
                         help="position law (default: the configuration's, rnn)")
     parser.add_argument('--seed', type=int, default=0, help='run seed (default 0)')
     parser.add_argument('--quiet', action='store_true', help='no progress output')
+    parser.add_argument('--bring-up', action='store_true',
+                        help='start on the ground: authority, local reference, take-off, '
+                             'fly --duration s, land (metrics over the flight phase)')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     _setup_environment()
     signal.signal(signal.SIGTERM, _interrupt)
@@ -714,7 +846,7 @@ def main(argv=None):
     try:
         flight = fly(duration=args.duration, seed=args.seed, controller=args.controller,
                      params_file=args.params_file, record=args.record,
-                     progress=None if args.quiet else progress)
+                     progress=None if args.quiet else progress, bring_up=args.bring_up)
     except (ValueError, RuntimeError) as error:
         print(f'\nquadrnn_ros sil: {error}', file=sys.stderr)
         return 1

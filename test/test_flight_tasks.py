@@ -29,7 +29,7 @@ def run(tasks, seconds, statuses=None):
 
 
 def reported_status(tasks):
-    """The status the flight_status telemetry carries (sampled at 50 Hz)."""
+    """Return the status the flight_status telemetry carries (sampled at 50 Hz)."""
     samples = [s for s in tasks.autopilot.pop_telemetry() if s.topic == 'flight_status']
     return samples[-1].data['status'][0]
 

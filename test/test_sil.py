@@ -55,6 +55,27 @@ def test_sil_is_deterministic():
         assert first[key] == again[key], key
 
 
+def test_bring_up_from_the_ground_takes_off_flies_and_lands_through_the_services():
+    flight = sil.fly(duration=6.0, seed=0, bring_up=True)
+    metrics = flight.metrics
+    bring = metrics['bring_up']
+    print(json.dumps(metrics, indent=1))
+    assert bring['flight_statuses'] == [1, 2, 3, 4, 5, 1]
+    assert bring['takeoff_call_s'] < bring['in_air_s'] < bring['flight_start_s'] \
+        < bring['flight_end_s'] < bring['landed_s']
+    assert bring['in_air_s'] < 3.0  # DJI's take-off to ~1.2 m
+    assert bring['landed_s'] - bring['flight_end_s'] < 8.0
+    # Metrics cover the flight phase only: after the take-off and the engagement ramp.
+    assert metrics['duration_s'] == pytest.approx(6.0, abs=0.03)
+    assert flight.time[0] == pytest.approx(bring['flight_start_s'], abs=0.03)
+    assert flight.time[-1] == pytest.approx(bring['flight_end_s'], abs=0.03)
+    assert max(metrics['max_error_m']) <= 0.10 and not metrics['diverged']
+    assert metrics['failsafe_activations'] == 0 and metrics['setpoints_rejected'] == 0
+    assert metrics['lockstep_timeouts'] == 0
+    # The flight phase starts on the reference (2 m up), not on the take-off height.
+    assert flight.position[0][2] == pytest.approx(2.0, abs=0.1)
+
+
 def test_a_controller_that_does_not_answer_does_not_stall_the_run():
     # Stamped at sampling time, 60 ms old data never counts as fresh for the controller's
     # 60 ms state timeout: it waits and publishes nothing. The idle executor lets the sim go

@@ -371,3 +371,109 @@ def test_a_malformed_serialized_joy_is_dropped_and_reported_under_its_name(ros_c
     assert 'sequence size exceeds remaining buffer' not in err
     sim.destroy_node()
     sender.destroy_node()
+
+
+class Ground(Responder):
+    """A responder that also records flight status, GPS health, the remote and local_position."""
+
+    def __init__(self, context, axes_for):
+        super().__init__(context, axes_for)
+        self.statuses, self.gps, self.rc, self.positions = [], [], [], []
+        self.create_subscription(UInt8, dji.TOPIC_FLIGHT_STATUS, self._on_status, 10)
+        self.create_subscription(UInt8, dji.TOPIC_GPS_HEALTH,
+                                 lambda msg: self.gps.append(msg.data), 10)
+        self.create_subscription(Joy, dji.TOPIC_RC, lambda msg: self.rc.append(msg), 10)
+        self.create_subscription(PointStamped, dji.TOPIC_LOCAL_POSITION,
+                                 lambda msg: self.positions.append(msg), 10)
+
+    def _on_status(self, msg):
+        if not self.statuses or self.statuses[-1] != msg.data:
+            self.statuses.append(msg.data)
+
+
+def hover(_t):
+    return [0.0, 0.0, 8.945 + 0.7389 * 2.355 * 9.81, 0.0, dji.DEFAULT_FLAG]
+
+
+def call(executor, node, kind, name, request):
+    client = node.create_client(kind, name)
+    spin_until(executor, client.service_is_ready, timeout=10.0)
+    future = client.call_async(request)
+    spin_until(executor, future.done, timeout=10.0)
+    return future.result()
+
+
+def test_bring_up_through_the_services_and_topics_from_the_ground(ros_context):
+    from std_srvs.srv import SetBool, Trigger
+    sim = make_sim(ros_context, Parameter('start_in_air', value=False),
+                   Parameter('initial_position', value=[0.0, 0.0, 0.0]),
+                   Parameter('gps.health', value=3), Parameter('rc.mode', value='P'))
+    ground = Ground(ros_context, hover)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(sim)
+    executor.add_node(ground)
+    spin_until(executor, lambda: sim.autopilot.time >= 0.5, timeout=30.0)
+    assert ground.statuses == [dji.STATUS_ON_GROUND]
+    assert ground.gps[-1] == 3 and len(ground.gps) == pytest.approx(26, abs=2)  # 50 Hz
+    assert list(ground.rc[-1].axes) == [0.0, 0.0, 0.0, 0.0, dji.RC_MODE_P, dji.RC_GEAR_DOWN]
+    assert ground.positions == []  # no local_position before set_local_pos_ref
+    assert sim.ignored_setpoints > 0 and sim.autopilot.stats['received'] == 0
+    assert call(executor, ground, Trigger, dji.SERVICE_TAKEOFF, Trigger.Request()).message \
+        == 'takeoff: no control authority'
+    refused = call(executor, ground, SetBool, dji.SERVICE_AUTHORITY, SetBool.Request(data=True))
+    assert not refused.success and 'F' in refused.message
+    sim.set_parameters([Parameter('rc.mode', value='F')])
+    assert call(executor, ground, SetBool, dji.SERVICE_AUTHORITY,
+                SetBool.Request(data=True)).success
+    refused = call(executor, ground, Trigger, dji.SERVICE_LOCAL_POS_REF, Trigger.Request())
+    assert not refused.success and 'GPS health 3' in refused.message
+    sim.set_parameters([Parameter('gps.health', value=5)])
+    assert call(executor, ground, Trigger, dji.SERVICE_LOCAL_POS_REF, Trigger.Request()).success
+    spin_until(executor, lambda: ground.positions, timeout=10.0)
+    assert ground.positions[-1].header.frame_id == '/local'
+    assert call(executor, ground, Trigger, dji.SERVICE_TAKEOFF, Trigger.Request()).success
+    spin_until(executor, lambda: ground.statuses[-1] == dji.STATUS_IN_AIR, timeout=30.0)
+    assert ground.statuses == [1, 2, 3]
+    assert ground.positions[-1].point.z == pytest.approx(1.15, abs=0.1)
+    flown = sim.tasks.counts['setpoints_flown']
+    spin_until(executor, lambda: sim.tasks.counts['setpoints_flown'] > flown + 10, timeout=10.0)
+    assert call(executor, ground, Trigger, dji.SERVICE_LAND, Trigger.Request()).success
+    spin_until(executor, lambda: ground.statuses[-1] == dji.STATUS_ON_GROUND, timeout=30.0)
+    assert ground.statuses == [1, 2, 3, 4, 5, 1]
+    assert sim.autopilot.state.position[2] < 0.02
+    assert not call(executor, ground, Trigger, dji.SERVICE_GO_HOME, Trigger.Request()).success
+    assert sim.lockstep_timeouts == 0
+    sim.destroy_node()
+    ground.destroy_node()
+
+
+def test_a_ground_frame_roll_at_yaw_90_deg_pitches_and_limits_apply_on_the_topic(ros_context):
+    roll = 0.1
+    ground_flag = dji.VERTICAL_THRUST | dji.HORIZONTAL_ANGLE | dji.YAW_ANGLE
+
+    def axes_for(t):
+        if 1.0 <= t < 1.2:  # 31 deg: beyond the M100's 30 deg, rejected
+            return [math.radians(31.0), 0.0, 40.0, NORTH, ground_flag]
+        return [roll, 0.0, HOVER_PERCENT, NORTH, ground_flag]
+
+    sim = make_sim(ros_context, Parameter('initial_yaw', value=NORTH),
+                   Parameter('attitude_emulation', value='first_order'),
+                   Parameter('lockstep_timeout', value=0.05))
+    responder = Responder(ros_context, axes_for)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(sim)
+    executor.add_node(responder)
+    spin_until(executor, lambda: sim.autopilot.time >= 2.5, timeout=30.0)
+    for _ in range(5):
+        executor.spin_once(timeout_sec=0.01)
+    q = responder.last[dji.TOPIC_ATTITUDE].quaternion
+    x, y, z, w = q.x, q.y, q.z, q.w
+    body_x = np.array([1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w)])
+    # Facing north, a ground-frame roll of +0.1 rad pitches the nose up by 0.1 rad (the thrust
+    # leans south), it does not roll the vehicle.
+    np.testing.assert_allclose(body_x, euler_to_matrix(0.0, -roll, NORTH)[:, 0], atol=0.01)
+    assert responder.last[dji.TOPIC_VELOCITY].vector.y < -0.3
+    stats = sim.autopilot.stats
+    assert stats['rejected_by_reason']['tilt'] == pytest.approx(10, abs=1)
+    sim.destroy_node()
+    responder.destroy_node()

@@ -839,3 +839,74 @@ def test_engagement_is_bumpless_within_the_tilt_slew_rate(event):
     # alone is already smooth: the learned compensation is handed to the trim.)
     if event != 'reset_observer':
         assert _largest_tilt_step(event, 1.0e3) > 1.5 * slew * PERIOD
+
+
+# -- the M100's edges: frame bit, GPS, the bring-up sequence ---------------------------------
+def test_a_ground_frame_flag_sends_the_law_angles_rotated_by_the_measured_yaw():
+    ground = dji.VERTICAL_THRUST | dji.HORIZONTAL_ANGLE | dji.YAW_ANGLE | dji.HORIZONTAL_GROUND
+    north = math.pi / 2.0
+    offset = hover_reference(position=(0.3, 0.0, 2.0), yaw=north)
+    results = {}
+    for flag in (dji.DEFAULT_FLAG, ground):
+        supervisor = make(require_in_air=False, flag=flag, tilt_slew_rate=100.0)
+        supervisor.enable()
+        sent = None
+        for k in range(5):
+            t = k * PERIOD
+            sent = supervisor.step(t, measurements(t, euler=(0.0, 0.0, north)),
+                                   Sample(offset, t)).setpoint
+        results[flag] = sent
+    body, ground_sent = results[dji.DEFAULT_FLAG], results[ground]
+    assert ground_sent.flag == ground and abs(body.roll) > 0.01  # the law asks for a tilt
+    # What the ground-frame setpoint means at yaw 90 deg is what the body one says.
+    assert dji.ground_to_body_angles(ground_sent.roll, ground_sent.pitch, north) == \
+        pytest.approx((body.roll, body.pitch), abs=1e-6)
+    # Small-angle picture: facing north, body pitch is ground -roll, body roll ground pitch.
+    assert ground_sent.roll == pytest.approx(-body.pitch, abs=0.01)
+    assert ground_sent.pitch == pytest.approx(body.roll, abs=0.01)
+
+
+def test_the_failsafe_holds_level_without_gps_and_brakes_with_it():
+    for health, expected in ((None, dji.BRAKE_FLAG), (5, dji.BRAKE_FLAG), (3, dji.BRAKE_FLAG),
+                             (2, dji.LEVEL_HOLD_FLAG), (0, dji.LEVEL_HOLD_FLAG)):
+        supervisor = make(require_in_air=False)
+        supervisor.enable()
+        ok = measurements(0.0)
+        if health is not None:
+            ok.gps_health = Sample(health, 0.0)
+        assert supervisor.step(0.0, ok, Sample(hover_reference(), 0.0)).setpoint.flag == \
+            dji.DEFAULT_FLAG
+        stale = measurements(1.0, stamp=0.0)  # state older than state_timeout: failsafe
+        stale.gps_health = ok.gps_health
+        result = supervisor.step(1.0, stale, Sample(hover_reference(), 1.0))
+        assert result.diagnostics.mode == MODE_FAILSAFE
+        assert result.setpoint.flag == expected and result.setpoint.to_axes()[:4] == [0.0] * 4
+        if expected == dji.LEVEL_HOLD_FLAG:
+            assert 'level hold: GPS health' in result.diagnostics.reason
+        assert supervisor.request_enable(False, 10.0)[0]  # the hand-over is the same hold
+        assert supervisor.step(1.02, stale).setpoint.flag == expected
+
+
+def test_engagement_through_the_bring_up_sequence():
+    """Status 1 -> 2 -> 3 -> 4 -> 5 -> 1: it flies in 3 only, publishes nothing in 1, 2, 4, 5."""
+    supervisor = make()
+    supervisor.enable()
+    sequence = [(1, 0.0), (2, 0.3), (3, 1.2), (4, 1.2), (5, 0.0), (1, 0.0), (2, 0.3), (3, 1.2)]
+    t = 0.0
+    modes = []
+    for status, height in sequence:
+        for _ in range(10):
+            t += PERIOD
+            result = supervisor.step(t, measurements(t, position=(0.0, 0.0, height),
+                                                     status=status),
+                                     Sample(hover_reference(), t))
+            if status == dji.STATUS_IN_AIR:
+                assert result.setpoint is not None and result.setpoint.flag == dji.DEFAULT_FLAG
+            else:
+                assert result.setpoint is None and result.diagnostics.mode == MODE_WAITING
+                assert f'flight status {status}' in result.diagnostics.reason
+        modes.append(result.diagnostics.mode)
+    assert modes == ['waiting', 'waiting', 'active', 'waiting', 'waiting', 'waiting', 'waiting',
+                     'active']
+    # Engaging at 1.2 m ramps from the measured position: no step towards the 2 m reference.
+    assert not supervisor.landed

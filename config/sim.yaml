@@ -13,6 +13,7 @@ sim:
     seed: 0                       # turbulence, sensor noise and drops, attitude RNN
     physics_rate_hz: 1000.0       # RK4 and attitude loop [Hz]
     initial_position: [0.0, 0.0, 2.0]   # m, ENU; starts in the air at rest (hover)
+    start_in_air: true            # false: on the ground (z = 0), status 1; bring-up services
     initial_yaw: 0.0              # rad, ENU
     attitude_emulation: backstepping    # backstepping (paper's attitude law) | first_order | second_order
     model_error: -0.2             # emulated attitude law's m, J, damping vs the plant
@@ -24,7 +25,18 @@ sim:
     thrust_map:                   # the vehicle's own map: percent = offset + slope * newtons
       offset_percent: 8.945
       slope: 0.7389               # %/N
-    max_tilt: 0.6108652381980153  # rad (35 deg): larger angle setpoints are rejected
+    # setpoint ranges of the M100 (Onboard SDK 3.x appendix): angle and thrust beyond them are
+    # rejected, velocities and yaw rate clamped
+    max_tilt: 0.5235987755982988  # rad (30 deg)
+    limits:
+      thrust_min_percent: 10.0    # %
+      thrust_max_percent: 100.0   # %
+      max_vertical_speed: 4.0     # m/s
+      max_horizontal_speed: 10.0  # m/s per axis
+      max_yaw_rate: 1.7453292519943295  # rad/s (100 deg/s)
+    gps: {health: 5}              # 0..5 on /dji_sdk/gps_health; local ref needs > 3
+    guidance: false               # true: horizontal velocity flies without GPS
+    rc: {mode: F}                 # remote mode switch F | A | P; API control needs F
     setpoint_timeout: 0.5         # s without a valid setpoint -> the autopilot brakes, hovers
     # -- environment ---------------------------------------------------------------------------
     wind:
@@ -54,6 +66,7 @@ sim:
       gust: {start: 0.0, velocity: [0.0, 0.0, 0.0]}   # wind step [m/s], ENU
       motor: {index: 0, start: 0.0, fraction: 0.0}    # rotor 1..4 loses a thrust fraction
       payload: {start: 0.0, mass: 0.0}                # kg added to the plant
+      gps: {start: 0.0, duration: 0.0, health: 0}     # GPS health during the window
     # -- timing ----------------------------------------------------------------------------------
     lockstep: true                # false: real time (interactive use)
     lockstep_period: 0.02         # s of simulated time per chunk (the control period)

@@ -65,3 +65,36 @@ def test_the_controller_parameter_table_in_the_docs_matches_the_node():
     for name, (default, *_) in controller_node.PARAMETERS.items():
         documented = rows[name].split(' (')[0]   # '34 (0x22)' -> '34'
         assert documented == str(default), name
+
+
+def _sim_parameters(name):
+    data = yaml.safe_load((CONFIG / name).read_text(encoding='utf-8'))
+    return flatten(data['sim']['ros__parameters'])
+
+
+def test_the_sim_file_is_the_sim_defaults():
+    """config/sim.yaml spells out the node's defaults (the M100's documented limits)."""
+    from quadrnn_ros.nodes.sim_node import NODE_PARAMETERS
+    from quadrnn_ros.plant.autopilot import PARAMETERS
+    defaults = {spec.name: spec.default for spec in PARAMETERS + NODE_PARAMETERS}
+    values = _sim_parameters('sim.yaml')
+    assert set(values) <= set(defaults)
+    differing = {name: (defaults[name], value) for name, value in values.items()
+                 if defaults[name] != value}
+    assert differing == {}
+
+
+@pytest.mark.parametrize('name', ['controller.yaml', 'controller_m100.yaml'])
+def test_the_controller_limits_stay_within_the_sims(name):
+    """The controller never commands what the simulated M100 rejects or clamps."""
+    import math
+    from quadrnn_ros.plant.autopilot import default_params
+    sim = default_params()
+    for path in ('sim.yaml', 'sil_realistic.yaml'):
+        sim.update(_sim_parameters(path))
+    defaults = {key: value[0] for key, value in controller_node.PARAMETERS.items()}
+    controller = {**defaults, **_parameters(name)}
+    assert math.radians(controller['tilt_max_deg']) <= sim['max_tilt'] + 1e-12
+    assert sim['limits.thrust_min_percent'] <= controller['thrust_map.min_percent']
+    assert controller['thrust_map.max_percent'] <= sim['limits.thrust_max_percent']
+    assert math.radians(controller['yaw_rate_max_deg']) <= sim['limits.max_yaw_rate'] + 1e-12

@@ -626,3 +626,29 @@ def test_enable_and_reset_observer_over_topics_slew_the_tilt_command(rig):
     item.step(100)
     steps, _ = steps_after(index, (before.roll, before.pitch))
     assert max(steps) <= largest, max(steps)
+
+
+def test_remote_mode_and_gps_health_in_diagnostics_and_a_level_hold_without_gps(rig):
+    rig = rig()
+    drone, controller = rig.drone, rig.controller
+    gps_pub = drone.create_publisher(UInt8, dji.TOPIC_GPS_HEALTH, 10)
+    rc_pub = drone.create_publisher(Joy, dji.TOPIC_RC, 10)
+
+    def publish(health, mode):
+        gps_pub.publish(UInt8(data=health))
+        rc_pub.publish(Joy(axes=[0.0, 0.0, 0.0, 0.0, mode, dji.RC_GEAR_DOWN]))
+
+    assert rig.run_until(lambda: len(drone.joys) >= 5)
+    for _ in range(20):
+        publish(2, dji.RC_MODE_P)
+        rig.step()
+    values = {pair.key: pair.value for pair in controller.diagnostic_status().values}
+    assert values['rc_mode'] == 'P' and values['gps_health'] == '2'
+    drone.streaming = False  # stale state: failsafe, which cannot be DJI's brake without GPS
+    for _ in range(10):
+        publish(2, dji.RC_MODE_F)
+        rig.step()
+    last = dji.Setpoint.from_axes(drone.joys[-1][1])
+    assert last.flag == dji.LEVEL_HOLD_FLAG and last.to_axes()[:4] == [0.0] * 4
+    values = {pair.key: pair.value for pair in controller.diagnostic_status().values}
+    assert values['rc_mode'] == 'F' and values['mode'] == 'failsafe'

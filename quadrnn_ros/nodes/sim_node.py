@@ -653,7 +653,10 @@ def help_text():
     """Return the ``--help`` text: usage and every parameter with its default."""
     return usage('sim', [(spec.name, spec.default, spec.description)
                          for spec in ap_core.PARAMETERS + NODE_PARAMETERS],
-                 'A simulated DJI Matrice 100 on the dji_sdk topics; it publishes /clock.')
+                 'A simulated DJI Matrice 100 on the dji_sdk topics; it publishes /clock.\n'
+                 'services: /dji_sdk/sdk_control_authority (SetBool), '
+                 '/dji_sdk/set_local_pos_ref,\n  /dji_sdk/drone_task_control/takeoff, /land, '
+                 '/go_home (Trigger); start_in_air:=false starts on the ground.')
 
 
 def main(argv=None):

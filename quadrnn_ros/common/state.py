@@ -16,11 +16,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: Slices of the 12-vector: position [m], velocity [m/s] (ENU), ZYX Euler angles [rad],
+#: Euler-angle rates [rad/s].
 POS = slice(0, 3)
 VEL = slice(3, 6)
 ATT = slice(6, 9)
 RATE = slice(9, 12)
 STATE_SIZE = 12
+#: Indices of single entries: x, y, z [m]; vx, vy, vz [m/s]; roll, pitch, yaw [rad].
+X, Y, Z = 0, 1, 2
+VX, VY, VZ = 3, 4, 5
+ROLL, PITCH, YAW = 6, 7, 8
 
 
 @dataclass

@@ -78,7 +78,8 @@ import numpy as np
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.params import load_vehicle
 from quadrnn_ros.common.rotations import euler_rates_to_body_rates, euler_to_quaternion, wrap_angle
-from quadrnn_ros.common.state import ATT, POS, RATE, State, VEL
+from quadrnn_ros.common.state import (ATT, PITCH, POS, RATE, ROLL, State, VEL, VZ, X, Y, YAW,
+                                      Z)
 from quadrnn_ros.control.backstepping import AttitudeBackstepping, AttitudeGains
 from quadrnn_ros.control.contract import Limits, thrust_vector_to_attitude
 from quadrnn_ros.control.rnn import RNNConfig, RNNObserver
@@ -969,7 +970,7 @@ class Autopilot:
         self._integral = [0.0, 0.0, 0.0]
         self._hold_xy = None
         self._hold_z = None
-        self._yaw_target = float(x[8])
+        self._yaw_target = float(x[YAW])
 
     def _velocity_loop(self, active, x):
         """Return (ax, ay, az) [m/s^2] ENU from the velocity/height commands (None if not used)."""
@@ -982,13 +983,13 @@ class Autopilot:
             vx_d = max(-limit, min(limit, sp.roll))
             vy_d = max(-limit, min(limit, sp.pitch))
             if active.frame == 'body':
-                c, s = math.cos(x[8]), math.sin(x[8])
+                c, s = math.cos(x[YAW]), math.sin(x[YAW])
                 vx_d, vy_d = c * vx_d - s * vy_d, s * vx_d + c * vy_d
             if active.stable and vx_d == 0.0 and vy_d == 0.0:
                 if self._hold_xy is None:
-                    self._hold_xy = (float(x[0]), float(x[1]))
-                vx_d = loop.position_hold_gain * (self._hold_xy[0] - x[0])
-                vy_d = loop.position_hold_gain * (self._hold_xy[1] - x[1])
+                    self._hold_xy = (float(x[X]), float(x[Y]))
+                vx_d = loop.position_hold_gain * (self._hold_xy[0] - x[X])
+                vy_d = loop.position_hold_gain * (self._hold_xy[1] - x[Y])
             else:
                 self._hold_xy = None
             for axis, v_d in ((0, vx_d), (1, vy_d)):
@@ -997,17 +998,17 @@ class Autopilot:
                     axis, loop.horizontal_integral * error * dt, loop.integral_limit)
         if active.vertical in ('velocity', 'position'):
             if active.vertical == 'position':
-                vz_d = loop.height_gain * (sp.z - x[2])
+                vz_d = loop.height_gain * (sp.z - x[Z])
             else:
                 vz_d = sp.z
                 if active.stable and vz_d == 0.0:
                     if self._hold_z is None:
-                        self._hold_z = float(x[2])
-                    vz_d = loop.position_hold_gain * (self._hold_z - x[2])
+                        self._hold_z = float(x[Z])
+                    vz_d = loop.position_hold_gain * (self._hold_z - x[Z])
                 else:
                     self._hold_z = None
             vz_d = max(-loop.max_vertical_speed, min(loop.max_vertical_speed, vz_d))
-            error = vz_d - x[5]
+            error = vz_d - x[VZ]
             accel[2] = loop.vertical_gain * error + self._integrate(
                 2, loop.vertical_integral * error * dt, loop.integral_limit)
         return accel
@@ -1037,13 +1038,13 @@ class Autopilot:
         if active.horizontal == 'velocity':
             up = gravity + (az if az is not None else 0.0)
             u1, roll, pitch, _, _ = thrust_vector_to_attitude(
-                (mass * ax, mass * ay, mass * up), float(x[8]), self._loop_limits)
+                (mass * ax, mass * ay, mass * up), float(x[YAW]), self._loop_limits)
             if thrust is None:
                 thrust = u1
         else:
             roll, pitch = sp.roll, sp.pitch
             if active.frame == 'ground':
-                roll, pitch = dji.ground_to_body_angles(roll, pitch, x[8])
+                roll, pitch = dji.ground_to_body_angles(roll, pitch, x[YAW])
             if thrust is None:
                 tilt_cos = max(math.cos(roll) * math.cos(pitch), 0.5)
                 thrust = mass * (gravity + az) / tilt_cos
@@ -1122,12 +1123,11 @@ class Autopilot:
             phi = self._second_order_transition
             x_new[ATT] = wrap_angle(target + phi[:, 0, 0] * error + phi[:, 0, 1] * rate)
             x_new[RATE] = phi[:, 1, 0] * error + phi[:, 1, 1] * rate
-        if x_new[2] < 0.0:
-            x_new[2] = 0.0
-            x_new[5] = max(x_new[5], 0.0)
-        yaw = x_new[8]
-        if not -math.pi <= yaw < math.pi:
-            x_new[8] = (yaw + math.pi) % (2.0 * math.pi) - math.pi
+        if x_new[Z] < 0.0:
+            x_new[Z] = 0.0
+            x_new[VZ] = max(x_new[VZ], 0.0)
+        if not -math.pi <= x_new[YAW] < math.pi:
+            x_new[YAW] = wrap_angle(float(x_new[YAW]))
         self._x = x_new
         self._u = u
         self._w_bar = w_bar
@@ -1163,7 +1163,7 @@ class Autopilot:
     def _sample(self, tick):
         """Take every channel's sample due at ``tick`` from the true state."""
         x = self._x
-        roll, pitch, yaw = float(x[6]), float(x[7]), float(x[8])
+        roll, pitch, yaw = float(x[ROLL]), float(x[PITCH]), float(x[YAW])
         data = None
         for channel in self._channels:
             if channel.next_tick != tick:
@@ -1175,9 +1175,9 @@ class Autopilot:
 
     def _measurements(self, x, roll, pitch, yaw):
         t = self.tick * self.dt
-        position = (float(x[0]), float(x[1]), float(x[2]))
-        velocity = (float(x[3]), float(x[4]), float(x[5]))
-        rates = (float(x[9]), float(x[10]), float(x[11]))
+        position = tuple(float(v) for v in x[POS])
+        velocity = tuple(float(v) for v in x[VEL])
+        rates = tuple(float(v) for v in x[RATE])
         quaternion = tuple(float(v) for v in euler_to_quaternion(roll, pitch, yaw))
         d_p = d_a = (0.0, 0.0, 0.0)
         if self.disturbance is not None:

@@ -18,6 +18,8 @@ import math
 
 import numpy as np
 
+from quadrnn_ros.common.state import PITCH, ROLL, VEL, YAW
+
 
 class Mixer:
     """Map between the control inputs u1..u4 and rotor speeds (paper eq. 2)."""
@@ -183,8 +185,8 @@ class QuadrotorModel:
             wind: wind velocity (3,) [m/s] ENU.
             speed_sum: sum of the four rotor speeds [rad/s].
         """
-        v = [float(x[3 + i]) - float(wind[i]) for i in range(3)]
-        phi, theta, psi = float(x[6]), float(x[7]), float(x[8])
+        v = [float(value) - float(w) for value, w in zip(x[VEL], wind)]
+        phi, theta, psi = float(x[ROLL]), float(x[PITCH]), float(x[YAW])
         trig = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi),
                 math.sin(psi))
         return np.array(self._drag(v, trig, float(speed_sum)))

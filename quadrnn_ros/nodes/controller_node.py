@@ -571,6 +571,16 @@ class ControllerNode(Node):
             self._last_warn = now
             self.get_logger().warning(text)
 
+    @property
+    def values(self):
+        """The node's parameter values in force, {name: value} (a copy)."""
+        return dict(self._values)
+
+    @property
+    def last_result(self):
+        """The supervisor's StepResult of the latest tick, or None before the first."""
+        return self._last_result
+
     # -- diagnostics ------------------------------------------------------------------------------
     def diagnostic_status(self):
         """Return the DiagnosticStatus of the controller (level by mode, key values)."""

@@ -437,6 +437,27 @@ class SimNode(Node):
         """True while lockstep waits for the controller's answer to the latest state."""
         return self._state == 'waiting'
 
+    @property
+    def tick_ns(self):
+        """Length of one physics step [ns] (simulated time)."""
+        return self._dt_ns
+
+    @property
+    def now_ns(self):
+        """Simulated time [ns] of the latest physics step (the time on /clock)."""
+        return self.autopilot.tick * self._dt_ns
+
+    def connected(self):
+        """Return True once the sim's topics are matched (in-process discovery).
+
+        That is: a setpoint publisher, two /clock subscribers and, on every telemetry topic,
+        each subscriber that the graph knows of.
+        """
+        return (self._setpoint_sub.get_publisher_count() > 0
+                and self._clock_pub.get_subscription_count() >= 2
+                and all(pub.get_subscription_count() >= self.count_subscribers(pub.topic_name)
+                        for pub in self._pub.values()))
+
     def advance_unanswered(self):
         """Advance the next chunk now, holding the last command (no answer will come).
 

@@ -171,6 +171,11 @@ class TrajectoryNode(Node):
         self.get_logger().info(f'trajectory changed: {self.trajectory!r}')
 
     # -- publication ------------------------------------------------------------------------
+    @property
+    def values(self):
+        """The node's parameter values in force, {name: value} (a copy)."""
+        return dict(self._values)
+
     def trajectory_time(self, clock_seconds):
         """Return the trajectory time [s] of a node-clock time [s] (see relative_start)."""
         if not self._values['relative_start']:

@@ -441,7 +441,7 @@ class _BringUp:
                 self.times['in_air_s'] = t
                 self.phase = 'engaging'
         elif self.phase == 'engaging':
-            result = controller._last_result
+            result = controller.last_result
             if result is not None and result.diagnostics.mode == 'active' \
                     and not result.diagnostics.ramping:
                 self.times['flight_start_s'] = t
@@ -467,10 +467,7 @@ def _wait_for_graph(executor, sim, nodes, timeout=10.0):
     controller = nodes['controller']
     while time.monotonic() < deadline:
         _check_alone(sim)
-        ready = (sim._setpoint_sub.get_publisher_count() > 0
-                 and sim._clock_pub.get_subscription_count() >= 2
-                 and all(pub.get_subscription_count() >= sim.count_subscribers(pub.topic_name)
-                         for pub in sim._pub.values())
+        ready = (sim.connected()
                  and controller.count_publishers(dji.TOPIC_REFERENCE) > 0
                  and nodes['trajectory'].reference_pub.get_subscription_count() > 0)
         if ready:
@@ -587,7 +584,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
                 raise RuntimeError('SIL: the sim offers no bring-up services')
             _turn(executor)
         if record is not None:
-            bag = _BagRecorder(recorder_node, record, lambda: sim.autopilot.tick * sim._dt_ns)
+            bag = _BagRecorder(recorder_node, record, lambda: sim.now_ns)
             bag.subscribe_all()
             for _ in range(20):
                 _turn(executor)
@@ -626,7 +623,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
             if now - started > wall_limit:
                 raise RuntimeError(f'SIL stuck: {sim.autopilot.time:.2f} s of {duration} s '
                                    f'simulated after {now - started:.1f} s wall')
-        end_ns = end_tick * sim._dt_ns
+        end_ns = end_tick * sim.tick_ns
         since_ns = None
         if bring is not None:
             since_ns = int(round(bring.times['flight_start_s'] * _NANO))
@@ -646,10 +643,9 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
                                    recorder.weights_max_abs)
         stats = sim.autopilot.stats
         flown = sim.autopilot.time if bring is not None else min(sim.autopilot.time, duration)
-        controller_values = nodes['controller']._values
+        controller_values = nodes['controller'].values
         flight.metrics = {
-            'scenario': 'sil_lemniscate' if nodes['trajectory']._values['shape'] == 'lemniscate'
-            else 'sil_' + str(nodes['trajectory']._values['shape']),
+            'scenario': 'sil_' + str(nodes['trajectory'].values['shape']),
             'controller': controller_values['controller'],
             'duration_s': float(flight.time[-1] - (flight.time[0] if bring is not None else 0.0)),
             **metrics,

@@ -7,6 +7,10 @@ message, on the same clock as ``t``) and the latest reference; the supervisor re
 :class:`Diagnostics`. Frames: ENU world, FLU body, ZYX Euler angles (see
 :mod:`quadrnn_ros.common.rotations`).
 
+It is the mode machine; the measurement checks and the state prediction are its
+:class:`~quadrnn_ros.control.state_monitor.StateMonitor`, the commanded reference (extrapolation,
+hold, hover point, ramp) its :class:`~quadrnn_ros.control.reference_shaper.ReferenceShaper`.
+
 What it does, in order, on each tick:
 
 1. Engagement. Nothing is published (``mode='disabled'``) until :meth:`enable` is called, and,
@@ -71,12 +75,14 @@ import numpy as np
 
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.rotations import wrap_angle
-from quadrnn_ros.common.trajectory import Reference
 from quadrnn_ros.control import envelope
 from quadrnn_ros.control.backstepping import PositionBackstepping, PositionGains
 from quadrnn_ros.control.contract import Limits
 from quadrnn_ros.control.pid import PIDPositionLaw
+from quadrnn_ros.control.reference_shaper import ReferenceShaper
 from quadrnn_ros.control.rnn import RNNConfig, RNNObserver
+from quadrnn_ros.control.state_monitor import (FLOAT32_TOLERANCE, MAX_ESTIMATED_ACCELERATION,
+                                               StateMonitor)
 
 #: Position-law kinds the supervisor can run.
 CONTROLLER_KINDS = ('rnn', 'classical', 'pid')
@@ -86,33 +92,16 @@ MODE_WAITING = 'waiting'
 MODE_ACTIVE = 'active'
 MODE_FAILSAFE = 'failsafe'
 
-# Stamps within this many seconds of the timeout count as at the timeout (float rounding).
-_STAMP_TOLERANCE = 1e-6
-
-# Reference acceleration [m/s^2] and yaw rate [rad/s] beyond which a reference is implausible.
-_MAX_REFERENCE_ACCELERATION = 100.0
-_MAX_REFERENCE_YAW_RATE = 100.0
-# Bound [m/s^2] of the acceleration estimate used to predict the state over its age.
-_MAX_ESTIMATED_ACCELERATION = 20.0
-
 # Shared read-only defaults (never written to).
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 _NAN3 = np.full(3, math.nan)
 _NAN3.flags.writeable = False
-# Relative tolerance of the tilt checks: the Joy axes are float32, so an angle at the limit may
-# come back one float32 rounding above it.
-_FLOAT32_TOLERANCE = 4.0 * float(np.finfo(np.float32).eps)
 #: Time constant [s] over which the horizontal part of the compensation an observer had
 #: learned, handed over to a trim on reset_observer, decays while the reset observer learns it
 #: again (bumpless reset). The vertical part, the hover thrust, is kept.
 TRIM_DECAY_TIME = 5.0
 _TRIM_DECAYS = np.array([1.0, 1.0, 0.0])
-
-
-def _norm(vector):
-    """Euclidean norm of a (3,) array."""
-    return math.sqrt(float(vector @ vector))
 
 
 #: Age [s] of the last flown command below which engaging slews from it rather than from the
@@ -376,46 +365,11 @@ class Diagnostics:
     reference_rejected: str = ''
 
 
-class _Target(NamedTuple):
-    """A reference point at the tick time: (3,) m, m/s, m/s^2 ENU; yaw rad, yaw_rate rad/s."""
-
-    position: np.ndarray
-    velocity: np.ndarray
-    acceleration: np.ndarray
-    yaw: float
-    yaw_rate: float
-
-
-class _Repeat:
-    """How long one sensor has repeated its value: stamps [s] and durations [s]."""
-
-    __slots__ = ('value', 'last', 'checked', 'moving', 'rest', 'stuck')
-
-    def __init__(self, value, first, last):
-        self.value = value          # the repeated value (tuple)
-        self.last = last            # stamp of the newest sample with it
-        self.checked = first        # stamp up to which the tick's check has counted
-        self.moving = 0.0           # time it repeated while the vehicle moved
-        self.rest = 0.0             # time it repeated at rest since it was last suspect
-        self.stuck = False          # latched stuck
-
-
 class StepResult(NamedTuple):
     """Output of one tick: the setpoint to publish (None: publish nothing) and diagnostics."""
 
     setpoint: Optional[dji.Setpoint]
     diagnostics: Diagnostics
-
-
-def _finite_vector(value):
-    """Return value as a float (3,) array, or None if it is not 3 finite numbers."""
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        return None
-    if arr.shape != (3,) or not np.isfinite(arr).all():
-        return None
-    return arr
 
 
 def _float32_inward(angle):
@@ -428,14 +382,6 @@ def _float32_inward(angle):
     if abs(float(single)) > abs(angle):
         single = np.nextafter(single, np.float32(0.0))
     return float(single)
-
-
-def _finite_stamp(sample):
-    try:
-        stamp = float(sample.stamp)
-    except (TypeError, ValueError, AttributeError):
-        return None
-    return stamp if math.isfinite(stamp) else None
 
 
 class OffboardSupervisor:
@@ -467,17 +413,11 @@ class OffboardSupervisor:
         self.failsafe_activations = 0
         self.nonfinite_rejected = 0
         self.observer_resets = 0
+        self.monitor = StateMonitor(self.config)
+        self.shaper = ReferenceShaper(self.config)
         self._active = False
         self._failsafe = False
         self._last_law_t = None
-        self._offset = np.zeros(3)
-        self._last_command = None       # (t, position, velocity) of the last commanded ref
-        self._hover = None              # (position, yaw) held without any reference
-        self._accel = np.zeros(3)       # filtered acceleration estimate [m/s^2], ENU
-        self._last_velocity = None      # (velocity, stamp) of the last new velocity sample
-        # name -> (value tuple, stamp of the first sample with that value, stuck flag)
-        self._repeats = {}
-        self._plausible_cache = (None, False)   # (last Reference seen, its verdict)
         self.landed = False             # latched on touch-down while flying (see step)
         self._last_toggle_t = None      # tick time [s] of the last accepted enable change
         self._last_reset_t = None       # tick time [s] of the last accepted observer reset
@@ -584,7 +524,7 @@ class OffboardSupervisor:
             fresh = observer.estimate(self._last_e2) + observer.delta
             if np.isfinite(fresh).all() and np.isfinite(self._compensation).all():
                 self._trim = np.clip(self._trim + self._compensation - fresh,
-                                     -_MAX_ESTIMATED_ACCELERATION, _MAX_ESTIMATED_ACCELERATION)
+                                     -MAX_ESTIMATED_ACCELERATION, MAX_ESTIMATED_ACCELERATION)
             self._compensation = fresh
         if self._active and not self._failsafe and self._last_tilt is not None:
             self._slew = self._last_tilt
@@ -596,7 +536,7 @@ class OffboardSupervisor:
         changes between ticks (faster than the control rate) is seen to change even if the
         tick's latest sample equals the previous tick's.
         """
-        self._observe(name, value, stamp)
+        self.monitor.observe(name, value, stamp)
 
     @property
     def mode(self):
@@ -632,7 +572,7 @@ class OffboardSupervisor:
                 self._gps_health = int(measurements.gps_health.value)
             except (TypeError, ValueError):
                 self._gps_health = None
-        ages = self._ages(t, measurements)
+        ages = self.monitor.ages(t, measurements)
         diag = Diagnostics(t=t, mode=MODE_DISABLED, reason='disabled', state_ages=ages,
                            failsafe_activations=self.failsafe_activations,
                            nonfinite_rejected=self.nonfinite_rejected,
@@ -647,7 +587,7 @@ class OffboardSupervisor:
         if not math.isfinite(t):
             return self._brake(diag, f'tick time is not finite ({t})')
 
-        status = self._status(t, measurements)
+        status = self.monitor.status(t, measurements)
         if status == dji.STATUS_ON_GROUND and (self._active or self._failsafe):
             self.landed = True
         if self.landed:
@@ -663,7 +603,7 @@ class OffboardSupervisor:
             diag.mode, diag.reason = MODE_WAITING, f'flight status {status} ({name}), not in air'
             return StepResult(None, diag)
 
-        state, problem = self._valid_state(t, measurements)
+        state, problem = self.monitor.valid_state(t, measurements)
         if problem is None and cfg.require_in_air and status is None:
             problem = 'flight status missing or stale'
         if problem is not None:
@@ -673,7 +613,7 @@ class OffboardSupervisor:
             return self._brake(diag, problem)
 
         position, velocity, euler = state
-        if reference is not None and not self._plausible(reference.value):
+        if reference is not None and not self.shaper.plausible(reference.value):
             diag.reference_rejected = 'reference implausible (beyond max_position, max_speed ' \
                 'or the acceleration and yaw-rate bounds): holding the hover point'
         if not self._active or self._failsafe:
@@ -681,206 +621,9 @@ class OffboardSupervisor:
         return self._fly(t, position, velocity, euler, reference, diag)
 
     # -- internals -------------------------------------------------------------------------
-    def _ages(self, t, measurements):
-        ages = {}
-        for name in ('position', 'velocity', 'euler', 'euler_rate', 'flight_status'):
-            sample = getattr(measurements, name)
-            stamp = None if sample is None else _finite_stamp(sample)
-            ages[name] = math.nan if stamp is None else t - stamp
-        return ages
-
-    def _age_problem(self, name, t, sample, timeout=None):
-        """Return why ``sample`` is unusable at ``t`` (missing, stale, ahead), or None.
-
-        Stale means an age of ``state_timeout`` or more (to within 1 us): with the default of
-        3 periods, three control periods without a new message brake.
-        """
-        if sample is None:
-            return f'{name} missing'
-        stamp = _finite_stamp(sample)
-        if stamp is None:
-            return f'{name} stamp not finite'
-        age = t - stamp
-        timeout = self.config.state_timeout if timeout is None else timeout
-        if age >= timeout - _STAMP_TOLERANCE:
-            return f'{name} stale ({age * 1e3:.0f} ms >= {timeout * 1e3:.0f} ms)'
-        if age <= -timeout:
-            return f'{name} stamped {-age * 1e3:.0f} ms ahead of the clock'
-        return None
-
-    def _status(self, t, measurements):
-        """Return the fresh flight status as an int, or None if missing/stale/invalid."""
-        sample = measurements.flight_status
-        if self._age_problem('flight_status', t, sample,
-                             self.config.status_timeout) is not None:
-            return None
-        try:
-            value = int(sample.value)
-        except (TypeError, ValueError, OverflowError):
-            return None
-        return value
-
-    def _valid_state(self, t, measurements):
-        """Return ((position, velocity, euler), None) or (None, problem description)."""
-        cfg = self.config
-        # Euler angles beyond 100 rad cannot come from a real attitude estimate.
-        bounds = {'position': cfg.max_position, 'velocity': cfg.max_speed, 'euler': 100.0}
-        values = {}
-        for name in ('position', 'velocity', 'euler'):
-            sample = getattr(measurements, name)
-            problem = self._age_problem(name, t, sample)
-            if problem is not None:
-                return None, problem
-            value = _finite_vector(sample.value)
-            if value is None:
-                return None, f'{name} not finite or not 3 numbers'
-            if np.abs(value).max() > bounds[name]:
-                return None, f'{name} implausible ({value.tolist()}, bound {bounds[name]})'
-            values[name] = (value, max(0.0, t - float(sample.stamp)))
-        position, position_age = values['position']
-        velocity, velocity_age = values['velocity']
-        euler = values['euler'][0]
-        tilt = math.acos(max(-1.0, min(1.0, math.cos(euler[0]) * math.cos(euler[1]))))
-        if tilt > cfg.max_state_tilt * (1.0 + _FLOAT32_TOLERANCE):
-            return None, (f'attitude implausible: tilt {math.degrees(tilt):.1f} deg beyond '
-                          f'max_state_tilt {math.degrees(cfg.max_state_tilt):g} deg')
-        problem = self._frozen_problem(measurements, velocity)
-        if problem is not None:
-            return None, problem
-        delay = self.config.measurement_delay
-        accel = self._acceleration(velocity, measurements.velocity.stamp)
-        # Measurement-age compensation (age clipped to [0, state_timeout] above), plus the
-        # known transport delay the stamps do not show.
-        horizon = position_age + delay
-        position = position + velocity * horizon + 0.5 * accel * horizon * horizon
-        velocity = velocity + accel * (velocity_age + delay)
-        return (position, velocity, euler), None
-
-    def _observe(self, name, value, stamp):
-        """Update the repeat record of ``name`` with one sample; return the record."""
-        try:
-            value = tuple(np.asarray(value, dtype=float).tolist())
-            stamp = float(stamp)
-        except (TypeError, ValueError):
-            self._repeats.pop(name, None)
-            return None
-        record = self._repeats.get(name)
-        if record is None or record.value != value:
-            record = _Repeat(value, stamp, stamp)
-            self._repeats[name] = record
-        elif stamp > record.last:
-            record.last = stamp
-        return record
-
-    def _frozen_problem(self, measurements, velocity):
-        """Return why a measurement looks stuck (see the module docstring, 2.), or None.
-
-        A record counts the time a value repeated while the vehicle moved (``suspect``); at
-        ``frozen_timeout`` the sensor is latched stuck. The latch clears when the value changes
-        (a new record) or once the vehicle has been at rest for ``frozen_timeout`` (a value that
-        repeats at rest proves nothing).
-        """
-        cfg = self.config
-        if cfg.frozen_timeout <= 0.0:
-            return None
-        moving = _norm(velocity) >= cfg.frozen_speed
-        rates = measurements.euler_rate
-        rate_value = None if rates is None else _finite_vector(rates.value)
-        turning = rate_value is not None and float(np.abs(rate_value).max()) >= cfg.frozen_rate
-        timeout = cfg.frozen_timeout - _STAMP_TOLERANCE
-        for name, suspect in (('position', moving), ('velocity', moving), ('euler', turning)):
-            sample = getattr(measurements, name)
-            record = self._observe(name, sample.value, sample.stamp)
-            if record is None:
-                continue
-            elapsed = record.last - record.checked
-            record.checked = record.last
-            if suspect:
-                record.moving += elapsed
-                record.rest = 0.0
-            else:
-                record.rest += elapsed
-                if not record.stuck or record.rest >= timeout:
-                    # Repeating while at rest proves nothing: restart the window.
-                    record.moving = 0.0
-                    record.stuck = False
-            if record.moving >= timeout:
-                record.stuck = True
-            if record.stuck:
-                return (f'{name} frozen: the same value for {record.moving * 1e3:.0f} ms '
-                        'while moving (stuck sensor)')
-        return None
-
-    def _acceleration(self, velocity, stamp):
-        """Return the filtered acceleration [m/s^2] ENU from successive velocity samples.
-
-        A first-order low-pass of the finite difference of each new velocity sample (by stamp),
-        gain ``acceleration_filter_gain`` per sample, clipped to +-20 m/s^2; restarts after a
-        gap longer than ``state_timeout``. Zero when the gain is 0.
-        """
-        gain = self.config.acceleration_filter_gain
-        if gain <= 0.0:
-            return _ZERO3
-        last = self._last_velocity
-        stamp = float(stamp)
-        if last is None or stamp < last[1]:
-            self._last_velocity = (velocity, stamp)
-            self._accel = np.zeros(3)
-        elif stamp > last[1]:
-            dt = stamp - last[1]
-            raw = (velocity - last[0]) / dt
-            if np.isfinite(raw).all() and dt <= self.config.state_timeout:
-                accel = self._accel + gain * (raw - self._accel)
-                self._accel = np.clip(accel, -_MAX_ESTIMATED_ACCELERATION,
-                                      _MAX_ESTIMATED_ACCELERATION)
-            self._last_velocity = (velocity, stamp)
-        return self._accel
-
-    def _target(self, t, reference):
-        """Return (_Target at t, source, age) from the latest reference sample."""
-        cfg = self.config
-        if reference is not None and self._plausible(reference.value):
-            stamp = _finite_stamp(reference)
-            if stamp is not None:
-                ref = reference.value
-                age = t - stamp
-                if abs(age) <= cfg.reference_timeout:
-                    dt = age
-                    position = ref.position + ref.velocity * dt + 0.5 * ref.acceleration * dt * dt
-                    velocity = ref.velocity + ref.acceleration * dt
-                    yaw = wrap_angle(ref.yaw + ref.yaw_rate * dt)
-                    live = _Target(position, velocity, ref.acceleration, yaw, ref.yaw_rate)
-                    return live, 'live', age
-                return _Target(ref.position, _ZERO3, _ZERO3, ref.yaw, 0.0), 'held', age
-        position, yaw = self._hover
-        return _Target(position, _ZERO3, _ZERO3, yaw, 0.0), 'hover', math.nan
-
-    def _plausible(self, ref):
-        """Return True for a Reference inside max_position and max_speed.
-
-        The verdict is kept for the last Reference object seen: the node hands the same
-        (immutable) Reference to every tick until a new message arrives.
-        """
-        if ref is self._plausible_cache[0]:
-            return self._plausible_cache[1]
-        verdict = self._check_plausible(ref)
-        self._plausible_cache = (ref, verdict)
-        return verdict
-
-    def _check_plausible(self, ref):
-        cfg = self.config
-        return (isinstance(ref, Reference)
-                and max(map(abs, ref.position.tolist())) <= cfg.max_position
-                and max(map(abs, ref.velocity.tolist())) <= cfg.max_speed
-                and max(map(abs, ref.acceleration.tolist())) <= _MAX_REFERENCE_ACCELERATION
-                and abs(ref.yaw_rate) <= _MAX_REFERENCE_YAW_RATE)
-
     def _engage(self, t, position, euler, reference):
         """Start (or resume) flying: ramp from the measured position, law dt = 0."""
-        self._hover = (position.copy(), float(euler[2]))
-        target, _, _ = self._target(t, reference)
-        self._offset = position - target.position
-        self._last_command = None
+        self.shaper.engage(t, position, euler[2], reference)
         self._last_law_t = None
         last = self._last_tilt
         if last is not None and 0.0 <= t - last[0] <= _SLEW_FROM_LAST_COMMAND:
@@ -892,43 +635,9 @@ class OffboardSupervisor:
         self._active = True
         self._failsafe = False
 
-    def _commanded_reference(self, t, reference):
-        """Apply the jump detector and the ramp offset to the target reference."""
-        cfg = self.config
-        target, source, age = self._target(t, reference)
-        if self._last_command is not None:
-            last_t, last_position, last_velocity = self._last_command
-            dt = max(0.0, t - last_t)
-            expected = last_position + last_velocity * dt
-            jump = _norm(target.position + self._offset - expected)
-            if jump > cfg.max_reference_jump:
-                # Absorb the jump: continue from where the command was, then ramp.
-                self._offset = expected - target.position
-            # Decay the offset towards zero at ramp_speed [m/s].
-            norm = _norm(self._offset)
-            step = cfg.ramp_speed * dt
-            ramp_velocity = np.zeros(3)
-            if norm > 0.0:
-                if norm <= step:
-                    ramp_velocity = -self._offset / dt if dt > 0.0 else ramp_velocity
-                    self._offset = np.zeros(3)
-                else:
-                    direction = self._offset / norm
-                    self._offset = self._offset - direction * step
-                    ramp_velocity = -direction * cfg.ramp_speed
-        else:
-            ramp_velocity = np.zeros(3)
-        ramping = bool(np.any(self._offset != 0.0))
-        position = target.position + self._offset
-        velocity = target.velocity + (ramp_velocity if ramping else 0.0)
-        self._last_command = (t, position, velocity)
-        commanded = _Target(position, velocity, target.acceleration, target.yaw,
-                            target.yaw_rate)
-        return commanded, source, age, ramping
-
     def _fly(self, t, position, velocity, euler, reference, diag):
         cfg = self.config
-        ref, source, ref_age, ramping = self._commanded_reference(t, reference)
+        ref, source, ref_age, ramping = self.shaper.command(t, reference)
         dt = 0.0 if self._last_law_t is None else min(max(t - self._last_law_t, 0.0), cfg.max_dt)
         self._last_law_t = t
         acceleration = ref.acceleration
@@ -983,7 +692,7 @@ class OffboardSupervisor:
             diag.nonfinite_rejected = self.nonfinite_rejected
             return self._brake(diag, f'law output rejected: {error}')
         tilt = math.acos(max(-1.0, min(1.0, math.cos(setpoint.roll) * math.cos(setpoint.pitch))))
-        if tilt > cfg.tilt_max * (1.0 + _FLOAT32_TOLERANCE):
+        if tilt > cfg.tilt_max * (1.0 + FLOAT32_TOLERANCE):
             return self._brake(diag, f'tilt {math.degrees(tilt):.1f} deg beyond the limit')
         self._last_tilt = (t, body_tilt[0], body_tilt[1])
         return StepResult(setpoint, diag)

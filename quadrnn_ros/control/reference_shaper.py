@@ -1,0 +1,132 @@
+"""The reference shaper of the offboard supervisor: what position the law is asked to track.
+
+:class:`ReferenceShaper` turns the latest reference sample (a
+:class:`~quadrnn_ros.control.supervisor.Sample` of a
+:class:`~quadrnn_ros.common.trajectory.Reference`, ENU [m], [m/s], [m/s^2], yaw [rad]) into the
+tick's target: extrapolated over its age while fresh (``reference_timeout``), held when old,
+the hover point when missing or implausible; a step larger than ``max_reference_jump`` is
+absorbed and, like the offset at engagement, ramped out at ``ramp_speed``.
+"""
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from quadrnn_ros.common.rotations import wrap_angle
+from quadrnn_ros.common.trajectory import Reference
+from quadrnn_ros.control.state_monitor import finite_stamp, norm3
+
+#: Reference acceleration [m/s^2] and yaw rate [rad/s] beyond which a reference is implausible.
+MAX_REFERENCE_ACCELERATION = 100.0
+MAX_REFERENCE_YAW_RATE = 100.0
+
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
+
+
+class Target(NamedTuple):
+    """A reference point at the tick time: (3,) m, m/s, m/s^2 ENU; yaw rad, yaw_rate rad/s."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    yaw: float
+    yaw_rate: float
+
+
+class ReferenceShaper:
+    """The commanded reference of :class:`OffboardSupervisor` (see module).
+
+    Args:
+        config: the supervisor's :class:`~quadrnn_ros.control.supervisor.SupervisorConfig`
+            (reference_timeout, max_reference_jump, ramp_speed, max_position, max_speed).
+    """
+
+    def __init__(self, config):
+        """Start with no hover point and no ramp."""
+        self.config = config
+        self._offset = np.zeros(3)
+        self._last_command = None       # (t, position, velocity) of the last commanded ref
+        self._hover = None              # (position, yaw) held without any reference
+        self._plausible_cache = (None, False)   # (last Reference seen, its verdict)
+
+    def engage(self, t, position, yaw, reference):
+        """Start (or resume) at the measured ``position`` [m] and ``yaw`` [rad]: ramp from it."""
+        self._hover = (position.copy(), float(yaw))
+        target, _, _ = self.target(t, reference)
+        self._offset = position - target.position
+        self._last_command = None
+
+    def target(self, t, reference):
+        """Return (_Target at t, source, age) from the latest reference sample."""
+        cfg = self.config
+        if reference is not None and self.plausible(reference.value):
+            stamp = finite_stamp(reference)
+            if stamp is not None:
+                ref = reference.value
+                age = t - stamp
+                if abs(age) <= cfg.reference_timeout:
+                    dt = age
+                    position = ref.position + ref.velocity * dt + 0.5 * ref.acceleration * dt * dt
+                    velocity = ref.velocity + ref.acceleration * dt
+                    yaw = wrap_angle(ref.yaw + ref.yaw_rate * dt)
+                    live = Target(position, velocity, ref.acceleration, yaw, ref.yaw_rate)
+                    return live, 'live', age
+                return Target(ref.position, _ZERO3, _ZERO3, ref.yaw, 0.0), 'held', age
+        position, yaw = self._hover
+        return Target(position, _ZERO3, _ZERO3, yaw, 0.0), 'hover', math.nan
+
+    def plausible(self, ref):
+        """Return True for a Reference inside max_position and max_speed.
+
+        The verdict is kept for the last Reference object seen: the node hands the same
+        (immutable) Reference to every tick until a new message arrives.
+        """
+        if ref is self._plausible_cache[0]:
+            return self._plausible_cache[1]
+        verdict = self._check_plausible(ref)
+        self._plausible_cache = (ref, verdict)
+        return verdict
+
+    def _check_plausible(self, ref):
+        cfg = self.config
+        return (isinstance(ref, Reference)
+                and max(map(abs, ref.position.tolist())) <= cfg.max_position
+                and max(map(abs, ref.velocity.tolist())) <= cfg.max_speed
+                and max(map(abs, ref.acceleration.tolist())) <= MAX_REFERENCE_ACCELERATION
+                and abs(ref.yaw_rate) <= MAX_REFERENCE_YAW_RATE)
+
+    def command(self, t, reference):
+        """Apply the jump detector and the ramp offset to the target reference."""
+        cfg = self.config
+        target, source, age = self.target(t, reference)
+        if self._last_command is not None:
+            last_t, last_position, last_velocity = self._last_command
+            dt = max(0.0, t - last_t)
+            expected = last_position + last_velocity * dt
+            jump = norm3(target.position + self._offset - expected)
+            if jump > cfg.max_reference_jump:
+                # Absorb the jump: continue from where the command was, then ramp.
+                self._offset = expected - target.position
+            # Decay the offset towards zero at ramp_speed [m/s].
+            norm = norm3(self._offset)
+            step = cfg.ramp_speed * dt
+            ramp_velocity = np.zeros(3)
+            if norm > 0.0:
+                if norm <= step:
+                    ramp_velocity = -self._offset / dt if dt > 0.0 else ramp_velocity
+                    self._offset = np.zeros(3)
+                else:
+                    direction = self._offset / norm
+                    self._offset = self._offset - direction * step
+                    ramp_velocity = -direction * cfg.ramp_speed
+        else:
+            ramp_velocity = np.zeros(3)
+        ramping = bool(np.any(self._offset != 0.0))
+        position = target.position + self._offset
+        velocity = target.velocity + (ramp_velocity if ramping else 0.0)
+        self._last_command = (t, position, velocity)
+        commanded = Target(position, velocity, target.acceleration, target.yaw,
+                           target.yaw_rate)
+        return commanded, source, age, ramping

@@ -1,0 +1,192 @@
+"""Configuration of the offboard supervisor: every setting of the controller node's logic.
+
+:class:`SupervisorConfig` is validated on construction (each refusal names the field); its
+defaults are the real-drone design, the controller node's parameter defaults.
+"""
+
+from dataclasses import dataclass, field
+import math
+from typing import Optional
+
+from quadrnn_ros.common import dji
+from quadrnn_ros.control.backstepping import PositionGains
+from quadrnn_ros.control.rnn import RNNConfig
+
+#: Position-law kinds the supervisor can run.
+CONTROLLER_KINDS = ('rnn', 'classical', 'pid')
+
+
+def _positive(name, value):
+    value = float(value)
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f'{name} must be finite and > 0, got {value}')
+    return value
+
+
+#: The observer of the real-drone design (the controller node's defaults): the paper's
+#: structure with slow adaptation (eta_v = eta_delta = 0.3 instead of 5 and 10), Delta_hat
+#: projected to a physical bound and v starting at zero; docs/method.md gives the evidence.
+REAL_DRONE_RNN = RNNConfig(eta_v=0.3, eta_delta=0.3, weight_bound=50.0, delta_bound=3.0,
+                           zero_output_init=True)
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    """Configuration of :class:`OffboardSupervisor` (validated on construction).
+
+    Attributes:
+        control_rate: tick rate [Hz] the node calls step() at, in (0, 50] for DJI.
+        controller: 'rnn' (adaptive, the paper's), 'classical' (no observer, no robust term)
+            or 'pid' (the core's cascaded PID position loops, PIDGains defaults; gains unused).
+        gains: position gains K1, K2, chi [1/s], the integral gain Ki [1/s^2] and its clamp.
+        rnn: observer configuration (its weight_bound is the projection bound); default
+            :data:`REAL_DRONE_RNN`.
+        thrust_map: thrust [N] -> DJI thrust command [%].
+        tilt_max: largest commanded tilt [rad], in (0, 45 deg].
+        thrust_max_fraction: the law's thrust ceiling as a fraction of the nominal vehicle's
+            rotor maximum (also capped by the thrust map's 100 %).
+        yaw_rate_max: largest yaw-rate command [rad/s] (YAW_RATE flag only).
+        yaw_gain: yaw-error gain [1/s] of the YAW_RATE command.
+        state_timeout: largest age [s] of position, velocity, attitude, flight status;
+            None = 3 control periods.
+        reference_timeout: age [s] after which the reference is held.
+        max_reference_jump: reference step [m] above which the step is ramped.
+        ramp_speed: speed [m/s] at which the ramp offset decays to zero.
+        require_in_air: publish only while the flight status is IN_AIR.
+        flag: setpoint flag; must be HORIZONTAL_ANGLE and VERTICAL_THRUST (the law commands
+            angles and thrust), yaw angle or rate, stable on or off, either frame: with
+            HORIZONTAL_BODY the law's body ZYX roll and pitch are sent, with HORIZONTAL_GROUND
+            they are rotated into ground-frame angles by the measured yaw
+            (:func:`~quadrnn_ros.common.dji.body_to_ground_angles`), so DJI flies what the law
+            means either way.
+        max_dt: longest step [s] the update laws integrate at once.
+        max_position: largest plausible |position| and |reference position| [m] per axis;
+            beyond it a measurement counts as invalid (brake) and a reference as missing.
+        max_speed: largest plausible |velocity| [m/s] per axis (measured or reference).
+        measurement_delay: transport delay [s] of the telemetry that its stamps do not show
+            (dji_sdk stamps on reception); added to each measurement's age for the prediction.
+            0 = trust the stamps. The default is the M100's telemetry latency (20-40 ms,
+            docs/method.md).
+        acceleration_filter_gain: low-pass gain in [0, 1] of the acceleration estimate (finite
+            differences of the velocity samples) that predicts the velocity and position over
+            their age; 0 = predict the position with the velocity only.
+        frozen_timeout: how long [s] a position, velocity or attitude may repeat its value
+            exactly while the vehicle moves before it counts as a stuck sensor; 0 disables.
+        status_timeout: largest age [s] of the flight status (it only gates engagement, so a
+            short gap in it must not brake like a stale position); >= state_timeout;
+            None = the larger of 0.5 s and state_timeout.
+        frozen_speed: speed [m/s] above which a repeated position or velocity is suspect.
+        frozen_rate: Euler-angle rate [rad/s] above which a repeated attitude is suspect.
+        max_state_tilt: largest plausible measured tilt [rad] (angle between body z and world
+            z), in (0, pi]; beyond it the attitude counts as invalid state (brake).
+        min_toggle_interval: shortest time [s] between two accepted enable/disable changes
+            (:meth:`OffboardSupervisor.request_enable`); 0 = no limit.
+        min_reset_interval: shortest time [s] between two accepted observer resets
+            (:meth:`OffboardSupervisor.request_reset`); 0 = no limit.
+        tilt_slew_rate: largest rate [rad/s] of the roll and pitch commands after engagement
+            or an observer reset, until they meet the law's (bumpless transfer).
+
+    """
+
+    control_rate: float = dji.RATE_SETPOINT_HZ
+    controller: str = 'rnn'
+    gains: PositionGains = field(default_factory=PositionGains)
+    rnn: RNNConfig = field(default_factory=lambda: REAL_DRONE_RNN)
+    thrust_map: dji.ThrustMap = field(default_factory=dji.ThrustMap)
+    tilt_max: float = math.radians(30.0)
+    thrust_max_fraction: float = 0.9
+    yaw_rate_max: float = math.radians(100.0)
+    yaw_gain: float = 1.0
+    state_timeout: Optional[float] = None
+    reference_timeout: float = 0.5
+    max_reference_jump: float = 0.5
+    ramp_speed: float = 0.5
+    require_in_air: bool = True
+    flag: int = dji.DEFAULT_FLAG
+    max_dt: float = 0.1
+    max_position: float = 1.0e4
+    max_speed: float = 50.0
+    measurement_delay: float = 0.03
+    acceleration_filter_gain: float = 0.3
+    frozen_timeout: float = 0.25
+    status_timeout: Optional[float] = None
+    frozen_speed: float = 0.2
+    frozen_rate: float = 0.1
+    max_state_tilt: float = math.radians(60.0)
+    min_toggle_interval: float = 0.5
+    min_reset_interval: float = 1.0
+    tilt_slew_rate: float = 2.0
+
+    def __post_init__(self):
+        """Validate every field; raise ValueError naming the offending one."""
+        rate = _positive('control_rate', self.control_rate)
+        if rate > 1000.0:
+            raise ValueError(f'control_rate must be <= 1000 Hz, got {rate}')
+        object.__setattr__(self, 'control_rate', rate)
+        if self.controller not in CONTROLLER_KINDS:
+            raise ValueError(f'controller must be one of {CONTROLLER_KINDS}, '
+                             f'got {self.controller!r}')
+        if not 0.0 < self.tilt_max <= math.radians(45.0):
+            raise ValueError(f'tilt_max must be in (0, 45 deg], got {self.tilt_max} rad')
+        if not 0.0 < self.thrust_max_fraction <= 1.0:
+            raise ValueError('thrust_max_fraction must be in (0, 1], got '
+                             f'{self.thrust_max_fraction}')
+        for name in ('yaw_rate_max', 'yaw_gain', 'reference_timeout', 'max_reference_jump',
+                     'ramp_speed', 'max_dt', 'max_position', 'max_speed'):
+            object.__setattr__(self, name, _positive(name, getattr(self, name)))
+        if self.state_timeout is None:
+            object.__setattr__(self, 'state_timeout', 3.0 / rate)
+        timeout = _positive('state_timeout', self.state_timeout)
+        if timeout < 1.0 / rate:
+            raise ValueError(f'state_timeout must be >= one control period ({1.0 / rate} s), '
+                             f'got {timeout}')
+        object.__setattr__(self, 'state_timeout', timeout)
+        delay = float(self.measurement_delay)
+        if not 0.0 <= delay <= 1.0:
+            raise ValueError(f'measurement_delay must be in [0, 1] s, got {delay}')
+        object.__setattr__(self, 'measurement_delay', delay)
+        gain = float(self.acceleration_filter_gain)
+        if not 0.0 <= gain <= 1.0:
+            raise ValueError(f'acceleration_filter_gain must be in [0, 1], got {gain}')
+        object.__setattr__(self, 'acceleration_filter_gain', gain)
+        if self.status_timeout is None:
+            object.__setattr__(self, 'status_timeout', max(0.5, timeout))
+        status_timeout = _positive('status_timeout', self.status_timeout)
+        if status_timeout < timeout:
+            raise ValueError(f'status_timeout must be >= state_timeout ({timeout} s), got '
+                             f'{status_timeout}')
+        object.__setattr__(self, 'status_timeout', status_timeout)
+        frozen = float(self.frozen_timeout)
+        if not 0.0 <= frozen <= 10.0:
+            raise ValueError(f'frozen_timeout must be in [0, 10] s, got {frozen}')
+        object.__setattr__(self, 'frozen_timeout', frozen)
+        for name in ('frozen_speed', 'frozen_rate', 'tilt_slew_rate'):
+            object.__setattr__(self, name, _positive(name, getattr(self, name)))
+        max_tilt = float(self.max_state_tilt)
+        if not 0.0 < max_tilt <= math.pi:
+            raise ValueError(f'max_state_tilt must be in (0, pi] rad, got {max_tilt}')
+        if max_tilt < self.tilt_max:
+            raise ValueError(f'max_state_tilt ({math.degrees(max_tilt):g} deg) must be >= '
+                             f'tilt_max ({math.degrees(self.tilt_max):g} deg)')
+        object.__setattr__(self, 'max_state_tilt', max_tilt)
+        for name in ('min_toggle_interval', 'min_reset_interval'):
+            value = float(getattr(self, name))
+            if not 0.0 <= value <= 60.0:
+                raise ValueError(f'{name} must be in [0, 60] s, got {value}')
+            object.__setattr__(self, name, value)
+        modes = dji.decode_flag(self.flag)
+        if modes.horizontal != 'angle' or modes.vertical != 'thrust':
+            raise ValueError(f'flag 0x{int(self.flag):02X} must select HORIZONTAL_ANGLE and '
+                             'VERTICAL_THRUST: the position law commands roll, pitch and thrust')
+        object.__setattr__(self, 'flag', int(self.flag))
+        if not isinstance(self.thrust_map, dji.ThrustMap):
+            raise ValueError('thrust_map must be a ThrustMap')
+        if not isinstance(self.rnn, RNNConfig):
+            raise ValueError('rnn must be an RNNConfig')
+        if not isinstance(self.gains, PositionGains):
+            raise ValueError('gains must be PositionGains')
+
+    @property
+    def period(self):
+        """Control period [s]."""
+        return 1.0 / self.control_rate

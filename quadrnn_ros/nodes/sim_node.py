@@ -80,7 +80,7 @@ CHECK_PERIOD = 1.0
 #: Wall period [s] at which the error about another /clock publisher repeats while it lasts.
 CLOCK_ERROR_PERIOD = 10.0
 
-#: Settings of the node itself (the autopilot's are in core.autopilot.PARAMETERS).
+#: Settings of the node itself (the autopilot's are in plant.autopilot_config.PARAMETERS).
 NODE_PARAMETERS = (
     ap_core.ParamSpec('lockstep', True,
                       'advance simulated time only once the controller answered the latest '

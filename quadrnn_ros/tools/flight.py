@@ -7,8 +7,8 @@ three pieces, each built from the same flat parameters as its node, in one Pytho
   :func:`~quadrnn_ros.plant.autopilot.config_from_params` from ``config/sim.yaml`` plus the
   case's overrides;
 * the controller: :class:`~quadrnn_ros.control.supervisor.OffboardSupervisor` built exactly as
-  the controller node builds it (:func:`~quadrnn_ros.nodes.controller_node.build_nominal`,
-  :func:`~quadrnn_ros.nodes.controller_node.build_supervisor_config`) from a controller
+  the controller node builds it (:func:`~quadrnn_ros.nodes.controller_params.build_nominal`,
+  :func:`~quadrnn_ros.nodes.controller_params.build_supervisor_config`) from a controller
   parameter file (``config/controller.yaml`` by default) plus overrides, enabled at start;
 * the reference: :func:`~quadrnn_ros.nodes.trajectory_node.build_trajectory` of
   ``config/trajectory.yaml`` plus overrides.
@@ -101,8 +101,8 @@ def sim_values(overrides=None):
 
 def controller_values(overrides=None, params_file=CONTROLLER_FILE):
     """Return the controller node's parameter values: ``params_file``, then ``overrides``."""
-    from quadrnn_ros.nodes import controller_node
-    defaults = {name: spec[0] for name, spec in controller_node.PARAMETERS.items()}
+    from quadrnn_ros.nodes import controller_params
+    defaults = {name: spec[0] for name, spec in controller_params.PARAMETERS.items()}
     return _merged(defaults, package_parameters(params_file, 'controller'),
                    dict(overrides or {}), 'controller')
 
@@ -216,7 +216,7 @@ def fly(sim=None, controller=None, trajectory=None, duration=30.0, seed=0,
         ValueError: for an unknown or invalid parameter (the builders' reasons).
     """
     from quadrnn_ros.common import dji
-    from quadrnn_ros.nodes.controller_node import build_nominal, build_supervisor_config
+    from quadrnn_ros.nodes.controller_params import build_nominal, build_supervisor_config
     from quadrnn_ros.nodes.trajectory_node import build_trajectory
     from quadrnn_ros.plant.autopilot import Autopilot, config_from_params
 

@@ -10,11 +10,12 @@ bridge node can be tested without either. Not product code.
   ``service_response``; a ``status`` error answers a request it cannot serve (bad JSON, no op,
   unknown op, publishing unadvertised, wrong type, unknown service).
 * The vehicle: :class:`quadrnn_ros.plant.autopilot.Autopilot` built with ``config_from_params``,
-  stepped in real time (wall clock). Its telemetry goes out as dji_sdk 3.8 publishes it, in ROS 1
-  JSON (``header.seq``, ``stamp.secs/nsecs``), stamped with the "Manifold" clock: this machine's
-  clock plus ``clock_offset`` seconds, at the sample's arrival time (dji_sdk stamps on
-  reception). ``/dji_sdk/gps_health`` (10 Hz) and ``/dji_sdk/rc`` (50 Hz, axes [roll, pitch,
-  yaw, throttle, mode, gear], mode -8000 = F) are synthesised.
+  stepped in real time (wall clock), or paced (``lockstep``, below). Its telemetry goes out as
+  dji_sdk 3.8 publishes it, in ROS 1 JSON (``header.seq``, ``stamp.secs/nsecs``), stamped with
+  the "Manifold" clock: this machine's clock plus ``clock_offset`` seconds, at the sample's
+  arrival time (dji_sdk stamps on reception). ``/dji_sdk/gps_health`` (10 Hz) and
+  ``/dji_sdk/rc`` (50 Hz, axes [roll, pitch, yaw, throttle, mode, gear], mode -8000 = F) are
+  synthesised.
 * dji_sdk 3.8 service semantics: ``/dji_sdk/sdk_control_authority`` (fails unless the remote is
   in F mode), ``/dji_sdk/drone_task_control`` (needs authority; take off from the ground climbs
   to 1.2 m, flight status 2 then 3; land descends, 4 then 1; go home is emulated as a landing
@@ -25,6 +26,21 @@ bridge node can be tested without either. Not product code.
   TCP does), ``drop_probability`` of telemetry, ``link_down(duration, mode)`` ('disconnect':
   connections aborted and refused; 'silent': nothing passes either way), ``inject`` of raw text
   and ``send_fragmented``.
+* ``lockstep`` (closed-loop flights on a loaded machine): simulated time follows the wall clock
+  but never catches up a stall of this process (at most ``max_step`` per loop) and, once
+  setpoints flow, never runs more than ``slack`` seconds past the newest setpoint's stamp, nor,
+  once the test reports deliveries on ``/delivered``, past the newest telemetry stamp the
+  bridge delivered in ROS 2 (a controller or bridge starved of CPU pauses the vehicle instead
+  of leaving it on an old setpoint or the controller on old state); a hold longer than
+  ``hold_limit`` wall seconds, or a ``link_down`` window, lets it run free until the next
+  setpoint. The flight's clock is then ``wall start + simulated time``:
+  the server publishes it on the ROS 2 ``/clock`` (``publish_clock``, every ``clock_period`` of
+  simulated time) for nodes with use_sim_time, and stamps telemetry, truth, setpoints and link
+  faults with it. The injected latency still delays each message by wall time, which is
+  simulated time while nothing starves.
+* ``stamp_on_send`` (the bridge latency benchmark): telemetry stamps are the Manifold clock at the
+  moment the message goes out on the websocket, and each setpoint's age on arrival (Manifold
+  clock minus its stamp) is recorded.
 """
 
 import asyncio
@@ -42,8 +58,16 @@ import websockets
 from websockets.asyncio.server import serve
 
 NANO = 1_000_000_000
+#: Lockstep settings [s]: slack past the newest setpoint, longest catch-up per loop, longest
+#: hold, and how far ahead of simulated time a setpoint stamp may be to count (the bridge's own
+#: watchdog brakes carry wall-clock stamps and must not release the vehicle).
+LOCKSTEP_DEFAULTS = {'slack': 0.05, 'max_step': 0.01, 'hold_limit': 1.5,
+                     'stamp_tolerance': 0.02}
 #: Path of the test's control channel (not part of rosbridge).
 CONTROL_PATH = '/control'
+#: Path on which a lockstep flight reports the newest telemetry stamp delivered in ROS 2 [ns,
+#: the flight's clock], one text frame each (not part of rosbridge).
+DELIVERED_PATH = '/delivered'
 TAKEOFF_HEIGHT = 1.2
 #: Horizontal velocity 0 (ground), vertical position, yaw rate 0, stable: hold while taking off.
 TAKEOFF_FLAG = (dji.HORIZONTAL_VELOCITY | dji.VERTICAL_POSITION | dji.YAW_RATE
@@ -68,8 +92,12 @@ class M100:
     """The dji_sdk side: the emulated autopilot, flight status, authority, services."""
 
     def __init__(self, params=None, start_in_air=True, gps_health=5, rc_mode_f=True,
-                 clock_offset=-1234.5):
-        """Build the vehicle; ``params`` override :func:`ap_core.default_params`."""
+                 clock_offset=-1234.5, lockstep=None):
+        """Build the vehicle; ``params`` override :func:`ap_core.default_params`.
+
+        ``lockstep``: None (real time) or a dict of ``slack``, ``max_step``, ``hold_limit`` [s]
+        over :data:`LOCKSTEP_DEFAULTS` (see the module docstring).
+        """
         values = ap_core.default_params()
         if not start_in_air:
             values['initial_position'] = [0.0, 0.0, 0.0]
@@ -86,16 +114,91 @@ class M100:
         self.wall_start_ns = None
         self.seq = collections.Counter()
         self.counts = collections.Counter()
-        self.truth = []  # (wall time [s], position (3,)) every 20 ms
-        self.applied = []  # (wall time [s], axes) of each external setpoint flown
+        self.truth = []  # (clock [s], position (3,)) every 20 ms (clock: see clock_ns)
+        self.applied = []  # (clock [s], axes) of each external setpoint flown
         self._next_truth = 0
         self._next_gps = 0
         self._next_rc = 0
+        self.lockstep = None if lockstep is None else dict(LOCKSTEP_DEFAULTS, **lockstep)
+        self.sim_time = 0.0  # [s] simulated time the vehicle is stepped to (lockstep)
+        self._last_wall_ns = None
+        self._setpoint_time = None  # simulated time [s] of the newest setpoint stamp (lockstep)
+        self._delivered_time = None  # simulated time [s] of the newest telemetry delivered
+        self._released_at = -math.inf  # simulated time [s] of the last release
+        self._held_since_ns = None
+        self.setpoint_delays = []  # lockstep: (stamp, simulated time from stamp to arrival) [s]
 
     # -- clock ------------------------------------------------------------------------------------
     def start(self, wall_ns):
         """Start simulated time now (``wall_ns``: this machine's clock)."""
         self.wall_start_ns = int(wall_ns)
+        self._last_wall_ns = int(wall_ns)
+
+    def clock_ns(self):
+        """Return the flight's clock [ns]: wall time, or wall start + simulated time (lockstep)."""
+        if self.lockstep is None:
+            return time.time_ns()
+        ap = self.autopilot
+        return self.wall_start_ns + int(round(ap.tick * ap.dt * NANO))
+
+    def clock(self):
+        """Return :meth:`clock_ns` in seconds."""
+        return self.clock_ns() / NANO
+
+    def release(self):
+        """Lockstep: run free (wall-paced) until the next setpoint (a link fault began)."""
+        self._setpoint_time = None
+        self._delivered_time = None
+        self._released_at = self.sim_time
+        self._held_since_ns = None
+
+    def note_delivered(self, stamp_ns):
+        """Lockstep: telemetry stamped ``stamp_ns`` (the flight's clock) reached ROS 2."""
+        t = (int(stamp_ns) - self.wall_start_ns) / NANO
+        if self.lockstep is not None and t >= self._released_at:
+            self._delivered_time = t if self._delivered_time is None else max(
+                self._delivered_time, t)
+
+    def _bound(self):
+        """Lockstep: the simulated time [s] the vehicle may not pass now, or None."""
+        slack = self.lockstep['slack']
+        bounds = [t + slack for t in (self._setpoint_time, self._delivered_time)
+                  if t is not None]
+        return min(bounds) if bounds else None
+
+    def _paced_target(self, wall_ns):
+        """Lockstep: advance simulated time for this loop; return the target physics tick."""
+        cfg, ap = self.lockstep, self.autopilot
+        elapsed = max(0, wall_ns - self._last_wall_ns) / NANO
+        self._last_wall_ns = wall_ns
+        goal = self.sim_time + min(elapsed, cfg['max_step'])
+        bound = self._bound()
+        if bound is not None and goal > bound:
+            if self._held_since_ns is None:
+                self._held_since_ns = wall_ns
+            if (wall_ns - self._held_since_ns) / NANO < cfg['hold_limit']:
+                self.counts['held_ms'] += int(round(1e3 * elapsed))
+                goal = max(self.sim_time, bound)
+            else:
+                self.counts['hold_releases'] += 1
+                self.release()
+        else:
+            self._held_since_ns = None
+        self.sim_time = goal
+        return int(goal / ap.dt + 1e-6)
+
+    def _note_setpoint_stamp(self, msg):
+        """Lockstep: a setpoint stamped in simulated time lets the vehicle run on."""
+        try:
+            stamp = msg['header']['stamp']
+            manifold_ns = int(stamp['secs']) * NANO + int(stamp['nsecs'])
+        except (KeyError, TypeError, ValueError):
+            return
+        t = (manifold_ns - self.wall_start_ns - self.clock_offset_ns) / NANO
+        if self._released_at <= t <= self.sim_time + self.lockstep['stamp_tolerance']:
+            self.setpoint_delays.append((t, self.sim_time - t))
+            self._setpoint_time = t if self._setpoint_time is None else max(
+                self._setpoint_time, t)
 
     def manifold_ns(self, sim_time):
         """Return the Manifold clock [ns] at a simulated time [s]."""
@@ -109,11 +212,14 @@ class M100:
     def advance(self, wall_ns):
         """Step to the wall time; return the (topic, ROS 1 msg) that fell due, in order."""
         ap = self.autopilot
-        target = int((wall_ns - self.wall_start_ns) / (ap.dt * NANO))
-        if target - ap.tick > int(0.25 / ap.dt):  # far behind (a stalled machine): skip ahead
-            self.counts['skipped_ticks'] += target - ap.tick - 1
-            self.wall_start_ns = int(wall_ns - (ap.tick + 1) * ap.dt * NANO)
-            target = ap.tick + 1
+        if self.lockstep is not None:
+            target = self._paced_target(wall_ns)
+        else:
+            target = int((wall_ns - self.wall_start_ns) / (ap.dt * NANO))
+            if target - ap.tick > int(0.25 / ap.dt):  # far behind (a stalled machine): skip
+                self.counts['skipped_ticks'] += target - ap.tick - 1
+                self.wall_start_ns = int(wall_ns - (ap.tick + 1) * ap.dt * NANO)
+                target = ap.tick + 1
         out = []
         while ap.tick < target:
             self._task_step()
@@ -196,9 +302,14 @@ class M100:
             ap.command([0.0, 0.0, TAKEOFF_HEIGHT, 0.0, float(TAKEOFF_FLAG)])
 
     # -- setpoints and services -------------------------------------------------------------------
-    def setpoint(self, msg, wall):
-        """Apply an external ROS 1 Joy setpoint, as DJI would (authority, in the air)."""
+    def setpoint(self, msg, wall, paced=True):
+        """Apply an external ROS 1 Joy setpoint, as DJI would (authority, in the air).
+
+        ``wall``: the clock [s] it arrived at; ``paced``: it may extend the lockstep bound.
+        """
         axes = msg.get('axes') if isinstance(msg, dict) else None
+        if self.lockstep is not None and paced and isinstance(msg, dict):
+            self._note_setpoint_stamp(msg)
         if not self.authority or self.status != dji.STATUS_IN_AIR or self.task is not None:
             self.counts['setpoints_ignored'] += 1
             return
@@ -268,9 +379,18 @@ class _Client:
 class RosbridgeServer:
     """The rosbridge v2 server in a thread of its own (see the module docstring)."""
 
-    def __init__(self, m100=None, latency=0.0, jitter=0.0, drop_probability=0.0, seed=0):
-        """Front ``m100`` (a default :class:`M100` if None) with the given link faults."""
+    def __init__(self, m100=None, latency=0.0, jitter=0.0, drop_probability=0.0, seed=0,
+                 publish_clock=False, clock_period=0.005, stamp_on_send=False):
+        """Front ``m100`` (a default :class:`M100` if None) with the given link faults.
+
+        ``publish_clock``: publish the flight's clock on the ROS 2 ``/clock`` every
+        ``clock_period`` [s]; ``stamp_on_send``: see the module docstring.
+        """
         self.m100 = m100 if m100 is not None else M100()
+        self.publish_clock, self.clock_period = bool(publish_clock), float(clock_period)
+        self.stamp_on_send = bool(stamp_on_send)
+        self.setpoint_ages_ns = []  # with stamp_on_send: Manifold clock - stamp of each setpoint
+        self._clock = None  # (rclpy node, /clock publisher, next publish [ns of clock])
         self.latency, self.jitter = float(latency), float(jitter)
         self.drop_probability = float(drop_probability)
         self._random = random.Random(seed)
@@ -339,7 +459,8 @@ class RosbridgeServer:
     def _link_down(self, duration, mode='disconnect'):
         self.down_until = time.monotonic() + duration
         self.down_mode = mode
-        self.link_down_at.append(time.time())
+        self.link_down_at.append(self.m100.clock())
+        self.m100.release()
         if mode == 'disconnect':
             for client in list(self.clients):
                 client.connection.transport.abort()
@@ -371,7 +492,7 @@ class RosbridgeServer:
 
     # -- connections ------------------------------------------------------------------------------
     def _process_request(self, connection, request):
-        if request.path == CONTROL_PATH:
+        if request.path in (CONTROL_PATH, DELIVERED_PATH):
             return None
         if self.is_down and self.down_mode == 'disconnect':
             self.counts['refused'] += 1
@@ -381,6 +502,13 @@ class RosbridgeServer:
     async def _handler(self, connection):
         if connection.request.path == CONTROL_PATH:
             await self._control(connection)
+            return
+        if connection.request.path == DELIVERED_PATH:
+            try:
+                async for text in connection:
+                    self.m100.note_delivered(int(text))
+            except (websockets.ConnectionClosed, ValueError):
+                pass
             return
         client = _Client(connection)
         self.clients.append(client)
@@ -419,6 +547,8 @@ class RosbridgeServer:
                     result = None
                 elif action == 'snapshot':
                     result = self.snapshot()
+                elif action == 'clock':
+                    result = self.m100.clock()
                 else:
                     result = f'unknown action {action}'
                 await connection.send(json.dumps({'result': result}))
@@ -433,6 +563,8 @@ class RosbridgeServer:
                 'm100_counts': dict(m100.counts), 'statuses': list(self.statuses),
                 'link_down_at': list(self.link_down_at), 'status': m100.status,
                 'authority': m100.authority, 'local_ref_set': m100.local_ref is not None,
+                'clock': m100.clock(), 'setpoint_ages_ns': list(self.setpoint_ages_ns),
+                'setpoint_delays': list(m100.setpoint_delays),
                 'autopilot_stats': {k: v for k, v in m100.autopilot.stats.items()
                                     if isinstance(v, (int, float, str))}}
 
@@ -452,11 +584,23 @@ class RosbridgeServer:
                 await asyncio.sleep(wait)
             if self.is_down:
                 continue
+            if self.stamp_on_send:
+                text = self._restamp(text)
             try:
                 await client.connection.send(text)
             except websockets.ConnectionClosed:
                 return
             self.counts['sent'] += 1
+
+    def _restamp(self, text):
+        """Return a telemetry publish with its header stamp set to the Manifold clock now."""
+        message = json.loads(text)
+        header = message.get('msg', {}).get('header') if message.get('op') == 'publish' \
+            else None
+        if not isinstance(header, dict):
+            return text
+        header['stamp'] = _time(self.m100.manifold_now_ns())
+        return json.dumps(message)
 
     async def _receiver(self, client):
         while True:
@@ -545,7 +689,11 @@ class RosbridgeServer:
                          identifier)
             return
         if topic == dji.TOPIC_SETPOINT:
-            self.m100.setpoint(msg, time.time())
+            if self.stamp_on_send:
+                stamp = msg.get('header', {}).get('stamp', {})
+                self.setpoint_ages_ns.append(self.m100.manifold_now_ns() - (
+                    int(stamp.get('secs', 0)) * NANO + int(stamp.get('nsecs', 0))))
+            self.m100.setpoint(msg, self.m100.clock(), paced=not self.is_down)
 
     def _call_service(self, client, message, identifier):
         service = message.get('service')
@@ -557,7 +705,33 @@ class RosbridgeServer:
         self._enqueue(client, json.dumps(reply))
 
     # -- telemetry --------------------------------------------------------------------------------
+    def _start_clock(self):
+        """Create the ROS 2 node and publisher of /clock (publish_clock)."""
+        import rclpy
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+        from rosgraph_msgs.msg import Clock
+
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node('test_rosbridge_clock', start_parameter_services=False)
+        publisher = node.create_publisher(
+            Clock, '/clock', QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self._clock = [node, publisher, 0, Clock]
+
+    def _tick_clock(self):
+        node, publisher, due, clock_type = self._clock
+        now = self.m100.clock_ns()
+        if now < due:
+            return
+        period = int(round(self.clock_period * NANO))
+        self._clock[2] = (now // period + 1) * period
+        msg = clock_type()
+        msg.clock.sec, msg.clock.nanosec = now // NANO, now % NANO
+        publisher.publish(msg)
+
     async def _step_loop(self):
+        if self.publish_clock:
+            self._start_clock()
         while True:
             now = time.monotonic()
             for topic, msg in self.m100.advance(time.time_ns()):
@@ -583,6 +757,8 @@ class RosbridgeServer:
                     if sub.queue and now - sub.last_sent >= sub.throttle:
                         sub.last_sent = now
                         self._enqueue(client, sub.queue.popleft())
+            if self._clock is not None:
+                self._tick_clock()
             await asyncio.sleep(0.001)
 
 
@@ -592,10 +768,13 @@ class RemoteServer:
     The same calls as the in-process server, carried over a control websocket.
     """
 
-    def __init__(self, latency=0.0, jitter=0.0, drop_probability=0.0, seed=0, **m100):
+    def __init__(self, latency=0.0, jitter=0.0, drop_probability=0.0, seed=0,
+                 publish_clock=False, stamp_on_send=False, **m100):
         """Keep the settings; ``m100`` are the keyword arguments of :class:`M100`."""
         self.settings = {'latency': latency, 'jitter': jitter,
-                         'drop_probability': drop_probability, 'seed': seed, 'm100': m100}
+                         'drop_probability': drop_probability, 'seed': seed,
+                         'publish_clock': publish_clock, 'stamp_on_send': stamp_on_send,
+                         'm100': m100}
         self.port = None
         self._process = None
         self._control = None
@@ -636,6 +815,10 @@ class RemoteServer:
     def snapshot(self):
         """Return the server's :meth:`RosbridgeServer.snapshot`."""
         return self._ask('snapshot')
+
+    def clock(self):
+        """Return the flight's clock [s] (:meth:`M100.clock`)."""
+        return self._ask('clock')
 
     def stop(self):
         """Stop the subprocess."""

@@ -4,7 +4,12 @@ As deployed, each in a process of its own: the test server (the simulated M100 b
 rosbridge v2 websocket, :class:`rosbridge_server.RemoteServer`), the controller and the
 trajectory generator (``python -m quadrnn_ros ...``); the bridge node runs in the test process on
 a MultiThreadedExecutor (so its counters can be read), with a probe node that records the
-reference and the setpoints. All on wall time, as on the drone (no /clock).
+reference and the setpoints. All on wall time, as on the drone (no /clock); or, with
+``lockstep``, on the server's paced clock (see :mod:`rosbridge_server`): the controller and the
+trajectory generator then run with use_sim_time on the /clock the server publishes, so that a
+process starved of CPU pauses the flight instead of reading as link latency. The bridge stays
+on wall time (it refuses use_sim_time): its offset estimate and the server's stamps put the
+telemetry on the flight's clock, its watchdog and link checks run on wall time.
 """
 
 import json
@@ -22,9 +27,22 @@ from quadrnn_ros.nodes import conversions
 import rclpy
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
-from rosbridge_server import RemoteServer
+from rosbridge_server import DELIVERED_PATH, RemoteServer
 from sensor_msgs.msg import Joy
 from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+#: Control period of the controller [s] (config/controller.yaml: 50 Hz).
+CONTROL_PERIOD = 0.02
+#: Lockstep: how far [s] the vehicle may run past the newest setpoint's stamp, beyond the
+#: injected one-way latency and jitter: one control period (the time between setpoints) and
+#: 10 ms for the processes' own work. A setpoint later than that holds the vehicle.
+LOCKSTEP_MARGIN = CONTROL_PERIOD + 0.010
+#: Lockstep flights: the bridge's parameters that run on wall time. The vehicle holds (and
+#: sends nothing) while the controller is starved, up to the server's hold_limit, and the
+#: controller sends nothing while it is starved: the defaults (0.5 s, 0.15 s) would read a long
+#: hold as a silent link and a starved controller as a silent one, whose watchdog brake,
+#: reaching the vehicle just after the controller's next setpoint, would be flown.
+LOCKSTEP_BRIDGE = {'link_timeout': 2.0, 'setpoint_timeout': 1.0}
 
 
 def _start(executable, values):
@@ -46,31 +64,49 @@ class Flight:
     """The nodes of one test flight and what they did (see the module docstring)."""
 
     def __init__(self, context, server, bridge=None, controller=None, trajectory=None,
-                 fly=True):
-        """Start the server and the nodes (controller and trajectory only with ``fly``)."""
+                 fly=True, lockstep=False):
+        """Start the server and the nodes (controller and trajectory only with ``fly``).
+
+        ``lockstep``: the server was made with ``make_server(..., lockstep=True)``; the
+        controller and trajectory nodes run on its /clock.
+        """
         from quadrnn_ros.nodes.bridge_node import BridgeNode
 
         self.server = server
         port = server.start()
         self.context = context
         self.nodes = []
-        self.bridge = BridgeNode(context=context, parameter_overrides=_params(
-            dict({'port': port}, **(bridge or {}))))
+        values = {'port': port}
+        if lockstep:
+            values.update(LOCKSTEP_BRIDGE)
+        values.update(bridge or {})
+        self.bridge = BridgeNode(context=context, parameter_overrides=_params(values))
         self.nodes.append(self.bridge)
         self.processes = []
         if fly:
-            values = {'relative_start': True, 'start_time': 1.0}
+            clock = {'use_sim_time': True} if lockstep else {}
+            values = dict({'relative_start': True, 'start_time': 1.0}, **clock)
             values.update(trajectory or {})
-            self.processes = [_start('controller', controller or {}),
+            self.processes = [_start('controller', dict(clock, **(controller or {}))),
                               _start('trajectory', values)]
         self.probe = rclpy.create_node('flight_probe', context=context)
         self.nodes.append(self.probe)
         self.references = []  # (stamp [s], position (3,))
-        self.setpoints = []  # (wall time [s] of arrival, axes)
+        self.setpoints = []  # (stamp [s]: the controller's tick time, axes)
         self._lock = threading.Lock()
         self.probe.create_subscription(MultiDOFJointTrajectory, dji.TOPIC_REFERENCE,
                                        self._on_reference, 10)
         self.probe.create_subscription(Joy, dji.TOPIC_SETPOINT, self._on_setpoint, 10)
+        self._delivered = None
+        if lockstep:
+            # Report each position the bridge delivers, so that the vehicle waits for a
+            # starved bridge (rosbridge_server's lockstep).
+            from geometry_msgs.msg import PointStamped
+            from websockets.sync.client import connect
+
+            self._delivered = connect(f'ws://127.0.0.1:{port}{DELIVERED_PATH}')
+            self.probe.create_subscription(PointStamped, dji.TOPIC_LOCAL_POSITION,
+                                           self._on_position, 10)
         self.executor = MultiThreadedExecutor(num_threads=4, context=context)
         for node in self.nodes:
             self.executor.add_node(node)
@@ -89,9 +125,17 @@ class Flight:
         with self._lock:
             self.references.append((stamp, np.array(reference.position, dtype=float)))
 
+    def _on_position(self, msg):
+        try:
+            self._delivered.send(str(msg.header.stamp.sec * 1_000_000_000
+                                     + msg.header.stamp.nanosec))
+        except Exception:  # noqa: BLE001 - the server is gone: the flight is ending
+            pass
+
     def _on_setpoint(self, msg):
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         with self._lock:
-            self.setpoints.append((time.time(), list(msg.axes)))
+            self.setpoints.append((stamp, list(msg.axes)))
 
     def wait_for(self, predicate, timeout, what):
         """Poll ``predicate()`` every 10 ms until true; AssertionError after ``timeout`` s."""
@@ -111,12 +155,23 @@ class Flight:
         finally:
             self.probe.destroy_client(client)
 
-    def tracking_error(self, start, end):
-        """Return the true position minus the reference (N, 3) [m] over wall times [start, end]."""
+    def wait_clock(self, t, timeout, what='the flight'):
+        """Wait until the server's clock (:meth:`RemoteServer.clock`) reads ``t`` [s]."""
+        deadline = time.monotonic() + timeout
+        while self.server.clock() < t:
+            assert time.monotonic() < deadline, f'timed out waiting for {what}'
+            time.sleep(0.05)
+
+    def tracking_error(self, start, end, snapshot=None):
+        """Return the true position minus the reference (N, 3) [m] over clock times [start, end].
+
+        The clock is the server's (wall time, or the lockstep clock); ``snapshot``: one taken
+        already (else one is taken now).
+        """
         with self._lock:
             references = list(self.references)
-        truth = [(t, np.array(p)) for t, p in self.server.snapshot()['truth']
-                 if start <= t <= end]
+        snapshot = snapshot if snapshot is not None else self.server.snapshot()
+        truth = [(t, np.array(p)) for t, p in snapshot['truth'] if start <= t <= end]
         ref_t = np.array([t for t, _ in references])
         ref_p = np.array([p for _, p in references])
         times = np.array([t for t, _ in truth])
@@ -142,9 +197,18 @@ class Flight:
         self.executor.shutdown(timeout_sec=5.0)
         for node in self.nodes:
             node.destroy_node()
+        if self._delivered is not None:
+            self._delivered.close()
         self.server.stop()
 
 
-def make_server(latency=0.0, jitter=0.0, **m100):
-    """Return a test server in a subprocess (keyword arguments go to ``M100``)."""
+def make_server(latency=0.0, jitter=0.0, lockstep=False, **m100):
+    """Return a test server in a subprocess (keyword arguments go to ``M100``).
+
+    ``lockstep``: pace the vehicle (slack: the one-way latency and jitter plus
+    :data:`LOCKSTEP_MARGIN`) and publish /clock (see :mod:`rosbridge_server`).
+    """
+    if lockstep:
+        m100['lockstep'] = {'slack': latency + jitter + LOCKSTEP_MARGIN}
+        return RemoteServer(latency=latency, jitter=jitter, publish_clock=True, **m100)
     return RemoteServer(latency=latency, jitter=jitter, **m100)

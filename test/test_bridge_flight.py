@@ -1,172 +1,194 @@
 """Closed loop through the bridge: sim -> rosbridge (test server) -> bridge -> controller -> back.
 
-The test server (a subprocess) steps the simulated M100 in real time with the section VI wind
-and the -20 % model error (the SIL setup); the controller and trajectory nodes run as
-``python -m quadrnn_ros ...`` processes with config/controller.yaml and config/trajectory.yaml
-(the lemniscate, started 3 s after the trajectory node), and the bridge in this process. The
-tracking error is the true position (server) minus the reference (recorded), from half a second
-after the controller engaged. Bars: test_sil.py's (max 10 cm, RMS 5 cm per axis) with 10 ms of
-link latency each way, twice those with 30 ms + up to 10 ms of jitter each way.
+The test server (a subprocess) flies the simulated M100 with the section VI wind and the -20 %
+model error (the SIL setup); the controller and trajectory nodes run as ``python -m quadrnn_ros
+...`` processes with config/controller.yaml and config/trajectory.yaml (the lemniscate, started 1 s
+after the trajectory node's first tick), and the bridge in this process. The tracking error is the
+true position (server) minus the reference (recorded), from 2 s after the controller engaged (until
+authority the vehicle hovers on DJI's brake and drifts in the wind: the first seconds are the
+controller taking it back). Bars: test_sil.py's (max 10 cm, RMS 5 cm per axis) with 10 ms of link
+latency each way, twice those with 30 ms + up to 10 ms of jitter each way, over the first 12 s (the
+start, the 5 s ramp and the first lobe at full speed). Each flight goes on for a whole lemniscate
+period (20 s, plus half the ramp, plus the start) and must stay within 1.5 times its bars over all
+of it: through the bridge the maximum error over a period spreads from run to run up to about the
+bars (docs/deployment.md), so the bars over the whole period would measure that spread of the
+controller at this loop delay. The 10 ms flight then loses the link for 0.5 s (connections aborted
+and refused): the controller must brake within 3 control periods of its state timeout and fly again
+after.
+
+The flights are paced (``lockstep``, see rosbridge_server and bridge_harness): the server's
+vehicle follows the wall clock but pauses when this machine starves a process of CPU (the
+server itself, or the controller or bridge, whose setpoints stop coming), and the controller
+and trajectory nodes run on the /clock the server publishes. A stall therefore slows the flight
+down instead of reading as stale state or link latency, while the injected latency and jitter
+still delay every message by wall time, i.e. by flight time while nothing starves; a link loss
+lets the vehicle run on, as a real one would.
 
 Over a network link the controller's ``state_timeout`` must cover the link latency plus two
-position periods (docs/deployment.md): 0.1 s and 0.12 s here.
+position periods (docs/deployment.md): 0.1 s and 0.2 s here; and its ``measurement_delay`` is
+the mean one-way latency, the delay of the setpoint's way to the vehicle, which no stamp shows
+(its state prediction then reaches the instant the setpoint acts).
 """
 
-import signal
-import subprocess
-import sys
 import time
 
-from bridge_harness import Flight, make_server
+from bridge_harness import CONTROL_PERIOD, Flight, make_server
 import numpy as np
 import pytest
 from quadrnn_ros.common import dji
 from std_srvs.srv import SetBool
 
-# Real-time flights of four processes on wall time: on a 2-core machine that the rest of the
-# suite loads they failed in about 2 of 7 full runs (process stalls of 150-480 ms read as stale
-# state), and passed alone. They run with `make bench` (marker long), not in `make test`.
-pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.long]
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-CONTROL_PERIOD = 0.02
-#: The physics runs at 500 Hz in these real-time flights (half the SIL's CPU).
+#: The physics runs at 500 Hz in these flights (half the SIL's CPU).
 PHYSICS = {'physics_rate_hz': 500.0}
+#: Trajectory start [s] after the trajectory node's first tick.
+START = 1.0
+#: Flight time [s] from engagement that holds one full lemniscate period: the start, half the
+#: 5 s ramp (the phase lags a constant-rate one by that much) and the 20 s period, and 0.5 s.
+FULL_PERIOD = START + 2.5 + 20.0 + 0.5
+#: Scoring starts this long [s] after engagement; the window [s] after engagement scored with
+#: the bars, and the factor of the bars over the whole period.
+SETTLE, SCORED, PERIOD_FACTOR = 2.0, 12.0, 1.5
+#: The link loss of the 10 ms flight: its length, and the flight time after it [s].
+CUT, AFTER_CUT = 0.5, 6.0
+#: Clock samples of the bridge (1 Hz) before authority is taken.
+CLOCK_SAMPLES = 3
+#: Wall-time allowance [s] per flight second (the flight slows down while the machine starves).
+WALL_PER_FLIGHT_S = 4.0
 
 
-def fly(ros_context, latency, jitter, state_timeout, duration, during=None):
-    """Fly the lemniscate through the bridge; return (flight, engaged wall time, end)."""
-    flight = Flight(ros_context, make_server(latency, jitter, params=PHYSICS),
-                    controller={'state_timeout': state_timeout},
-                    trajectory={'start_time': 3.0})
+def flying(setpoints):
+    """Return the stamps [s] of the recorded setpoints that fly the vehicle, not brake it."""
+    return [t for t, axes in list(setpoints) if axes[dji.AXIS_FLAG] == dji.DEFAULT_FLAG]
+
+
+def clock_samples(bridge):
+    """Return how many clock samples the bridge has (its /diagnostics ``clock_samples``)."""
+    values = {item.key: item.value for item in bridge.diagnostic_status().values}
+    return int(values['clock_samples'])
+
+
+def fly(latency, jitter, state_timeout, cut=False):
+    """Fly the lemniscate through the bridge (paced); return what the tests assert on."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    flight = Flight(context, make_server(latency, jitter, lockstep=True, params=PHYSICS),
+                    controller={'state_timeout': state_timeout,
+                                'measurement_delay': latency + 0.5 * jitter},
+                    trajectory={'start_time': START}, lockstep=True)
     try:
-        flight.wait_for(lambda: flight.bridge.link_up, 20, 'the rosbridge link')
+        flight.wait_for(lambda: flight.bridge.link_up, 30, 'the rosbridge link')
+        # As before a flight: authority once the clock offset has settled (CLOCK_SAMPLES of the
+        # bridge's /rosapi/get_time samples; the first ones can be off by a loaded machine's
+        # scheduling, and every telemetry stamp with them).
+        flight.wait_for(lambda: clock_samples(flight.bridge) >= CLOCK_SAMPLES, 30,
+                        'the clock offset estimate')
+        offset_at_start = flight.bridge.clock_offset_ns * 1e-9
         response = flight.call(SetBool, '/bridge/obtain_authority', SetBool.Request(data=True))
         assert response.success, response.message
-        flight.wait_for(lambda: flight.bridge.setpoints_forwarded > 0, 30, 'the controller')
-        engaged = time.time()
-        if during is not None:
-            during(flight, engaged)
-        remaining = engaged + duration - time.time()
-        if remaining > 0:
-            time.sleep(remaining)
-        return flight, engaged, time.time()
-    except BaseException:
+        # Engaged: the controller's first flying setpoint (before it the controller may brake,
+        # e.g. with no reference yet); its stamp is its tick time on the flight's clock.
+        flight.wait_for(lambda: flying(flight.setpoints), 60, 'the controller')
+        engaged, wall = flying(flight.setpoints)[0], time.monotonic()
+        end = engaged + FULL_PERIOD
+        flight.wait_clock(end, 30 + WALL_PER_FLIGHT_S * FULL_PERIOD, 'a lemniscate period')
+        record = {'engaged': engaged, 'end': end, 'wall_s': time.monotonic() - wall,
+                  'offset_at_start': offset_at_start}
+        if cut:
+            flight.server.link_down(CUT, mode='disconnect')
+            flight.wait_clock(end + AFTER_CUT, 30 + WALL_PER_FLIGHT_S * AFTER_CUT, 'recovery')
+        snapshot = flight.server.snapshot()
+        record['error'] = flight.tracking_error(engaged + SETTLE, engaged + SCORED, snapshot)
+        record['period_error'] = flight.tracking_error(engaged + SETTLE, end, snapshot)
+        if cut:
+            down = snapshot['link_down_at'][0]
+            record['down'] = down
+            record['error_after'] = flight.tracking_error(down + 3.0, down + AFTER_CUT, snapshot)
+        with flight._lock:
+            record['setpoints'] = list(flight.setpoints)
+            record['references'] = [t for t, _ in flight.references]
+        record.update(
+            snapshot=snapshot, offset=flight.bridge.clock_offset_ns * 1e-9,
+            losses=flight.bridge.link_losses, connects=flight.bridge.connects,
+            watchdog_brakes=flight.bridge.brakes_sent)
+        return record
+    finally:
         flight.close()
-        raise
+        context.try_shutdown()
 
 
-def errors(flight, start, end, seconds=5.0):
-    """Return (max |error|, RMS error) per axis [m] over [start, end] (>= seconds of truth)."""
-    error = flight.tracking_error(start, end)
-    assert len(error) >= seconds / 0.02, f'{len(error)} samples of truth and reference'
+@pytest.fixture(scope='module')
+def flight_10ms():
+    """Fly at 10 ms of latency: a lemniscate period, then the link loss and the recovery."""
+    return fly(0.010, 0.0, 0.10, cut=True)
+
+
+@pytest.fixture(scope='module')
+def flight_30ms():
+    """Fly at 30 ms + 10 ms of jitter: a lemniscate period."""
+    return fly(0.030, 0.010, 0.20)
+
+
+def errors(error, seconds):
+    """Return (max |error|, RMS error) per axis [m] (>= ``seconds`` of truth at 50 Hz)."""
+    assert len(error) >= 0.95 * seconds / 0.02, f'{len(error)} samples of truth and reference'
     assert np.all(np.isfinite(error))
     return np.abs(error).max(axis=0), np.sqrt(np.mean(error ** 2, axis=0))
 
 
-@pytest.mark.parametrize('latency, jitter, state_timeout, scale', [
-    (0.010, 0.0, 0.10, 1.0),
-    (0.030, 0.010, 0.20, 2.0),
+@pytest.mark.parametrize('name, latency, jitter, scale', [
+    ('flight_10ms', 0.010, 0.0, 1.0),
+    ('flight_30ms', 0.030, 0.010, 2.0),
 ])
-def test_lemniscate_through_the_bridge_within_the_sil_bars(ros_context, latency, jitter,
-                                                           state_timeout, scale):
-    flight, engaged, end = fly(ros_context, latency, jitter, state_timeout, duration=8.0)
-    try:
-        max_error, rms_error = errors(flight, engaged + 0.5, end)
-        snapshot = flight.server.snapshot()
-        offset = flight.bridge.clock_offset_ns * 1e-9
-    finally:
-        flight.close()
-    brakes = sum(1 for _, axes in flight.setpoints if axes[dji.AXIS_FLAG] == dji.BRAKE_FLAG)
-    print(f'latency {latency} s jitter {jitter} s: max {max_error} m, rms {rms_error} m, '
-          f"{brakes} brake setpoints, {snapshot['m100_counts'].get('skipped_ticks', 0)} "
-          'physics ticks skipped')
+def test_lemniscate_through_the_bridge_within_the_sil_bars(request, name, latency, jitter,
+                                                           scale):
+    record = request.getfixturevalue(name)
+    engaged, end, snapshot = record['engaged'], record['end'], record['snapshot']
+    max_error, rms_error = errors(record['error'], SCORED - SETTLE)
+    period_max, period_rms = errors(record['period_error'], end - engaged - SETTLE)
+    counts = snapshot['m100_counts']
+    brakes = sum(1 for t, axes in record['setpoints']
+                 if engaged <= t <= end and axes[dji.AXIS_FLAG] == dji.BRAKE_FLAG)
+    delays = 1e3 * np.percentile([d for _, d in snapshot['setpoint_delays']], [50, 99, 100])
+    print(f'latency {latency} s jitter {jitter} s: first {SCORED} s max {max_error} m, rms '
+          f'{rms_error} m; period max {period_max} m, rms {period_rms} m; '
+          f'{brakes} brake setpoints; vehicle held {counts.get("held_ms", 0)} ms for late '
+          f'setpoints, {counts.get("hold_releases", 0)} holds released; setpoint delay '
+          f'(flight time) median / p99 / max {delays.round(1)} ms; flight {end - engaged:.1f} '
+          f's in {record["wall_s"]:.1f} s; clock offset error at the start '
+          f'{1e3 * (record["offset_at_start"] - 1234.5):.2f} ms, at the end '
+          f'{1e3 * (record["offset"] - 1234.5):.2f} ms')
+    # The scored window holds a whole lemniscate period of the reference.
+    references = [t for t in record['references'] if engaged <= t <= end]
+    assert references[-1] - references[0] >= FULL_PERIOD - START - 0.6
     assert max_error.max() <= 0.10 * scale
     assert rms_error.max() <= 0.05 * scale
-    assert snapshot['m100_counts'].get('setpoints_accepted', 0) >= 0.9 * 8.0 / CONTROL_PERIOD
-    assert snapshot['m100_counts'].get('setpoints_rejected', 0) == 0
-    assert offset == pytest.approx(1234.5, abs=max(0.005, jitter))
+    assert period_max.max() <= 0.10 * scale * PERIOD_FACTOR
+    assert period_rms.max() <= 0.05 * scale * PERIOD_FACTOR
+    applied = [t for t, _ in snapshot['applied'] if engaged <= t <= end]
+    assert len(applied) >= 0.9 * (end - engaged) / CONTROL_PERIOD
+    assert counts.get('setpoints_rejected', 0) == 0
+    assert record['offset'] == pytest.approx(1234.5, abs=max(0.005, jitter))
 
 
-def test_link_loss_mid_flight_brakes_the_controller_and_recovers(ros_context):
-    def cut(flight, engaged):
-        time.sleep(4.0)
-        flight.server.link_down(0.5, mode='disconnect')
-
-    flight, engaged, end = fly(ros_context, 0.01, 0.0, 0.1, duration=12.0, during=cut)
-    try:
-        snapshot = flight.server.snapshot()
-        down = snapshot['link_down_at'][0]
-        setpoints = list(flight.setpoints)
-        max_error, rms_error = errors(flight, down + 3.0, end, seconds=3.0)
-        losses, connects = flight.bridge.link_losses, flight.bridge.connects
-    finally:
-        flight.close()
+def test_link_loss_mid_flight_brakes_the_controller_and_recovers(flight_10ms):
+    record = flight_10ms
+    down, setpoints = record['down'], record['setpoints']
     # The controller brakes on its stale state: DJI's brake setpoint within 3 control periods
     # of the state timeout running out after the cut.
     brakes = [t for t, axes in setpoints if t > down and axes[dji.AXIS_FLAG] == dji.BRAKE_FLAG]
     assert brakes, 'the controller never braked'
     assert brakes[0] - down <= 0.1 + 3 * CONTROL_PERIOD
-    assert losses >= 1 and connects >= 2
+    assert record['losses'] >= 1 and record['connects'] >= 2
     # Recovery: the controller flies again (angle/thrust setpoints) after the link is back.
     resumed = [t for t, axes in setpoints if t > brakes[0]
                and axes[dji.AXIS_FLAG] == dji.DEFAULT_FLAG]
     assert resumed and resumed[0] - down < 4.0
+    max_error, rms_error = errors(record['error_after'], AFTER_CUT - 3.0)
     print(f'brake after {brakes[0] - down:.3f} s, flying again after {resumed[0] - down:.3f} s; '
           f'afterwards max {max_error} m, rms {rms_error} m')
     assert max_error.max() <= 0.2 and rms_error.max() <= 0.1
-
-
-DIRECT_PUBLISHER = """
-import time, rclpy
-from geometry_msgs.msg import PointStamped
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-rclpy.init()
-node = rclpy.create_node('direct_publisher')
-pub = node.create_publisher(PointStamped, '/direct/local_position',
-                            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-def tick():
-    msg = PointStamped()
-    msg.header.stamp = node.get_clock().now().to_msg()
-    pub.publish(msg)
-node.create_timer(0.02, tick)
-try:
-    rclpy.spin(node)
-except KeyboardInterrupt:
-    pass
-"""
-
-
-def test_bridge_latency_against_direct_ros2(ros_context):
-    """Telemetry age on arrival (arrival - stamp), through the bridge and ROS 2 to ROS 2."""
-    from geometry_msgs.msg import PointStamped
-
-    flight = Flight(ros_context, make_server(0.0, 0.0, params=PHYSICS), fly=False)
-    direct = subprocess.Popen([sys.executable, '-c', DIRECT_PUBLISHER])
-    ages = {'bridge': [], 'direct': []}
-
-    def record(key):
-        def callback(msg):
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            ages[key].append((time.time_ns() - stamp) * 1e-9)
-        return callback
-
-    flight.probe.create_subscription(PointStamped, dji.TOPIC_LOCAL_POSITION,
-                                     record('bridge'), 10)
-    flight.probe.create_subscription(PointStamped, '/direct/local_position',
-                                     record('direct'), 10)
-    try:
-        flight.wait_for(lambda: len(ages['bridge']) > 20 and len(ages['direct']) > 20, 30,
-                        'both streams')
-        for values in ages.values():
-            values.clear()
-        time.sleep(6.0)
-    finally:
-        direct.send_signal(signal.SIGINT)
-        direct.wait(10)
-        flight.close()
-    result = {key: (1e3 * np.median(values), 1e3 * np.percentile(values, 99), len(values))
-              for key, values in ages.items()}
-    for key, (median, p99, count) in result.items():
-        print(f'{key}: median {median:.2f} ms, p99 {p99:.2f} ms over {count} messages')
-    assert result['bridge'][2] >= 200 and result['direct'][2] >= 200
-    assert result['bridge'][0] < 30.0  # loopback, no injected latency

@@ -35,8 +35,11 @@ demo: venv
 test: venv
 	$(VPY) -m pytest -q -m 'not long' test
 
+# The bridge latency needs the test rosbridge server (test infrastructure, not in the package):
+# test/bench_bridge.py adds its section to the results the bench just wrote.
 bench: venv
 	$(VPY) -m quadrnn_ros bench
+	$(VPY) test/bench_bridge.py --json docs/results.json --out docs/results.md
 	$(VPY) -m pytest -q -m long test
 
 lint: venv

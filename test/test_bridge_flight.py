@@ -1,20 +1,20 @@
 """Closed loop through the bridge: sim -> rosbridge (test server) -> bridge -> controller -> back.
 
 The test server (a subprocess) flies the simulated M100 with the section VI wind and the -20 %
-model error (the SIL setup); the controller and trajectory nodes run as ``python -m quadrnn_ros
-...`` processes with config/controller.yaml and config/trajectory.yaml (the lemniscate, started 1 s
-after the trajectory node's first tick), and the bridge in this process. The tracking error is the
-true position (server) minus the reference (recorded), from 2 s after the controller engaged (until
-authority the vehicle hovers on DJI's brake and drifts in the wind: the first seconds are the
-controller taking it back). Bars: test_sil.py's (max 10 cm, RMS 5 cm per axis) with 10 ms of link
-latency each way, twice those with 30 ms + up to 10 ms of jitter each way, over the first 12 s (the
-start, the 5 s ramp and the first lobe at full speed). Each flight goes on for a whole lemniscate
-period (20 s, plus half the ramp, plus the start) and must stay within 1.5 times its bars over all
-of it: through the bridge the maximum error over a period spreads from run to run up to about the
-bars (docs/deployment.md), so the bars over the whole period would measure that spread of the
-controller at this loop delay. The 10 ms flight then loses the link for 0.5 s (connections aborted
-and refused): the controller must brake within 3 control periods of its state timeout and fly again
-after.
+model error (the SIL setup); the controller and trajectory nodes run as
+``python -m quadrnn_ros ...`` processes with config/controller.yaml and config/trajectory.yaml
+(the lemniscate, started 1 s after the trajectory node's first tick), and the bridge in this
+process. The tracking error is the true position (server) minus the reference (recorded), from
+2 s after the controller engaged (until authority the vehicle hovers on DJI's brake and drifts
+in the wind: the first seconds are the controller taking it back). Bars: test_sil.py's (max 10
+cm, RMS 5 cm per axis) with 10 ms of link latency each way, twice those with 30 ms + up to 10
+ms of jitter each way, over the first 12 s (the start, the 5 s ramp and the first lobe at full
+speed). Each flight goes on for a whole lemniscate period (20 s, plus half the ramp, plus the
+start) and must stay within 1.5 times its bars over all of it: through the bridge the maximum
+error over a period spreads from run to run up to about the bars (docs/deployment.md), so the
+bars over the whole period would measure that spread of the controller at this loop delay. The
+10 ms flight then loses the link for 0.5 s (connections aborted and refused): the controller
+must brake within 3 control periods of its state timeout and fly again after.
 
 The flights are paced (``lockstep``, see rosbridge_server and bridge_harness): the server's
 vehicle follows the wall clock but pauses when this machine starves a process of CPU (the

@@ -1003,6 +1003,8 @@ def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=N
     else:
         data['figures'] = draw_figures(kept, figures_dir, os.path.dirname(os.path.abspath(out)),
                                        progress)
+    # The bridge latency needs the test rosbridge server: `make bench` adds it afterwards.
+    data['bridge'] = not_measured('measured by `make bench` (test/bench_bridge.py), not here')
     data['machine']['load_average_1min_at_end'] = os.getloadavg()[0]
     data['wall_s'] = time.perf_counter() - started
     data = json_safe(data)

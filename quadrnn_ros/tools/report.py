@@ -307,6 +307,23 @@ def _robustness(data):
     return lines + ['']
 
 
+def _bridge(data):
+    """Return the lines of the bridge latency section (``make bench``: test/bench_bridge.py)."""
+    bridge = data.get('bridge')
+    lines = ['## Bridge latency (rosbridge)', '']
+    if not measured(bridge):
+        return lines + [not_measured_text(bridge), '']
+    lines += [bridge['what'], '']
+    rows = [(row['label'], not_measured_text(row)) if not measured(row) else
+            (row['label'], fmt(row['median_ms']), fmt(row['p99_ms']), fmt(row['max_ms']),
+             fmt(row['messages'])) for row in bridge['rows']]
+    lines += _table(['path', 'median [ms]', 'p99 [ms]', 'max [ms]', 'messages'], rows)
+    lines += ['', f'Measured for {fmt(bridge["duration_s"])} s by `{bridge["script"]}`; error of '
+              f'the clock-offset estimate taken out: {fmt(bridge["clock_offset_error_ms"])} ms; '
+              f'load average (1 min) at the end: {fmt(bridge["load_average_1min_at_end"])}.', '']
+    return lines
+
+
 def _figures(data):
     figures = data.get('figures', {})
     lines = ['## Figures', '']
@@ -345,6 +362,7 @@ def render(data):
         lines += [f'The whole run took {fmt(data["wall_s"])} s of wall time.', '']
     lines += _machine(data) + ['']
     lines += _compute(data)
+    lines += _bridge(data)
     lines += _quality(data)
     lines += _robustness(data)
     lines += _figures(data)

@@ -1,0 +1,58 @@
+"""The bridge latency benchmark (test/bench_bridge.py) runs and gives sane numbers.
+
+A short run (2 s after the warm-up): every row is measured from enough messages, its figures
+are ordered (median <= p99 <= max) and plausible for loopback, and the section lands in the
+results JSON and the report. No timing bar beyond sanity: the figures depend on the machine.
+"""
+
+import json
+
+import bench_bridge
+import pytest
+from quadrnn_ros.tools import report
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+DURATION = 2.0
+
+
+@pytest.fixture(scope='module')
+def section():
+    """One short benchmark run."""
+    return bench_bridge.measure(DURATION)
+
+
+def test_every_path_is_measured_with_sane_numbers(section):
+    rows = section['rows']
+    assert len(rows) == 4
+    for row in rows:
+        assert report.measured(row), row
+        assert 0.0 < row['median_ms'] <= row['p99_ms'] <= row['max_ms'], row
+        # Loopback with no injected latency: well under a control period at the median.
+        assert row['median_ms'] < 20.0, row
+    counts = {row['label'].split(':')[0]: row['messages'] for row in rows}
+    # attitude and imu at 100 Hz, velocity and local_position at 50 Hz; setpoints at 50 Hz.
+    assert rows[0]['messages'] >= 0.8 * 300 * DURATION
+    assert rows[1]['messages'] >= 0.8 * 50 * DURATION
+    assert rows[2]['messages'] >= 0.8 * bench_bridge.SETPOINT_RATE * DURATION
+    assert rows[3]['messages'] >= 0.8 * 50 * DURATION, counts
+    assert abs(section['clock_offset_error_ms']) < 5.0
+
+
+def test_the_section_goes_into_the_results_and_the_report(section, tmp_path):
+    results, out = tmp_path / 'results.json', tmp_path / 'results.md'
+    skipped = {'status': report.NOT_MEASURED, 'reason': 'not part of this test'}
+    results.write_text(json.dumps(dict({'machine': {'cpu_model': 'test'}}, **{
+        name: skipped for name in ('compute', 'quality', 'robustness', 'figures')})),
+        encoding='utf-8')
+    bench_bridge.merge(section, str(results), str(out))
+    data = json.loads(results.read_text(encoding='utf-8'))
+    assert data['bridge']['rows'][0]['messages'] == section['rows'][0]['messages']
+    markdown = out.read_text(encoding='utf-8')
+    assert '## Bridge latency (rosbridge)' in markdown
+    for row in section['rows']:
+        assert f"| {row['label']} | {report.fmt(row['median_ms'])} | " \
+            f"{report.fmt(row['p99_ms'])} |" in markdown
+    # Without the section (bench alone), the report says it was not measured.
+    del data['bridge']
+    assert 'not measured: no data' in report.render(data)

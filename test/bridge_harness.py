@@ -104,7 +104,7 @@ class Flight:
             from geometry_msgs.msg import PointStamped
             from websockets.sync.client import connect
 
-            self._delivered = connect(f'ws://127.0.0.1:{port}{DELIVERED_PATH}')
+            self._delivered = connect(f'ws://127.0.0.1:{port}{DELIVERED_PATH}').__enter__()
             self.probe.create_subscription(PointStamped, dji.TOPIC_LOCAL_POSITION,
                                            self._on_position, 10)
         self.executor = MultiThreadedExecutor(num_threads=4, context=context)

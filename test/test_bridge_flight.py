@@ -45,8 +45,9 @@ PHYSICS = {'physics_rate_hz': 500.0}
 #: Trajectory start [s] after the trajectory node's first tick.
 START = 1.0
 #: Flight time [s] from engagement that holds one full lemniscate period: the start, half the
-#: 5 s ramp (the phase lags a constant-rate one by that much) and the 20 s period, and 0.5 s.
-FULL_PERIOD = START + 2.5 + 20.0 + 0.5
+#: 5 s ramp (the phase lags a constant-rate one by that much) and the 20 s period, and 1 s for
+#: the references still in flight at the end on a loaded machine.
+FULL_PERIOD = START + 2.5 + 20.0 + 1.0
 #: Scoring starts this long [s] after engagement; the window [s] after engagement scored with
 #: the bars, and the factor of the bars over the whole period.
 SETTLE, SCORED, PERIOD_FACTOR = 2.0, 12.0, 1.5
@@ -164,7 +165,7 @@ def test_lemniscate_through_the_bridge_within_the_sil_bars(request, name, latenc
           f'{1e3 * (record["offset"] - 1234.5):.2f} ms')
     # The scored window holds a whole lemniscate period of the reference.
     references = [t for t in record['references'] if engaged <= t <= end]
-    assert references[-1] - references[0] >= FULL_PERIOD - START - 0.6
+    assert references[-1] - references[0] >= FULL_PERIOD - START - 1.0
     assert max_error.max() <= 0.10 * scale
     assert rms_error.max() <= 0.05 * scale
     assert period_max.max() <= 0.10 * scale * PERIOD_FACTOR

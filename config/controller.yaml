@@ -2,36 +2,37 @@
 # described in docs/interfaces.md and by `ros2 param describe /controller <name>`.
 #   ros2 run quadrnn_ros controller --ros-args --params-file config/controller.yaml
 # These values are the sim-in-the-loop setup of the paper's section VI study (launch/sil.launch.py
-# reads this file): the controller's nominal model 20 % below the vehicle, enabled at start.
+# and `python -m quadrnn_ros sil` read this file): the design of controller_m100.yaml (the one
+# the robustness matrix validates, docs/robustness.md), the controller's nominal model 20 %
+# below the vehicle, enabled at start.
 # On the real drone set model_error: 0.0 and auto_enable: false, and enable through the
 # /controller/enable service once dji_sdk has granted control authority.
 controller:
   ros__parameters:
     control_rate: 50.0            # Hz (DJI's recommended maximum)
     controller: rnn               # rnn | classical | pid
-    # The paper's structure with the gains and rates of the ideal-simulator studies (the
-    # paper's attitude law as the drone's inner loop, no lag, no noise): the fault tests, the
-    # soak and the campaign are measured with them. They limit-cycle behind a real M100's
-    # lagging attitude loop: for the drone and the realistic plant use the design of
-    # controller_m100.yaml (docs/method.md; `make demo` overlays it with sil_realistic.yaml).
-    k1: [2.0, 2.0, 2.0]           # 1/s, per ENU axis x, y, z
-    k2: [3.0, 3.0, 3.0]           # 1/s
-    chi: [1.0, 1.0, 1.0]          # 1/s (rnn only)
+    # The real-drone design (docs/method.md, 'Design for a lagging attitude loop'): horizontal
+    # gains low enough for DJI's attitude loop (a position-loop crossover near 2.5 rad/s), the
+    # vertical axis stiffer (it rides on thrust, not on attitude); validated by
+    # `python -m quadrnn_ros robustness` (docs/robustness.md). Our choice, not the paper's.
+    k1: [1.0, 1.0, 2.0]           # 1/s, per ENU axis x, y, z
+    k2: [2.0, 2.0, 3.0]           # 1/s
+    chi: [0.0, 0.0, 0.5]          # 1/s (rnn only; 0 horizontally: stiffness behind the lag)
     ki: [0.0, 0.0, 0.0]           # 1/s^2, integral of the position error (0: none, the paper's)
     integral_limit: 2.0           # m/s, anti-windup clamp on ki * integral
-    gamma: [1.0, 1.0, 1.0]        # adaptation scaling per axis (1: the paper's laws)
+    gamma: [1.0, 1.0, 10.0]       # adaptation scaling per axis (z learns hover thrust faster)
     rnn:
       neurons: 5
-      eta_v: 5.0
+      eta_v: 0.3                  # slow against the position loop (time-scale separation)
       eta_b: 0.05
       eta_c: 0.05
       eta_w: 0.05
-      eta_delta: 10.0
+      eta_delta: 0.3
       b_init: 2.0                 # m/s
       b_min: 0.2                  # m/s
       sigma: 0.0                  # 1/s, 0 = paper-faithful update laws
       weight_bound: 50.0          # projection bound on every weight
-      delta_bound: 1000000.0      # m/s^2 (no bound beyond weight_bound)
+      delta_bound: 3.0            # m/s^2, physical bound on the robust term Delta (~0.3 g)
       init_range: 1.0             # initial weights uniform in [-1, 1] (the paper's)
       seed: 0
       zero_output_init: true      # v starts at zero: no tilt kick from the untrained network
@@ -50,7 +51,7 @@ controller:
     ramp_speed: 0.5               # m/s
     max_position: 10000.0         # m
     max_speed: 50.0               # m/s
-    measurement_delay: 0.0        # s of telemetry delay the stamps do not show (0: trust them)
+    measurement_delay: 0.03       # s the stamps do not show (dji_sdk stamps on reception; guess)
     acceleration_filter_gain: 0.3 # low-pass gain of the acceleration used for the prediction
     frozen_timeout: 0.25          # s a value may repeat exactly while moving (stuck sensor)
     status_timeout: 0.0           # s; 0 = the larger of 0.5 s and state_timeout

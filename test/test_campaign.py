@@ -38,7 +38,8 @@ def test_cases_are_deterministic_json_and_cover_every_fault_and_range():
         assert 0.05 * c['wind_speed_mps'] - 1e-3 <= c['turbulence_mps'] \
             <= 0.2 * c['wind_speed_mps'] + 1e-3
         assert sim['model_error'] == controller['model_error'] == c['model_error']
-        assert c['bound_m'] == (0.2 if c['fault'] == 'telemetry' else 0.3)
+        assert c['bound_m'] == (campaign.TELEMETRY_ERROR_BOUND_M if c['fault'] == 'telemetry'
+                                else campaign.MAX_ERROR_BOUND_M)
         assert c['transient_s'] == 2.0
         # Every value is a valid parameter of its node.
         sil.run_overrides(c['config'], c['seed'])
@@ -99,15 +100,18 @@ def test_summary_judges_each_run_against_its_bound():
     cases = campaign.cases(8, duration=6.0)
     none, telemetry = cases[0], cases[1]
     assert (none['fault'], telemetry['fault']) == ('none', 'telemetry')
-    results = [_result(none, (0.25, 0.1, 0.1)), _result(telemetry, (0.1, 0.25, 0.0))]
+    # Between the telemetry bound and the general one: in bounds for one, out for the other.
+    between = 0.5 * (campaign.TELEMETRY_ERROR_BOUND_M + campaign.MAX_ERROR_BOUND_M)
+    assert campaign.TELEMETRY_ERROR_BOUND_M < between < campaign.MAX_ERROR_BOUND_M
+    results = [_result(none, (between, 0.1, 0.1)), _result(telemetry, (0.1, between, 0.0))]
     results += [_result(c, (0.01, 0.01, 0.01)) for c in cases[2:]]
     for r, c in zip(results, cases):
         r['reasons'] = campaign._judge(r, c)
         r['passed'] = not r['reasons']
-    assert results[0]['passed'] and not results[1]['passed']  # 25 cm: < 30 cm, > 20 cm
+    assert results[0]['passed'] and not results[1]['passed']
     summary = campaign.summarise(results, cases)
     assert not summary['passed'] and summary['out_of_bounds_cases'] == [telemetry['case']]
-    assert summary['worst_max_error_m'] == [0.25, 0.25, 0.1]
+    assert summary['worst_max_error_m'] == [between, between, 0.1]
     assert summary['worst_case'] == none['case']
     assert summary['per_fault']['telemetry']['out_of_bounds'] == 1
     assert summary['failsafe_activations'] == 8

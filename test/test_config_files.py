@@ -32,24 +32,29 @@ def test_every_controller_file_names_known_parameters_of_the_right_type(name):
             isinstance(default, float) and isinstance(value, int)), key
 
 
-#: The real-drone design (docs/method.md): where controller.yaml, the ideal-simulator
-#: configuration, keeps the paper's gains and rates instead.
-DESIGN = ('k1', 'k2', 'chi', 'gamma', 'rnn.eta_v', 'rnn.eta_delta', 'rnn.delta_bound',
-          'measurement_delay')
-
-
-def test_the_sil_file_differs_from_the_drone_file_only_where_it_says():
+def test_the_sil_file_flies_the_validated_design_and_differs_only_where_it_says():
+    # One design for the SIL, the drone and the robustness matrix: only the nominal model
+    # (20 % light in the SIL studies) and the auto-enable differ.
     sil, drone = _parameters('controller.yaml'), _parameters('controller_m100.yaml')
-    assert {key for key in sil if sil[key] != drone.get(key)} == {
-        'model_error', 'auto_enable', *DESIGN}
+    assert set(sil) == set(drone)
+    assert {key for key in sil if sil[key] != drone[key]} == {'model_error', 'auto_enable'}
 
 
-def test_the_realistic_sil_file_is_the_preset_and_the_real_drone_design():
+def test_the_realistic_plant_file_is_the_preset_and_the_sil_default():
     from quadrnn_ros.plant.presets import REALISTIC_M100
+    from quadrnn_ros.tools import sil
     data = yaml.safe_load((CONFIG / 'sil_realistic.yaml').read_text(encoding='utf-8'))
+    assert set(data) == {'sim'}
     assert flatten(data['sim']['ros__parameters']) == REALISTIC_M100
-    drone = _parameters('controller_m100.yaml')
-    assert flatten(data['controller']['ros__parameters']) == {key: drone[key] for key in DESIGN}
+    assert sil.DEFAULT_PLANT == 'realistic'
+    assert [pathlib.Path(p).name for p in sil._package_params_files('sim')] == [
+        'sim.yaml', 'sil_realistic.yaml']
+    assert [pathlib.Path(p).name for p in sil._package_params_files('sim', 'ideal')] == [
+        'sim.yaml']
+    assert [pathlib.Path(p).name for p in sil._package_params_files('controller')] == [
+        'controller.yaml']
+    with pytest.raises(ValueError, match='plant must be one of'):
+        sil._package_params_files('sim', 'kind')
 
 
 def test_the_controller_parameter_table_in_the_docs_matches_the_node():

@@ -56,7 +56,7 @@ def test_regulation_all_controllers_writes_json_list_and_figures(tmp_path, capsy
         assert word in captured.out
     assert 'regulation pid: 100 %' in captured.err
     _check_pngs(out_dir, ['regulation_states.png', 'regulation_inputs.png',
-                          'regulation_weights.png'])
+                          'regulation_weights.png', 'regulation_output_weights.png'])
 
 
 def test_lemniscate_one_controller_writes_one_object(tmp_path, capsys):
@@ -71,7 +71,7 @@ def test_lemniscate_one_controller_writes_one_object(tmp_path, capsys):
     _check_record(record, 'lemniscate', 'rnn', 2.0)
     _check_pngs(out_dir, ['lemniscate_path3d.png', 'lemniscate_euler_errors.png',
                           'lemniscate_inputs.png', 'lemniscate_weights.png',
-                          'lemniscate_position_errors.png'])
+                          'lemniscate_output_weights.png', 'lemniscate_position_errors.png'])
 
 
 def test_non_adaptive_runs_draw_no_weight_figure(tmp_path):

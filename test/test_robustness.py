@@ -8,6 +8,7 @@ import pytest
 from quadrnn_ros.common.params import load_vehicle
 from quadrnn_ros.common.trajectory import Lemniscate
 from quadrnn_ros.control.backstepping import Limits, PositionBackstepping, PositionGains
+from quadrnn_ros.plant import presets
 from quadrnn_ros.tools import flight, robustness
 from quadrnn_ros.tools.cli import json_safe
 from quadrnn_ros.tools.metrics import limit_cycle
@@ -44,8 +45,8 @@ def test_loop_flies_like_the_lockstep_sil():
     from quadrnn_ros.tools import sil
     config = {'sim': {'telemetry.latency': 0.03, 'local_position.noise': 0.02,
                       'wind.speed': 5.0}}
-    ros = sil.fly(config, duration=6.0, seed=3)
-    loop = flight.fly(sim=config['sim'], duration=6.0, seed=3,
+    ros = sil.fly(config, duration=6.0, seed=3)   # the SIL's default plant: the realistic one
+    loop = flight.fly(sim=presets.realistic_params(config['sim']), duration=6.0, seed=3,
                       controller_file='controller.yaml')
     sil_error = dict(zip(np.round(ros.time, 6), ros.position - ros.ref_position))
     loop_error = dict(zip(np.round(loop.time, 6), loop.position - loop.ref_position))

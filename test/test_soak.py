@@ -1,11 +1,11 @@
 """Soak: the lockstep sim-in-the-loop lemniscate for minutes, weights bounded, memory flat.
 
 The flight is the one of ``python -m quadrnn_ros sil`` (sim, trajectory and controller nodes of
-the package config files on one SingleThreadedExecutor, lockstep, the paper's section VI wind
-and -20 % model error), built here with a recorder that keeps running statistics only (the SIL
-runner keeps every sample for its plots, which grows by design), so the resident memory of the
-process measures the nodes. Resident set size (psutil) is read after a warm-up and at the end,
-each after a garbage collection.
+the package config files on one SingleThreadedExecutor, lockstep, the realistic M100 of
+config/sil_realistic.yaml, the paper's section VI wind and -20 % model error), built here with
+a recorder that keeps running statistics only (the SIL runner keeps every sample for its plots,
+which grows by design), so the resident memory of the process measures the nodes. Resident set
+size (psutil) is read after a warm-up and at the end, each after a garbage collection.
 
 ``make test`` runs the two-minute soak; the 10-minute soak is marked ``long`` and runs with
 ``make bench`` (``pytest -m long``), as long flights belong in the benchmarks.
@@ -13,7 +13,6 @@ each after a garbage collection.
 
 import gc
 import math
-import os
 import time
 
 from nav_msgs.msg import Odometry
@@ -21,7 +20,6 @@ import numpy as np
 import psutil
 import pytest
 from quadrnn_ros.common import dji
-from quadrnn_ros.common.params import config_dir
 from quadrnn_ros.nodes import conversions
 from quadrnn_ros.nodes.controller_node import ControllerNode
 from quadrnn_ros.nodes.sim_node import SimNode
@@ -132,8 +130,10 @@ def soak(context, duration, warm_up):
     handlers = {}
     classes = {'sim': SimNode, 'trajectory': TrajectoryNode, 'controller': ControllerNode}
     for name, cls in classes.items():
-        path = os.path.join(config_dir(), name + '.yaml')
-        nodes[name] = cls(context=context, cli_args=['--ros-args', '--params-file', path],
+        files = sil._package_params_files(name)  # the realistic plant, as the SIL runner
+        nodes[name] = cls(context=context,
+                          cli_args=['--ros-args'] + [arg for path in files
+                                                     for arg in ('--params-file', path)],
                           parameter_overrides=[Parameter(k, value=v)
                                                for k, v in overrides[name].items()])
     nodes['recorder'] = rclpy.create_node('soak_recorder', context=context,
@@ -171,7 +171,9 @@ def soak(context, duration, warm_up):
         wall = time.monotonic() - started
         gc.collect()
         rss_end = process.memory_info().rss
-        assert sim.lockstep_timeouts == 0
+        # The first chunk goes unanswered (its telemetry is still on the plant's 30 ms link):
+        # this loop has no idle detection, so the sim waits out one lockstep timeout there.
+        assert sim.lockstep_timeouts <= 1
         return recorder, rss_warm, rss_end, wall
     finally:
         executor.shutdown()

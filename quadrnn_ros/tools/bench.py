@@ -4,12 +4,26 @@ Usage::
 
     python -m quadrnn_ros bench [--quick] [--out docs/results.md] [--figures docs/figures]
                                 [--json docs/results.json] [--sections a,b,...]
+                                [--rerun-matrix] [--merge]
+
+``--merge`` measures only ``--sections`` and keeps the others from the existing ``--json``
+(the report names them and the commit they come from); ``--rerun-matrix`` flies the robustness
+matrix even when ``docs/robustness_matrix.json`` is current.
 
 Sections (each a function that returns a JSON-ready dict; a section whose module does not
 exist yet returns ``{'status': 'not measured', 'reason': '<module> missing'}``, never a
 number):
 
 * ``machine``: CPU, cores, Python/numpy/rclpy versions, date, git commit.
+* ``headline``: the section VI headline on the realistic plant: the lockstep sim-in-the-loop
+  (:func:`quadrnn_ros.tools.sil.fly`, its default realistic M100) flying the 40 s lemniscate in
+  the paper's 2.85 m/s wind over several seeds (sensor noise, turbulence, RNN initial weights),
+  rnn and classical; the maximum error over the seeds beside the paper's hardware figures, and
+  the paper's "less u1 effort" claim checked on these flights and on the regulation study.
+* ``matrix``: the robustness matrix (:mod:`quadrnn_ros.tools.robustness`) summarised: a table
+  per controller and a heat map of the max error per cell; reused from
+  ``docs/robustness_matrix.json`` when that file is current (its cells and controllers are
+  today's), else flown here (about 7 minutes on 2 cores).
 * ``compute``: controller tick for 3/5/10/20 neurons (plus classical and pid), physics
   step, the offline regulation run's wall time and real-time factor, state-in to
   setpoint-out latency of the controller node (one process, two processes), and the
@@ -53,7 +67,7 @@ TARGETS = {
     'sil_real_time_factor': 3.0,
 }
 
-SECTIONS = ('machine', 'compute', 'quality', 'robustness', 'figures')
+SECTIONS = ('machine', 'headline', 'matrix', 'compute', 'quality', 'robustness', 'figures')
 
 
 @dataclass(frozen=True)
@@ -75,6 +89,14 @@ class BenchConfig:
         campaign_runs: Monte Carlo runs of the campaign (None: the campaign's default).
         campaign_duration: simulated time of each campaign run [s] (None: default).
         seed: seed of turbulence and RNN initialisation.
+        headline_duration: simulated time of each headline SIL flight [s].
+        headline_seeds: seeds of the headline flights (the headline is the max over them).
+        headline_controllers: controller kinds of the headline flights.
+        headline_settle_s: the 'after the start' figures count from this time [s].
+        matrix_reuse: reuse docs/robustness_matrix.json when it is current.
+        matrix_quick: fly only the first two cells of ``robustness.quick_cells`` with rnn and
+            classical for ``matrix_duration`` s (the quick configuration's stand-in).
+        matrix_duration: simulated time per matrix flight [s] (None: the matrix's 30 s).
     """
 
     quick: bool = False
@@ -92,13 +114,22 @@ class BenchConfig:
     campaign_runs: int = None
     campaign_duration: float = None
     seed: int = 0
+    headline_duration: float = 40.0
+    headline_seeds: tuple = (0, 1, 2, 3, 4)
+    headline_controllers: tuple = ('rnn', 'classical')
+    headline_settle_s: float = 5.0
+    matrix_reuse: bool = True
+    matrix_quick: bool = False
+    matrix_duration: float = None
 
 
 FULL = BenchConfig()
 QUICK = BenchConfig(quick=True, tick_warmup=100, tick_samples=400, physics_samples=1000,
                     regulation_duration=2.0, regulation_repeats=1, lemniscate_duration=3.0,
                     wind_speeds=(0.0, 2.85), latency_samples=100, sil_duration=2.0,
-                    campaign_runs=2, campaign_duration=2.0)
+                    campaign_runs=2, campaign_duration=2.0, headline_duration=2.0,
+                    headline_seeds=(0, 1), headline_settle_s=1.0, matrix_reuse=False,
+                    matrix_quick=True, matrix_duration=3.0)
 
 
 def not_measured(reason):
@@ -966,10 +997,275 @@ def draw_figures(kept, figures_dir, report_dir, progress):
             'files': files}
 
 
+# --- realistic-plant headline (section VI) and robustness matrix ---------------------------------
+
+
+def _headline_flight(sil, kind, config, seed, settle):
+    flight = sil.fly(None, config.headline_duration, seed, controller=kind)
+    error = np.abs(flight.position - flight.ref_position)
+    after = flight.time >= settle
+    if not after.any():
+        after = np.ones(len(flight.time), dtype=bool)
+    u1 = flight.inputs[:, 0]
+    metrics = flight.metrics
+    return {'seed': int(seed),
+            'max_error_cm': [100.0 * v for v in error.max(axis=0)],
+            'max_error_after_start_cm': [100.0 * v for v in error[after].max(axis=0)],
+            'rms_error_cm': [100.0 * v for v in metrics['rms_error_m']],
+            'u1_rms_n': float(metrics['u_rms'][0]),
+            'u1_std_n': float(np.std(u1)),
+            'diverged': bool(metrics['diverged']),
+            'weights_max_abs': float(metrics['weights_max_abs']),
+            'failsafe_activations': int(metrics['failsafe_activations']),
+            'real_time_factor': float(metrics['real_time_factor'])}
+
+
+def _u1_claim(rnn, classical, where):
+    """Check the paper's claim that the RNN law needs less u1 than the classical (fig. 10)."""
+    rms = ratio(rnn['u1_rms_n'], classical['u1_rms_n'])
+    std = ratio(rnn['u1_std_n'], classical['u1_std_n'])
+    return {'where': where, 'rnn_u1_rms_n': rnn['u1_rms_n'],
+            'classical_u1_rms_n': classical['u1_rms_n'], 'u1_rms_ratio': rms,
+            'rnn_u1_std_n': rnn['u1_std_n'], 'classical_u1_std_n': classical['u1_std_n'],
+            'u1_std_ratio': std,
+            'reproduced': bool(rms is not None and std is not None and rms < 1.0 and std < 1.0)}
+
+
+def measure_headline(config, progress):
+    """Fly the section VI lemniscate on the realistic plant in the SIL over several seeds.
+
+    Per controller: each seed's max error [cm] over the whole flight and after
+    ``headline_settle_s``, RMS error, RMS and standard deviation of the applied u1 [N]; the
+    max over the seeds per axis (the headline) and the mean u1 figures. The paper's "less u1
+    effort" claim is checked on these flights and on the regulation study of the offline
+    simulator (the paper's section V setting, its fig. 10).
+    """
+    missing = module_missing('quadrnn_ros.tools.sil')
+    if missing:
+        return missing
+    sil = importlib.import_module('quadrnn_ros.tools.sil')
+    controllers = {}
+    for kind in config.headline_controllers:
+        runs = []
+        for seed in config.headline_seeds:
+            progress(f'headline: SIL lemniscate, realistic plant, {kind}, seed {seed}')
+            runs.append(_headline_flight(sil, kind, config, seed, config.headline_settle_s))
+        controllers[kind] = {
+            'runs': runs,
+            'max_error_cm': [max(r['max_error_cm'][i] for r in runs) for i in range(3)],
+            'max_error_after_start_cm': [max(r['max_error_after_start_cm'][i] for r in runs)
+                                         for i in range(3)],
+            'rms_error_cm': [float(np.mean([r['rms_error_cm'][i] for r in runs]))
+                             for i in range(3)],
+            'u1_rms_n': float(np.mean([r['u1_rms_n'] for r in runs])),
+            'u1_std_n': float(np.mean([r['u1_std_n'] for r in runs])),
+            'diverged_runs': sum(r['diverged'] for r in runs)}
+    target_cm = 10.0
+    claims = []
+    if 'rnn' in controllers and 'classical' in controllers:
+        claims.append(_u1_claim(controllers['rnn'], controllers['classical'],
+                                'SIL lemniscate, realistic plant (mean over the seeds)'))
+    claims.append(_regulation_u1_claim(config, progress))
+    rnn = controllers.get('rnn')
+    check_target = None
+    if rnn is not None:
+        worst = max(rnn['max_error_cm'])
+        check_target = {'target': target_cm, 'op': '<=', 'value': worst,
+                        'pass': bool(worst <= target_cm),
+                        'worst_after_start': max(rnn['max_error_after_start_cm'])}
+    plant = getattr(sil, 'PLANTS', {}).get(getattr(sil, 'DEFAULT_PLANT', None))
+    what = ('`quadrnn_ros.tools.sil.fly(None, duration, seed, controller=kind)`: the sim, '
+            'trajectory and controller nodes in one process, lockstep, the package config '
+            f"files with the realistic plant (`config/{plant}`: DJI's lagging attitude loop, "
+            'motor lag, drag, 30 ms telemetry latency, position, velocity and attitude noise, a '
+            '10 % weak thrust map), the controller of `config/controller.yaml` (the design the '
+            'robustness matrix validates) with its model 20 % light, the 20 s lemniscate '
+            '(2 m, start at 2 s, 5 s ramp) in 2.85 m/s of wind towards the south-west with '
+            f'light turbulence. Each seed draws other sensor noise, gusts and initial RNN '
+            f'weights; the headline is the maximum over the seeds per axis, over the whole '
+            f'flight and from {fmt_s(config.headline_settle_s)} s on. Target (ours): '
+            f'max error <= {fmt_s(target_cm)} cm per axis over the whole flight.')
+    return {'what': what, 'duration_s': config.headline_duration,
+            'seeds': list(config.headline_seeds), 'settle_s': config.headline_settle_s,
+            'target_max_error_cm': target_cm, 'controllers': controllers,
+            'check': check_target, 'u1_claims': claims}
+
+
+def fmt_s(value):
+    """Format a number for prose as the report formats table numbers."""
+    return report.fmt(value)
+
+
+def _regulation_u1_claim(config, progress):
+    """Check the u1 claim on the offline regulation study (section V, the paper's fig. 10)."""
+    from quadrnn_ros.tools import scenarios
+    reg = replace(scenarios.REGULATION, duration=config.regulation_duration)
+    runs = {}
+    for kind in ('rnn', 'classical'):
+        progress(f'headline: u1 effort, regulation, {kind}')
+        _, result = scenarios.run(reg, kind, reg.duration, config.seed)
+        u1 = result.inputs[:, 0]
+        runs[kind] = {'u1_rms_n': float(np.sqrt(np.mean(u1 ** 2))), 'u1_std_n': float(np.std(u1))}
+    return _u1_claim(runs['rnn'], runs['classical'],
+                     f'offline regulation study (section V), {fmt_s(reg.duration)} s')
+
+
+#: Where the committed robustness matrix lives (relative to the package's repository).
+MATRIX_JSON = os.path.join('docs', 'robustness_matrix.json')
+
+
+def _matrix_is_current(result, robustness):
+    """Return True when a matrix result holds today's cells and controllers."""
+    cells = result.get('cells', [])
+    today = robustness.grid_a() + robustness.grid_b()
+    return ([c.get('settings') for c in cells] == today
+            and all(set(c.get('controllers', {})) == set(robustness.CONTROLLERS)
+                    for c in cells))
+
+
+def _matrix_row_label(settings):
+    if settings.get('grid') == 'A':
+        return (f"wn {fmt_s(settings['natural_frequency'])}, delay {fmt_s(settings['delay'])}, "
+                f"motor {fmt_s(settings['motor_time_constant'])}, drag "
+                f"{'on' if settings['rotor_drag'] else 'off'}")
+    return str(settings.get('trajectory'))
+
+
+def matrix_summary(result):
+    """Return the report's summary of a matrix result: per-controller rows and a grid.
+
+    ``rows``: per controller the cells flown, diverged and limit-cycle cells, median and worst
+    of the per-cell max error [cm] (largest axis, after the start) and the median saturated
+    share. ``grid``: the row labels (plant or trajectory, wind excluded), the winds [m/s] and
+    per controller the max error [cm] per (row, wind) (None where no cell).
+    """
+    cells = result['cells']
+    names = []
+    for cell in cells:
+        names += [n for n in cell['controllers'] if n not in names]
+    rows = []
+    for name in names:
+        flown = [cell['controllers'][name] for cell in cells if name in cell['controllers']]
+        errors = [100.0 * max(r['max_error_m']) for r in flown]
+        rows.append({'controller': name, 'cells': len(flown),
+                     'diverged_cells': sum(bool(r['diverged']) for r in flown),
+                     'limit_cycle_cells': sum(bool(r['limit_cycle']) for r in flown),
+                     'median_max_error_cm': float(np.median(errors)),
+                     'worst_max_error_cm': float(max(errors)),
+                     'median_saturated_share': float(np.median(
+                         [r['saturated_fraction'] for r in flown]))})
+    labels, winds = [], []
+    for cell in cells:
+        label = _matrix_row_label(cell['settings'])
+        if label not in labels:
+            labels.append(label)
+        if cell['settings']['wind'] not in winds:
+            winds.append(cell['settings']['wind'])
+    winds.sort()
+    grid = {name: [[None] * len(winds) for _ in labels] for name in names}
+    for cell in cells:
+        i = labels.index(_matrix_row_label(cell['settings']))
+        j = winds.index(cell['settings']['wind'])
+        for name, r in cell['controllers'].items():
+            grid[name][i][j] = 100.0 * max(r['max_error_m'])
+    acceptance = result.get('summary', {}).get('acceptance', {})
+    return {'rows': rows, 'labels': labels, 'winds': winds, 'max_error_cm': grid,
+            'acceptance_passed': acceptance.get('passed')}
+
+
+def measure_matrix(config, progress):
+    """Summarise the robustness matrix: reuse the committed JSON if current, else fly it."""
+    robustness = importlib.import_module('quadrnn_ros.tools.robustness')
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    path = os.path.join(root, MATRIX_JSON)
+    result, source = None, None
+    if config.matrix_quick:
+        progress('matrix: two quick cells, rnn and classical')
+        kwargs = {} if config.matrix_duration is None else {'duration': config.matrix_duration}
+        result = robustness.execute(robustness.quick_cells()[:2], ['rnn', 'classical'], jobs=1,
+                                    seed=config.seed, **kwargs)
+        source = ('flown here: the first two cells of `robustness.quick_cells()`, rnn and '
+                  f'classical, {fmt_s(config.matrix_duration)} s each (quick configuration)')
+    if result is None and config.matrix_reuse and os.path.isfile(path):
+        with open(path, encoding='utf-8') as stream:
+            stored = json.load(stream)
+        if _matrix_is_current(stored, robustness):
+            result = stored
+            source = (f'reused: `{MATRIX_JSON}` (its 84 cells and {len(robustness.CONTROLLERS)} '
+                      "controllers are today's; `python -m quadrnn_ros robustness --jobs 2 "
+                      f'--json {MATRIX_JSON}` regenerates it, or bench with matrix_reuse off)')
+    if result is None:
+        progress('matrix: flying the full matrix (84 cells x every controller)')
+        result = robustness.execute(robustness.grid_a() + robustness.grid_b(),
+                                    jobs=os.cpu_count() or 1, seed=config.seed)
+        source = 'flown here: the full matrix (`robustness.execute`, grid A and grid B)'
+    summary = matrix_summary(result)
+    what = ('The robustness matrix (`quadrnn_ros.tools.robustness`, docs/robustness.md): each '
+            'controller of `robustness.CONTROLLERS` over a family of realistic plants '
+            '(attitude-loop bandwidth, command delay, motor lag, rotor drag; grid A) and '
+            'trajectories (grid B), each in 0, 2.85 and 5 m/s of wind; max error per cell = '
+            'the largest axis of the max error after the 5 s start. Source: ' + source + '.')
+    return {'what': what, 'source': source, 'matrix_wall_s': result.get('wall_s'), **summary}
+
+
+def draw_matrix_figures(matrix, figures_dir, report_dir, progress):
+    """Draw one heat map per controller (max error per cell [cm]); return the file list."""
+    import matplotlib
+    matplotlib.use('Agg')
+    from matplotlib.figure import Figure
+    os.makedirs(figures_dir, exist_ok=True)
+    files = []
+    grids = matrix['max_error_cm']
+    values = [v for grid in grids.values() for row in grid for v in row if v is not None]
+    top = max(values) if values else 1.0
+    for name, grid in grids.items():
+        progress(f'figures: matrix heat map {name}')
+        data = np.array([[np.nan if v is None else v for v in row] for row in grid])
+        fig = Figure(figsize=(6.5, 1.2 + 0.28 * len(matrix['labels'])), layout='constrained')
+        ax = fig.subplots()
+        image = ax.imshow(data, aspect='auto', cmap='viridis', vmin=0.0, vmax=top)
+        ax.set_xticks(range(len(matrix['winds'])),
+                      [f'{fmt_s(w)} m/s' for w in matrix['winds']])
+        ax.set_yticks(range(len(matrix['labels'])), matrix['labels'], fontsize='small')
+        for i in range(data.shape[0]):
+            for j in range(data.shape[1]):
+                if np.isfinite(data[i, j]):
+                    ax.text(j, i, f'{data[i, j]:.0f}', ha='center', va='center',
+                            fontsize='x-small',
+                            color='white' if data[i, j] < 0.6 * top else 'black')
+        ax.set_xlabel('mean wind')
+        ax.set_title(f'{name}: max error per cell [cm]', fontsize='medium')
+        fig.colorbar(image, ax=ax, label='cm')
+        path = os.path.join(figures_dir, f'matrix_{name}.png')
+        fig.savefig(path, dpi=100)
+        compact_png(path)
+        files.append({'path': path, 'link': os.path.relpath(path, report_dir),
+                      'title': f'robustness matrix, {name}'})
+    return files
+
+
 # --- the whole run -------------------------------------------------------------------------------
 
 
-def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=None):
+def merge_sections(data, previous, sections):
+    """Return ``data`` with the sections not in ``sections`` taken from ``previous``.
+
+    For re-measuring some sections into an existing report: the kept sections are marked in
+    ``data['merged']`` with the commit and date of the run that measured them.
+    """
+    kept = [name for name in SECTIONS if name not in sections and name != 'machine'
+            and name in previous]
+    merged = dict(data)
+    for name in kept:
+        merged[name] = previous[name]
+    machine = previous.get('machine', {})
+    merged['merged'] = {'sections': kept, 'commit': machine.get('commit'),
+                        'date': machine.get('date')}
+    return merged
+
+
+def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=None,
+              merge=False):
     """Measure the chosen sections, write the JSON and the report; return the dict.
 
     Args:
@@ -978,6 +1274,8 @@ def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=N
         json_path: path of the measurement JSON.
         sections: names from :data:`SECTIONS`; the others are reported as not selected.
         progress: callable(str) for progress lines (default: none).
+        merge: keep the other sections from the existing ``json_path`` instead (see
+            :func:`merge_sections`).
     """
     progress = progress if progress is not None else (lambda message: None)
     started = time.perf_counter()
@@ -988,6 +1286,13 @@ def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=N
             'paper_quoted': report.PAPER_HARDWARE}
     progress('machine')
     data['machine'] = measure_machine((out, json_path, figures_dir))
+    data['headline'] = (_guarded(measure_headline, config, progress)
+                        if 'headline' in sections else skipped)
+    data['matrix'] = _guarded(measure_matrix, config, progress) if 'matrix' in sections \
+        else skipped
+    if report.measured(data['matrix']):
+        data['matrix']['figures'] = draw_matrix_figures(
+            data['matrix'], figures_dir, os.path.dirname(os.path.abspath(out)), progress)
     data['compute'] = measure_compute(config, progress) if 'compute' in sections else skipped
     kept = {}
     if 'quality' in sections:
@@ -1006,6 +1311,9 @@ def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=N
     data['machine']['load_average_1min_at_end'] = os.getloadavg()[0]
     data['wall_s'] = time.perf_counter() - started
     data = json_safe(data)
+    if merge and os.path.isfile(json_path):
+        with open(json_path, encoding='utf-8') as stream:
+            data = merge_sections(data, json.load(stream), sections)
     os.makedirs(os.path.dirname(os.path.abspath(json_path)), exist_ok=True)
     with open(json_path, 'w', encoding='utf-8') as stream:
         json.dump(data, stream, indent=1, allow_nan=False)
@@ -1017,6 +1325,18 @@ def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=N
 def _summary_lines(data):
     """Short console summary of the headline figures."""
     lines = []
+    headline = data.get('headline', {})
+    for kind, item in headline.get('controllers', {}).items() if report.measured(headline) \
+            else ():
+        lines.append('headline (SIL, realistic plant, max over {} seeds), {}: max error [cm] {}, '
+                     'after the start {}'.format(
+                         len(headline['seeds']), kind,
+                         ' / '.join(report.fmt(v) for v in item['max_error_cm']),
+                         ' / '.join(report.fmt(v) for v in item['max_error_after_start_cm'])))
+    for claim in headline.get('u1_claims', []) if report.measured(headline) else ():
+        lines.append('less u1 effort ({}): {} (RMS ratio {}, std ratio {})'.format(
+            claim['where'], 'reproduced' if claim['reproduced'] else 'not reproduced',
+            report.fmt(claim['u1_rms_ratio']), report.fmt(claim['u1_std_ratio'])))
     compute = data.get('compute', {})
     tick = compute.get('tick', {}) if report.measured(compute) else {}
     for row in tick.get('rows', []) if report.measured(tick) else []:
@@ -1073,18 +1393,27 @@ def main(argv=None):
                         help='measurement JSON to write (default docs/results.json)')
     parser.add_argument('--sections', default=','.join(SECTIONS),
                         help='comma-separated subset of ' + ', '.join(SECTIONS))
+    parser.add_argument('--rerun-matrix', action='store_true',
+                        help='fly the robustness matrix (about 7 minutes on 2 cores) instead of '
+                             'reusing a current docs/robustness_matrix.json')
+    parser.add_argument('--merge', action='store_true',
+                        help='keep the sections not selected from the existing --json file '
+                             '(the report says which, and from which commit)')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     sections = tuple(s.strip() for s in args.sections.split(',') if s.strip())
     unknown = sorted(set(sections) - set(SECTIONS))
     if unknown:
         parser.error(f'unknown section(s) {unknown}; choose from {", ".join(SECTIONS)}')
     config = QUICK if args.quick else FULL
+    if args.rerun_matrix:
+        config = replace(config, matrix_reuse=False)
     started = time.perf_counter()
 
     def progress(message):
         print(f'[bench {time.perf_counter() - started:7.1f} s] {message}', flush=True)
 
-    data = run_bench(config, args.out, args.figures, args.json, sections, progress)
+    data = run_bench(config, args.out, args.figures, args.json, sections, progress,
+                     merge=args.merge)
     print()
     for line in _summary_lines(data):
         print(line)

@@ -1,9 +1,10 @@
 """The paper's figures from offline runs, as PNG files (matplotlib, Agg, no display needed).
 
 Regulation (section V): position and attitude against the reference (figs. 4-9), the inputs
-u1..u4 (figs. 10-13) and the evolution of the RNN weights (fig. 14). Lemniscate (section
-VI): 3D path against the reference (fig. 17), Euler-angle tracking errors (fig. 18), the
-inputs (fig. 19) and the weights (fig. 20), plus the position errors over time.
+u1..u4 (figs. 10-13) and the evolution of the RNN weights (fig. 14: their norms, and the
+individual output weights v = [v1 v2 v3] as the paper draws them). Lemniscate (section VI): 3D
+path against the reference (fig. 17), Euler-angle tracking errors (fig. 18), the inputs (fig.
+19) and the weights (fig. 20, norms and v1..v3), plus the position errors over time.
 
 Every function takes ``results``: a mapping controller name ('rnn', 'classical', 'pid') ->
 :class:`~quadrnn_ros.tools.sim.SimResult`, in the order to draw them, and an output folder;
@@ -137,6 +138,48 @@ def weights_figure(results, out_dir, prefix, title):
     return _save(fig, out_dir, f'{prefix}_weights.png')
 
 
+def output_weights_axes(axes, time, output_weights, column=0, label=''):
+    """Draw the individual output weights v_1..v_3 into ``axes[0..2, column]``.
+
+    Args:
+        axes: (>= 3, >= column + 1) array of matplotlib axes.
+        time: (N,) [s]. output_weights: (N, n, 3) the output weights V over time (column i is
+            v_i, the n weights of output axis i; dimensionless as the network's outputs are
+            scaled by the law).
+        column: column of ``axes`` to draw into. label: prefix of the row labels.
+    """
+    values = np.asarray(output_weights)
+    for axis in range(3):
+        ax = axes[axis, column]
+        for neuron in range(values.shape[1]):
+            ax.plot(time, values[:, neuron, axis], linewidth=1.0, label=f'neuron {neuron + 1}')
+        ax.set_ylabel(f'{label}v_{axis + 1}', fontsize='small')
+        ax.grid(True, alpha=0.3)
+
+
+def output_weights_figure(results, out_dir, prefix, title):
+    """Draw the individual output weights v_1..v_3 of the first adaptive result (figs. 14, 20).
+
+    One row per output axis (v_i, one line per neuron), one column per subsystem (position,
+    attitude), as the paper's fig. 14 shows them; the norms are in :func:`weights_figure`.
+    Returns None when no result carries output weights.
+    """
+    adaptive = [(name, res) for name, res in results.items()
+                if getattr(res, 'output_weights', None)]
+    if not adaptive:
+        return None
+    name, res = adaptive[0]
+    laws = [law for law in ('position', 'attitude') if law in res.output_weights]
+    fig, axes = _figure(3, len(laws), height_per_row=2.2, sharex=True)
+    for col, law in enumerate(laws):
+        output_weights_axes(axes, res.time, res.output_weights[law], col)
+        axes[0, col].set_title(f'{law} subsystem ({_label(name)})', fontsize='medium')
+        axes[-1, col].set_xlabel('time [s]')
+    _legend(fig, axes)
+    fig.suptitle(title)
+    return _save(fig, out_dir, f'{prefix}_output_weights.png')
+
+
 def path_figure(results, out_dir, prefix):
     """3D path of each controller against the reference path (fig. 17)."""
     from matplotlib.figure import Figure
@@ -194,7 +237,9 @@ def regulation_figures(results, out_dir, prefix='regulation'):
     paths = [states_figure(results, out_dir, prefix),
              inputs_figure(results, out_dir, prefix, first_figure=10),
              weights_figure(results, out_dir, prefix,
-                            'Fig. 14: weight evolution (norms of the RNN weights)')]
+                            'Fig. 14: weight evolution (norms of the RNN weights)'),
+             output_weights_figure(results, out_dir, prefix,
+                                   'Fig. 14: weight evolution (output weights v = [v1 v2 v3])')]
     return [p for p in paths if p is not None]
 
 
@@ -205,6 +250,8 @@ def lemniscate_figures(results, out_dir, prefix='lemniscate'):
              inputs_figure(results, out_dir, prefix, first_figure=None),
              weights_figure(results, out_dir, prefix,
                             'Fig. 20: weight evolution (norms of the RNN weights)'),
+             output_weights_figure(results, out_dir, prefix,
+                                   'Fig. 20: weight evolution (output weights v = [v1 v2 v3])'),
              position_errors_figure(results, out_dir, prefix)]
     return [p for p in paths if p is not None]
 
@@ -226,10 +273,13 @@ def scenario_figures(scenario_name, results, out_dir):
     paths = [states_figure(results, out_dir, prefix),
              inputs_figure(results, out_dir, prefix, first_figure=None),
              position_errors_figure(results, out_dir, prefix),
-             weights_figure(results, out_dir, prefix, 'Weight evolution')]
+             weights_figure(results, out_dir, prefix, 'Weight evolution'),
+             output_weights_figure(results, out_dir, prefix,
+                                   'Weight evolution (output weights v = [v1 v2 v3])')]
     return [p for p in paths if p is not None]
 
 
 __all__ = ['COLOURS', 'LABELS', 'euler_errors_figure', 'inputs_figure', 'lemniscate_figures',
-           'path_figure', 'position_errors_figure', 'regulation_figures', 'scenario_figures',
-           'states_figure', 'weights_figure']
+           'output_weights_axes', 'output_weights_figure', 'path_figure',
+           'position_errors_figure', 'regulation_figures', 'scenario_figures', 'states_figure',
+           'weights_figure']

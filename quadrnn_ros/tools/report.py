@@ -233,7 +233,7 @@ def _quality_row(label, values):
     return [label] + cells
 
 
-def _study_lines(study):
+def _study_lines(study, quote_paper=True):
     lines = [f'### {study["title"]}', '']
     if study.get('note'):
         lines += [study['note'], '']
@@ -248,7 +248,7 @@ def _study_lines(study):
             rows.append(_quality_row(label, ratio))
         else:
             rows.append([label, not_measured_text(ratio)])
-    if study.get('paper_hardware'):
+    if study.get('paper_hardware') and quote_paper:
         rows.append([PAPER_ROW_LABEL, '', '', '']
                     + [f'{v:g}' for v in PAPER_HARDWARE['max_error_cm']])
     lines += _table(_QUALITY_HEADER, rows)
@@ -261,8 +261,14 @@ def _quality(data):
     if not measured(quality):
         return lines + [not_measured_text(quality), '']
     lines += [quality['what'], '']
+    # The paper's hardware figures are quoted once: beside the realistic-plant headline when
+    # it was measured, else beside the offline lemniscate at the paper's wind.
+    quote = not measured(data.get('headline'))
     for study in quality['studies']:
-        lines += _study_lines(study)
+        lines += _study_lines(study, quote_paper=quote)
+    if not quote:
+        lines += ["The paper's hardware figures are quoted beside the realistic-plant headline "
+                  '(first section), not here.', '']
     return lines
 
 
@@ -318,6 +324,83 @@ def _figures(data):
     return lines
 
 
+# --- realistic-plant headline (section VI) and robustness matrix ---------------------------------
+_HEADLINE_HEADER = ['controller', 'max x [cm]', 'max y [cm]', 'max z [cm]',
+                    'max after the start x [cm]', 'y [cm]', 'z [cm]', 'RMS x [cm]', 'RMS y [cm]',
+                    'RMS z [cm]', 'u1 RMS [N]', 'u1 std [N]', 'diverged runs']
+
+
+def _headline(data):
+    headline = data.get('headline', {})
+    lines = ['## Section VI headline: the lemniscate on the realistic plant (sim in the loop)',
+             '']
+    if not measured(headline):
+        return lines + [not_measured_text(headline), '']
+    lines += [headline['what'], '']
+    rows = []
+    for kind, item in headline['controllers'].items():
+        rows.append([kind] + [fmt(v) for v in item['max_error_cm']]
+                    + [fmt(v) for v in item['max_error_after_start_cm']]
+                    + [fmt(v) for v in item['rms_error_cm']]
+                    + [fmt(item['u1_rms_n']), fmt(item['u1_std_n']), fmt(item['diverged_runs'])])
+    rows.append([PAPER_ROW_LABEL] + [f'{v:g}' for v in PAPER_HARDWARE['max_error_cm']])
+    lines += _table(_HEADLINE_HEADER, rows)
+    lines += ['', f'Max and "after the start" (from {fmt(headline["settle_s"])} s): the largest '
+              f'over the {len(headline["seeds"])} seeds per axis; RMS and u1: means over the '
+              "seeds. The paper's row is its hardware flight, quoted (one M100 outdoors); ours "
+              'are simulated.', '']
+    check = headline.get('check')
+    if check:
+        verdict = 'met' if check['pass'] else 'MISSED'
+        lines += [f'Target: rnn max error <= {fmt(check["target"])} cm per axis over the whole '
+                  f'flight: {verdict} (worst axis {fmt(check["value"])} cm over the whole flight, '
+                  f'{fmt(check["worst_after_start"])} cm after the start).', '']
+    per_seed = []
+    for kind, item in headline['controllers'].items():
+        for run in item['runs']:
+            per_seed.append([kind, fmt(run['seed'])] + [fmt(v) for v in run['max_error_cm']]
+                            + [fmt(v) for v in run['max_error_after_start_cm']]
+                            + [fmt(run['diverged'])])
+    lines += _table(['controller', 'seed', 'max x [cm]', 'max y [cm]', 'max z [cm]',
+                     'after the start x [cm]', 'y [cm]', 'z [cm]', 'diverged'], per_seed)
+    lines += ['', '### The paper\'s "less u1 effort" claim (its fig. 10)', '']
+    claims = []
+    for claim in headline.get('u1_claims', []):
+        claims.append([claim['where'], fmt(claim['rnn_u1_rms_n']),
+                       fmt(claim['classical_u1_rms_n']), fmt(claim['u1_rms_ratio']),
+                       fmt(claim['rnn_u1_std_n']), fmt(claim['classical_u1_std_n']),
+                       fmt(claim['u1_std_ratio']),
+                       'reproduced' if claim['reproduced'] else 'not reproduced'])
+    lines += _table(['flights', 'rnn u1 RMS [N]', 'classical u1 RMS [N]', 'ratio',
+                     'rnn u1 std [N]', 'classical u1 std [N]', 'ratio', 'verdict'], claims)
+    lines += ['', 'Reproduced means the RNN law applied less u1 than the classical law by both '
+              'measures (RMS, and standard deviation about the mean: the effort beyond the '
+              'weight).', '']
+    return lines
+
+
+def _matrix(data):
+    matrix = data.get('matrix', {})
+    lines = ['## Robustness matrix (realistic plant family)', '']
+    if not measured(matrix):
+        return lines + [not_measured_text(matrix), '']
+    lines += [matrix['what'], '']
+    rows = [[r['controller'], fmt(r['cells']), fmt(r['diverged_cells']),
+             fmt(r['limit_cycle_cells']), fmt(r['median_max_error_cm']),
+             fmt(r['worst_max_error_cm']), fmt(r['median_saturated_share'])]
+            for r in matrix['rows']]
+    lines += _table(['controller', 'cells', 'diverged cells', 'limit-cycle cells',
+                     'median of the max error [cm]', 'worst max error [cm]',
+                     'median saturated share'], rows)
+    if matrix.get('acceptance_passed') is not None:
+        lines += ['', 'Acceptance check of the default controller (docs/robustness.md): '
+                  + ('passed' if matrix['acceptance_passed'] else 'failed') + '.']
+    lines += ['']
+    for item in matrix.get('figures', []):
+        lines += [f'**{item["title"]}**', '', f'![{item["title"]}]({item["link"]})', '']
+    return lines
+
+
 def render(data):
     """Return the report for measurement dict ``data`` as Markdown text.
 
@@ -343,7 +426,14 @@ def render(data):
              '']
     if data.get('wall_s') is not None:
         lines += [f'The whole run took {fmt(data["wall_s"])} s of wall time.', '']
+    merged = data.get('merged')
+    if merged and merged.get('sections'):
+        lines += ['This run measured only some sections; '
+                  + ', '.join(merged['sections']) + ' are kept from the earlier run of commit '
+                  f'`{merged.get("commit")}` ({merged.get("date")}).', '']
     lines += _machine(data) + ['']
+    lines += _headline(data)
+    lines += _matrix(data)
     lines += _compute(data)
     lines += _quality(data)
     lines += _robustness(data)

@@ -6,12 +6,14 @@
 The three nodes run in ONE process on one rclpy ``SingleThreadedExecutor`` (measured faster
 than the ``MultiThreadedExecutor`` on two cores, see docs/interfaces.md), with the parameters of
 ``config/sim.yaml``, ``config/trajectory.yaml`` and ``config/controller.yaml`` (what
-``launch/sil.launch.py`` uses), then ``--params-file``, then what the run needs: the sim in
-lockstep (it owns /clock), the controller and trajectory on ``use_sim_time`` with the
-controller enabled at start, and the seed. The defaults fly the paper's section VI study: the
-M100 plant, the controller's and the emulated attitude law's nominal model 20 % below it, the
-lemniscate (2 m, 20 s, 2 m altitude, start at 2 s), and 2.85 m/s of wind towards the south-west
-with light Dryden turbulence.
+``launch/sil.launch.py`` uses), for the sim then the plant's file (``--plant realistic``, the
+default: ``config/sil_realistic.yaml``, a real M100 outdoors with DJI's lagging attitude loop,
+motor lag, drag, 30 ms latency and sensor noise; ``--plant ideal``: none), then
+``--params-file``, then what the run needs: the sim in lockstep (it owns /clock), the controller
+and trajectory on ``use_sim_time`` with the controller enabled at start, and the seed. The
+defaults fly the paper's section VI study on that plant: the controller's nominal model 20 %
+below the vehicle, the lemniscate (2 m, 20 s, 2 m altitude, start at 2 s), and 2.85 m/s of wind
+towards the south-west with light Dryden turbulence.
 
 A passive recorder node keeps the ground truth (``/quadrnn/sim/ground_truth``), the applied
 inputs, the reference (``/quadrnn/reference``), the setpoints and the observer's weight norms.
@@ -37,6 +39,13 @@ import numpy as np
 
 #: Nodes of the flight and the package config file each one reads first.
 NODE_NAMES = ('sim', 'trajectory', 'controller')
+#: Plants a SIL run can fly: the package file read over ``config/sim.yaml`` for each (None:
+#: none). 'realistic' (the default) is :data:`quadrnn_ros.plant.presets.REALISTIC_M100`
+#: (lagging attitude loop, motor lag, drag, 30 ms latency, position/velocity/attitude noise, a
+#: 10 % weak thrust map); 'ideal' is config/sim.yaml alone (the paper's emulated attitude law,
+#: perfect sensors, no lag).
+PLANTS = {'realistic': 'sil_realistic.yaml', 'ideal': None}
+DEFAULT_PLANT = 'realistic'
 DEFAULT_DURATION = 30.0
 #: Wall seconds allowed per simulated second before a run is declared stuck.
 WALL_LIMIT_PER_SIM_S = 5.0
@@ -113,13 +122,18 @@ def run_overrides(config, seed, controller=None):
     return out
 
 
-def _package_params_files(node):
+def _package_params_files(node, plant=DEFAULT_PLANT):
+    """Return the package parameter files ``node`` reads, in order (``plant``: a PLANTS key)."""
     from quadrnn_ros.common.params import config_dir
+    if plant not in PLANTS:
+        raise ValueError(f'plant must be one of {", ".join(PLANTS)}, got {plant!r}')
     try:
-        path = os.path.join(config_dir(), node + '.yaml')
+        directory = config_dir()
     except ValueError:
         return []
-    return [path] if os.path.isfile(path) else []
+    names = [node + '.yaml'] + ([PLANTS[plant]] if node == 'sim' and PLANTS[plant] else [])
+    paths = [os.path.join(directory, name) for name in names]
+    return [path for path in paths if os.path.isfile(path)]
 
 
 @dataclass
@@ -134,6 +148,11 @@ class Flight:
         setpoint_time: (M,) [s]; setpoints: (M, 5) Joy axes [roll rad, pitch rad, thrust %,
             yaw rad, flag].
         metrics: the result dict (see :func:`run_sil`).
+        weight_time: (K,) [s] simulated time of each observer sample (one per lockstep chunk;
+            empty without an observer). output_weights: (K, n, 3) the position observer's
+            output weights V (column i is the paper's v_i). weight_norms: name ('v', 'b', 'c',
+            'w', 'delta') -> (K,) Frobenius norms. Read from the controller node in this
+            process (the /quadrnn/weight_norms topic carries the norms only).
     """
 
     time: np.ndarray
@@ -146,6 +165,40 @@ class Flight:
     setpoint_time: np.ndarray
     setpoints: np.ndarray
     metrics: dict = field(default_factory=dict)
+    weight_time: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    output_weights: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))
+    weight_norms: dict = field(default_factory=dict)
+
+
+class _WeightSampler:
+    """Samples the controller node's position observer once per lockstep chunk (in-process)."""
+
+    def __init__(self):
+        self.time, self.v, self.norms = [], [], {}
+        self._last_tick = None
+
+    def sample(self, controller, sim):
+        tick = sim.autopilot.tick
+        if tick == self._last_tick:
+            return
+        self._last_tick = tick
+        law = getattr(getattr(controller, 'supervisor', None), 'law', None)
+        observer = getattr(law, 'observer', None)
+        if observer is None:
+            return
+        self.time.append(sim.autopilot.time)
+        self.v.append(np.array(observer.v))
+        for name, value in observer.weight_norms().items():
+            self.norms.setdefault(name, []).append(value)
+
+    def attach(self, flight, until_s):
+        keep = [i for i, t in enumerate(self.time) if t <= until_s + 1e-9]
+        if not keep:
+            return
+        flight.weight_time = np.array([self.time[i] for i in keep])
+        flight.output_weights = np.array([self.v[i] for i in keep])
+        flight.weight_norms = {name: np.array([values[i] for i in keep])
+                               for name, values in self.norms.items()}
 
 
 class _Recorder:
@@ -409,7 +462,7 @@ def _turn(executor):
 
 
 def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_file=None,
-        record=None, progress=None, domain_id=None, hook=None):
+        record=None, progress=None, domain_id=None, hook=None, plant=DEFAULT_PLANT):
     """Fly one SIL run and return its :class:`Flight` (metrics in ``flight.metrics``).
 
     Args:
@@ -425,6 +478,9 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         hook: optional callable(nodes) called once per executor turn with the dict of the
             run's nodes ('sim', 'trajectory', 'controller', 'recorder'): for tests that act
             on the flight through the real interfaces (services, parameters) while it runs.
+        plant: a :data:`PLANTS` key: 'realistic' (the default) reads config/sil_realistic.yaml
+            over config/sim.yaml for the sim, 'ideal' config/sim.yaml alone; ``params_file``
+            and ``config`` apply over either.
 
     Raises:
         ValueError: for an invalid configuration (the node's reason).
@@ -446,6 +502,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
     if params_file is not None and not os.path.isfile(params_file):
         raise ValueError(f'params file not found: {params_file}')
     overrides = run_overrides(config, seed, controller)
+    files_of = {name: _package_params_files(name, plant) for name in NODE_NAMES}
     _setup_environment()
     context = Context()
     # No rclpy signal handlers: they would shut the context down under the loop below, which
@@ -459,7 +516,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
     try:
         classes = {'sim': SimNode, 'trajectory': TrajectoryNode, 'controller': ControllerNode}
         for name in NODE_NAMES:
-            files = _package_params_files(name) + ([params_file] if params_file else [])
+            files = files_of[name] + ([params_file] if params_file else [])
             cli_args = ['--ros-args'] + [arg for path in files
                                          for arg in ('--params-file', path)]
             parameters = [Parameter(key, value=value) for key, value in overrides[name].items()]
@@ -490,9 +547,11 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         started = time.monotonic()
         next_report = 0.0
         diverged_early = False
+        weights = _WeightSampler()
         while sim.autopilot.tick < end_tick:
             if hook is not None:
                 hook(nodes)
+            weights.sample(nodes['controller'], sim)
             if not _turn(executor) and sim.waiting:
                 # Every node is in this executor and delivery is synchronous: an idle executor
                 # means the controller decided not to answer (disabled, waiting for in-air
@@ -519,6 +578,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         if progress is not None:
             progress(min(sim.autopilot.time, duration), duration, wall)
         flight = recorder.flight(until_ns=end_ns)
+        weights.attach(flight, end_ns / _NANO)
         if len(flight.time) < 2:
             raise RuntimeError('SIL recorded no paired ground truth and reference')
         metrics = tracking_metrics(flight.time, flight.position, flight.ref_position,
@@ -560,7 +620,8 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         context.try_shutdown()
 
 
-def run_sil(config=None, duration=DEFAULT_DURATION, seed=0, domain_id=None):
+def run_sil(config=None, duration=DEFAULT_DURATION, seed=0, domain_id=None,
+            plant=DEFAULT_PLANT):
     """Fly one SIL case and return its metrics dict (a pure function of config and seed).
 
     Args:
@@ -571,6 +632,7 @@ def run_sil(config=None, duration=DEFAULT_DURATION, seed=0, domain_id=None):
         domain_id: ROS domain of the run (None: ``ROS_DOMAIN_ID``); parallel runs (campaign
             workers) need distinct ones, else they feed each other messages (the run then
             raises RuntimeError).
+        plant: 'realistic' (the default) or 'ideal' (see :func:`fly`).
 
     Returns:
         dict with ``scenario``, ``controller``, ``duration_s``, ``rms_error_m`` [x, y, z],
@@ -584,7 +646,7 @@ def run_sil(config=None, duration=DEFAULT_DURATION, seed=0, domain_id=None):
         at once). The tracking figures do not depend on the machine; ``wall_s`` and
         ``real_time_factor`` do.
     """
-    return fly(config, duration, seed, domain_id=domain_id).metrics
+    return fly(config, duration, seed, domain_id=domain_id, plant=plant).metrics
 
 
 # -- plots ---------------------------------------------------------------------------------------
@@ -592,7 +654,9 @@ def plot_flight(flight, directory):
     """Write PNGs of a :class:`Flight` into ``directory``; return their paths.
 
     path_3d.png (path vs reference, ENU), errors.png (per-axis error [m]), euler.png (true roll,
-    pitch, yaw [deg]), setpoints.png (Joy roll/pitch [deg], thrust [%], yaw [deg]).
+    pitch, yaw [deg]), setpoints.png (Joy roll/pitch [deg], thrust [%], yaw [deg]) and, with an
+    observer, weights.png (the paper's fig. 20 for the position subsystem: the norms of the
+    weights beside the individual output weights v_1..v_3, one line per neuron).
     """
     import matplotlib
     matplotlib.use('Agg')
@@ -647,6 +711,22 @@ def plot_flight(flight, directory):
     axes[-1].set_xlabel('time [s]')
     axes[0].set_title('setpoints on /dji_sdk/flight_control_setpoint_generic')
     save(fig, 'setpoints.png')
+
+    if len(flight.weight_time):
+        from quadrnn_ros.tools.plotting import output_weights_axes
+        fig, axes = plt.subplots(3, 2, sharex=True, figsize=(10, 6.5), squeeze=False)
+        for row, (key, label) in enumerate((('v', '||V||'), ('delta', '||Delta_hat||'),
+                                            ('c', '||c||'))):
+            axes[row, 0].plot(flight.weight_time, flight.weight_norms[key])
+            axes[row, 0].set_ylabel(label)
+            axes[row, 0].grid(True, alpha=0.3)
+        output_weights_axes(axes, flight.weight_time, flight.output_weights, column=1)
+        axes[0, 0].set_title('norms')
+        axes[0, 1].set_title('output weights v = [v1 v2 v3] (one line per neuron)')
+        for col in range(2):
+            axes[-1, col].set_xlabel('time [s]')
+        fig.suptitle('Fig. 20: weight evolution, position subsystem (SIL)')
+        save(fig, 'weights.png')
     return paths
 
 
@@ -701,6 +781,9 @@ def main(argv=None):
     parser.add_argument('--controller', choices=('rnn', 'classical', 'pid'),
                         help="position law (default: the configuration's, rnn)")
     parser.add_argument('--seed', type=int, default=0, help='run seed (default 0)')
+    parser.add_argument('--plant', choices=tuple(PLANTS), default=DEFAULT_PLANT,
+                        help='realistic: config/sil_realistic.yaml over config/sim.yaml; '
+                             'ideal: config/sim.yaml alone (default %(default)s)')
     parser.add_argument('--quiet', action='store_true', help='no progress output')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     _setup_environment()
@@ -714,7 +797,7 @@ def main(argv=None):
     try:
         flight = fly(duration=args.duration, seed=args.seed, controller=args.controller,
                      params_file=args.params_file, record=args.record,
-                     progress=None if args.quiet else progress)
+                     progress=None if args.quiet else progress, plant=args.plant)
     except (ValueError, RuntimeError) as error:
         print(f'\nquadrnn_ros sil: {error}', file=sys.stderr)
         return 1

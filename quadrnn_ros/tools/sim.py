@@ -38,6 +38,7 @@ class SimResult:
     weights_max_abs: float = 0.0
     wall_time_s: float = 0.0
     diverged_at: float = math.nan
+    output_weights: dict = field(default_factory=dict)
 
 
 def _observers(controller):
@@ -92,6 +93,7 @@ def simulate(plant, controller, trajectory, duration, dt=1e-3, control_dt=1e-3,
     observers = _observers(controller)
     rec_w = {f'{name}_{key}': np.zeros(n_rec) for name in observers
              for key in ('v', 'b', 'c', 'w', 'delta')}
+    rec_v = {name: np.zeros((n_rec,) + observer.v.shape) for name, observer in observers.items()}
     weights_max = 0.0
     u, w_bar, out, ref = np.zeros(4), 0.0, None, None
     no_wind = (0.0, 0.0, 0.0)
@@ -113,6 +115,7 @@ def simulate(plant, controller, trajectory, duration, dt=1e-3, control_dt=1e-3,
             for name, observer in observers.items():
                 for key, value in observer.weight_norms().items():
                     rec_w[f'{name}_{key}'][k_rec] = value
+                rec_v[name][k_rec] = observer.v
                 weights_max = max(weights_max, observer.max_abs_weight())
             k_rec += 1
             error = float(np.linalg.norm(x[POS] - ref.position))
@@ -131,4 +134,4 @@ def simulate(plant, controller, trajectory, duration, dt=1e-3, control_dt=1e-3,
     sl = slice(0, k_rec)
     return SimResult(rec_t[sl], rec_x[sl], rec_ref[sl], rec_yaw[sl], rec_des[sl], rec_u[sl],
                      {key: val[sl] for key, val in rec_w.items()}, weights_max, wall,
-                     diverged_at)
+                     diverged_at, {name: val[sl] for name, val in rec_v.items()})

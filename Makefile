@@ -29,7 +29,7 @@ $(STAMP): requirements.txt setup.py quadrnn_ros/control/_rnn_kernel.c
 
 demo: venv
 	mkdir -p out
-	$(VPY) -m quadrnn_ros sil --duration 40 --params-file config/sil_realistic.yaml --json out/demo.json --plot out/demo
+	$(VPY) -m quadrnn_ros sil --duration 40 --json out/demo.json --plot out/demo
 
 # The whole suite except the `long` flights (the 10-minute soak), which `make bench` runs.
 test: venv

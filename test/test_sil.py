@@ -77,7 +77,7 @@ def check_lemniscate(flight):
     return worst, settled
 
 
-def test_sil_lemniscate_in_the_section_vi_wind_stays_within_the_measured_bounds():
+def test_sil_lemniscate_in_the_section_vi_wind_stays_within_the_measured_bounds(tmp_path):
     flight = sil.fly(None, LEMNISCATE_S, 0)
     metrics = flight.metrics
     print(json.dumps(metrics, indent=1))
@@ -90,6 +90,10 @@ def test_sil_lemniscate_in_the_section_vi_wind_stays_within_the_measured_bounds(
     assert len(flight.weight_time) >= LEMNISCATE_S / 0.02 - 1
     assert np.abs(flight.output_weights).max() <= metrics['weights_max_abs'] + 1e-9
     assert np.abs(flight.output_weights[-1]).max() > 0.0   # it learned (starts at zero)
+    paths = sil.plot_flight(flight, str(tmp_path))
+    assert [os.path.basename(p) for p in paths] == ['path_3d.png', 'errors.png', 'euler.png',
+                                                    'setpoints.png', 'weights.png']
+    assert (tmp_path / 'weights.png').stat().st_size > 10000
 
 
 @pytest.mark.long

@@ -428,9 +428,9 @@ def render(data):
         lines += [f'The whole run took {fmt(data["wall_s"])} s of wall time.', '']
     merged = data.get('merged')
     if merged and merged.get('sections'):
-        lines += ['This run measured only some sections; '
-                  + ', '.join(merged['sections']) + ' are kept from the earlier run of commit '
-                  f'`{merged.get("commit")}` ({merged.get("date")}).', '']
+        lines += ['This run measured only some sections; these are kept from the earlier run '
+                  f'of commit `{merged.get("commit")}` ({merged.get("date")}): '
+                  + ', '.join(merged['sections']) + '.', '']
     lines += _machine(data) + ['']
     lines += _headline(data)
     lines += _matrix(data)

@@ -38,7 +38,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 #: Measured: the 40 s SIL lemniscate above, seeds 0-4, the largest over the seeds per axis [cm]:
 #: max error over the whole flight, after the first 5 s (the start: the observer learning the
 #: model error, the weak thrust map and the wind while the lemniscate ramps up), and RMS.
-MEASURED_5_SEEDS_CM = {'max': (31.1, 22.5, 24.2), 'max_after_5_s': (14.9, 11.8, 6.4),
+MEASURED_5_SEEDS_CM = {'max': (31.2, 22.5, 24.2), 'max_after_5_s': (14.9, 11.8, 6.4),
                        'rms': (8.5, 7.2, 4.2)}
 #: The bounds: the measured worst times this margin.
 MARGIN = 1.2

@@ -203,3 +203,58 @@ def test_format_is_stable():
     assert report.fmt(None) == 'n/a'
     assert report.fmt(float('nan')) == 'n/a'
     assert report.fmt(True) == 'yes'
+
+
+def test_headline_is_the_max_over_the_seeds_and_the_u1_verdict_follows_the_ratios(quick_run):
+    markdown, data, _ = quick_run
+    headline = data['headline']
+    assert report.measured(headline), report.not_measured_text(headline)
+    assert headline['seeds'] == data['config']['headline_seeds']
+    for item in headline['controllers'].values():
+        assert len(item['runs']) == len(headline['seeds'])
+        for key in ('max_error_cm', 'max_error_after_start_cm'):
+            assert item[key] == [max(run[key][axis] for run in item['runs']) for axis in range(3)]
+    assert {claim['where'].split(',')[0] for claim in headline['u1_claims']} == {
+        'SIL lemniscate', 'offline regulation study (section V)'}
+    for claim in headline['u1_claims']:
+        assert claim['reproduced'] == (claim['u1_rms_ratio'] < 1.0
+                                       and claim['u1_std_ratio'] < 1.0)
+        verdict = 'reproduced' if claim['reproduced'] else 'not reproduced'
+        assert f'| {claim["where"]} |' in markdown and f'| {verdict} |' in markdown
+    check = headline['check']
+    assert check['pass'] == (max(headline['controllers']['rnn']['max_error_cm']) <= 10.0)
+
+
+def test_matrix_summary_heat_maps_and_reuse(quick_run):
+    from quadrnn_ros.tools import robustness
+    markdown, data, paths = quick_run
+    matrix = data['matrix']
+    assert report.measured(matrix), report.not_measured_text(matrix)
+    assert [row['controller'] for row in matrix['rows']] == list(matrix['max_error_cm'])
+    for row in matrix['rows']:
+        cells = [v for line in matrix['max_error_cm'][row['controller']] for v in line
+                 if v is not None]
+        assert len(cells) == row['cells'] and max(cells) == row['worst_max_error_cm']
+    assert len(matrix['figures']) == len(matrix['rows'])
+    for item in matrix['figures']:
+        with open(paths['out'].parent / item['link'], 'rb') as stream:
+            assert stream.read(8) == b'\x89PNG\r\n\x1a\n'
+        assert f'({item["link"]})' in markdown
+    # The committed matrix is reused only while it holds today's cells and controllers.
+    root = pathlib.Path(__file__).resolve().parent.parent
+    with open(root / bench.MATRIX_JSON, encoding='utf-8') as stream:
+        committed = json.load(stream)
+    assert bench._matrix_is_current(committed, robustness)
+    stale = copy.deepcopy(committed)
+    del stale['cells'][0]['controllers']['pid']
+    assert not bench._matrix_is_current(stale, robustness)
+
+
+def test_merge_keeps_the_sections_not_measured_and_says_from_which_commit():
+    previous = {'machine': {'commit': 'a' * 40, 'date': 'then'}, 'compute': {'x': 1.0},
+                'headline': {'old': True}}
+    data = {'machine': {'commit': 'b' * 40}, 'headline': {'new': True}}
+    merged = bench.merge_sections(data, previous, ('machine', 'headline'))
+    assert merged['compute'] == {'x': 1.0} and merged['headline'] == {'new': True}
+    assert merged['machine']['commit'] == 'b' * 40
+    assert merged['merged'] == {'sections': ['compute'], 'commit': 'a' * 40, 'date': 'then'}

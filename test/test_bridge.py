@@ -520,7 +520,8 @@ def test_setpoints_are_validated_forwarded_and_the_watchdog_brakes(bridged):
         pub.publish(Joy(axes=hover))
         pub.publish(Joy(axes=[0.0, math.nan, 50.0, 0.0, float(dji.DEFAULT_FLAG)]))
         time.sleep(0.02)
-    b.wait_for(lambda: len(m100.applied) >= 10, 5, 'setpoints at the vehicle')
+    b.wait_for(lambda: len(m100.applied) >= 10 and b.node.setpoints_rejected >= 10, 5,
+               'setpoints at the vehicle and the invalid ones counted')
     assert b.node.setpoints_rejected == 10 and b.node.setpoints_forwarded == 10
     assert all(math.isfinite(v) for _, axes in m100.applied for v in axes)
     assert m100.applied[0][1] == pytest.approx(hover)

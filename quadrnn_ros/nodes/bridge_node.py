@@ -600,7 +600,10 @@ class BridgeNode(Node):
         self._closing = True
         ros = getattr(self, '_ros', None)
         if ros is not None:
-            ros.factory.stopTrying()
+            from twisted.internet import reactor
+
+            # Twisted is not thread-safe: the connector belongs to the reactor thread.
+            reactor.callFromThread(ros.factory.stopTrying)
             proto = self._proto
             self._proto = None
             if proto is not None:

@@ -348,7 +348,7 @@ _HEADLINE_HEADER = ['controller', 'max x [cm]', 'max y [cm]', 'max z [cm]',
 
 
 def _headline(data):
-    headline = data.get('headline', {})
+    headline = data.get('headline')
     lines = ['## Section VI headline: the lemniscate on the realistic plant (sim in the loop)',
              '']
     if not measured(headline):
@@ -397,7 +397,7 @@ def _headline(data):
 
 
 def _matrix(data):
-    matrix = data.get('matrix', {})
+    matrix = data.get('matrix')
     lines = ['## Robustness matrix (realistic plant family)', '']
     if not measured(matrix):
         return lines + [not_measured_text(matrix), '']

@@ -183,7 +183,7 @@ def test_sim_in_another_process_still_closes_the_loop(ros_context):
     trajectory = TrajectoryNode(context=ros_context, parameter_overrides=sim_time, cli_args=[
         '--ros-args', '--params-file', os.path.join(config, 'trajectory.yaml')])
     recorder_node = rclpy.create_node('recorder', context=ros_context)
-    recorder = sil._Recorder(recorder_node)
+    recorder = sil.Recorder(recorder_node)
     executor = SingleThreadedExecutor(context=ros_context)
     for node in (controller, trajectory, recorder_node):
         executor.add_node(node)

@@ -33,7 +33,7 @@ demo: venv
 
 # The whole suite except the `long` flights (the 10-minute soak), which `make bench` runs.
 test: venv
-	$(VPY) -m pytest -q -m 'not long' test
+	$(VPY) -m pytest -q --durations=20 -m 'not long' test
 
 # The bridge latency needs the test rosbridge server (test infrastructure, not in the package):
 # test/bench_bridge.py adds its section to the results the bench just wrote.

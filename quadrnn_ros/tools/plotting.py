@@ -283,3 +283,84 @@ __all__ = ['COLOURS', 'LABELS', 'euler_errors_figure', 'inputs_figure', 'lemnisc
            'output_weights_axes', 'output_weights_figure', 'path_figure',
            'position_errors_figure', 'regulation_figures', 'scenario_figures', 'states_figure',
            'weights_figure']
+
+
+def plot_sil_flight(flight, directory):
+    """Write PNGs of a SIL :class:`~quadrnn_ros.tools.sil_record.Flight`; return their paths.
+
+    Into ``directory``:
+
+    path_3d.png (path vs reference, ENU), errors.png (per-axis error [m]), euler.png (true roll,
+    pitch, yaw [deg]), setpoints.png (Joy roll/pitch [deg], thrust [%], yaw [deg]) and, with an
+    observer, weights.png (the paper's fig. 20 for the position subsystem: the norms of the
+    weights beside the individual output weights v_1..v_3, one line per neuron).
+    """
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    os.makedirs(directory, exist_ok=True)
+    paths = []
+
+    def save(fig, name):
+        path = os.path.join(directory, name)
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection='3d')
+    ax.plot(*flight.ref_position.T, 'k--', label='reference')
+    ax.plot(*flight.position.T, 'C0', label='ground truth')
+    ax.set_xlabel('x east [m]')
+    ax.set_ylabel('y north [m]')
+    ax.set_zlabel('z up [m]')
+    ax.legend()
+    ax.set_title('SIL flight (ENU)')
+    save(fig, 'path_3d.png')
+
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 6))
+    error = flight.position - flight.ref_position
+    for i, name in enumerate('xyz'):
+        axes[i].plot(flight.time, 100.0 * error[:, i])
+        axes[i].set_ylabel(f'e_{name} [cm]')
+        axes[i].grid(True)
+    axes[-1].set_xlabel('time [s]')
+    save(fig, 'errors.png')
+
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 6))
+    for i, name in enumerate(('roll', 'pitch', 'yaw')):
+        axes[i].plot(flight.time, np.degrees(flight.euler[:, i]))
+        axes[i].set_ylabel(f'{name} [deg]')
+        axes[i].grid(True)
+    axes[-1].set_xlabel('time [s]')
+    save(fig, 'euler.png')
+
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 7))
+    labels = ('roll [deg]', 'pitch [deg]', 'thrust [%]', 'yaw [deg]')
+    for i, label in enumerate(labels):
+        values = flight.setpoints[:, i] if len(flight.setpoints) else np.zeros(0)
+        if i != 2:
+            values = np.degrees(values)
+        axes[i].plot(flight.setpoint_time, values, drawstyle='steps-post')
+        axes[i].set_ylabel(label)
+        axes[i].grid(True)
+    axes[-1].set_xlabel('time [s]')
+    axes[0].set_title('setpoints on /dji_sdk/flight_control_setpoint_generic')
+    save(fig, 'setpoints.png')
+
+    if len(flight.weight_time):
+        fig, axes = plt.subplots(3, 2, sharex=True, figsize=(10, 6.5), squeeze=False)
+        for row, (key, label) in enumerate((('v', '||V||'), ('delta', '||Delta_hat||'),
+                                            ('c', '||c||'))):
+            axes[row, 0].plot(flight.weight_time, flight.weight_norms[key])
+            axes[row, 0].set_ylabel(label)
+            axes[row, 0].grid(True, alpha=0.3)
+        output_weights_axes(axes, flight.weight_time, flight.output_weights, column=1)
+        axes[0, 0].set_title('norms')
+        axes[0, 1].set_title('output weights v = [v1 v2 v3] (one line per neuron)')
+        for col in range(2):
+            axes[-1, col].set_xlabel('time [s]')
+        fig.suptitle('Fig. 20: weight evolution, position subsystem (SIL)')
+        save(fig, 'weights.png')
+    return paths

@@ -31,7 +31,6 @@ one more process hop); on the drone add the network's latency.
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -76,22 +75,13 @@ def latency_row(label, samples_ns):
             'messages': int(a.size)}
 
 
-def _stop(process):
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-
-
 def measure(duration=20.0, progress=None):
     """Run the benchmark for ``duration`` seconds after the warm-up; return the section dict."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped
     from quadrnn_ros.common import dji
+    from quadrnn_ros.tools.cli import stop_process
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -173,8 +163,8 @@ def measure(duration=20.0, progress=None):
         executor.shutdown()
         node.destroy_node()
         context.try_shutdown()
-        _stop(direct)
-        _stop(bridge)
+        stop_process(direct)
+        stop_process(bridge)
         devnull.close()
         server.stop()
     true_offset_ns = -int(round(SERVER_CLOCK_OFFSET_S * 1e9))

@@ -14,7 +14,6 @@ telemetry on the flight's clock, its watchdog and link checks run on wall time.
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -24,6 +23,7 @@ import numpy as np
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.params import config_dir
 from quadrnn_ros.nodes import conversions
+from quadrnn_ros.tools.cli import stop_process
 import rclpy
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
@@ -184,13 +184,7 @@ class Flight:
     def close(self):
         """Stop the executor, destroy the nodes, stop the processes and the server."""
         for process in self.processes:
-            process.send_signal(signal.SIGINT)
-        for process in self.processes:
-            try:
-                process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+            stop_process(process)
         self._spinning = False
         self._thread.join(5.0)  # no callback may run on a destroyed node
         time.sleep(0.2)  # nor one still running on the executor's worker threads

@@ -121,3 +121,29 @@ def test_the_controller_limits_stay_within_the_sims(name):
     assert sim['limits.thrust_min_percent'] <= controller['thrust_map.min_percent']
     assert controller['thrust_map.max_percent'] <= sim['limits.thrust_max_percent']
     assert math.radians(controller['yaw_rate_max_deg']) <= sim['limits.max_yaw_rate'] + 1e-12
+
+
+def test_the_sim_parameter_table_in_the_docs_matches_the_node():
+    """docs/interfaces.md lists every sim parameter with its default (YAML-like values).
+
+    Rows ``<topic>.X`` stand for the same setting of each telemetry topic; angles are given in
+    radians with the degrees beside them.
+    """
+    from quadrnn_ros.nodes.sim_node import NODE_PARAMETERS
+    from quadrnn_ros.plant.autopilot_config import PARAMETERS
+    specs = {spec.name: spec.default for spec in PARAMETERS + NODE_PARAMETERS}
+    rows = _documented_defaults('### Parameters (`config/sim.yaml`')
+    topics = {name.split('.')[0] for name in specs if name.endswith('.drop_probability')} - {
+        'telemetry'}
+    for name in [row for row in rows if row.startswith('<topic>.')]:
+        value = rows.pop(name)
+        rows.update({name.replace('<topic>', topic): value for topic in topics})
+    assert set(rows) == set(specs)
+    for name, default in specs.items():
+        documented = yaml.safe_load(rows[name])
+        if isinstance(default, bool) or isinstance(default, str):
+            assert documented == default, name
+        elif isinstance(default, (list, tuple)):
+            assert documented == pytest.approx(list(default), rel=1e-3), name
+        else:
+            assert documented == pytest.approx(default, rel=1e-3, abs=1e-12), name

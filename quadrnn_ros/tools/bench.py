@@ -57,7 +57,7 @@ import numpy as np
 from quadrnn_ros.nodes import use_local_ros
 
 from quadrnn_ros.tools import report
-from quadrnn_ros.tools.cli import json_safe
+from quadrnn_ros.tools.cli import json_safe, stop_process
 
 #: Targets: controller tick and offline run (compute), latency and sim in the loop.
 TARGETS = {
@@ -647,7 +647,6 @@ def _latency_one_process(samples, period_ns, make_node=_controller_node):
 
 
 def _latency_two_processes(samples, period_ns):
-    import signal
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -681,13 +680,7 @@ def _latency_two_processes(samples, period_ns):
         if node is not None:
             node.destroy_node()
         context.try_shutdown()
-        if controller.poll() is None:
-            controller.send_signal(signal.SIGINT)
-            try:
-                controller.wait(timeout=10.0)
-            except subprocess.TimeoutExpired:
-                controller.kill()
-                controller.wait()
+        stop_process(controller)
         controller.stderr.close()
 
 

@@ -2,6 +2,8 @@
 
 import argparse
 import math
+import signal
+import subprocess
 
 
 def json_safe(value):
@@ -41,3 +43,18 @@ def positive_float(text):
     if not math.isfinite(value) or value <= 0.0:
         raise argparse.ArgumentTypeError(f'must be a finite number > 0, got {text!r}')
     return value
+
+
+def stop_process(process, timeout=10.0):
+    """Stop a child process: SIGINT (a clean ROS shutdown), then SIGKILL after ``timeout`` [s].
+
+    Does nothing to a process that has already exited; returns its exit status.
+    """
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+    return process.returncode

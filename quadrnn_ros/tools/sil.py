@@ -556,9 +556,17 @@ def _summary(metrics):
     return '\n'.join(lines)
 
 
+_INTERRUPTED = []  # holds the signal number once SIGINT or SIGTERM arrived
+
+
 def _interrupt(signum, frame):
-    """SIGTERM handler: stop the flight like Ctrl-C (clean-up, status 130)."""
-    del signum, frame
+    """SIGINT/SIGTERM handler: stop the flight (clean-up, status 130).
+
+    The signal is noted first: a KeyboardInterrupt raised inside an rclpy (pybind11) call can
+    come back as another exception, which must still end as an interruption.
+    """
+    del frame
+    _INTERRUPTED.append(signum)
     raise KeyboardInterrupt
 
 
@@ -587,6 +595,7 @@ def main(argv=None):
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     use_local_ros()
     signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, _interrupt)
 
     def progress(sim_time, duration, wall):
         rtf = sim_time / wall if wall > 0.0 else 0.0
@@ -598,12 +607,15 @@ def main(argv=None):
                      params_file=args.params_file, record=args.record,
                      progress=None if args.quiet else progress, bring_up=args.bring_up,
                      plant=args.plant)
-    except (ValueError, RuntimeError) as error:
-        print(f'\nquadrnn_ros sil: {error}', file=sys.stderr)
-        return 1
     except KeyboardInterrupt:
         print('\nquadrnn_ros sil: interrupted; no results', file=sys.stderr)
         return 130
+    except (ValueError, RuntimeError, TypeError) as error:
+        if _INTERRUPTED:
+            print('\nquadrnn_ros sil: interrupted; no results', file=sys.stderr)
+            return 130
+        print(f'\nquadrnn_ros sil: {error}', file=sys.stderr)
+        return 1
     if not args.quiet:
         print(file=sys.stderr)
     metrics = flight.metrics

@@ -59,6 +59,7 @@ controller:
     allow_unvalidated_gains: false  # true: fly gains outside the validated region (warning)
     setpoint_flag: 34             # 0x22 = VERTICAL_THRUST | HORIZONTAL_ANGLE | YAW_ANGLE | BODY
     require_in_air: true
+    warm_start: true              # rnn: Delta starts at the wind the hover tilt leans into
     auto_enable: false            # enable with the /controller/enable service
     use_odometry: false
     odometry_topic: /quadrnn/odometry

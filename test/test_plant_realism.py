@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.params import load_vehicle
-from quadrnn_ros.common.state import State
+from quadrnn_ros.common.state import PITCH, ROLL, State, VEL
 from quadrnn_ros.plant import presets, sensors
 from quadrnn_ros.plant.autopilot import (Autopilot, AutopilotConfig, config_from_params,
                                          second_order_transition)
@@ -233,7 +233,9 @@ def test_rotor_drag_is_k_times_the_rotor_speed_sum_times_the_airspeed():
 
 def test_the_autopilot_feeds_the_rotor_speeds_to_the_rotor_drag():
     k = 3.0e-4
-    calm_wind = {'wind.speed': 2.0, 'wind.towards_deg': 0.0, 'wind.turbulence': 0.0}
+    # A gust, not the mean wind: a vehicle started in the air is trimmed against the mean wind
+    # (test_a_vehicle_started_in_a_steady_wind_holds_still), but not against a gust.
+    calm_wind = {'faults.gust.start': 0.0, 'faults.gust.velocity': [2.0, 0.0, 0.0]}
     plain = Autopilot(config_from_params({**CALM, **calm_wind, 'attitude_emulation':
                                           'first_order'}))
     dragged = Autopilot(config_from_params({**CALM, **calm_wind, 'attitude_emulation':
@@ -242,7 +244,7 @@ def test_the_autopilot_feeds_the_rotor_speeds_to_the_rotor_drag():
     dragged.step_ticks(1)
     s = 4.0 * math.sqrt(plain.plant.hover_thrust / (4.0 * plain.plant.thrust_coefficient))
     dv = dragged.state.velocity[0] - plain.state.velocity[0]
-    # Wind blowing towards the east at 2 m/s on a vehicle at rest: v_air = -2 m/s on x.
+    # Gust blowing towards the east at 2 m/s on a vehicle at rest: v_air = -2 m/s on x.
     assert dv == pytest.approx(k * s * 2.0 / plain.plant.mass * DT, rel=0.01)
 
 
@@ -359,3 +361,46 @@ def test_mixer_speeds_matches_the_limited_and_ideal_paths():
     u = (params.hover_thrust, 0.1, -0.2, 0.05)
     np.testing.assert_array_equal(mixer.speeds(u), mixer.rotor_speeds(u))
     np.testing.assert_allclose(mixer.inputs(mixer.speeds(u, rotor_limits=False)), u, atol=1e-9)
+
+
+# -- the trimmed start -----------------------------------------------------------------------
+def test_hover_trim_balances_linear_and_quadratic_drag_analytically():
+    """Without rotor drag the trim is closed-form: tan(tilt) = drag / weight, T = |thrust|."""
+    params = load_vehicle('m100')
+    c = (0.05, 0.06, 0.07)
+    model = QuadrotorModel(params, quadratic_drag=c)
+    w = 4.0
+    roll, pitch, thrust = model.hover_trim(yaw=0.0, wind=(w, 0.0, 0.0))
+    # v_air = -w on x: drag +x of rho_t w + c_x w^2; the thrust must point -x as much.
+    drag = params.damping_translational[0] * w + c[0] * w * w
+    weight = params.mass * params.gravity
+    assert roll == pytest.approx(0.0, abs=1e-9)
+    assert pitch == pytest.approx(-math.atan2(drag, weight), abs=1e-9)
+    assert thrust == pytest.approx(math.hypot(drag, weight), rel=1e-9)
+    # With rotor drag the trim is numerical; at it the vehicle does not accelerate.
+    dragged = QuadrotorModel(params, rotor_drag=3.0e-4, quadratic_drag=c)
+    for yaw, wind in ((0.7, (2.0, -3.0, 0.0)), (-2.0, (0.0, 5.0, 0.0))):
+        roll, pitch, thrust = dragged.hover_trim(yaw=yaw, wind=wind)
+        x = State.hover((0.0, 0.0, 2.0), yaw).to_vector()
+        x[ROLL], x[PITCH] = roll, pitch
+        u = (thrust, 0.0, 0.0, 0.0)
+        speed_sum = float(np.sum(dragged.mixer.speeds(u)))
+        np.testing.assert_allclose(
+            dragged.derivative(x, u, 0.0, wind, speed_sum=speed_sum)[VEL], 0.0, atol=1e-8)
+    with pytest.raises(ValueError, match='no hover equilibrium'):
+        model.hover_trim(wind=(200.0, 0.0, 0.0))
+
+
+def test_a_vehicle_started_in_a_steady_wind_holds_still():
+    """Started in the air, the autopilot's own hold keeps the trim: no drift, no kick."""
+    wind = {'wind.speed': 5.0, 'wind.towards_deg': 225.0, 'wind.turbulence': 0.0,
+            'drag.rotor_coefficient': 2.0e-4, 'drag.quadratic': [0.05, 0.05, 0.07],
+            'motor.time_constant': 0.03}
+    for emulation in ('second_order', 'first_order'):
+        vehicle = Autopilot(config_from_params({**CALM, **wind,
+                                                'attitude_emulation': emulation}))
+        start = vehicle.state
+        assert math.degrees(math.hypot(start.euler[0], start.euler[1])) > 1.0   # leaning in
+        vehicle.step(2.0)
+        assert np.abs(vehicle.state.position - start.position).max() < 2e-3
+        np.testing.assert_allclose(vehicle.state.euler, start.euler, atol=2e-3)

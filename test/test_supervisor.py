@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.params import load_vehicle
+from quadrnn_ros.common.rotations import thrust_direction
 from quadrnn_ros.common.state import State
 from quadrnn_ros.common.trajectory import Hover, Lemniscate, Reference
+from quadrnn_ros.control import reference_shaper
 from quadrnn_ros.control.backstepping import AttitudeBackstepping, AttitudeGains, PositionGains
 from quadrnn_ros.control.contract import Limits
 from quadrnn_ros.control.rnn import RNNConfig
@@ -179,6 +181,72 @@ def test_enabling_ramps_from_the_current_position():
         t = k * PERIOD
         result = supervisor.step(t, measurements(t), Sample(hover_reference((3.0, 0.0, 2.0)), t))
     assert result.diagnostics.reference_position[0] == pytest.approx(10 * PERIOD * 0.5)
+
+
+def test_a_small_engagement_offset_ramps_out_without_a_velocity_step():
+    """A few centimetres (a position-noise sample) ask for cm/s, not a ramp_speed step."""
+    supervisor = make(require_in_air=False)
+    supervisor.enable()
+    reference = Sample(hover_reference((0.05, 0.0, 2.0)), 0.0)
+    speeds, previous = [], 0.0
+    for k in range(300):
+        t = k * PERIOD
+        result = supervisor.step(t, measurements(t), reference)
+        position = result.diagnostics.reference_position
+        if k:
+            speeds.append((position[0] - previous) / PERIOD)
+        previous = position[0]
+    tail = reference_shaper.RAMP_TAIL_TIME
+    assert max(speeds) <= 0.05 / tail + 1e-9 < 0.5 * supervisor.config.ramp_speed
+    assert speeds[0] == pytest.approx(0.05 * (1.0 - math.exp(-PERIOD / tail)) / PERIOD, rel=1e-6)
+    assert not result.diagnostics.ramping and position[0] == pytest.approx(0.05)
+
+
+def _engage_leaning(roll, pitch, velocity=(0.0, 0.0, 0.0), **overrides):
+    supervisor = make(require_in_air=False, **overrides)
+    supervisor.enable()
+    result = supervisor.step(0.0, measurements(0.0, velocity=velocity, euler=(roll, pitch, 0.3)),
+                             Sample(hover_reference(yaw=0.3), 0.0))
+    return supervisor, result
+
+
+def test_engaging_a_leaning_hover_starts_delta_at_the_disturbance_it_holds_against():
+    roll, pitch = math.radians(3.0), math.radians(-4.0)
+    # The real-drone configuration's untrained network outputs zero (no vertical d_hat either).
+    supervisor, result = _engage_leaning(
+        roll, pitch, rnn=RNNConfig(weight_bound=50.0, zero_output_init=True))
+    b3 = np.array(thrust_direction(roll, pitch, 0.3))
+    held = -nominal().gravity * b3[:2] / b3[2]
+    # The law subtracts d_hat + Delta: together they are the held disturbance.
+    diag = result.diagnostics
+    np.testing.assert_allclose((diag.uncertainty_estimate + diag.robust_term)[:2], held,
+                               atol=1e-9)
+    assert supervisor.observer.delta[2] == 0.0
+    # So the first command leans as the vehicle does (the ramp starts at the vehicle; the law
+    # adds nothing at zero error): no level kick for the slew limiter to soften.
+    assert result.setpoint.roll == pytest.approx(roll, abs=1e-4)
+    assert result.setpoint.pitch == pytest.approx(pitch, abs=1e-4)
+    # Not again on a later engagement: the learned Delta is kept.
+    supervisor.observer.delta = np.array([0.1, 0.2, 0.3])
+    supervisor.enable(False)
+    supervisor.step(1.0, measurements(1.0), None)
+    supervisor.enable(True)
+    supervisor.step(2.0, measurements(2.0, euler=(roll, pitch, 0.3)), None)
+    assert supervisor.observer.delta[:2] == pytest.approx([0.1, 0.2], abs=0.05)
+
+
+@pytest.mark.parametrize('case', ['switched off', 'moving', 'classical'])
+def test_no_warm_start_when_off_moving_or_without_a_robust_term(case):
+    roll, pitch = math.radians(3.0), math.radians(-4.0)
+    if case == 'switched off':
+        supervisor, result = _engage_leaning(roll, pitch, warm_start=False)
+    elif case == 'moving':
+        supervisor, result = _engage_leaning(roll, pitch, velocity=(0.6, 0.0, 0.0))
+    else:
+        supervisor, result = _engage_leaning(roll, pitch, controller='classical')
+        assert supervisor.observer is None
+        return
+    np.testing.assert_allclose(supervisor.observer.delta, 0.0, atol=1e-3)
 
 
 def test_stale_state_brakes_in_the_same_tick_and_freezes_adaptation():
@@ -843,7 +911,7 @@ def test_engagement_is_bumpless_within_the_tilt_slew_rate(event):
     # Without the limiter the same event kicks: the test above can fail. (An observer reset
     # alone is already smooth: the learned compensation is handed to the trim.)
     if event != 'reset_observer':
-        assert _largest_tilt_step(event, 1.0e3) > 1.5 * slew * PERIOD
+        assert _largest_tilt_step(event, 1.0e3) > 1.25 * slew * PERIOD
 
 
 # -- the M100's edges: frame bit, GPS, the bring-up sequence ---------------------------------

@@ -5,7 +5,10 @@
 :class:`~quadrnn_ros.common.trajectory.Reference`, ENU [m], [m/s], [m/s^2], yaw [rad]) into the
 tick's target: extrapolated over its age while fresh (``reference_timeout``), held when old,
 the hover point when missing or implausible; a step larger than ``max_reference_jump`` is
-absorbed and, like the offset at engagement, ramped out at ``ramp_speed``.
+absorbed and, like the offset at engagement, ramped out at ``ramp_speed``; the last
+``ramp_speed * RAMP_TAIL_TIME`` of an offset decay exponentially (time constant
+:data:`RAMP_TAIL_TIME`), so a small offset (a position-noise sample at engagement) asks for a
+small velocity, not a ``ramp_speed`` step.
 """
 
 import math
@@ -20,6 +23,9 @@ from quadrnn_ros.control.state_monitor import finite_stamp, norm3
 #: Reference acceleration [m/s^2] and yaw rate [rad/s] beyond which a reference is implausible.
 MAX_REFERENCE_ACCELERATION = 100.0
 MAX_REFERENCE_YAW_RATE = 100.0
+#: Time constant [s] of the exponential tail of a ramp offset; an offset below 1 mm is done.
+RAMP_TAIL_TIME = 0.5
+_RAMP_DONE = 1e-3
 
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
@@ -109,18 +115,16 @@ class ReferenceShaper:
             if jump > cfg.max_reference_jump:
                 # Absorb the jump: continue from where the command was, then ramp.
                 self._offset = expected - target.position
-            # Decay the offset towards zero at ramp_speed [m/s].
+            # Decay the offset towards zero at ramp_speed [m/s], exponentially in its tail.
             norm = norm3(self._offset)
-            step = cfg.ramp_speed * dt
             ramp_velocity = np.zeros(3)
-            if norm > 0.0:
-                if norm <= step:
-                    ramp_velocity = -self._offset / dt if dt > 0.0 else ramp_velocity
-                    self._offset = np.zeros(3)
-                else:
-                    direction = self._offset / norm
-                    self._offset = self._offset - direction * step
-                    ramp_velocity = -direction * cfg.ramp_speed
+            if norm > 0.0 and dt > 0.0:
+                left = max(norm - cfg.ramp_speed * dt, norm * math.exp(-dt / RAMP_TAIL_TIME))
+                if left < _RAMP_DONE:
+                    left = 0.0
+                new_offset = self._offset * (left / norm)
+                ramp_velocity = (new_offset - self._offset) / dt
+                self._offset = new_offset
         else:
             ramp_velocity = np.zeros(3)
         ramping = bool(np.any(self._offset != 0.0))

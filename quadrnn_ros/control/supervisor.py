@@ -74,7 +74,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from quadrnn_ros.common import dji
-from quadrnn_ros.common.rotations import wrap_angle
+from quadrnn_ros.common.rotations import thrust_direction, wrap_angle
 from quadrnn_ros.control import envelope
 from quadrnn_ros.control.backstepping import PositionBackstepping
 from quadrnn_ros.control.contract import Limits
@@ -107,6 +107,10 @@ _TRIM_DECAYS = np.array([1.0, 1.0, 0.0])
 #: Age [s] of the last flown command below which engaging slews from it rather than from the
 #: measured attitude (a brake of a tick or two: the attitude loop still tracks that command).
 _SLEW_FROM_LAST_COMMAND = 0.1
+#: Largest measured speed [m/s] at which the first engagement reads the measured tilt as the
+#: trim of a hover (the warm start of the robust term, ``warm_start``): a vehicle that
+#: manoeuvres tilts to accelerate, not only against a disturbance.
+WARM_START_MAX_SPEED = 0.5
 
 
 class Sample(NamedTuple):
@@ -252,6 +256,8 @@ class OffboardSupervisor:
         # (t or None, roll, pitch) the slew limiter starts from; None: not limiting
         self._slew = None
         self._last_tilt = None          # (t, roll, pitch) of the last flown setpoint
+        # The robust term starts from the measured hover tilt on the first engagement only.
+        self._warm_start_pending = bool(self.config.warm_start)
 
     @staticmethod
     def _limits(nominal, config):
@@ -441,13 +447,16 @@ class OffboardSupervisor:
             diag.reference_rejected = 'reference implausible (beyond max_position, max_speed ' \
                 'or the acceleration and yaw-rate bounds): holding the hover point'
         if not self._active or self._failsafe:
-            self._engage(t, position, euler, reference)
+            self._engage(t, position, velocity, euler, reference)
         return self._fly(t, position, velocity, euler, reference, diag)
 
     # -- internals -------------------------------------------------------------------------
-    def _engage(self, t, position, euler, reference):
+    def _engage(self, t, position, velocity, euler, reference):
         """Start (or resume) flying: ramp from the measured position, law dt = 0."""
         self.shaper.engage(t, position, euler[2], reference)
+        if self._warm_start_pending:
+            self._warm_start_pending = False
+            self._warm_start(velocity, euler)
         self._last_law_t = None
         last = self._last_tilt
         if last is not None and 0.0 <= t - last[0] <= _SLEW_FROM_LAST_COMMAND:
@@ -458,6 +467,32 @@ class OffboardSupervisor:
             self._slew = (None, float(euler[0]), float(euler[1]))
         self._active = True
         self._failsafe = False
+
+    def _warm_start(self, velocity, euler):
+        """Start Delta's horizontal part at the disturbance a still hover leans against.
+
+        Hovering still (zero acceleration), the thrust balances gravity plus the horizontal
+        disturbance: along the measured thrust direction ``b3`` (ENU) it gives a horizontal
+        acceleration ``g b3_xy / b3_z`` [m/s^2], so the disturbance is its negative; the law
+        subtracts ``d_hat + Delta`` from its commanded acceleration, so Delta_xy starts at
+        ``-g b3_xy / b3_z - d_hat_xy`` (within ``delta_bound``). Only for the ``'rnn'`` law
+        with its robust term, and only when the measured speed is below
+        :data:`WARM_START_MAX_SPEED` (else the tilt also holds an acceleration).
+        """
+        observer = self.law.observer
+        if observer is None or not getattr(self.law, 'robust', False):
+            return
+        speed = float(np.linalg.norm(velocity))
+        if not (math.isfinite(speed) and speed < WARM_START_MAX_SPEED):
+            return
+        b3 = np.asarray(thrust_direction(float(euler[0]), float(euler[1]), float(euler[2])))
+        if not (np.isfinite(b3).all() and b3[2] > 0.0):
+            return
+        held = -self.nominal.gravity * b3[:2] / b3[2] - observer.estimate(self._last_e2)[:2]
+        bound = min(observer.config.delta_bound, observer.config.weight_bound)
+        delta = observer.delta.copy()
+        delta[:2] = np.clip(held, -bound, bound)
+        observer.delta = delta
 
     def _fly(self, t, position, velocity, euler, reference, diag):
         cfg = self.config

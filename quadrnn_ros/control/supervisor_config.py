@@ -53,6 +53,11 @@ class SupervisorConfig:
         max_reference_jump: reference step [m] above which the step is ramped.
         ramp_speed: speed [m/s] at which the ramp offset decays to zero.
         require_in_air: publish only while the flight status is IN_AIR.
+        warm_start: on the first engagement from a hover (measured speed below
+            :data:`~quadrnn_ros.control.supervisor.WARM_START_MAX_SPEED`), start the robust
+            term Delta of the ``'rnn'`` law at the horizontal disturbance the measured tilt
+            holds against (``-g tan`` of the tilt, ENU): the wind the autopilot's position hold
+            was leaning into. False: Delta starts at zero (the paper's).
         flag: setpoint flag; must be HORIZONTAL_ANGLE and VERTICAL_THRUST (the law commands
             angles and thrust), yaw angle or rate, stable on or off, either frame: with
             HORIZONTAL_BODY the law's body ZYX roll and pitch are sent, with HORIZONTAL_GROUND
@@ -102,6 +107,7 @@ class SupervisorConfig:
     max_reference_jump: float = 0.5
     ramp_speed: float = 0.5
     require_in_air: bool = True
+    warm_start: bool = True
     flag: int = dji.DEFAULT_FLAG
     max_dt: float = 0.1
     max_position: float = 1.0e4

@@ -152,6 +152,10 @@ PARAMETERS = {
                       'YAW_ANGLE | HORIZONTAL_BODY)', (0, 255), False),
     'require_in_air': (_D.require_in_air,
                        'publish only while /dji_sdk/flight_status is 3 (in air)', None, False),
+    'warm_start': (_D.warm_start,
+                   'rnn: on the first engagement from a hover start the robust term at the '
+                   'horizontal disturbance the measured tilt holds against (false: at zero, the '
+                   "paper's)", None, False),
     'auto_enable': (False,
                     'enable at start (for sim-in-the-loop); else call ~/enable', None, True),
     'use_odometry': (False,
@@ -207,7 +211,8 @@ def build_supervisor_config(values):
         state_timeout=timeout if timeout > 0.0 else None,
         reference_timeout=values['reference_timeout'],
         max_reference_jump=values['max_reference_jump'], ramp_speed=values['ramp_speed'],
-        require_in_air=values['require_in_air'], flag=values['setpoint_flag'],
+        require_in_air=values['require_in_air'], warm_start=values['warm_start'],
+        flag=values['setpoint_flag'],
         max_position=values['max_position'], max_speed=values['max_speed'],
         measurement_delay=values['measurement_delay'],
         acceleration_filter_gain=values['acceleration_filter_gain'],

@@ -76,7 +76,8 @@ import numpy as np
 
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.params import load_vehicle
-from quadrnn_ros.common.rotations import euler_rates_to_body_rates, euler_to_quaternion, wrap_angle
+from quadrnn_ros.common.rotations import (euler_rates_to_body_rates, euler_to_quaternion,
+                                          thrust_direction, wrap_angle)
 from quadrnn_ros.common.state import (ATT, PITCH, POS, RATE, ROLL, State, VEL, VZ, X, Y, YAW,
                                       Z)
 from quadrnn_ros.control.backstepping import AttitudeBackstepping
@@ -210,6 +211,7 @@ class Autopilot:
         self._command = None
         self._command_tick = None
         self._active = None
+        self._initial_integral = [0.0, 0.0, 0.0]
         self._loop_reset(self._x)
         self.stats = {'received': 0, 'accepted': 0, 'rejected': 0,
                       'rejected_by_reason': dict.fromkeys(REJECT_REASONS, 0),
@@ -243,8 +245,40 @@ class Autopilot:
             self._motor_lag = FirstOrderLag(
                 cfg.motor_time_constant, self.dt,
                 self.plant.hover_thrust if emulated else hover_speeds)
+        if cfg.start_in_air:
+            self._start_trimmed()
         self._next_sample_tick = 0
         self._sample(0)
+
+    def _start_trimmed(self):
+        """Start in the hover the autopilot would hold in the mean wind: tilted into it.
+
+        Roll, pitch and thrust of :meth:`QuadrotorModel.hover_trim` for the mean wind (no
+        turbulence, no gust), with the attitude loop, its delay line and the motors settled
+        there: the state a real M100 is in when a controller takes over from its position hold.
+        """
+        x = self._x
+        roll, pitch, thrust = self.model.hover_trim(float(x[YAW]), self.wind.mean)
+        x[ROLL], x[PITCH] = roll, pitch
+        gain = self._second_order_gain if self._second_order else np.ones(3)
+        self._desired = np.array([roll / gain[0], pitch / gain[1], float(x[YAW])])
+        if self._command_fifo is not None:
+            for i in range(len(self._command_fifo)):
+                self._command_fifo[i] = self._desired.copy()
+        self._thrust_cmd = thrust
+        self._u = np.array([thrust, 0.0, 0.0, 0.0])
+        # What the hold's integrators were giving: the thrust vector over the mass, less
+        # gravity (see _targets), within their limit.
+        limit = self.config.velocity_loop.integral_limit
+        accel = thrust * thrust_direction(roll, pitch, float(x[YAW])) / self.plant.mass
+        accel[2] -= self.plant.gravity
+        self._initial_integral = [max(-limit, min(limit, float(a))) for a in accel]
+        speeds = self.model.mixer.speeds(tuple(self._u), self.config.rotor_limits)
+        self._speed_sum = float(np.sum(speeds))
+        if self._motor_lag is not None:
+            self._motor_lag = FirstOrderLag(
+                self.config.motor_time_constant, self.dt,
+                thrust if self._first_order or self._second_order else speeds)
 
     # -- configuration ------------------------------------------------------------------------
     def _build_environment(self):
@@ -476,7 +510,10 @@ class Autopilot:
 
     # -- the emulated onboard loops --------------------------------------------------------------
     def _loop_reset(self, x):
-        self._integral = [0.0, 0.0, 0.0]
+        # The velocity loop's integrators start at zero, except on the first reset after a
+        # trimmed start (they then hold the trim, as the position hold that flew it would).
+        self._integral = self._initial_integral
+        self._initial_integral = [0.0, 0.0, 0.0]
         self._hold_xy = None
         self._hold_z = None
         self._yaw_target = float(x[YAW])

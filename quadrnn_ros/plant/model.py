@@ -177,6 +177,47 @@ class QuadrotorModel:
         """Quadratic drag coefficients (3,) [N s^2/m^2] per ENU axis."""
         return self._c_quad
 
+    def hover_trim(self, yaw=0.0, wind=(0.0, 0.0, 0.0), tolerance=1e-9, iterations=30):
+        """Return (roll [rad], pitch [rad], u1 [N]) that hold the vehicle still in a steady wind.
+
+        The equilibrium a position-holding autopilot settles into: zero ground velocity and body
+        rates, yaw ``yaw`` [rad] ENU, every drag term acting on the air-relative velocity
+        ``-wind`` [m/s] ENU, the rotor speeds those of ``u1`` with zero torques. Solved by
+        Newton's method on the translational acceleration (the rotor drag makes it nonlinear).
+
+        Raises:
+            ValueError: if the equilibrium is not found (a wind beyond what the rotors hold).
+        """
+        x = [0.0] * 12
+        x[YAW] = float(yaw)
+        wind = tuple(float(w) for w in wind)
+
+        def acceleration(p):
+            x[ROLL], x[PITCH] = p[0], p[1]
+            u = (p[2], 0.0, 0.0, 0.0)
+            speed_sum = 0.0
+            if self._k_rd > 0.0:
+                speed_sum = float(np.sum(self.mixer.speeds(u, self.rotor_limits)))
+            return np.array(self._derivative(tuple(x), u, 0.0, wind, (0.0,) * 3, (0.0,) * 3,
+                                             speed_sum)[3:6])
+
+        p = np.array([0.0, 0.0, self._m * self._g])
+        for _ in range(int(iterations)):
+            residual = acceleration(p)
+            if np.abs(residual).max() <= tolerance:
+                if abs(p[0]) < 0.5 * math.pi and abs(p[1]) < 0.5 * math.pi and p[2] > 0.0:
+                    return float(p[0]), float(p[1]), float(p[2])
+                break
+            jacobian = np.empty((3, 3))
+            for i in range(3):
+                step = np.zeros(3)
+                step[i] = 1e-6 * (1.0 + abs(p[i]))
+                jacobian[:, i] = (acceleration(p + step) - residual) / step[i]
+            p = p - np.linalg.solve(jacobian, residual)
+            if not np.isfinite(p).all():
+                break
+        raise ValueError(f'no hover equilibrium found in a wind of {list(wind)} m/s')
+
     def drag_force(self, x, wind=(0.0, 0.0, 0.0), speed_sum=0.0):
         """Return the rotor plus quadratic drag force (3,) [N] ENU (without linear damping).
 

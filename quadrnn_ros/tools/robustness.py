@@ -149,18 +149,24 @@ def plant_parameters(settings):
     return presets.realistic_params(changes)
 
 
+def designs(controllers=None):
+    """Return {name: the controller-node parameters that entry flies} (model error included)."""
+    from quadrnn_ros.tools.flight import controller_values
+    names = list(CONTROLLERS) if controllers is None else list(controllers)
+    return {name: controller_values({'model_error': MODEL_ERROR, **CONTROLLERS[name]},
+                                    BASE_FILE) for name in names}
+
+
 def flight_tasks(cells, controllers, duration=DURATION_S, seed=0, sim_overrides=None):
     """Return (tasks, index): the distinct flights of the cells x controllers.
 
     Controllers whose parameters coincide (e.g. ``rnn`` and ``rnn_delta`` while the shipped
     file is the paper's structure) fly once per cell; ``index[(cell, name)]`` is the task.
     """
-    from quadrnn_ros.tools.flight import controller_values
     merged = {}
-    for name in controllers:
+    for name, values in designs(controllers).items():
         overrides = {'model_error': MODEL_ERROR, **CONTROLLERS[name]}
-        merged[name] = (overrides, json.dumps(controller_values(overrides, BASE_FILE),
-                                              sort_keys=True))
+        merged[name] = (overrides, json.dumps(values, sort_keys=True))
     tasks, index, seen = [], {}, {}
     for c, settings in enumerate(cells):
         sim = plant_parameters(settings) if sim_overrides is None else dict(sim_overrides(
@@ -309,7 +315,9 @@ class ProgressBar:
 
 def execute(cells, controllers=None, jobs=1, duration=DURATION_S, seed=0, progress=False,
             sim_overrides=None):
-    """Fly every cell with every controller; return ``{'cells', 'wall_s', 'summary'}``.
+    """Fly every cell with every controller; return ``{'cells', 'wall_s', 'summary', 'design'}``.
+
+    ``design`` holds, per controller, every controller-node parameter it flew.
 
     Args:
         cells: list of cell settings (:func:`grid_a`, :func:`grid_b`, :func:`quick_cells`).
@@ -349,7 +357,8 @@ def execute(cells, controllers=None, jobs=1, duration=DURATION_S, seed=0, progre
     summary = summarise(out)
     summary.update({'flights': len(tasks), 'jobs': int(jobs), 'seed': int(seed),
                     'duration_s': float(duration), 'physics_rate_hz': PHYSICS_RATE_HZ})
-    return {'cells': out, 'wall_s': wall, 'summary': summary}
+    return {'cells': out, 'wall_s': wall, 'summary': summary,
+            'design': json_safe(designs(controllers))}
 
 
 def _label(settings):

@@ -105,7 +105,12 @@ def test_tiny_matrix_layout_and_summary():
                                 sim_overrides=_tiny_plant)
     text = json.dumps(json_safe(result))
     data = json.loads(text)
-    assert set(data) == {'cells', 'wall_s', 'summary'} and len(data['cells']) == 2
+    assert set(data) == {'cells', 'wall_s', 'summary', 'design'} and len(data['cells']) == 2
+    # Every parameter each entry flew, from the real-drone file with the matrix's changes.
+    assert set(data['design']) == {'classical', 'pid'}
+    assert data['design']['pid']['controller'] == 'pid'
+    assert data['design']['classical']['model_error'] == robustness.MODEL_ERROR
+    assert data['design']['classical']['k1'] == robustness.designs(['rnn'])['rnn']['k1']
     for cell, settings in zip(data['cells'], cells):
         assert cell['settings'] == settings
         assert set(cell['controllers']) == {'classical', 'pid'}

@@ -31,7 +31,12 @@ def _imports(path):
 
 
 def _modules(room):
-    return sorted((PACKAGE / room).glob('*.py'))
+    """Return the room's modules, those of its sub-packages included."""
+    return sorted((PACKAGE / room).rglob('*.py'))
+
+
+def _name(path):
+    return path.relative_to(PACKAGE).as_posix()
 
 
 def test_every_module_sits_in_a_room():
@@ -43,6 +48,14 @@ def test_every_module_sits_in_a_room():
 
 
 @pytest.mark.parametrize('room', sorted(ALLOWED))
+def test_every_folder_of_modules_is_a_package(room):
+    # setup.py's find_packages() installs only folders with an __init__.py: modules in any
+    # other folder would be checked here but missing from the installed package.
+    folders = {path.parent for path in _modules(room)}
+    assert sorted(_name(f) for f in folders if not (f / '__init__.py').is_file()) == []
+
+
+@pytest.mark.parametrize('room', sorted(ALLOWED))
 def test_rooms_import_only_the_rooms_below(room):
     offending = []
     for path in _modules(room):
@@ -50,7 +63,7 @@ def test_rooms_import_only_the_rooms_below(room):
             parts = name.split('.')
             if parts[0] == 'quadrnn_ros' and len(parts) > 1 and parts[1] in ALLOWED:
                 if parts[1] != room and parts[1] not in ALLOWED[room]:
-                    offending.append(f'{path.name} imports {name}')
+                    offending.append(f'{_name(path)} imports {name}')
     assert offending == []
 
 
@@ -58,6 +71,6 @@ def test_rooms_import_only_the_rooms_below(room):
 def test_the_numpy_rooms_never_import_ros(room):
     ros = ('rclpy', 'std_msgs', 'geometry_msgs', 'sensor_msgs', 'nav_msgs', 'rosgraph_msgs',
            'builtin_interfaces', 'rcl_interfaces', 'diagnostic_msgs', 'std_srvs')
-    offending = [f'{path.name} imports {name}' for path in _modules(room)
+    offending = [f'{_name(path)} imports {name}' for path in _modules(room)
                  for name in _imports(path) if name.split('.')[0] in ros]
     assert offending == []

@@ -15,6 +15,8 @@ import re
 import pytest
 
 from quadrnn_ros.tools import bench, report
+from quadrnn_ros.tools.bench import common, runner
+from quadrnn_ros.tools.bench import matrix as bench_matrix
 
 # A number as the report prints it: not part of a word, a version string or a hash.
 NUMBER = re.compile(r'(?<![\w.])-?\d+(?:\.\d+)?(?:e[+-]?\d+)?(?![\w.])')
@@ -163,12 +165,12 @@ def test_missing_sections_say_not_measured(quick_run):
             assert part['reason']
     # And a section whose module is missing renders as "not measured: <module> missing".
     missing = copy.deepcopy(data)
-    missing['robustness'] = bench.module_missing('quadrnn_ros.no_such_module')
-    missing['compute']['sil'] = bench.module_missing('quadrnn_ros.no_such_sil')
+    missing['robustness'] = common.module_missing('quadrnn_ros.no_such_module')
+    missing['compute']['sil'] = common.module_missing('quadrnn_ros.no_such_sil')
     text = report.render(missing)
     assert 'not measured: quadrnn_ros.no_such_module missing' in text
     assert 'not measured: quadrnn_ros.no_such_sil missing' in text
-    assert bench.module_missing('quadrnn_ros.tools.report') is None
+    assert common.module_missing('quadrnn_ros.tools.report') is None
 
 
 def test_figures_are_written(quick_run):
@@ -242,19 +244,19 @@ def test_matrix_summary_heat_maps_and_reuse(quick_run):
         assert f'({item["link"]})' in markdown
     # The committed matrix is reused only while it holds today's cells and controllers.
     root = pathlib.Path(__file__).resolve().parent.parent
-    with open(root / bench.MATRIX_JSON, encoding='utf-8') as stream:
+    with open(root / bench_matrix.MATRIX_JSON, encoding='utf-8') as stream:
         committed = json.load(stream)
-    assert bench._matrix_is_current(committed, robustness)
+    assert bench_matrix._matrix_is_current(committed, robustness)
     stale = copy.deepcopy(committed)
     del stale['cells'][0]['controllers']['pid']
-    assert not bench._matrix_is_current(stale, robustness)
+    assert not bench_matrix._matrix_is_current(stale, robustness)
 
 
 def test_merge_keeps_the_sections_not_measured_and_says_from_which_commit():
     previous = {'machine': {'commit': 'a' * 40, 'date': 'then'}, 'compute': {'x': 1.0},
                 'headline': {'old': True}}
     data = {'machine': {'commit': 'b' * 40}, 'headline': {'new': True}}
-    merged = bench.merge_sections(data, previous, ('machine', 'headline'))
+    merged = runner.merge_sections(data, previous, ('machine', 'headline'))
     assert merged['compute'] == {'x': 1.0} and merged['headline'] == {'new': True}
     assert merged['machine']['commit'] == 'b' * 40
     assert merged['merged'] == {'sections': ['compute'], 'commit': 'a' * 40, 'date': 'then'}

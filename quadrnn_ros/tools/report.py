@@ -6,9 +6,9 @@ figures (centimetres, ratios, real-time factors, PASS/MISS) are computed by ``be
 stored in the dict before rendering; the only typed-in figures here are the paper's hardware
 results, held in :data:`PAPER_HARDWARE` and always labelled as quoted.
 
-The dict's layout is the one :func:`quadrnn_ros.tools.bench.run_bench` returns. A section (or a
-row) that was not measured is ``{'status': 'not measured', 'reason': '...'}`` and is shown as
-``not measured: <reason>``.
+The dict's layout is the one :func:`quadrnn_ros.tools.bench.runner.run_bench` returns. A
+section (or a row) that was not measured is ``{'status': 'not measured', 'reason': '...'}`` and
+is shown as ``not measured: <reason>``.
 """
 
 import math
@@ -422,8 +422,9 @@ def render(data):
     """Return the report for measurement dict ``data`` as Markdown text.
 
     Args:
-        data: the dict of one bench run (see :func:`quadrnn_ros.tools.bench.run_bench`); figure
-            links (``figures.files[].link``) are relative to the report's folder.
+        data: the dict of one bench run (see
+            :func:`quadrnn_ros.tools.bench.runner.run_bench`); figure links
+            (``figures.files[].link``) are relative to the report's folder.
     """
     machine = data.get('machine', {})
     config = data.get('config', {})

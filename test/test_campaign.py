@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 from quadrnn_ros.plant import autopilot
-from quadrnn_ros.tools import campaign, sil
+from quadrnn_ros.tools import campaign, campaign_cases, campaign_run, sil
 
 pytestmark = pytest.mark.ros
 
@@ -57,8 +57,8 @@ def test_fault_parameters_stay_in_their_ranges():
             key = 'nan' if kind == 'nan_burst' else 'freeze'
             assert sim[f'faults.{key}.topic'] in ('local_position', 'velocity', 'attitude', 'imu')
             assert sim[f'faults.{key}.start'] == 6.0  # half the flight
-            low, high = (campaign.NAN_DURATION_RANGE_S if kind == 'nan_burst'
-                         else campaign.STUCK_DURATION_RANGE_S)
+            low, high = (campaign_cases.NAN_DURATION_RANGE_S if kind == 'nan_burst'
+                         else campaign_cases.STUCK_DURATION_RANGE_S)
             assert low <= sim[f'faults.{key}.duration'] <= high
         elif kind == 'gust':
             vx, vy, vz = sim['faults.gust.velocity']
@@ -106,7 +106,7 @@ def test_summary_judges_each_run_against_its_bound():
     results = [_result(none, (between, 0.1, 0.1)), _result(telemetry, (0.1, between, 0.0))]
     results += [_result(c, (0.01, 0.01, 0.01)) for c in cases[2:]]
     for r, c in zip(results, cases):
-        r['reasons'] = campaign._judge(r, c)
+        r['reasons'] = campaign_run._judge(r, c)
         r['passed'] = not r['reasons']
     assert results[0]['passed'] and not results[1]['passed']
     summary = campaign.summarise(results, cases)
@@ -120,11 +120,11 @@ def test_summary_judges_each_run_against_its_bound():
            _result(cases[3], (0.01,) * 3, nonfinite=1),
            _result(cases[4], (math.nan,) * 3, error='RuntimeError: stuck')]
     for r, c in zip(bad, cases[2:5]):
-        r['reasons'] = campaign._judge(r, c)
+        r['reasons'] = campaign_run._judge(r, c)
         r['passed'] = not r['reasons']
         assert not r['passed']
     for r, c in zip(results[:2], cases[:2]):
-        r['reasons'] = campaign._judge(r, c)
+        r['reasons'] = campaign_run._judge(r, c)
         r['passed'] = not r['reasons']
     summary = campaign.summarise(results[:2] + bad + results[5:], cases)
     assert summary['divergences'] == 1 and summary['nonfinite_setpoints'] == 1
@@ -132,7 +132,7 @@ def test_summary_judges_each_run_against_its_bound():
     assert not summary['passed']
     good = results[:2] + [_result(c, (0.01,) * 3) for c in cases[2:5]] + results[5:]
     for r, c in zip(good, cases):
-        r['reasons'] = campaign._judge(r, c)
+        r['reasons'] = campaign_run._judge(r, c)
         r['passed'] = not r['reasons']
     assert campaign.summarise(good, cases)['passed']
 
@@ -141,8 +141,8 @@ def test_run_case_returns_every_key_and_is_a_function_of_its_case():
     case = next(c for c in campaign.cases(7, seed=2, duration=3.0) if c['fault'] == 'nan_burst')
     # Each run on a domain of its own (ids the suite's PID-derived domains never take), so
     # that no participant left by an earlier test can talk into the lockstep.
-    result = campaign.run_case(case, domain_id=231)
-    for key in campaign.RESULT_KEYS + ('passed', 'reasons', 'error'):
+    result = campaign_run.run_case(case, domain_id=231)
+    for key in campaign_run.RESULT_KEYS + ('passed', 'reasons', 'error'):
         assert key in result, key
     assert result['error'] is None
     assert (result['case'], result['seed'], result['fault']) == (case['case'], case['seed'],
@@ -154,7 +154,7 @@ def test_run_case_returns_every_key_and_is_a_function_of_its_case():
     assert result['failsafe_activations'] >= 1 and result['brake_setpoints'] >= 1  # the burst
     assert result['nonfinite_setpoints'] == 0 and not result['diverged']
     assert isinstance(result['passed'], bool)
-    again = campaign.run_case(case, domain_id=232)
+    again = campaign_run.run_case(case, domain_id=232)
     # Machine-dependent: the wall time, and whether the last setpoint (answering the final
     # instant) reaches the sim before the run stops.
     machine = ('wall_s', 'real_time_factor', 'setpoints_received')
@@ -182,7 +182,7 @@ def test_command_line_runs_in_parallel_and_writes_valid_json(tmp_path, capsys):
     assert status == (0 if summary['passed'] else 1)
     assert [r['case'] for r in document['runs']] == ['000-none', '001-telemetry']
     for run in document['runs']:
-        for key in campaign.RESULT_KEYS:
+        for key in campaign_run.RESULT_KEYS:
             assert key in run, key
         assert run['error'] is None and len(run['max_error_m']) == 3
         assert run['conditions']['wind_speed_mps'] >= 0.0

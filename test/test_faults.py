@@ -32,7 +32,7 @@ from quadrnn_ros.common.trajectory import Hover
 from quadrnn_ros.nodes import conversions
 from quadrnn_ros.nodes.controller_node import ControllerNode
 from quadrnn_ros.nodes.sim_node import SimNode
-from quadrnn_ros.tools import campaign, sil
+from quadrnn_ros.tools import campaign, campaign_run, sil
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -284,7 +284,7 @@ def test_invalid_parameters_refuse_the_run_with_the_reason(config, words):
     assert words in str(error.value)
     case = campaign.cases(1, 0, 1.0)[0]
     case['config'] = config
-    result = campaign.run_case(case)
+    result = campaign_run.run_case(case)
     assert not result['passed'] and words in result['error']
 
 

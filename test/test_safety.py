@@ -130,7 +130,7 @@ def test_altitude_floor():
 
 
 def test_campaign_domains_come_from_the_option_or_ros_domain_id():
-    from quadrnn_ros.tools import campaign
+    from quadrnn_ros.tools import campaign, campaign_run
     assert campaign.parse_domains('20-29') == tuple(range(20, 30))
     assert campaign.parse_domains('5,20-22') == (5, 20, 21, 22)
     for bad, words in (('20-', 'look like'), ('x', 'look like'), ('29-20', 'empty'),
@@ -153,7 +153,7 @@ def test_campaign_domains_come_from_the_option_or_ros_domain_id():
     assert not set(first) & set(second)
     # Neither: the fixed pool, from a PID-derived offset, all distinct.
     assigned, spares = campaign.domain_pool(5, environ={})
-    assert len(set(assigned + spares)) == len(campaign.DOMAIN_POOL) and len(assigned) == 5
+    assert len(set(assigned + spares)) == len(campaign_run.DOMAIN_POOL) and len(assigned) == 5
     # The command line refuses a bad --domains with status 2 before running anything.
     with pytest.raises(SystemExit) as exit_info:
         campaign.main(['--domains', '300-301'])

@@ -52,19 +52,19 @@ def test_the_sil_file_flies_the_validated_design_and_differs_only_where_it_says(
 
 def test_the_realistic_plant_file_is_the_preset_and_the_sil_default():
     from quadrnn_ros.plant.presets import REALISTIC_M100
-    from quadrnn_ros.tools import sil
+    from quadrnn_ros.tools import sil, sil_config
     data = yaml.safe_load((CONFIG / 'sil_realistic.yaml').read_text(encoding='utf-8'))
     assert set(data) == {'sim'}
     assert flatten(data['sim']['ros__parameters']) == REALISTIC_M100
     assert sil.DEFAULT_PLANT == 'realistic'
-    assert [pathlib.Path(p).name for p in sil._package_params_files('sim')] == [
+    assert [pathlib.Path(p).name for p in sil_config.package_params_files('sim')] == [
         'sim.yaml', 'sil_realistic.yaml']
-    assert [pathlib.Path(p).name for p in sil._package_params_files('sim', 'ideal')] == [
+    assert [pathlib.Path(p).name for p in sil_config.package_params_files('sim', 'ideal')] == [
         'sim.yaml']
-    assert [pathlib.Path(p).name for p in sil._package_params_files('controller')] == [
+    assert [pathlib.Path(p).name for p in sil_config.package_params_files('controller')] == [
         'controller.yaml']
     with pytest.raises(ValueError, match='plant must be one of'):
-        sil._package_params_files('sim', 'kind')
+        sil_config.package_params_files('sim', 'kind')
 
 
 def _documented_defaults(heading):

@@ -31,7 +31,7 @@ import time
 import numpy as np
 import pytest
 from quadrnn_ros.common.params import config_dir
-from quadrnn_ros.tools import sil
+from quadrnn_ros.tools import sil, sil_config
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -178,7 +178,7 @@ def test_sim_in_another_process_still_closes_the_loop(ros_context):
     sim_time = [Parameter('use_sim_time', value=True)]
     controller = ControllerNode(context=ros_context, parameter_overrides=sim_time, cli_args=[
         '--ros-args', '--params-file', os.path.join(config, 'controller.yaml')])
-    sim_files = [arg for path in sil._package_params_files('sim')   # the realistic plant
+    sim_files = [arg for path in sil_config.package_params_files('sim')   # the realistic plant
                  for arg in ('--params-file', path)]
     trajectory = TrajectoryNode(context=ros_context, parameter_overrides=sim_time, cli_args=[
         '--ros-args', '--params-file', os.path.join(config, 'trajectory.yaml')])

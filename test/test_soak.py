@@ -24,7 +24,7 @@ from quadrnn_ros.nodes import conversions
 from quadrnn_ros.nodes.controller_node import ControllerNode
 from quadrnn_ros.nodes.sim_node import SimNode
 from quadrnn_ros.nodes.trajectory_node import TrajectoryNode
-from quadrnn_ros.tools import sil
+from quadrnn_ros.tools import sil, sil_config, sil_executor
 import rclpy
 from rclpy.event_handler import EventHandler
 from rclpy.executors import SingleThreadedExecutor
@@ -130,7 +130,7 @@ def soak(context, duration, warm_up):
     handlers = {}
     classes = {'sim': SimNode, 'trajectory': TrajectoryNode, 'controller': ControllerNode}
     for name, cls in classes.items():
-        files = sil._package_params_files(name)  # the realistic plant, as the SIL runner
+        files = sil_config.package_params_files(name)  # the realistic plant, as the SIL runner
         nodes[name] = cls(context=context,
                           cli_args=['--ros-args'] + [arg for path in files
                                                      for arg in ('--params-file', path)],
@@ -163,7 +163,7 @@ def soak(context, duration, warm_up):
         warm_tick = int(round(warm_up / sim.autopilot.dt))
         end_tick = int(round(duration / sim.autopilot.dt))
         while sim.autopilot.tick < end_tick:
-            if not sil._turn(executor) and sim.waiting:
+            if not sil_executor.turn(executor) and sim.waiting:
                 # As the SIL runner: an idle executor with every node in it means the controller
                 # chose not to answer (the first chunk: its telemetry is still on the plant's
                 # 30 ms link); advance at once instead of after the wall-clock timeout.

@@ -45,23 +45,17 @@ import time
 
 from quadrnn_ros.nodes import use_local_ros
 from quadrnn_ros.tools.plotting import plot_sil_flight as plot_flight
+from quadrnn_ros.tools.sil_bringup import BringUp
+from quadrnn_ros.tools.sil_config import (DEFAULT_PLANT, NODE_NAMES, package_params_files,
+                                          PLANTS, run_overrides)
+from quadrnn_ros.tools.sil_executor import (check_alone, destroy, detach_event_handlers, turn,
+                                            wait_for_graph)
 from quadrnn_ros.tools.sil_record import (  # noqa: F401 - Flight: what fly() returns
     BagRecorder, Flight, Recorder, WeightSampler)
 
-#: Nodes of the flight and the package config file each one reads first.
-NODE_NAMES = ('sim', 'trajectory', 'controller')
-#: Plants a SIL run can fly: the package file read over ``config/sim.yaml`` for each (None:
-#: none). 'realistic' (the default) is :data:`quadrnn_ros.plant.presets.REALISTIC_M100`
-#: (lagging attitude loop, motor lag, drag, 30 ms latency, position/velocity/attitude noise, a
-#: 10 % weak thrust map); 'ideal' is config/sim.yaml alone (the paper's emulated attitude law,
-#: perfect sensors, no lag).
-PLANTS = {'realistic': 'sil_realistic.yaml', 'ideal': None}
-DEFAULT_PLANT = 'realistic'
 DEFAULT_DURATION = 30.0
 #: Wall seconds allowed per simulated second before a run is declared stuck.
 WALL_LIMIT_PER_SIM_S = 5.0
-#: Wall time [s] without any ready callback after which the SIL executor counts as idle.
-IDLE_S = 0.005
 #: Check every this many physics ticks (1 s) that no other graph joined the domain.
 ALONE_CHECK_TICKS = 1000
 #: Stop early once the position error exceeds this [m] (a diverged run).
@@ -71,256 +65,17 @@ BRING_UP_LIMIT_S = 20.0
 _NANO = 1_000_000_000
 
 
-def _node_defaults():
-    """Return {node: {parameter: default}} of the three nodes (for type coercion)."""
-    from quadrnn_ros.nodes import controller_node, sim_node, trajectory_node
-    from quadrnn_ros.plant import autopilot
-    sim = {spec.name: spec.default for spec in autopilot.PARAMETERS + sim_node.NODE_PARAMETERS}
-    return {'sim': sim,
-            'trajectory': {k: v[0] for k, v in trajectory_node.PARAMETERS.items()},
-            'controller': {k: v[0] for k, v in controller_node.PARAMETERS.items()}}
-
-
-def _coerce(default, value):
-    """Give ``value`` the type of ``default`` where that loses nothing (int -> float)."""
-    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
-    if isinstance(default, list) and default and isinstance(default[0], float) \
-            and isinstance(value, (list, tuple)):
-        return [float(v) if isinstance(v, int) and not isinstance(v, bool) else v
-                for v in value]
-    return value
-
-
-def run_overrides(config, seed, controller=None):
-    """Return {node: {name: value}} of the parameters a SIL run sets on each node.
-
-    Args:
-        config: ``{'sim': {...}, 'trajectory': {...}, 'controller': {...}}`` flat parameter
-            values (any node may be missing); applied over the package YAML files.
-        seed: run seed: the sim's ``seed`` (turbulence, sensors, its attitude RNN) and the
-            controller's ``rnn.seed``, unless ``config`` sets them.
-        controller: 'rnn' or 'classical' to override the controller kind, or None.
-
-    Raises:
-        ValueError: for an unknown node or parameter name.
-    """
-    config = dict(config or {})
-    unknown = sorted(set(config) - set(NODE_NAMES))
-    if unknown:
-        raise ValueError(f'unknown node(s) in the SIL configuration: {", ".join(unknown)}')
-    defaults = _node_defaults()
-    out = {}
-    for node in NODE_NAMES:
-        values = dict(config.get(node) or {})
-        bad = sorted(set(values) - set(defaults[node]) - {'use_sim_time'})
-        if bad:
-            raise ValueError(f'unknown {node} parameter(s): {", ".join(bad)}')
-        out[node] = {name: _coerce(defaults[node].get(name), value)
-                     for name, value in values.items()}
-    out['sim'].setdefault('seed', int(seed))
-    out['sim'].update({'lockstep': True, 'autostart': False, 'use_sim_time': False})
-    out['controller'].setdefault('rnn.seed', int(seed))
-    out['controller'].update({'auto_enable': True, 'use_sim_time': True})
-    if controller is not None:
-        out['controller']['controller'] = controller
-    out['trajectory']['use_sim_time'] = True
-    return out
-
-
-def _package_params_files(node, plant=DEFAULT_PLANT):
-    """Return the package parameter files ``node`` reads, in order (``plant``: a PLANTS key)."""
-    from quadrnn_ros.common.params import config_dir
-    if plant not in PLANTS:
-        raise ValueError(f'plant must be one of {", ".join(PLANTS)}, got {plant!r}')
-    try:
-        directory = config_dir()
-    except ValueError:
-        return []
-    names = [node + '.yaml'] + ([PLANTS[plant]] if node == 'sim' and PLANTS[plant] else [])
-    paths = [os.path.join(directory, name) for name in names]
-    return [path for path in paths if os.path.isfile(path)]
-
-
-def _detach_event_handlers(node):
-    """Take a node's QoS event handlers out of the executor's wait set.
-
-    rclpy gives every publisher and subscription default handlers that only log a QoS or type
-    mismatch; each is one more waitable in every executor turn (about 7 us per handler per turn
-    here, a third of a lockstep run's wall time with the controller's 30). The SIL graph is
-    fixed and checked by :func:`_wait_for_graph`, so they are not needed; they stay owned by
-    their publisher or subscription and are destroyed with it.
-    """
-    from rclpy.event_handler import EventHandler
-    detached = [waitable for waitable in node.waitables if isinstance(waitable, EventHandler)]
-    for waitable in detached:
-        node.remove_waitable(waitable)
-    return detached
-
-
-def _destroy(node, detached):
-    """Destroy a node after giving back its detached handlers (rclpy removes them again)."""
-    for waitable in detached:
-        node.add_waitable(waitable)
-    node.destroy_node()
-
-
-def _check_alone(sim):
-    """Raise RuntimeError if another ROS graph shares this run's domain.
-
-    Another simulator (a second /clock publisher) or controller (a second setpoint publisher)
-    on the same ``ROS_DOMAIN_ID`` would feed this run its messages: the results would be
-    meaningless (seen in practice as lockstep timeouts and failsafe brakes).
-    """
-    from quadrnn_ros.common import dji
-    clocks = sim.count_publishers('/clock')
-    setpoints = sim.count_publishers(dji.TOPIC_SETPOINT)
-    if clocks > 1 or setpoints > 1:  # this run's sim and controller only
-        raise RuntimeError(
-            f'another ROS graph shares ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID")} '
-            f'({clocks} /clock and {setpoints} setpoint publishers): run with a distinct '
-            'ROS_DOMAIN_ID (e.g. one per worker)')
-
-
-class _BringUp:
-    """The runner's side of the bring-up: service calls through a client node, phase times.
-
-    :meth:`poll` is called once per executor turn; ``phase`` goes 'calls' (authority, local
-    reference, take-off, one after the other), 'climbing' (until flight status 3), 'engaging'
-    (until the controller is active and its ramp is over), 'flying' (``duration``), 'landing'
-    (until status 1), 'done'. Times are simulated seconds.
-    """
-
-    CALLS = ('authority', 'local_pos_ref', 'takeoff')
-
-    def __init__(self, node, duration):
-        from quadrnn_ros.common import dji
-        from std_srvs.srv import SetBool, Trigger
-        self._set_bool, self._trigger = SetBool, Trigger
-        self.clients = {
-            'authority': node.create_client(SetBool, dji.SERVICE_AUTHORITY),
-            'local_pos_ref': node.create_client(Trigger, dji.SERVICE_LOCAL_POS_REF),
-            'takeoff': node.create_client(Trigger, dji.SERVICE_TAKEOFF),
-            'land': node.create_client(Trigger, dji.SERVICE_LAND)}
-        self.duration = float(duration)
-        self.phase = 'calls'
-        self.times = {}
-        self.statuses = []
-        self.answers = {}
-        self._pending = None
-        self._next_call = 0
-
-    def ready(self):
-        """Return True once every service has a server (discovery)."""
-        return all(client.service_is_ready() for client in self.clients.values())
-
-    def _call(self, name):
-        if name == 'authority':
-            request = self._set_bool.Request(data=True)
-        else:
-            request = self._trigger.Request()
-        self._pending = (name, self.clients[name].call_async(request))
-
-    def _answered(self):
-        """Return the pending call's response once it arrived (None while waiting)."""
-        name, future = self._pending
-        if not future.done():
-            return None
-        response = future.result()
-        self.answers[name] = response.message
-        if not response.success:
-            raise RuntimeError(f'bring-up: {name} refused: {response.message}')
-        self._pending = None
-        return response
-
-    def poll(self, t, sim, controller):
-        """Advance the bring-up at simulated time ``t`` [s]; return the phase."""
-        status = sim.tasks.status
-        if not self.statuses or self.statuses[-1] != status:
-            self.statuses.append(status)
-        if self.phase == 'calls':
-            if self._pending is None:
-                self._call(self.CALLS[self._next_call])
-            elif self._answered() is not None:
-                self._next_call += 1
-                if self._next_call == len(self.CALLS):
-                    self.times['takeoff_call_s'] = t
-                    self.phase = 'climbing'
-        elif self.phase == 'climbing':
-            if status == 3:
-                self.times['in_air_s'] = t
-                self.phase = 'engaging'
-        elif self.phase == 'engaging':
-            result = controller.last_result
-            if result is not None and result.diagnostics.mode == 'active' \
-                    and not result.diagnostics.ramping:
-                self.times['flight_start_s'] = t
-                self.phase = 'flying'
-        elif self.phase == 'flying':
-            if t >= self.times['flight_start_s'] + self.duration - 1e-9:
-                self.times['flight_end_s'] = t
-                self._call('land')
-                self.phase = 'landing'
-        elif self.phase == 'landing':
-            if self._pending is not None:
-                self._answered()
-            elif status == 1:
-                self.times['landed_s'] = t
-                self.phase = 'done'
-        return self.phase
-
-
-def _wait_for_graph(executor, sim, nodes, timeout=10.0):
-    """Spin until every publisher the flight needs is matched (in-process discovery)."""
-    from quadrnn_ros.common import dji
-    deadline = time.monotonic() + timeout
-    controller = nodes['controller']
-    while time.monotonic() < deadline:
-        _check_alone(sim)
-        ready = (sim.connected()
-                 and controller.count_publishers(dji.TOPIC_REFERENCE) > 0
-                 and nodes['trajectory'].reference_pub.get_subscription_count() > 0)
-        if ready:
-            return
-        _turn(executor)
-    raise RuntimeError('SIL nodes did not discover each other within '
-                       f'{timeout} s (is ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST set?)')
-
-
-def _run_one(executor, timeout):
-    """Run one ready callback within ``timeout`` [s]; return False on rclpy's timeout."""
-    from rclpy.executors import TimeoutException
-    try:
-        handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=timeout)
-    except TimeoutException:
-        return False
-    handler()
-    if handler.exception() is not None:
-        raise handler.exception()
-    return True
-
-
-def _turn(executor):
-    """Run one ready callback; return False only if the executor is really idle.
-
-    rclpy reports a timeout also after it has yielded work (when its timeout timer expired
-    while the wait set was built or the callbacks ran), so a timeout is confirmed by polls
-    without timeout: the second one is a fresh wait that must find nothing ready.
-    """
-    return _run_one(executor, IDLE_S) or _run_one(executor, 0.0) or _run_one(executor, 0.0)
-
-
 def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_file=None,
         record=None, progress=None, domain_id=None, hook=None, bring_up=False,
         plant=DEFAULT_PLANT):
     """Fly one SIL run and return its :class:`Flight` (metrics in ``flight.metrics``).
 
     Args:
-        config: per-node parameter values (see :func:`run_overrides`).
+        config: per-node parameter values (see :func:`.sil_config.run_overrides`).
         duration: simulated time [s] to fly (with ``bring_up``: of the flight phase).
         bring_up: start on the ground and fly the bring-up through the services (see the
             module docstring); False: start in the air (the configuration's start).
-        seed: run seed (see :func:`run_overrides`).
+        seed: run seed (see :func:`.sil_config.run_overrides`).
         controller: 'rnn' | 'classical' | None (the configuration's).
         params_file: optional ROS parameter YAML applied over the package's config files.
         record: optional path of a rosbag2 MCAP file to write with every topic.
@@ -330,9 +85,9 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         hook: optional callable(nodes) called once per executor turn with the dict of the
             run's nodes ('sim', 'trajectory', 'controller', 'recorder'): for tests that act
             on the flight through the real interfaces (services, parameters) while it runs.
-        plant: a :data:`PLANTS` key: 'realistic' (the default) reads config/sil_realistic.yaml
-            over config/sim.yaml for the sim, 'ideal' config/sim.yaml alone; ``params_file``
-            and ``config`` apply over either.
+        plant: a :data:`.sil_config.PLANTS` key: 'realistic' (the default) reads
+            config/sil_realistic.yaml over config/sim.yaml for the sim, 'ideal' config/sim.yaml
+            alone; ``params_file`` and ``config`` apply over either.
 
     Raises:
         ValueError: for an invalid configuration (the node's reason).
@@ -358,7 +113,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         overrides['sim']['start_in_air'] = False
         position = list(overrides['sim'].get('initial_position', [0.0, 0.0, 0.0]))
         overrides['sim']['initial_position'] = [float(position[0]), float(position[1]), 0.0]
-    files_of = {name: _package_params_files(name, plant) for name in NODE_NAMES}
+    files_of = {name: package_params_files(name, plant) for name in NODE_NAMES}
     use_local_ros()
     context = Context()
     # No rclpy signal handlers: they would shut the context down under the loop below, which
@@ -385,24 +140,24 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
                                           start_parameter_services=False)
         nodes['recorder'] = recorder_node
         recorder = Recorder(recorder_node)
-        bring = _BringUp(recorder_node, duration) if bring_up else None
+        bring = BringUp(recorder_node, duration) if bring_up else None
         sim = nodes['sim']
         for name, node in nodes.items():
-            detached[name] = _detach_event_handlers(node)
+            detached[name] = detach_event_handlers(node)
         executor = SingleThreadedExecutor(context=context)
         for name in NODE_NAMES + ('recorder',):
             executor.add_node(nodes[name])
-        _wait_for_graph(executor, sim, nodes)
+        wait_for_graph(executor, sim, nodes)
         deadline = time.monotonic() + 10.0
         while bring is not None and not bring.ready():
             if time.monotonic() > deadline:
                 raise RuntimeError('SIL: the sim offers no bring-up services')
-            _turn(executor)
+            turn(executor)
         if record is not None:
             bag = BagRecorder(recorder_node, record, lambda: sim.now_ns)
             bag.subscribe_all()
             for _ in range(20):
-                _turn(executor)
+                turn(executor)
         sim.start()
         end_tick = int(round(duration / sim.autopilot.dt))
         total = duration + (2.0 * BRING_UP_LIMIT_S if bring_up else 0.0)
@@ -423,7 +178,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
                 if now_s > limit:
                     raise RuntimeError(f'SIL bring-up stuck in phase {bring.phase} at '
                                        f'{now_s:.2f} s (flight statuses {bring.statuses})')
-            if not _turn(executor) and sim.waiting:
+            if not turn(executor) and sim.waiting:
                 # Every node is in this executor and delivery is synchronous: an idle executor
                 # means the controller decided not to answer (disabled, waiting for in-air
                 # status, ...). Advance at once instead of after the wall-clock timeout.
@@ -436,7 +191,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
                 diverged_early = True
                 break
             if sim.autopilot.tick % ALONE_CHECK_TICKS == 0:
-                _check_alone(sim)
+                check_alone(sim)
             if now - started > wall_limit:
                 raise RuntimeError(f'SIL stuck: {sim.autopilot.time:.2f} s of {duration} s '
                                    f'simulated after {now - started:.1f} s wall')
@@ -448,7 +203,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         for _ in range(20):  # until the reference of the last instant reaches the recorder
             if end_ns in recorder.reference or diverged_early:
                 break
-            _turn(executor)
+            turn(executor)
         wall = time.monotonic() - started
         if progress is not None:
             progress(min(sim.autopilot.time, duration), duration, wall)
@@ -493,7 +248,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         if executor is not None:
             executor.shutdown()
         for name, node in nodes.items():
-            _destroy(node, detached.get(name, ()))
+            destroy(node, detached.get(name, ()))
         context.try_shutdown()
 
 
@@ -503,7 +258,8 @@ def run_sil(config=None, duration=DEFAULT_DURATION, seed=0, domain_id=None,
 
     Args:
         config: ``{'sim': {...}, 'trajectory': {...}, 'controller': {...}}`` parameter values
-            over the package config files (see :func:`run_overrides`); None for the defaults.
+            over the package config files (see :func:`.sil_config.run_overrides`); None for
+            the defaults.
         duration: simulated seconds [s].
         seed: the run's seed.
         domain_id: ROS domain of the run (None: ``ROS_DOMAIN_ID``); parallel runs (campaign

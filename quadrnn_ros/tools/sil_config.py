@@ -1,0 +1,91 @@
+"""The parameters of a SIL run: the package files each node reads, and what the run sets.
+
+Each node of :mod:`quadrnn_ros.tools.sil` reads its package file (``config/<node>.yaml``), for
+the sim then the plant's file (:data:`PLANTS`), then the run's overrides
+(:func:`run_overrides`: the caller's values, the lockstep and simulated-time settings, the
+seed).
+"""
+
+import os
+
+
+#: Nodes of the flight and the package config file each one reads first.
+NODE_NAMES = ('sim', 'trajectory', 'controller')
+#: Plants a SIL run can fly: the package file read over ``config/sim.yaml`` for each (None:
+#: none). 'realistic' (the default) is :data:`quadrnn_ros.plant.presets.REALISTIC_M100`
+#: (lagging attitude loop, motor lag, drag, 30 ms latency, position/velocity/attitude noise, a
+#: 10 % weak thrust map); 'ideal' is config/sim.yaml alone (the paper's emulated attitude law,
+#: perfect sensors, no lag).
+PLANTS = {'realistic': 'sil_realistic.yaml', 'ideal': None}
+DEFAULT_PLANT = 'realistic'
+
+
+def _node_defaults():
+    """Return {node: {parameter: default}} of the three nodes (for type coercion)."""
+    from quadrnn_ros.nodes import controller_node, sim_node, trajectory_node
+    from quadrnn_ros.plant import autopilot
+    sim = {spec.name: spec.default for spec in autopilot.PARAMETERS + sim_node.NODE_PARAMETERS}
+    return {'sim': sim,
+            'trajectory': {k: v[0] for k, v in trajectory_node.PARAMETERS.items()},
+            'controller': {k: v[0] for k, v in controller_node.PARAMETERS.items()}}
+
+
+def _coerce(default, value):
+    """Give ``value`` the type of ``default`` where that loses nothing (int -> float)."""
+    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(default, list) and default and isinstance(default[0], float) \
+            and isinstance(value, (list, tuple)):
+        return [float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+                for v in value]
+    return value
+
+
+def run_overrides(config, seed, controller=None):
+    """Return {node: {name: value}} of the parameters a SIL run sets on each node.
+
+    Args:
+        config: ``{'sim': {...}, 'trajectory': {...}, 'controller': {...}}`` flat parameter
+            values (any node may be missing); applied over the package YAML files.
+        seed: run seed: the sim's ``seed`` (turbulence, sensors, its attitude RNN) and the
+            controller's ``rnn.seed``, unless ``config`` sets them.
+        controller: 'rnn' or 'classical' to override the controller kind, or None.
+
+    Raises:
+        ValueError: for an unknown node or parameter name.
+    """
+    config = dict(config or {})
+    unknown = sorted(set(config) - set(NODE_NAMES))
+    if unknown:
+        raise ValueError(f'unknown node(s) in the SIL configuration: {", ".join(unknown)}')
+    defaults = _node_defaults()
+    out = {}
+    for node in NODE_NAMES:
+        values = dict(config.get(node) or {})
+        bad = sorted(set(values) - set(defaults[node]) - {'use_sim_time'})
+        if bad:
+            raise ValueError(f'unknown {node} parameter(s): {", ".join(bad)}')
+        out[node] = {name: _coerce(defaults[node].get(name), value)
+                     for name, value in values.items()}
+    out['sim'].setdefault('seed', int(seed))
+    out['sim'].update({'lockstep': True, 'autostart': False, 'use_sim_time': False})
+    out['controller'].setdefault('rnn.seed', int(seed))
+    out['controller'].update({'auto_enable': True, 'use_sim_time': True})
+    if controller is not None:
+        out['controller']['controller'] = controller
+    out['trajectory']['use_sim_time'] = True
+    return out
+
+
+def package_params_files(node, plant=DEFAULT_PLANT):
+    """Return the package parameter files ``node`` reads, in order (``plant``: a PLANTS key)."""
+    from quadrnn_ros.common.params import config_dir
+    if plant not in PLANTS:
+        raise ValueError(f'plant must be one of {", ".join(PLANTS)}, got {plant!r}')
+    try:
+        directory = config_dir()
+    except ValueError:
+        return []
+    names = [node + '.yaml'] + ([PLANTS[plant]] if node == 'sim' and PLANTS[plant] else [])
+    paths = [os.path.join(directory, name) for name in names]
+    return [path for path in paths if os.path.isfile(path)]

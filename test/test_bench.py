@@ -250,6 +250,10 @@ def test_matrix_summary_heat_maps_and_reuse(quick_run):
     stale = copy.deepcopy(committed)
     del stale['cells'][0]['controllers']['pid']
     assert not bench_matrix._matrix_is_current(stale, robustness)
+    # Nor when it was flown with other gains than today's files give.
+    retuned = copy.deepcopy(committed)
+    retuned['design']['rnn']['k1'] = [9.0, 9.0, 9.0]
+    assert not bench_matrix._matrix_is_current(retuned, robustness)
 
 
 def test_merge_keeps_the_sections_not_measured_and_says_from_which_commit():

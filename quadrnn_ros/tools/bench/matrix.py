@@ -8,6 +8,7 @@ import numpy as np
 
 from quadrnn_ros.tools.bench.common import fmt_s, PACKAGE_DIR
 from quadrnn_ros.tools.bench.figures import compact_png
+from quadrnn_ros.tools.cli import json_safe
 
 
 #: Where the committed robustness matrix lives (relative to the package's repository).
@@ -15,12 +16,17 @@ MATRIX_JSON = os.path.join('docs', 'robustness_matrix.json')
 
 
 def _matrix_is_current(result, robustness):
-    """Return True when a matrix result holds today's cells and controllers."""
+    """Return True when a matrix result holds today's cells, controllers and their parameters.
+
+    The parameters are the ``design`` record the matrix wrote (every controller-node parameter
+    of every entry); a matrix without it, or flown with other gains, is not current.
+    """
     cells = result.get('cells', [])
     today = robustness.grid_a() + robustness.grid_b()
     return ([c.get('settings') for c in cells] == today
             and all(set(c.get('controllers', {})) == set(robustness.CONTROLLERS)
-                    for c in cells))
+                    for c in cells)
+            and result.get('design') == json.loads(json.dumps(json_safe(robustness.designs()))))
 
 
 def _matrix_row_label(settings):
@@ -90,9 +96,10 @@ def measure_matrix(config, progress):
             stored = json.load(stream)
         if _matrix_is_current(stored, robustness):
             result = stored
-            source = (f'reused: `{MATRIX_JSON}` (its 84 cells and {len(robustness.CONTROLLERS)} '
-                      "controllers are today's; `python -m quadrnn_ros robustness --jobs 2 "
-                      f'--json {MATRIX_JSON}` regenerates it, or bench with matrix_reuse off)')
+            source = (f'reused: `{MATRIX_JSON}` (its 84 cells, {len(robustness.CONTROLLERS)} '
+                      "controllers and their parameters are today's; `python -m quadrnn_ros "
+                      f'robustness --jobs 2 --json {MATRIX_JSON}` regenerates it, or bench with '
+                      'matrix_reuse off)')
     if result is None:
         progress('matrix: flying the full matrix (84 cells x every controller)')
         result = robustness.execute(robustness.grid_a() + robustness.grid_b(),

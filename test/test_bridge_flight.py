@@ -5,16 +5,12 @@ model error (the SIL setup); the controller and trajectory nodes run as
 ``python -m quadrnn_ros ...`` processes with config/controller.yaml and config/trajectory.yaml
 (the lemniscate, started 1 s after the trajectory node's first tick), and the bridge in this
 process. The tracking error is the true position (server) minus the reference (recorded), from
-2 s after the controller engaged (until authority the vehicle hovers on DJI's brake and drifts
-in the wind: the first seconds are the controller taking it back). Bars: test_sil.py's (max 10
-cm, RMS 5 cm per axis) with 10 ms of link latency each way, twice those with 30 ms + up to 10
-ms of jitter each way, over the first 12 s (the start, the 5 s ramp and the first lobe at full
-speed). Each flight goes on for a whole lemniscate period (20 s, plus half the ramp, plus the
-start) and must stay within 1.5 times its bars over all of it: through the bridge the maximum
-error over a period spreads from run to run up to about the bars (docs/deployment.md), so the
-bars over the whole period would measure that spread of the controller at this loop delay. The
-10 ms flight then loses the link for 0.5 s (connections aborted and refused): the controller
-must brake within 3 control periods of its state timeout and fly again after.
+2 s after the controller engaged (until authority the vehicle hovers on DJI's brake, leaning into
+the wind). Bars: test_sil.py's (max 10 cm, RMS 5 cm per axis) with 10 ms of link latency each
+way, twice those with 30 ms + up to 10 ms of jitter each way, over a whole lemniscate period
+(20 s, plus half the ramp, plus the start). The 10 ms flight then loses the link for 0.5 s
+(connections aborted and refused): the controller must brake within 3 control periods of its
+state timeout and fly again after.
 
 The flights are paced (``lockstep``, see rosbridge_server and bridge_harness): the server's
 vehicle follows the wall clock but pauses when this machine starves a process of CPU (the
@@ -48,9 +44,8 @@ START = 1.0
 #: 5 s ramp (the phase lags a constant-rate one by that much) and the 20 s period, and 1 s for
 #: the references still in flight at the end on a loaded machine.
 FULL_PERIOD = START + 2.5 + 20.0 + 1.0
-#: Scoring starts this long [s] after engagement; the window [s] after engagement scored with
-#: the bars, and the factor of the bars over the whole period.
-SETTLE, SCORED, PERIOD_FACTOR = 2.0, 12.0, 1.5
+#: Scoring starts this long [s] after engagement and goes on to the end of the period.
+SETTLE = 2.0
 #: The link loss of the 10 ms flight: its length, and the flight time after it [s].
 CUT, AFTER_CUT = 0.5, 6.0
 #: Clock samples of the bridge (1 Hz) before authority is taken.
@@ -103,8 +98,7 @@ def fly(latency, jitter, state_timeout, cut=False):
             flight.server.link_down(CUT, mode='disconnect')
             flight.wait_clock(end + AFTER_CUT, 30 + WALL_PER_FLIGHT_S * AFTER_CUT, 'recovery')
         snapshot = flight.server.snapshot()
-        record['error'] = flight.tracking_error(engaged + SETTLE, engaged + SCORED, snapshot)
-        record['period_error'] = flight.tracking_error(engaged + SETTLE, end, snapshot)
+        record['error'] = flight.tracking_error(engaged + SETTLE, end, snapshot)
         if cut:
             down = snapshot['link_down_at'][0]
             record['down'] = down
@@ -149,14 +143,12 @@ def test_lemniscate_through_the_bridge_within_the_sil_bars(request, name, latenc
                                                            scale):
     record = request.getfixturevalue(name)
     engaged, end, snapshot = record['engaged'], record['end'], record['snapshot']
-    max_error, rms_error = errors(record['error'], SCORED - SETTLE)
-    period_max, period_rms = errors(record['period_error'], end - engaged - SETTLE)
+    max_error, rms_error = errors(record['error'], end - engaged - SETTLE)
     counts = snapshot['m100_counts']
     brakes = sum(1 for t, axes in record['setpoints']
                  if engaged <= t <= end and axes[dji.AXIS_FLAG] == dji.BRAKE_FLAG)
     delays = 1e3 * np.percentile([d for _, d in snapshot['setpoint_delays']], [50, 99, 100])
-    print(f'latency {latency} s jitter {jitter} s: first {SCORED} s max {max_error} m, rms '
-          f'{rms_error} m; period max {period_max} m, rms {period_rms} m; '
+    print(f'latency {latency} s jitter {jitter} s: max {max_error} m, rms {rms_error} m; '
           f'{brakes} brake setpoints; vehicle held {counts.get("held_ms", 0)} ms for late '
           f'setpoints, {counts.get("hold_releases", 0)} holds released; setpoint delay '
           f'(flight time) median / p99 / max {delays.round(1)} ms; flight {end - engaged:.1f} '
@@ -165,11 +157,13 @@ def test_lemniscate_through_the_bridge_within_the_sil_bars(request, name, latenc
           f'{1e3 * (record["offset"] - 1234.5):.2f} ms')
     # The scored window holds a whole lemniscate period of the reference.
     references = [t for t in record['references'] if engaged <= t <= end]
+    print(f'references from {references[0] - engaged:.2f} s to {references[-1] - engaged:.2f} s '
+          f'after engagement ({len(references)}), flight to {end - engaged:.2f} s; all '
+          f'references {record["references"][0] - engaged:.2f}..'
+          f'{record["references"][-1] - engaged:.2f} s')
     assert references[-1] - references[0] >= FULL_PERIOD - START - 1.0
     assert max_error.max() <= 0.10 * scale
     assert rms_error.max() <= 0.05 * scale
-    assert period_max.max() <= 0.10 * scale * PERIOD_FACTOR
-    assert period_rms.max() <= 0.05 * scale * PERIOD_FACTOR
     applied = [t for t, _ in snapshot['applied'] if engaged <= t <= end]
     assert len(applied) >= 0.9 * (end - engaged) / CONTROL_PERIOD
     assert counts.get('setpoints_rejected', 0) == 0

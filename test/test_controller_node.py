@@ -8,7 +8,6 @@ has received it, then advances /clock.
 """
 
 import math
-import time
 
 from geometry_msgs.msg import PointStamped, Quaternion, QuaternionStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
@@ -18,11 +17,13 @@ from quadrnn_ros.common import dji
 from quadrnn_ros.common.trajectory import Hover
 from quadrnn_ros.nodes import conversions
 from quadrnn_ros.nodes.controller_node import ControllerNode
+from quadrnn_ros.tools.flight import flatten
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_helpers import spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, Joy
 from std_msgs.msg import Float64MultiArray, UInt8
@@ -183,15 +184,6 @@ def rig(ros_context):
     yield make
     for item in made:
         item.close()
-
-
-def spin_until(executor, condition, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        executor.spin_once(timeout_sec=0.002)
-    return condition()
 
 
 def call(rig, service_type, name, request, timeout=5.0):
@@ -468,24 +460,13 @@ def test_reference_message_round_trip_and_setpoint_joy():
         conversions.joy_to_setpoint(Joy(axes=[0.0, 0.0, 30.0]))
 
 
-def _flatten(mapping, prefix=''):
-    """ROS parameter-file nesting -> dotted parameter names."""
-    flat = {}
-    for key, value in mapping.items():
-        if isinstance(value, dict):
-            flat.update(_flatten(value, f'{prefix}{key}.'))
-        else:
-            flat[prefix + key] = value
-    return flat
-
-
 @pytest.mark.parametrize('name', ['controller.yaml', 'controller_m100.yaml'])
 def test_shipped_parameter_files_are_valid_and_the_real_drone_file_never_auto_enables(name):
     import yaml
     from quadrnn_ros.common.params import config_dir
     from quadrnn_ros.nodes import controller_node
     with open(f'{config_dir()}/{name}', encoding='utf-8') as stream:
-        values = _flatten(yaml.safe_load(stream)['controller']['ros__parameters'])
+        values = flatten(yaml.safe_load(stream)['controller']['ros__parameters'])
     unknown = set(values) - set(controller_node.PARAMETERS)
     assert not unknown, f'{name}: unknown parameters {sorted(unknown)}'
     merged = {key: spec[0] for key, spec in controller_node.PARAMETERS.items()}

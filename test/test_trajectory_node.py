@@ -1,7 +1,6 @@
 """The trajectory node through its real topics (real rclpy, simulated time from a test /clock)."""
 
 import math
-import time
 
 from nav_msgs.msg import Path
 import numpy as np
@@ -14,6 +13,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from ros_helpers import spin_until
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -21,15 +21,6 @@ SHAPE = {'amplitude': 1.5, 'period': 8.0, 'altitude': 3.0, 'centre': [1.0, -2.0]
          'start_time': 0.5, 'ramp_time': 1.0}
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def spin_until(executor, condition, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        executor.spin_once(timeout_sec=0.002)
-    return condition()
 
 
 @pytest.fixture

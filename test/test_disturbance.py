@@ -1,13 +1,14 @@
-"""Tests of quadrnn_ros.plant.disturbance (ENU frame, SI units)."""
+"""Tests of quadrnn_ros.plant.disturbance, .dryden and .model_error (ENU frame, SI units)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from quadrnn_ros.plant import disturbance
-from quadrnn_ros.plant.disturbance import (DrydenTurbulence, GustStep, ModelError,
-                                           SinusoidalDisturbance, Wind, wind_from_speed_direction)
+from quadrnn_ros.plant import disturbance, dryden
+from quadrnn_ros.plant.disturbance import (DrydenTurbulence, GustStep, SinusoidalDisturbance, Wind,
+                                           wind_from_speed_direction)
+from quadrnn_ros.plant.model_error import ModelError
 
 SIGMA = (1.0, 0.7, 0.4)        # m/s
 LENGTH = (2.0, 1.2, 0.4)       # m
@@ -83,9 +84,9 @@ def test_dryden_autocorrelation_matches_the_dryden_spectrum(long_run):
 def test_dryden_discretisation_preserves_the_stationary_covariance(lam):
     # Exactness: the stationary covariance of the continuous filter is a fixed point
     # of the discrete recursion, whatever the step; this is what makes sigma dt-independent.
-    phi, gain = disturbance._first_order_coefficients(lam)
+    phi, gain = dryden.first_order_coefficients(lam)
     assert phi * phi + gain * gain == pytest.approx(1.0, rel=1e-12)
-    e, lam_e, l11, l21, l22 = disturbance._second_order_coefficients(lam)
+    e, lam_e, l11, l21, l22 = dryden.second_order_coefficients(lam)
     transition = np.array([[e, 0.0], [lam_e, e]])
     chol = np.array([[l11, 0.0], [l21, l22]])
     fixed = transition @ STATIONARY_P @ transition.T + chol @ chol.T

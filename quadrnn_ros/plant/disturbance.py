@@ -1,4 +1,4 @@
-"""External disturbances, wind and model error for the plant and the controller.
+"""External disturbances and wind for the plant.
 
 Frames and units: vectors are in the ENU world frame (x east, y north, z up)
 unless a docstring says otherwise; SI units throughout. The plant takes
@@ -8,20 +8,23 @@ unless a docstring says otherwise; SI units throughout. The plant takes
   paper eq. 13-14 (:class:`SinusoidalDisturbance`);
 * a wind velocity ``v_wind`` [m/s, ENU]: the plant itself turns it into drag
   ``-rho (v - v_wind) / m``; this module only provides ``v_wind``
-  (:class:`Wind`, :class:`DrydenTurbulence`, :class:`GustStep`);
-* a controller-side parametric error (:class:`ModelError`).
+  (:class:`Wind`, :class:`DrydenTurbulence`, :class:`GustStep`).
+
+The exact discretisation of the Dryden filters is :mod:`quadrnn_ros.plant.dryden`; the
+controller-side parametric error is :class:`~quadrnn_ros.plant.model_error.ModelError`.
 
 Time ``t`` and steps ``dt`` are in seconds and always come in as arguments;
 nothing here reads a clock. Random processes use a seeded
 ``numpy.random.Generator`` and are reproducible.
 """
 
-from dataclasses import dataclass
 import math
 
 import numpy as np
 
 from quadrnn_ros.common.checks import finite_number as _finite, finite_vector
+from quadrnn_ros.plant.dryden import (C1, C2, first_order_coefficients, P11, P21, P22,
+                                      second_order_coefficients)
 
 #: Wind of the paper's hardware run (section VI): 10.26 km/h, in m/s.
 PAPER_WIND_SPEED_MPS = 10.26 / 3.6
@@ -31,20 +34,9 @@ PAPER_WIND_BLOWING_TOWARDS_DEG = 225.0
 _FOOT_M = 0.3048
 _LOW_ALTITUDE_MIN_FT = 10.0
 _LOW_ALTITUDE_MAX_FT = 1000.0
-_SQRT3 = math.sqrt(3.0)
-# Output row of the unit-variance second-order Dryden filter (see DrydenTurbulence).
-_C1 = _SQRT3
-_C2 = 1.0 - _SQRT3
-# Cholesky factor of the stationary state covariance [[1/2, 1/4], [1/4, 1/4]].
-_P11 = math.sqrt(0.5)
-_P21 = 0.25 / _P11
-_P22 = math.sqrt(0.25 - _P21 * _P21)
 # Standard normals drawn per step: 1 (u) + 2 (v) + 2 (w) filter inputs.
 _NOISE_PER_STEP = 5
 _NOISE_BLOCK = 256
-# Below this the incomplete-gamma tails are summed as series (avoids cancellation).
-_SERIES_LIMIT = 0.5
-_MODEL_ERROR_KINDS = ('mass', 'inertia', 'damping')
 
 
 def _positive(name, value):
@@ -145,54 +137,6 @@ class SinusoidalDisturbance:
     def rotational(self, t: float) -> np.ndarray:
         """Return ``d_a(t)``, (3,) [rad/s^2] on (roll, pitch, yaw); zeros when disabled."""
         return self._value(t, self._rotational)
-
-
-def _gamma_p123(x):
-    """Return the regularised lower incomplete gamma ``P(k, x)`` for k = 1, 2, 3, x >= 0.
-
-    ``P(k, x) = 1 - exp(-x) sum_{j<k} x^j / j!``; for small x the tails
-    ``exp(-x) sum_{j>=k} x^j / j!`` are summed directly so there is no cancellation.
-    """
-    e = math.exp(-x)
-    if x >= _SERIES_LIMIT:
-        p1 = -math.expm1(-x)
-        p2 = p1 - x * e
-        return p1, p2, p2 - 0.5 * x * x * e
-    term = x * x * x / 6.0
-    tail = 0.0
-    j = 3
-    while term > 1e-17 * (tail + term):
-        tail += term
-        j += 1
-        term *= x / j
-    tail3 = tail + term
-    tail2 = tail3 + 0.5 * x * x
-    return -math.expm1(-x), e * tail2, e * tail3
-
-
-def _first_order_coefficients(lam):
-    """Return ``(phi, gain)`` of the unit-variance AR(1) exact discretisation at step ``lam``.
-
-    ``lam = V dt / L`` is the dimensionless step (distance flown over the scale length).
-    """
-    return math.exp(-lam), math.sqrt(-math.expm1(-2.0 * lam))
-
-
-def _second_order_coefficients(lam):
-    """Return ``(e, lam e, l11, l21, l22)`` for the unit second-order Dryden filter.
-
-    The filter in dimensionless time (see :class:`DrydenTurbulence`) is
-    ``z1' = -z1 + n``, ``z2' = -z2 + z1`` with unit white noise ``n``; its exact
-    discretisation over ``lam`` is ``z(k+1) = Phi z(k) + Lq eps`` with
-    ``Phi = exp(-lam) [[1, 0], [lam, 1]]`` and ``Lq = [[l11, 0], [l21, l22]]`` the
-    Cholesky factor of ``Qd = [[P(1,2lam)/2, P(2,2lam)/4], [P(2,2lam)/4, P(3,2lam)/4]]``.
-    """
-    e = math.exp(-lam)
-    p1, p2, p3 = _gamma_p123(2.0 * lam)
-    l11 = math.sqrt(0.5 * p1)
-    l21 = 0.25 * p2 / l11 if l11 > 0.0 else 0.0
-    l22 = math.sqrt(max(0.25 * p3 - l21 * l21, 0.0))
-    return e, lam * e, l11, l21, l22
 
 
 class DrydenTurbulence:
@@ -331,10 +275,10 @@ class DrydenTurbulence:
         self._rng = np.random.default_rng(self._seed)
         e = self._rng.standard_normal(_NOISE_PER_STEP).tolist()
         self._xu = e[0]
-        self._xv1 = _P11 * e[1]
-        self._xv2 = _P21 * e[1] + _P22 * e[2]
-        self._xw1 = _P11 * e[3]
-        self._xw2 = _P21 * e[3] + _P22 * e[4]
+        self._xv1 = P11 * e[1]
+        self._xv2 = P21 * e[1] + P22 * e[2]
+        self._xw1 = P11 * e[3]
+        self._xw2 = P21 * e[3] + P22 * e[4]
         self._noise = []
         self._noise_index = 0
 
@@ -345,9 +289,9 @@ class DrydenTurbulence:
                 or abs(airspeed - cached_v) > self._airspeed_rtol * cached_v):
             step = dt * airspeed
             inv_lu, inv_lv, inv_lw = self._inv_l
-            self._coef = (_first_order_coefficients(step * inv_lu)
-                          + _second_order_coefficients(step * inv_lv)
-                          + _second_order_coefficients(step * inv_lw))
+            self._coef = (first_order_coefficients(step * inv_lu)
+                          + second_order_coefficients(step * inv_lv)
+                          + second_order_coefficients(step * inv_lw))
             self._cache_dt = dt
             self._cache_v = airspeed
         return self._coef
@@ -371,8 +315,8 @@ class DrydenTurbulence:
         self._xw1 = ew * xw1 + w11 * n3
         self._xw2 = xw2 = lew * xw1 + ew * self._xw2 + w21 * n3 + w22 * n4
         return (self._su * xu,
-                self._sv * (_C1 * self._xv1 + _C2 * xv2),
-                self._sw * (_C1 * self._xw1 + _C2 * xw2))
+                self._sv * (C1 * self._xv1 + C2 * xv2),
+                self._sw * (C1 * self._xw1 + C2 * xw2))
 
     def step(self, dt: float, airspeed: float) -> np.ndarray:
         """Advance by ``dt`` [s] at ``airspeed`` [m/s]; return (3,) gust (u, v, w) [m/s].
@@ -521,56 +465,3 @@ class GustStep:
         if _finite('t', t) >= self._start_time:
             return self._delta.copy()
         return np.zeros(3)
-
-
-@dataclass(frozen=True)
-class ModelError:
-    """Relative error of the controller's nominal parameters against the plant's.
-
-    ``controller value = plant value * (1 + factor)``: the default -0.2 is the
-    paper's -20 % case (section V), i.e. the controller believes the mass,
-    inertia and damping to be 20 % lower than they are. Each factor must be
-    finite and > -1 (so the controller's value keeps the plant's sign).
-
-    Attributes:
-        mass: factor on the mass m [dimensionless].
-        inertia: factor on the inertias Jx, Jy, Jz [dimensionless].
-        damping: factor on the drag coefficients rho [dimensionless].
-
-    """
-
-    mass: float = -0.2
-    inertia: float = -0.2
-    damping: float = -0.2
-
-    def __post_init__(self):
-        """Validate the factors (see the class docstring)."""
-        for name in _MODEL_ERROR_KINDS:
-            value = _finite(name, getattr(self, name))
-            if value <= -1.0:
-                raise ValueError(f'{name} factor must be > -1, got {value}')
-            object.__setattr__(self, name, value)
-
-    def apply(self, value, kind: str):
-        """Return the controller's value of a plant parameter (same units as ``value``).
-
-        Args:
-            value: plant value (float or array, e.g. kg, kg m^2, kg/s); finite.
-            kind: ``'mass'``, ``'inertia'`` or ``'damping'``.
-
-        Returns:
-            ``value * (1 + factor)``: a float for a scalar, a new array for an array.
-
-        """
-        if kind not in _MODEL_ERROR_KINDS:
-            raise ValueError(f'kind must be one of {list(_MODEL_ERROR_KINDS)}, got {kind!r}')
-        scale = 1.0 + getattr(self, kind)
-        if np.ndim(value) == 0:
-            return _finite('value', value) * scale
-        try:
-            arr = np.array(value, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f'value must be finite numbers, got {value!r}') from None
-        if not np.isfinite(arr).all():
-            raise ValueError(f'value must be finite, got {arr.tolist()}')
-        return arr * scale

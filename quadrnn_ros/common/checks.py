@@ -61,3 +61,10 @@ def gain_vector(name, value, positive=True):
         kind = 'positive' if positive else 'non-negative'
         raise ValueError(f'{name} must be finite and {kind}, got {arr.tolist()}')
     return tuple(float(v) for v in arr)
+
+
+def refuse_unknown(what, names, known):
+    """Raise ValueError listing the ``names`` not in ``known``: 'unknown <what>: a, b'."""
+    unknown = sorted(set(names) - set(known))
+    if unknown:
+        raise ValueError(f'unknown {what}: {", ".join(unknown)}')

@@ -1,7 +1,11 @@
 """The vehicle side of a DJI Matrice 100: plant, environment and an emulated onboard autopilot.
 
 ROS-free and clock-free (time is counted in physics ticks and advanced by :meth:`Autopilot.step`),
-deterministic given the seed. The sim node is thin glue around this class.
+deterministic given the seed. The sim node is thin glue around this class. Its parts: the
+setpoint checks and decoding (:mod:`quadrnn_ros.plant.setpoints`), the velocity, height and yaw
+loops (:mod:`quadrnn_ros.plant.velocity_loops`), the emulated attitude responses and the command
+delay (:mod:`quadrnn_ros.plant.attitude_response`) and the telemetry
+(:mod:`quadrnn_ros.plant.telemetry`); this class runs them with the physics and the faults.
 
 What it emulates
 ----------------
@@ -63,120 +67,35 @@ What it emulates
 Parameters
 ----------
 Every setting has a flat name (the sim node's ROS parameter), listed with its default, unit,
-range and whether it may change while running in :mod:`quadrnn_ros.plant.autopilot_config`,
-which builds the :class:`AutopilotConfig` of such a mapping.
+range and whether it may change while running in :mod:`quadrnn_ros.plant.autopilot_params`;
+:mod:`quadrnn_ros.plant.autopilot_config` builds the :class:`AutopilotConfig` of such a mapping.
 """
 
-from collections import deque
-from dataclasses import dataclass
 import math
-from typing import NamedTuple
 
 import numpy as np
 
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.params import load_vehicle
-from quadrnn_ros.common.rotations import (euler_rates_to_body_rates, euler_to_quaternion,
-                                          thrust_direction, wrap_angle)
-from quadrnn_ros.common.state import (ATT, PITCH, POS, RATE, ROLL, State, VEL, VZ, X, Y, YAW,
-                                      Z)
+from quadrnn_ros.common.rotations import thrust_direction, wrap_angle
+from quadrnn_ros.common.state import ATT, PITCH, POS, RATE, ROLL, State, VEL, VZ, YAW, Z
 from quadrnn_ros.control.backstepping import AttitudeBackstepping
-from quadrnn_ros.control.contract import Limits, thrust_vector_to_attitude
+from quadrnn_ros.control.contract import Limits
 from quadrnn_ros.control.rnn import RNNConfig, RNNObserver
-from quadrnn_ros.plant import sensors
+from quadrnn_ros.plant import setpoints
+from quadrnn_ros.plant.attitude_response import (  # noqa: F401 - second_order_transition too
+    AttitudeResponse, CommandDelay, second_order_transition)
 from quadrnn_ros.plant.autopilot_config import (  # noqa: F401 - the settings, re-exported
     ATTITUDE_EMULATIONS, AutopilotConfig, config_from_params, default_params,
-    EnvironmentConfig, FaultConfig, PARAMETER_SPECS, PARAMETERS, ParamSpec, REJECT_REASONS,
-    TILT_TOLERANCE, validate_params, VelocityLoopConfig)
+    EnvironmentConfig, FaultConfig, PARAMETER_SPECS, PARAMETERS, ParamSpec, validate_params,
+    VelocityLoopConfig)
 from quadrnn_ros.plant.disturbance import (DrydenTurbulence, GustStep, SinusoidalDisturbance,
                                            Wind, wind_from_speed_direction)
 from quadrnn_ros.plant.model import FirstOrderLag, QuadrotorModel
-
-
-def second_order_transition(natural_frequency, damping, dt):
-    """Return the exact one-tick transition (2, 2) of ``e'' = -wn^2 e - 2 zeta wn e'``.
-
-    ``expm(A dt)`` with ``A = [[0, 1], [-wn^2, -2 zeta wn]]``, acting on (error [rad], rate
-    [rad/s]); exact for every damping (under-, critically and over-damped).
-
-    Args:
-        natural_frequency: wn [rad/s] > 0.
-        damping: zeta [-] >= 0.
-        dt: tick [s] > 0.
-    """
-    wn, zeta, dt = float(natural_frequency), float(damping), float(dt)
-    if not (math.isfinite(wn) and wn > 0.0 and math.isfinite(zeta) and zeta >= 0.0
-            and math.isfinite(dt) and dt > 0.0):
-        raise ValueError(f'need wn > 0, zeta >= 0, dt > 0; got {wn}, {zeta}, {dt}')
-    sigma = zeta * wn
-    q2 = wn * wn * (zeta * zeta - 1.0)
-    x2 = q2 * dt * dt
-    if abs(x2) < 1e-8:
-        cosh_q = 1.0 + 0.5 * x2
-        sinh_q = dt * (1.0 + x2 / 6.0)
-    elif q2 > 0.0:
-        q = math.sqrt(q2)
-        cosh_q, sinh_q = math.cosh(q * dt), math.sinh(q * dt) / q
-    else:
-        q = math.sqrt(-q2)
-        cosh_q, sinh_q = math.cos(q * dt), math.sin(q * dt) / q
-    # expm(A dt) = exp(-sigma dt) (cosh(q dt) I + sinh(q dt)/q (A + sigma I)), (A + sigma I)^2
-    # = q^2 I.
-    decay = math.exp(-sigma * dt)
-    return decay * np.array([[cosh_q + sinh_q * sigma, sinh_q],
-                             [-sinh_q * wn * wn, cosh_q - sinh_q * sigma]])
-
-
-class CommandResult(NamedTuple):
-    """Outcome of :meth:`Autopilot.command`.
-
-    Attributes:
-        accepted: True if the setpoint now drives the vehicle.
-        reason: '' if accepted, else why it was rejected (human readable).
-        category: '' or one of :data:`REJECT_REASONS`.
-        setpoint: the parsed :class:`~quadrnn_ros.common.dji.Setpoint` (None if it did not parse).
-    """
-
-    accepted: bool
-    reason: str
-    category: str
-    setpoint: object
-
-
-@dataclass
-class _Active:
-    """The command the autopilot is flying (decoded once, used every physics tick)."""
-
-    setpoint: object
-    horizontal: str
-    vertical: str
-    yaw: str
-    frame: str
-    stable: bool
-    brake: bool
-    direct: object = None
-
-
-_BRAKE = dji.Setpoint.brake()
-#: The autopilot's own hold without GPS (assumption: the M100 cannot hold a horizontal velocity
-#: then, so it holds a level attitude and drifts with the wind, as in its ATTI mode).
-_LEVEL_HOLD = dji.Setpoint.level_hold()
-
-
-def _decode(setpoint, brake=False, thrust_map=None):
-    """Return the :class:`_Active` of a setpoint.
-
-    For angle + thrust + yaw angle in the body frame (the controller's 0x22) the targets do not
-    depend on the state, so (thrust [N], desired (roll, pitch, yaw) [rad]) is computed once here.
-    """
-    modes = setpoint.modes
-    active = _Active(setpoint, modes.horizontal, modes.vertical, modes.yaw, modes.frame,
-                     modes.stable, brake)
-    if thrust_map is not None and (modes.horizontal, modes.vertical, modes.yaw, modes.frame) == (
-            'angle', 'thrust', 'angle', 'body'):
-        thrust = max(0.0, thrust_map.to_newtons(setpoint.z))
-        active.direct = (thrust, np.array([setpoint.roll, setpoint.pitch, setpoint.yaw]))
-    return active
+from quadrnn_ros.plant.setpoints import (  # noqa: F401 - CommandResult, re-exported
+    CommandResult, REJECT_REASONS, TILT_TOLERANCE)
+from quadrnn_ros.plant.telemetry import measurements, Telemetry
+from quadrnn_ros.plant.velocity_loops import VelocityLoops
 
 
 class Autopilot:
@@ -200,19 +119,17 @@ class Autopilot:
             observer = RNNObserver(RNNConfig(seed=cfg.seed + 1))
         limits = Limits.for_vehicle(nominal, tilt_max=min(cfg.max_tilt, 1.39))
         self.attitude_law = AttitudeBackstepping(nominal, cfg.attitude_gains, limits, observer)
-        self._loop_limits = Limits.for_vehicle(self.plant, tilt_max=min(cfg.max_tilt, 1.39))
+        self.loops = VelocityLoops(self.plant, self.dt, cfg, self._loop_limits(cfg))
         self._x = State.hover(cfg.initial_position, cfg.initial_yaw).to_vector()
         self._u = np.array([self.plant.hover_thrust, 0.0, 0.0, 0.0])
         self._w_bar = 0.0
         self._wind_now = np.zeros(3)
         self._desired = np.array([0.0, 0.0, cfg.initial_yaw])
-        self._next_sample_tick = 0
         self._thrust_cmd = self.plant.hover_thrust
         self._command = None
         self._command_tick = None
         self._active = None
-        self._initial_integral = [0.0, 0.0, 0.0]
-        self._loop_reset(self._x)
+        self.loops.reset(self._x)
         self.stats = {'received': 0, 'accepted': 0, 'rejected': 0,
                       'rejected_by_reason': dict.fromkeys(REJECT_REASONS, 0),
                       'last_reject_reason': '', 'controller_brakes': 0, 'timeout_brakes': 0,
@@ -221,34 +138,25 @@ class Autopilot:
         #: :mod:`quadrnn_ros.plant.flight_tasks`); None: 1 on the ground, else 3.
         self.reported_status = None if cfg.start_in_air else dji.STATUS_ON_GROUND
         self._was_controller_brake = False
-        self._channels = []
         self._build_environment()
-        self._build_channels()
+        self.telemetry = Telemetry(cfg, self.dt)
         self._mass_in_effect = self.plant.mass
-        self._first_order = cfg.attitude_emulation == 'first_order'
-        self._second_order = cfg.attitude_emulation == 'second_order'
-        self._first_order_decay = np.exp(-self.dt / np.asarray(cfg.attitude_time_constant,
-                                                               dtype=float))
-        self._second_order_gain = np.asarray(cfg.attitude_gain, dtype=float)
-        self._second_order_transition = np.array([
-            second_order_transition(wn, zeta, self.dt)
-            for wn, zeta in zip(cfg.attitude_natural_frequency, cfg.attitude_damping)])
+        self._emulated = cfg.attitude_emulation in ('first_order', 'second_order')
+        self._response = AttitudeResponse(cfg, self.dt)
         delay_ticks = int(round(cfg.attitude_delay / self.dt))
-        self._command_fifo = (deque(np.array(self._desired) for _ in range(delay_ticks))
-                              if delay_ticks > 0 else None)
+        self._command_delay = (CommandDelay(delay_ticks, self._desired)
+                               if delay_ticks > 0 else None)
         hover_speeds = self.model.mixer.speeds((self.plant.hover_thrust, 0.0, 0.0, 0.0),
                                                cfg.rotor_limits)
         self._speed_sum = float(np.sum(hover_speeds))
         self._motor_lag = None
         if cfg.motor_time_constant > 0.0:
-            emulated = self._first_order or self._second_order
             self._motor_lag = FirstOrderLag(
                 cfg.motor_time_constant, self.dt,
-                self.plant.hover_thrust if emulated else hover_speeds)
+                self.plant.hover_thrust if self._emulated else hover_speeds)
         if cfg.start_in_air:
             self._start_trimmed()
-        self._next_sample_tick = 0
-        self._sample(0)
+        self.telemetry.sample(0, self._measurements)
 
     def _start_trimmed(self):
         """Start in the hover the autopilot would hold in the mean wind: tilted into it.
@@ -260,27 +168,31 @@ class Autopilot:
         x = self._x
         roll, pitch, thrust = self.model.hover_trim(float(x[YAW]), self.wind.mean)
         x[ROLL], x[PITCH] = roll, pitch
-        gain = self._second_order_gain if self._second_order else np.ones(3)
+        second_order = self._emulated and not self._response.first_order
+        gain = self._response.gain if second_order else np.ones(3)
         self._desired = np.array([roll / gain[0], pitch / gain[1], float(x[YAW])])
-        if self._command_fifo is not None:
-            for i in range(len(self._command_fifo)):
-                self._command_fifo[i] = self._desired.copy()
+        if self._command_delay is not None:
+            self._command_delay.fill(self._desired)
         self._thrust_cmd = thrust
         self._u = np.array([thrust, 0.0, 0.0, 0.0])
         # What the hold's integrators were giving: the thrust vector over the mass, less
-        # gravity (see _targets), within their limit.
+        # gravity (see VelocityLoops.targets), within their limit.
         limit = self.config.velocity_loop.integral_limit
         accel = thrust * thrust_direction(roll, pitch, float(x[YAW])) / self.plant.mass
         accel[2] -= self.plant.gravity
-        self._initial_integral = [max(-limit, min(limit, float(a))) for a in accel]
+        self.loops.start_integrals([max(-limit, min(limit, float(a))) for a in accel])
         speeds = self.model.mixer.speeds(tuple(self._u), self.config.rotor_limits)
         self._speed_sum = float(np.sum(speeds))
         if self._motor_lag is not None:
             self._motor_lag = FirstOrderLag(
                 self.config.motor_time_constant, self.dt,
-                thrust if self._first_order or self._second_order else speeds)
+                thrust if self._emulated else speeds)
 
     # -- configuration ------------------------------------------------------------------------
+    def _loop_limits(self, config):
+        """Return the Limits of the velocity loops: the vehicle's, within ``max_tilt``."""
+        return Limits.for_vehicle(self.plant, tilt_max=min(config.max_tilt, 1.39))
+
     def _build_environment(self):
         cfg = self.config
         env = cfg.environment
@@ -298,23 +210,6 @@ class Autopilot:
         self.gust = None
         if any(v != 0.0 for v in faults.gust_velocity):
             self.gust = GustStep(faults.gust_start, faults.gust_velocity)
-
-    def _build_channels(self):
-        cfg = self.config
-        if not self._channels:
-            topics = sensors.TELEMETRY_TOPICS + (sensors.GROUND_TRUTH,)
-            for index, topic in enumerate(topics):
-                period = (cfg.ground_truth_period if topic == sensors.GROUND_TRUTH
-                          else 1.0 / sensors.RATES_HZ[topic])
-                self._channels.append(sensors.TelemetryChannel(
-                    topic, int(round(period / self.dt)), self.dt, cfg.channel(topic),
-                    seed=cfg.seed, index=100 + index))
-        for channel in self._channels:
-            if channel.topic == sensors.GROUND_TRUTH:
-                continue
-            windows = [window if window.applies_to(channel.topic) else sensors.FaultWindow()
-                       for window in (cfg.faults.nan, cfg.faults.freeze, cfg.faults.blackout)]
-            channel.configure(cfg.channel(channel.topic), *windows)
 
     def reconfigure(self, config):
         """Apply a new :class:`AutopilotConfig` while running.
@@ -340,8 +235,9 @@ class Autopilot:
         self.config = config
         if environment_changed:
             self._build_environment()
-        self._build_channels()
-        self._loop_limits = Limits.for_vehicle(self.plant, tilt_max=min(config.max_tilt, 1.39))
+        self.telemetry.configure(config)
+        self.loops.config = config
+        self.loops.limits = self._loop_limits(config)
         self.model.set_drag(config.rotor_drag, config.quadratic_drag)
 
     # -- state ---------------------------------------------------------------------------------
@@ -377,7 +273,7 @@ class Autopilot:
         """Place the vehicle in ``state`` (tests, resets); the loops restart from it."""
         state.validate()
         self._x = state.to_vector()
-        self._loop_reset(self._x)
+        self.loops.reset(self._x)
         self.attitude_law.filter.reset()
 
     # -- setpoints -----------------------------------------------------------------------------
@@ -391,15 +287,16 @@ class Autopilot:
             :class:`CommandResult`; when rejected, the last valid command is kept.
         """
         if internal:
-            result = self._validate(axes)
+            result = setpoints.validate(axes, self.config, self.gps_health)
             if result.accepted:
-                self._command = _decode(result.setpoint, thrust_map=self.config.thrust_map)
+                self._command = setpoints.decode(result.setpoint,
+                                                 thrust_map=self.config.thrust_map)
                 self._command_tick = self.tick
                 self._was_controller_brake = False
             return result
         stats = self.stats
         stats['received'] += 1
-        result = self._validate(axes)
+        result = setpoints.validate(axes, self.config, self.gps_health)
         if not result.accepted:
             stats['rejected'] += 1
             stats['rejected_by_reason'][result.category] += 1
@@ -407,25 +304,17 @@ class Autopilot:
             return result
         stats['accepted'] += 1
         setpoint = result.setpoint
-        if self._beyond_clamp(setpoint):
+        if setpoints.beyond_clamp(setpoint, self.config.velocity_loop):
             stats['clamped'] += 1
         is_brake = setpoint.is_brake
         if is_brake and not self._was_controller_brake:
             stats['controller_brakes'] += 1
         self._was_controller_brake = is_brake
-        self._command = _decode(setpoint, thrust_map=self.config.thrust_map)
+        self._command = setpoints.decode(setpoint, thrust_map=self.config.thrust_map)
         self._command_tick = self.tick
         return result
 
-    def _beyond_clamp(self, setpoint):
-        """Return True if a velocity or yaw-rate axis of ``setpoint`` will be clamped."""
-        loop = self.config.velocity_loop
-        modes = setpoint.modes
-        return ((modes.horizontal == 'velocity'
-                 and max(abs(setpoint.roll), abs(setpoint.pitch)) > loop.max_horizontal_speed)
-                or (modes.vertical == 'velocity' and abs(setpoint.z) > loop.max_vertical_speed)
-                or (modes.yaw == 'rate' and abs(setpoint.yaw) > loop.max_yaw_rate))
-
+    # -- faults --------------------------------------------------------------------------------
     @property
     def gps_health(self):
         """GPS signal health 0..5 now (``gps.health``, or the fault's inside its window)."""
@@ -440,63 +329,29 @@ class Autopilot:
     @property
     def gps_usable(self):
         """True when horizontal velocity control is available (GPS health >= 3 or Guidance)."""
-        return self.config.guidance or self.gps_health >= dji.GPS_HEALTH_FOR_VELOCITY
+        return setpoints.gps_usable(self.config, self.gps_health)
 
-    def _validate(self, axes):
-        try:
-            values = list(axes)
-        except TypeError:
-            return CommandResult(False, f'axes must be a sequence, got {type(axes).__name__}',
-                                 'axes_count', None)
-        if len(values) != dji.AXES_COUNT:
-            return CommandResult(False, f'axes must have {dji.AXES_COUNT} entries [x, y, z, '
-                                 f'yaw, flag], got {len(values)}', 'axes_count', None)
-        try:
-            setpoint = dji.Setpoint.from_axes(values)
-        except ValueError as error:
-            category = 'flag'
-            try:
-                if not all(math.isfinite(float(v)) for v in values):
-                    category = 'nonfinite'
-            except (TypeError, ValueError):
-                category = 'nonfinite'
-            return CommandResult(False, str(error), category, None)
-        modes = setpoint.modes
-        if modes.horizontal == 'position':
-            return CommandResult(False, f'flag 0x{setpoint.flag:02X}: HORIZONTAL_POSITION is not '
-                                 'emulated by the sim', 'unsupported', setpoint)
-        low, high = self.config.thrust_range
-        if modes.vertical == 'thrust' and not low <= setpoint.z <= high:
-            return CommandResult(False, f'thrust {setpoint.z:.4g} % outside [{low:g}, '
-                                 f'{high:g}] %', 'thrust', setpoint)
-        if modes.horizontal in ('velocity', 'position') and not self.gps_usable:
-            return CommandResult(False, f'flag 0x{setpoint.flag:02X}: horizontal '
-                                 f'{modes.horizontal} needs GPS health >= '
-                                 f'{dji.GPS_HEALTH_FOR_VELOCITY} or Guidance (health '
-                                 f'{self.gps_health})', 'gps', setpoint)
-        if modes.horizontal == 'angle':
-            tilt = math.acos(max(-1.0, min(1.0, math.cos(setpoint.roll)
-                                           * math.cos(setpoint.pitch))))
-            if tilt > self.config.max_tilt + TILT_TOLERANCE \
-                    or abs(setpoint.roll) > 0.5 * math.pi \
-                    or abs(setpoint.pitch) > 0.5 * math.pi:
-                return CommandResult(False, f'tilt {tilt:.3f} rad (roll {setpoint.roll:.3f}, '
-                                     f'pitch {setpoint.pitch:.3f}) beyond max_tilt '
-                                     f'{self.config.max_tilt:.3f} rad', 'tilt', setpoint)
-        return CommandResult(True, '', '', setpoint)
+    def _update_mass(self, t):
+        """Apply the payload step: the plant's mass from ``faults.payload_start`` on."""
+        faults = self.config.faults
+        if faults.payload_mass != 0.0 or self._mass_in_effect != self.plant.mass:
+            mass = self.plant.mass + (faults.payload_mass if t >= faults.payload_start else 0.0)
+            if mass != self._mass_in_effect:
+                self.model.set_mass(mass)
+                self._mass_in_effect = mass
 
     def _resolve(self):
         """Return the command to fly on this tick (the brake after a setpoint timeout)."""
         cmd = self._command
         timeout_ticks = self.config.setpoint_timeout / self.dt
         if cmd is None or self.tick - self._command_tick > timeout_ticks + 1e-9:
-            hold = _BRAKE if self.gps_usable else _LEVEL_HOLD
+            hold = setpoints.BRAKE if self.gps_usable else setpoints.LEVEL_HOLD
             if self._active is None or not self._active.brake \
                     or self._active.setpoint is not hold:
                 if cmd is not None and (self._active is None or not self._active.brake):
                     self.stats['timeout_brakes'] += 1
-                self._active = _decode(hold, brake=True)
-                self._loop_reset(self._x)
+                self._active = setpoints.decode(hold, brake=True)
+                self.loops.reset(self._x)
             return self._active
         previous = self._active
         if previous is cmd:
@@ -504,105 +359,16 @@ class Autopilot:
         if previous is None or previous.brake or (
                 (previous.horizontal, previous.vertical, previous.yaw, previous.frame)
                 != (cmd.horizontal, cmd.vertical, cmd.yaw, cmd.frame)):
-            self._loop_reset(self._x)
+            self.loops.reset(self._x)
         self._active = cmd
         return cmd
-
-    # -- the emulated onboard loops --------------------------------------------------------------
-    def _loop_reset(self, x):
-        # The velocity loop's integrators start at zero, except on the first reset after a
-        # trimmed start (they then hold the trim, as the position hold that flew it would).
-        self._integral = self._initial_integral
-        self._initial_integral = [0.0, 0.0, 0.0]
-        self._hold_xy = None
-        self._hold_z = None
-        self._yaw_target = float(x[YAW])
-
-    def _velocity_loop(self, active, x):
-        """Return (ax, ay, az) [m/s^2] ENU from the velocity/height commands (None if not used)."""
-        loop = self.config.velocity_loop
-        sp = active.setpoint
-        dt = self.dt
-        accel = [None, None, None]
-        if active.horizontal == 'velocity':
-            limit = loop.max_horizontal_speed
-            vx_d = max(-limit, min(limit, sp.roll))
-            vy_d = max(-limit, min(limit, sp.pitch))
-            if active.frame == 'body':
-                c, s = math.cos(x[YAW]), math.sin(x[YAW])
-                vx_d, vy_d = c * vx_d - s * vy_d, s * vx_d + c * vy_d
-            if active.stable and vx_d == 0.0 and vy_d == 0.0:
-                if self._hold_xy is None:
-                    self._hold_xy = (float(x[X]), float(x[Y]))
-                vx_d = loop.position_hold_gain * (self._hold_xy[0] - x[X])
-                vy_d = loop.position_hold_gain * (self._hold_xy[1] - x[Y])
-            else:
-                self._hold_xy = None
-            for axis, v_d in ((0, vx_d), (1, vy_d)):
-                error = v_d - x[3 + axis]
-                accel[axis] = loop.horizontal_gain * error + self._integrate(
-                    axis, loop.horizontal_integral * error * dt, loop.integral_limit)
-        if active.vertical in ('velocity', 'position'):
-            if active.vertical == 'position':
-                vz_d = loop.height_gain * (sp.z - x[Z])
-            else:
-                vz_d = sp.z
-                if active.stable and vz_d == 0.0:
-                    if self._hold_z is None:
-                        self._hold_z = float(x[Z])
-                    vz_d = loop.position_hold_gain * (self._hold_z - x[Z])
-                else:
-                    self._hold_z = None
-            vz_d = max(-loop.max_vertical_speed, min(loop.max_vertical_speed, vz_d))
-            error = vz_d - x[VZ]
-            accel[2] = loop.vertical_gain * error + self._integrate(
-                2, loop.vertical_integral * error * dt, loop.integral_limit)
-        return accel
-
-    def _integrate(self, axis, increment, limit):
-        value = max(-limit, min(limit, self._integral[axis] + increment))
-        self._integral[axis] = value
-        return value
-
-    def _targets(self, active, x):
-        """Return (thrust u1 [N], desired (roll, pitch, yaw) [rad]) for this tick."""
-        if active.direct is not None:
-            return active.direct
-        sp = active.setpoint
-        loop = self.config.velocity_loop
-        if active.yaw == 'angle':
-            yaw_d = sp.yaw
-        else:
-            rate = max(-loop.max_yaw_rate, min(loop.max_yaw_rate, sp.yaw))
-            self._yaw_target = float(wrap_angle(self._yaw_target + rate * self.dt))
-            yaw_d = self._yaw_target
-        ax, ay, az = self._velocity_loop(active, x)
-        mass, gravity = self.plant.mass, self.plant.gravity
-        thrust = None
-        if active.vertical == 'thrust':
-            thrust = max(0.0, self.config.thrust_map.to_newtons(sp.z))
-        if active.horizontal == 'velocity':
-            up = gravity + (az if az is not None else 0.0)
-            u1, roll, pitch, _, _ = thrust_vector_to_attitude(
-                (mass * ax, mass * ay, mass * up), float(x[YAW]), self._loop_limits)
-            if thrust is None:
-                thrust = u1
-        else:
-            roll, pitch = sp.roll, sp.pitch
-            if active.frame == 'ground':
-                roll, pitch = dji.ground_to_body_angles(roll, pitch, x[YAW])
-            if thrust is None:
-                tilt_cos = max(math.cos(roll) * math.cos(pitch), 0.5)
-                thrust = mass * (gravity + az) / tilt_cos
-                thrust = min(max(thrust, self._loop_limits.thrust_min),
-                             self._loop_limits.thrust_max)
-        return thrust, np.array([roll, pitch, yaw_d])
 
     # -- physics ---------------------------------------------------------------------------------
     def _actuate(self, u_cmd, t, lag_speeds):
         """Return (u [N, N m], w_bar [rad/s], sum of the rotor speeds [rad/s]) for ``u_cmd``.
 
-        ``lag_speeds``: pass the mixer's rotor speeds through the motor lag first.
+        ``lag_speeds``: pass the mixer's rotor speeds through the motor lag first. A motor
+        fault scales the failed rotor's thrust (and torque) in the mixer output.
         """
         faults = self.config.faults
         model = self.model
@@ -624,25 +390,16 @@ class Autopilot:
                 float(np.sum(np.sqrt(squares))))
 
     def _physics_step(self):
-        cfg = self.config
         x = self._x
         t = self.tick * self.dt
-        faults = cfg.faults
-        if faults.payload_mass != 0.0 or self._mass_in_effect != self.plant.mass:
-            mass = self.plant.mass + (faults.payload_mass if t >= faults.payload_start else 0.0)
-            if mass != self._mass_in_effect:
-                self.model.set_mass(mass)
-                self._mass_in_effect = mass
+        self._update_mass(t)
         active = self._resolve()
-        thrust_cmd, desired = self._targets(active, x)
+        thrust_cmd, desired = self.loops.targets(active, x)
         dt = self.dt
-        fifo = self._command_fifo
         inner = desired
-        if fifo is not None:
-            fifo.append(desired)
-            inner = fifo.popleft()
-        first_order, second_order = self._first_order, self._second_order
-        emulated = first_order or second_order
+        if self._command_delay is not None:
+            inner = self._command_delay.push(desired)
+        emulated = self._emulated
         thrust = thrust_cmd
         if emulated:
             torques = (0.0, 0.0, 0.0)
@@ -657,18 +414,8 @@ class Autopilot:
         if self.gust is not None:
             wind = wind + self.gust.velocity(t)
         x_new = self.model.step(x, u, w_bar, dt, t, wind, self.disturbance, speed_sum)
-        if first_order:
-            error = wrap_angle(x[ATT] - inner)
-            decay = self._first_order_decay
-            x_new[ATT] = wrap_angle(inner + error * decay)
-            x_new[RATE] = -error * (1.0 - decay) / dt
-        elif second_order:
-            target = self._second_order_gain * inner
-            error = wrap_angle(x[ATT] - target)
-            rate = x[RATE]
-            phi = self._second_order_transition
-            x_new[ATT] = wrap_angle(target + phi[:, 0, 0] * error + phi[:, 0, 1] * rate)
-            x_new[RATE] = phi[:, 1, 0] * error + phi[:, 1, 1] * rate
+        if emulated:
+            self._response.apply(x, x_new, inner)
         if x_new[Z] < 0.0:
             x_new[Z] = 0.0
             x_new[VZ] = max(x_new[VZ], 0.0)
@@ -692,10 +439,11 @@ class Autopilot:
 
     def step_ticks(self, n):
         """Advance by ``n`` physics ticks, taking the telemetry samples that fall due."""
+        telemetry = self.telemetry
         for _ in range(int(n)):
             self._physics_step()
-            if self.tick >= self._next_sample_tick:
-                self._sample(self.tick)
+            if self.tick >= telemetry.next_sample_tick:
+                telemetry.sample(self.tick, self._measurements)
 
     def next_event_tick(self):
         """Return the next tick at which telemetry arrives or a sample is taken.
@@ -703,62 +451,24 @@ class Autopilot:
         It is > now unless something is already waiting; a dropped sample is an event with
         nothing to publish.
         """
-        return min(channel.next_arrival_tick() for channel in self._channels)
+        return self.telemetry.next_event_tick()
 
     # -- telemetry -------------------------------------------------------------------------------
-    def _sample(self, tick):
-        """Take every channel's sample due at ``tick`` from the true state."""
+    def _measurements(self):
+        """Return every channel's payload of the true state now."""
         x = self._x
-        roll, pitch, yaw = float(x[ROLL]), float(x[PITCH]), float(x[YAW])
-        data = None
-        for channel in self._channels:
-            if channel.next_tick != tick:
-                continue
-            if data is None:
-                data = self._measurements(x, roll, pitch, yaw)
-            channel.sample(tick, data[channel.topic])
-        self._next_sample_tick = min(channel.next_tick for channel in self._channels)
-
-    def _measurements(self, x, roll, pitch, yaw):
         t = self.tick * self.dt
-        position = tuple(float(v) for v in x[POS])
-        velocity = tuple(float(v) for v in x[VEL])
-        rates = tuple(float(v) for v in x[RATE])
-        quaternion = tuple(float(v) for v in euler_to_quaternion(roll, pitch, yaw))
         d_p = d_a = (0.0, 0.0, 0.0)
         if self.disturbance is not None:
             d_p, d_a = self.disturbance.translational(t), self.disturbance.rotational(t)
         accel = self.model.derivative(x, self._u, self._w_bar, self._wind_now, d_p, d_a,
                                       self._speed_sum)[VEL]
-        cr, sr = math.cos(roll), math.sin(roll)
-        cp, sp = math.cos(pitch), math.sin(pitch)
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        # Specific force (a - g_vec) with g_vec = (0, 0, -G), rotated world -> body (R^T).
-        fx, fy, fz = float(accel[0]), float(accel[1]), float(accel[2]) + self.plant.gravity
-        specific = (
-            cy * cp * fx + sy * cp * fy - sp * fz,
-            (cy * sp * sr - sy * cr) * fx + (sy * sp * sr + cy * cr) * fy + cp * sr * fz,
-            (cy * sp * cr + sy * sr) * fx + (sy * sp * cr - cy * sr) * fy + cp * cr * fz,
-        )
-        on_ground = position[2] <= 0.0 and self._u[0] < self._mass_in_effect * self.plant.gravity
+        on_ground = float(x[Z]) <= 0.0 \
+            and self._u[0] < self._mass_in_effect * self.plant.gravity
         status = self.reported_status
         if status is None:
             status = dji.STATUS_ON_GROUND if on_ground else dji.STATUS_IN_AIR
-        return {
-            'attitude': {'euler': (roll, pitch, yaw)},
-            'imu': {'quaternion': quaternion,
-                    'angular_velocity': tuple(
-                        float(v) for v in euler_rates_to_body_rates(roll, pitch, rates)),
-                    'linear_acceleration': specific},
-            'local_position': {'position': position},
-            'velocity': {'velocity': velocity},
-            'height_above_takeoff': {'height': (position[2],)},
-            'flight_status': {'status': (status,)},
-            sensors.GROUND_TRUTH: {
-                'position': position, 'velocity': velocity, 'euler': (roll, pitch, yaw),
-                'euler_rate': rates, 'wind': tuple(float(v) for v in self._wind_now),
-                'inputs': tuple(float(v) for v in self._u)},
-        }
+        return measurements(x, accel, self.plant.gravity, status, self._wind_now, self._u)
 
     def pop_telemetry(self):
         """Return the :class:`~quadrnn_ros.plant.sensors.TelemetrySample` s arrived by now.
@@ -766,17 +476,8 @@ class Autopilot:
         Ordered by arrival time, then in the order of :data:`sensors.TELEMETRY_TOPICS` with the
         ground truth last.
         """
-        tick = self.tick
-        dt = self.dt
-        out = []
-        for channel in self._channels:
-            for arrival, sample_time, data in channel.pop(tick):
-                out.append(sensors.TelemetrySample(channel.topic, sample_time, arrival * dt,
-                                                   data))
-        if len(out) > 1:
-            out.sort(key=lambda s: s.arrival_time)
-        return out
+        return self.telemetry.pop(self.tick)
 
     def channel_counts(self):
         """Return {topic: (sampled, dropped, pending)} for every channel."""
-        return {c.topic: (c.sampled, c.dropped, c.pending) for c in self._channels}
+        return self.telemetry.counts()

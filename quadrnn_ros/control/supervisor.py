@@ -9,7 +9,9 @@ message, on the same clock as ``t``) and the latest reference; the supervisor re
 
 It is the mode machine; the measurement checks and the state prediction are its
 :class:`~quadrnn_ros.control.state_monitor.StateMonitor`, the commanded reference (extrapolation,
-hold, hover point, ramp) its :class:`~quadrnn_ros.control.reference_shaper.ReferenceShaper`.
+hold, hover point, ramp) its :class:`~quadrnn_ros.control.reference_shaper.ReferenceShaper`; its
+inputs and outputs (:class:`Sample`, :class:`Measurements`, :class:`Diagnostics`,
+:class:`StepResult`) are defined in :mod:`quadrnn_ros.control.supervisor_io` and re-exported here.
 
 What it does, in order, on each tick:
 
@@ -67,9 +69,8 @@ What it does, in order, on each tick:
    never leaves.
 """
 
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 import math
-from typing import NamedTuple, Optional
 
 import numpy as np
 
@@ -85,18 +86,13 @@ from quadrnn_ros.control.state_monitor import (FLOAT32_TOLERANCE, MAX_ESTIMATED_
                                                StateMonitor)
 from quadrnn_ros.control.supervisor_config import (CONTROLLER_KINDS, REAL_DRONE_RNN,
                                                    SupervisorConfig)
-
+from quadrnn_ros.control.supervisor_io import Diagnostics, Measurements, Sample, StepResult
 
 MODE_DISABLED = 'disabled'
 MODE_WAITING = 'waiting'
 MODE_ACTIVE = 'active'
 MODE_FAILSAFE = 'failsafe'
 
-# Shared read-only defaults (never written to).
-_ZERO3 = np.zeros(3)
-_ZERO3.flags.writeable = False
-_NAN3 = np.full(3, math.nan)
-_NAN3.flags.writeable = False
 #: Time constant [s] over which the horizontal part of the compensation an observer had
 #: learned, handed over to a trim on reset_observer, decays while the reset observer learns it
 #: again (bumpless reset). The vertical part, the hover thrust, is kept.
@@ -113,93 +109,6 @@ _SLEW_FROM_LAST_COMMAND = 0.1
 WARM_START_MAX_SPEED = 0.5
 
 
-class Sample(NamedTuple):
-    """A measurement or reference with the stamp [s] of the message that carried it."""
-
-    value: object
-    stamp: float
-
-
-@dataclass
-class Measurements:
-    """Latest measurements, each a :class:`Sample` or None until the first message.
-
-    Attributes:
-        position: (3,) [m] ENU.
-        velocity: (3,) [m/s] ENU.
-        euler: (3,) ZYX (roll, pitch, yaw) [rad], body FLU -> world ENU.
-        euler_rate: (3,) Euler-angle rates [rad/s] (not needed by the position law).
-        flight_status: int, dji_sdk flight status (3 = in air on the M100).
-        gps_health: int 0..5, ``/dji_sdk/gps_health``; below 3 the M100 cannot fly DJI's
-            horizontal-velocity brake, so the failsafe holds a level attitude instead.
-
-    """
-
-    position: Optional[Sample] = None
-    velocity: Optional[Sample] = None
-    euler: Optional[Sample] = None
-    euler_rate: Optional[Sample] = None
-    flight_status: Optional[Sample] = None
-    gps_health: Optional[Sample] = None
-
-
-@dataclass
-class Diagnostics:
-    """What one tick decided, for the tuning topics and /diagnostics.
-
-    Attributes:
-        t: tick time [s].
-        mode: 'disabled', 'waiting', 'active' or 'failsafe'.
-        reason: why the mode is what it is (human-readable).
-        reference_source: 'live', 'held', 'hover' or '' (not active).
-        ramping: True while the reference ramp offset is not yet zero.
-        saturated: thrust or tilt limit active on this tick (adaptation frozen).
-        thrust_newtons: the law's collective thrust [N] (nan when not active).
-        position_error: e1 = x - x_ref [m] ENU (nan when not active).
-        velocity_error: e2 [m/s] ENU (nan when not active).
-        uncertainty_estimate: observer's D_hat [m/s^2] ENU (zeros for classical).
-        robust_term: Delta_hat [m/s^2] ENU (zeros for classical).
-        thrust_vector: u_p [N] ENU after the limits.
-        reference_position: the commanded reference position [m] ENU.
-        weight_norms: observer norms, keys of dji.WEIGHT_NORMS_LAYOUT (empty for classical).
-        state_ages: age [s] of each measurement at t (nan when missing).
-        reference_age: age [s] of the reference at t (nan when missing).
-        failsafe_activations: number of entries into failsafe since construction.
-        nonfinite_rejected: number of ticks whose setpoint was non-finite and braked instead.
-        observer_resets: number of times non-finite observer weights forced a reset.
-        reference_rejected: why the latest reference was not used ('' when it was, or none).
-
-    """
-
-    t: float
-    mode: str
-    reason: str
-    reference_source: str = ''
-    ramping: bool = False
-    saturated: bool = False
-    thrust_newtons: float = math.nan
-    position_error: np.ndarray = field(default_factory=lambda: _NAN3)
-    velocity_error: np.ndarray = field(default_factory=lambda: _NAN3)
-    uncertainty_estimate: np.ndarray = field(default_factory=lambda: _ZERO3)
-    robust_term: np.ndarray = field(default_factory=lambda: _ZERO3)
-    thrust_vector: np.ndarray = field(default_factory=lambda: _ZERO3)
-    reference_position: np.ndarray = field(default_factory=lambda: _NAN3)
-    weight_norms: dict = field(default_factory=dict)
-    state_ages: dict = field(default_factory=dict)
-    reference_age: float = math.nan
-    failsafe_activations: int = 0
-    nonfinite_rejected: int = 0
-    observer_resets: int = 0
-    reference_rejected: str = ''
-
-
-class StepResult(NamedTuple):
-    """Output of one tick: the setpoint to publish (None: publish nothing) and diagnostics."""
-
-    setpoint: Optional[dji.Setpoint]
-    diagnostics: Diagnostics
-
-
 def _float32_inward(angle):
     """Return ``angle`` [rad] rounded to the float32 at or nearer zero (the Joy axes' type).
 
@@ -210,6 +119,17 @@ def _float32_inward(angle):
     if abs(float(single)) > abs(angle):
         single = np.nextafter(single, np.float32(0.0))
     return float(single)
+
+
+def _too_soon(t, last, interval, what):
+    """Return why a command at ``t`` [s] is refused, or None.
+
+    Refused when it comes within ``interval`` [s] of the ``last`` accepted one (None: none yet).
+    """
+    if last is not None and math.isfinite(t) and 0.0 <= t - last < interval:
+        return (f'refused: {t - last:.2f} s since the last {what}, at most one per '
+                f'{interval:g} s')
+    return None
 
 
 class OffboardSupervisor:
@@ -303,11 +223,10 @@ class OffboardSupervisor:
                            "the autopilot's)")
         if enabled == self.enabled:
             return True, 'already ' + ('enabled' if enabled else 'disabled')
-        interval = self.config.min_toggle_interval
-        last = self._last_toggle_t
-        if last is not None and math.isfinite(t) and 0.0 <= t - last < interval:
-            return False, (f'refused: {t - last:.2f} s since the last enable/disable change, '
-                           f'at most one per {interval:g} s')
+        refusal = _too_soon(t, self._last_toggle_t, self.config.min_toggle_interval,
+                            'enable/disable change')
+        if refusal is not None:
+            return False, refusal
         self._last_toggle_t = t
         if not enabled:
             self.landed = False
@@ -326,11 +245,10 @@ class OffboardSupervisor:
         t = float(t)
         if self.law.observer is None:
             return False, f'the {self.config.controller} law has no observer'
-        interval = self.config.min_reset_interval
-        last = self._last_reset_t
-        if last is not None and math.isfinite(t) and 0.0 <= t - last < interval:
-            return False, (f'refused: {t - last:.2f} s since the last observer reset, at most '
-                           f'one per {interval:g} s')
+        refusal = _too_soon(t, self._last_reset_t, self.config.min_reset_interval,
+                            'observer reset')
+        if refusal is not None:
+            return False, refusal
         self._last_reset_t = t
         self.reset_observer()
         return True, 'observer reset to its initial weights (learned compensation kept as a trim)'

@@ -63,6 +63,18 @@ def gain_vector(name, value, positive=True):
     return tuple(float(v) for v in arr)
 
 
+def number_in_range(name, value, low, high, unit=''):
+    """Return ``value`` as a float in [``low``, ``high``] or raise ValueError naming ``name``.
+
+    The message reads '<name> must be in [<low>, <high>]<unit>, got <value>' (``unit`` e.g.
+    ' s'); NaN is out of every range. A value ``float()`` refuses raises as ``float()`` does.
+    """
+    value = float(value)
+    if not low <= value <= high:
+        raise ValueError(f'{name} must be in [{low}, {high}]{unit}, got {value}')
+    return value
+
+
 def refuse_unknown(what, names, known):
     """Raise ValueError listing the ``names`` not in ``known``: 'unknown <what>: a, b'."""
     unknown = sorted(set(names) - set(known))

@@ -12,6 +12,7 @@ import os
 import sys
 
 import numpy as np
+from quadrnn_ros.common.checks import refuse_unknown
 import yaml
 
 _FILES = {'literature': 'vehicle_literature.yaml', 'm100': 'vehicle_m100.yaml'}
@@ -157,10 +158,7 @@ class VehicleParams:
     @classmethod
     def from_dict(cls, data):
         """Build from a mapping; unknown keys raise ValueError."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f'unknown vehicle parameter(s): {", ".join(unknown)}')
+        refuse_unknown('vehicle parameter(s)', data, {f.name for f in fields(cls)})
         missing = sorted(f.name for f in fields(cls)
                          if f.default is f.default_factory and f.name not in data)
         if missing:

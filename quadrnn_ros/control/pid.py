@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from quadrnn_ros.common.checks import gain_vector
+from quadrnn_ros.common.checks import gain_vector, refuse_unknown
 from quadrnn_ros.common.rotations import wrap_angle
 from quadrnn_ros.common.trajectory import Reference
 from quadrnn_ros.control.contract import (Controller, ControlOutput, Limits, PositionCommand,
@@ -119,10 +119,7 @@ class PIDGains:
     @classmethod
     def from_dict(cls, data):
         """Build from a mapping of field names; unknown names raise ValueError."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f'unknown PID gain(s): {", ".join(unknown)}')
+        refuse_unknown('PID gain(s)', data, {f.name for f in fields(cls)})
         return cls(**data)
 
 

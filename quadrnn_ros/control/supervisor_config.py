@@ -9,6 +9,7 @@ import math
 from typing import Optional
 
 from quadrnn_ros.common import dji
+from quadrnn_ros.common.checks import number_in_range
 from quadrnn_ros.control.backstepping import PositionGains
 from quadrnn_ros.control.rnn import RNNConfig
 
@@ -147,14 +148,10 @@ class SupervisorConfig:
             raise ValueError(f'state_timeout must be >= one control period ({1.0 / rate} s), '
                              f'got {timeout}')
         object.__setattr__(self, 'state_timeout', timeout)
-        delay = float(self.measurement_delay)
-        if not 0.0 <= delay <= 1.0:
-            raise ValueError(f'measurement_delay must be in [0, 1] s, got {delay}')
-        object.__setattr__(self, 'measurement_delay', delay)
-        gain = float(self.acceleration_filter_gain)
-        if not 0.0 <= gain <= 1.0:
-            raise ValueError(f'acceleration_filter_gain must be in [0, 1], got {gain}')
-        object.__setattr__(self, 'acceleration_filter_gain', gain)
+        object.__setattr__(self, 'measurement_delay', number_in_range(
+            'measurement_delay', self.measurement_delay, 0, 1, ' s'))
+        object.__setattr__(self, 'acceleration_filter_gain', number_in_range(
+            'acceleration_filter_gain', self.acceleration_filter_gain, 0, 1))
         if self.status_timeout is None:
             object.__setattr__(self, 'status_timeout', max(0.5, timeout))
         status_timeout = _positive('status_timeout', self.status_timeout)
@@ -162,10 +159,8 @@ class SupervisorConfig:
             raise ValueError(f'status_timeout must be >= state_timeout ({timeout} s), got '
                              f'{status_timeout}')
         object.__setattr__(self, 'status_timeout', status_timeout)
-        frozen = float(self.frozen_timeout)
-        if not 0.0 <= frozen <= 10.0:
-            raise ValueError(f'frozen_timeout must be in [0, 10] s, got {frozen}')
-        object.__setattr__(self, 'frozen_timeout', frozen)
+        object.__setattr__(self, 'frozen_timeout', number_in_range(
+            'frozen_timeout', self.frozen_timeout, 0, 10, ' s'))
         for name in ('frozen_speed', 'frozen_rate', 'tilt_slew_rate'):
             object.__setattr__(self, name, _positive(name, getattr(self, name)))
         max_tilt = float(self.max_state_tilt)
@@ -176,10 +171,8 @@ class SupervisorConfig:
                              f'tilt_max ({math.degrees(self.tilt_max):g} deg)')
         object.__setattr__(self, 'max_state_tilt', max_tilt)
         for name in ('min_toggle_interval', 'min_reset_interval'):
-            value = float(getattr(self, name))
-            if not 0.0 <= value <= 60.0:
-                raise ValueError(f'{name} must be in [0, 60] s, got {value}')
-            object.__setattr__(self, name, value)
+            object.__setattr__(self, name, number_in_range(name, getattr(self, name), 0, 60,
+                                                           ' s'))
         modes = dji.decode_flag(self.flag)
         if modes.horizontal != 'angle' or modes.vertical != 'thrust':
             raise ValueError(f'flag 0x{int(self.flag):02X} must select HORIZONTAL_ANGLE and '

@@ -87,6 +87,26 @@ def parameter_descriptor(name, default, description, value_range, read_only):
     return descriptor
 
 
+def declare_parameters(node, table):
+    """Declare every parameter of a node's ``table`` on ``node``; return {name: value}.
+
+    ``table``: name -> (default, description, (min, max) or None, read_only), the layout of
+    the controller, trajectory and bridge nodes' PARAMETERS (see :func:`parameter_descriptor`).
+    """
+    for name, (default, description, value_range, read_only) in table.items():
+        node.declare_parameter(name, default, parameter_descriptor(
+            name, default, description, value_range, read_only))
+    return {name: node.get_parameter(name).value for name in table}
+
+
+def apply_changes(values, parameters, table):
+    """Write the accepted ``parameters`` that are in ``table`` into ``values``; return them."""
+    changed = [p for p in parameters if p.name in table]
+    for parameter in changed:
+        values[parameter.name] = parameter.value
+    return changed
+
+
 def usage(name, parameters, summary):
     """Return the ``--help`` text of a node.
 
@@ -103,6 +123,12 @@ def usage(name, parameters, summary):
         lines.append(f'  {parameter} (default {default!r})')
         lines.append(f'      {description}')
     return '\n'.join(lines)
+
+
+def table_usage(name, table, summary):
+    """Return the ``--help`` text of a node whose parameters are a ``table`` (see usage)."""
+    return usage(name, [(parameter, spec[0], spec[1]) for parameter, spec in table.items()],
+                 summary)
 
 
 def _check_args(name, args):

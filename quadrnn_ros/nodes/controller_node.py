@@ -19,7 +19,8 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from quadrnn_ros.common import dji
 from quadrnn_ros.control.supervisor import Measurements, MODE_ACTIVE, MODE_FAILSAFE, Sample
-from quadrnn_ros.nodes import conversions, parameter_descriptor, run_node, usage
+from quadrnn_ros.nodes import (apply_changes, conversions, declare_parameters, run_node,
+                               table_usage)
 from quadrnn_ros.nodes.controller_params import (  # noqa: F401 - the schema, re-exported
     build_nominal, build_supervisor, build_supervisor_config, check_array_ranges, PARAMETERS)
 from rcl_interfaces.msg import SetParametersResult
@@ -32,6 +33,8 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 NODE_NAME = 'controller'
+#: What the node does, one line of its ``--help``.
+SUMMARY = 'The adaptive backstepping + RNN position controller on the dji_sdk topics.'
 #: frame_id of the tuning topics (ENU world frame of dji_sdk's local position).
 WORLD_FRAME = 'world'
 #: /diagnostics publication period [s].
@@ -60,11 +63,7 @@ class ControllerNode(Node):
     def __init__(self, **kwargs):
         """Declare parameters, build the supervisor, create the interfaces."""
         super().__init__(NODE_NAME, **kwargs)
-        for name, (default, description, value_range, read_only) in PARAMETERS.items():
-            self.declare_parameter(name, default,
-                                   parameter_descriptor(name, default, description,
-                                                        value_range, read_only))
-        self._values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self._values = declare_parameters(self, PARAMETERS)
         self._nominal = build_nominal(self._values)
         self.supervisor, warning = build_supervisor(self._values, self._nominal)
         if warning is not None:
@@ -174,11 +173,9 @@ class ControllerNode(Node):
 
     def _after_set_parameters(self, parameters):
         """Rebuild the supervisor (and its observer) from the accepted values."""
-        changed = [p for p in parameters if p.name in PARAMETERS]
+        changed = apply_changes(self._values, parameters, PARAMETERS)
         if not changed:
             return
-        for parameter in changed:
-            self._values[parameter.name] = parameter.value
         self.supervisor, _ = build_supervisor(self._values, self._nominal)
         self.get_logger().info('parameters changed ({}); supervisor rebuilt'.format(
             ', '.join(p.name for p in changed)))
@@ -398,15 +395,9 @@ class ControllerNode(Node):
         self.diagnostics_pub.publish(msg)
 
 
-def help_text():
-    """Return the ``--help`` text: usage and every parameter with its default."""
-    return usage(NODE_NAME, [(name, spec[0], spec[1]) for name, spec in PARAMETERS.items()],
-                 'The adaptive backstepping + RNN position controller on the dji_sdk topics.')
-
-
 def main(argv=None):
     """Run the controller node until shutdown (``ros2 run quadrnn_ros controller``)."""
-    return run_node(ControllerNode, NODE_NAME, argv, help_text())
+    return run_node(ControllerNode, NODE_NAME, argv, table_usage(NODE_NAME, PARAMETERS, SUMMARY))
 
 
 if __name__ == '__main__':

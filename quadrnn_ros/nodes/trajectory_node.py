@@ -22,7 +22,8 @@ import numpy as np
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.trajectory import make_trajectory
 from quadrnn_ros.control import envelope
-from quadrnn_ros.nodes import conversions, parameter_descriptor, run_node, usage
+from quadrnn_ros.nodes import (apply_changes, conversions, declare_parameters, run_node,
+                               table_usage)
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
@@ -30,6 +31,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 NODE_NAME = 'trajectory'
+#: What the node does, one line of its ``--help``.
+SUMMARY = 'The reference trajectory (lemniscate or hover) on /quadrnn/reference.'
 SHAPES = ('lemniscate', 'circle', 'hover')
 
 # name -> (default, description, (min, max) or None, read_only).
@@ -113,11 +116,7 @@ class TrajectoryNode(Node):
     def __init__(self, **kwargs):
         """Declare parameters, build the trajectory, create the publishers and the timer."""
         super().__init__(NODE_NAME, **kwargs)
-        for name, (default, description, value_range, read_only) in PARAMETERS.items():
-            self.declare_parameter(name, default,
-                                   parameter_descriptor(name, default, description,
-                                                        value_range, read_only))
-        self._values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self._values = declare_parameters(self, PARAMETERS)
         self.trajectory = build_trajectory(self._values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
@@ -161,11 +160,9 @@ class TrajectoryNode(Node):
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, parameters):
-        changed = [p for p in parameters if p.name in PARAMETERS]
+        changed = apply_changes(self._values, parameters, PARAMETERS)
         if not changed:
             return
-        for parameter in changed:
-            self._values[parameter.name] = parameter.value
         self.trajectory = build_trajectory(self._values)
         self.publish_path()
         self.get_logger().info(f'trajectory changed: {self.trajectory!r}')
@@ -218,15 +215,9 @@ class TrajectoryNode(Node):
         self.reference_pub.publish(msg)
 
 
-def help_text():
-    """Return the ``--help`` text: usage and every parameter with its default."""
-    return usage(NODE_NAME, [(name, spec[0], spec[1]) for name, spec in PARAMETERS.items()],
-                 'The reference trajectory (lemniscate or hover) on /quadrnn/reference.')
-
-
 def main(argv=None):
     """Run the trajectory node until shutdown (``ros2 run quadrnn_ros trajectory``)."""
-    return run_node(TrajectoryNode, NODE_NAME, argv, help_text())
+    return run_node(TrajectoryNode, NODE_NAME, argv, table_usage(NODE_NAME, PARAMETERS, SUMMARY))
 
 
 if __name__ == '__main__':

@@ -47,98 +47,27 @@ then invisible in the stamp); ``sample`` stamps with the time the vehicle was me
 import math
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped, WrenchStamped
-from nav_msgs.msg import Odometry
+from diagnostic_msgs.msg import DiagnosticArray
 from quadrnn_ros.common import dji
 from quadrnn_ros.nodes import conversions, run_node, usage
-from quadrnn_ros.plant import autopilot as ap_core, sensors
+from quadrnn_ros.nodes.sim_params import (check_node_params, NODE_PARAMETERS, NODE_SPECS,
+                                          spec_descriptor)
+from quadrnn_ros.nodes.sim_publishers import (  # noqa: F401 - TOPIC_SIM_INPUTS, re-exported
+    diagnostic_array, SimPublishers, TOPIC_SIM_INPUTS)
+from quadrnn_ros.plant import autopilot as ap_core
 from quadrnn_ros.plant.flight_tasks import FlightTasks
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Imu, Joy
-from std_msgs.msg import Float32, UInt8
+from sensor_msgs.msg import Joy
 from std_srvs.srv import SetBool, Trigger
 
-#: geometry_msgs/WrenchStamped of the inputs the rotors produced (see the module docstring).
-TOPIC_SIM_INPUTS = '/quadrnn/sim/inputs'
-#: Frame ids as dji_sdk 3.8 writes them: 'body_FLU' on attitude and imu, '/local' on
-#: local_position (the ENU frame at the local reference), 'ground_ENU' on velocity.
-FRAME_BODY = 'body_FLU'
-FRAME_GROUND = '/local'
-FRAME_VELOCITY = 'ground_ENU'
-#: Period [s] of simulated time of /dji_sdk/gps_health and /dji_sdk/rc (dji_sdk: 50 Hz).
-AUX_PERIOD = 0.02
-
-_NANO = 1_000_000_000
 #: Wall period [s] of the check for other /clock publishers and of /diagnostics.
 CHECK_PERIOD = 1.0
 #: Wall period [s] at which the error about another /clock publisher repeats while it lasts.
 CLOCK_ERROR_PERIOD = 10.0
-
-#: Settings of the node itself (the autopilot's are in plant.autopilot_config.PARAMETERS).
-NODE_PARAMETERS = (
-    ap_core.ParamSpec('lockstep', True,
-                      'advance simulated time only once the controller answered the latest '
-                      'state (deterministic, faster than real time); false: real time'),
-    ap_core.ParamSpec('lockstep_period', 0.02,
-                      'simulated time [s] of one lockstep chunk (the control period)',
-                      0.001, 1.0),
-    ap_core.ParamSpec('lockstep_timeout', 1.0,
-                      'wall time [s] to wait for an answer before advancing anyway',
-                      0.001, 600.0, True),
-    ap_core.ParamSpec('lockstep_idle_pace', 1.0,
-                      'lockstep: simulated seconds per wall second while no controller answers '
-                      '(absent or disabled), after the first lockstep_timeout', 0.01, 100.0,
-                      True),
-    ap_core.ParamSpec('autostart', True,
-                      'start simulating by itself (false: the owner calls start(), as the SIL '
-                      'runner does once the graph is matched)'),
-    ap_core.ParamSpec('wait_for_controller', 10.0,
-                      'lockstep: wall time [s] to wait at start for a setpoint publisher and '
-                      'a /clock subscriber (0: start at once)', 0.0, 600.0),
-    ap_core.ParamSpec('real_time_factor', 1.0,
-                      'real-time mode: simulated seconds per wall second', 0.01, 100.0, True),
-    ap_core.ParamSpec('real_time_step', 0.002,
-                      'real-time mode: wall period [s] of the stepping timer', 0.0005, 0.1),
-    ap_core.ParamSpec('stamp_source', 'arrival',
-                      "header stamps: 'arrival' (as dji_sdk, time of reception) or 'sample' "
-                      '(time of measurement)', None, None, True),
-)
-_NODE_SPECS = {spec.name: spec for spec in NODE_PARAMETERS}
-_STAMP_SOURCES = ('arrival', 'sample')
-
-
-def _descriptor(spec):
-    """Return the ParameterDescriptor of a ParamSpec (ranges for scalar numbers)."""
-    descriptor = ParameterDescriptor(description=spec.description, read_only=not spec.runtime)
-    default = spec.default
-    if spec.minimum is not None and not isinstance(default, (bool, list, str)):
-        if isinstance(default, int):
-            descriptor.integer_range = [IntegerRange(from_value=int(spec.minimum),
-                                                     to_value=int(spec.maximum), step=0)]
-        else:
-            descriptor.floating_point_range = [FloatingPointRange(
-                from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]
-    elif isinstance(default, list) and spec.minimum is not None:
-        descriptor.additional_constraints = (
-            f'{len(default)} entries, each in [{spec.minimum}, {spec.maximum}]')
-    return descriptor
-
-
-def _set_stamp(stamp, seconds):
-    """Write float seconds (>= 0) into a builtin_interfaces/Time in place."""
-    nanoseconds = int(round(seconds * _NANO))
-    stamp.sec = nanoseconds // _NANO
-    stamp.nanosec = nanoseconds % _NANO
-
-
-def _vector(vector, values):
-    vector.x, vector.y, vector.z = float(values[0]), float(values[1]), float(values[2])
+_NANO = 1_000_000_000
 
 
 class SimNode(Node):
@@ -155,12 +84,12 @@ class SimNode(Node):
         """
         super().__init__(node_name, **kwargs)
         for spec in ap_core.PARAMETERS + NODE_PARAMETERS:
-            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+            self.declare_parameter(spec.name, spec.default, spec_descriptor(spec))
         if self.get_parameter('use_sim_time').value:
             raise ValueError('the sim owns /clock: use_sim_time must be false')
         self._node_params = {spec.name: self.get_parameter(spec.name).value
                              for spec in NODE_PARAMETERS}
-        self._check_node_params(self._node_params)
+        check_node_params(self._node_params)
         self._params = {spec.name: self.get_parameter(spec.name).value
                         for spec in ap_core.PARAMETERS}
         self.autopilot = ap_core.Autopilot(ap_core.config_from_params(self._params))
@@ -176,60 +105,22 @@ class SimNode(Node):
         self._dt_ns = int(round(dt * _NANO))
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-
-        def publisher(msg_type, topic):
-            # No QoS event handlers on the publishers: each would be one more waitable in
-            # every executor turn (lockstep speed); subscribers report QoS mismatches.
-            return self.create_publisher(
-                msg_type, topic, qos,
-                event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
-
-        self._pub = {
-            'attitude': publisher(QuaternionStamped, dji.TOPIC_ATTITUDE),
-            'imu': publisher(Imu, dji.TOPIC_IMU),
-            'local_position': publisher(PointStamped, dji.TOPIC_LOCAL_POSITION),
-            'velocity': publisher(Vector3Stamped, dji.TOPIC_VELOCITY),
-            'height_above_takeoff': publisher(Float32, dji.TOPIC_HEIGHT),
-            'flight_status': publisher(UInt8, dji.TOPIC_FLIGHT_STATUS),
-        }
-        self._truth_pub = publisher(Odometry, dji.TOPIC_SIM_GROUND_TRUTH)
-        self._wind_pub = publisher(Vector3Stamped, dji.TOPIC_SIM_WIND)
-        self._inputs_pub = publisher(WrenchStamped, TOPIC_SIM_INPUTS)
-        self._clock_pub = publisher(Clock, '/clock')
-        self._gps_pub = publisher(UInt8, dji.TOPIC_GPS_HEALTH)
-        self._rc_pub = publisher(Joy, dji.TOPIC_RC)
-        self._gps_msg = UInt8()
-        self._rc_msg = Joy()
-        self._rc_msg.header.frame_id = 'rc'
-        self._aux_period_ticks = int(round(AUX_PERIOD / self.autopilot.dt))
-        self._next_aux_tick = 0
+        self._publishing = SimPublishers(self, qos, dt)
+        self._pub = self._publishing.telemetry
+        self._clock_pub = self._publishing.clock
         self.ignored_setpoints = 0
         self.create_service(SetBool, dji.SERVICE_AUTHORITY, self._on_authority)
         self.create_service(Trigger, dji.SERVICE_LOCAL_POS_REF, self._on_local_pos_ref)
         for name, service in (('takeoff', dji.SERVICE_TAKEOFF), ('land', dji.SERVICE_LAND),
                               ('go_home', dji.SERVICE_GO_HOME)):
             self.create_service(Trigger, service, self._task_handler(name))
-        self._msg = {
-            'attitude': QuaternionStamped(), 'imu': Imu(), 'local_position': PointStamped(),
-            'velocity': Vector3Stamped(), 'height_above_takeoff': Float32(),
-            'flight_status': UInt8(),
-        }
-        for topic in ('attitude', 'imu'):
-            self._msg[topic].header.frame_id = FRAME_BODY
-        self._msg['local_position'].header.frame_id = FRAME_GROUND
-        self._msg['velocity'].header.frame_id = FRAME_VELOCITY
-        self._wind_msg = Vector3Stamped()
-        self._wind_msg.header.frame_id = FRAME_GROUND
-        self._inputs_msg = WrenchStamped()
-        self._inputs_msg.header.frame_id = FRAME_BODY
-        self._clock_msg = Clock()
         # Raw: the sim decodes the Joy itself, so a malformed one is dropped and reported under
         # this node's name (the middleware would print an error without it on every message).
         self._setpoint_sub = self.create_subscription(
             Joy, dji.TOPIC_SETPOINT, self._on_raw_setpoint, qos, raw=True)
         self.malformed_setpoints = 0
 
-        self.published = dict.fromkeys(sensors.TELEMETRY_TOPICS + (sensors.GROUND_TRUTH,), 0)
+        self.published = self._publishing.published
         self.lockstep_timeouts = 0
         self.unanswered_chunks = 0
         self.future_setpoints = 0        # setpoints stamped after the latest /clock (refused)
@@ -237,7 +128,6 @@ class SimNode(Node):
         self.clock_conflicts = 0         # times another /clock publisher appeared
         self.wall_started = None
         self._latest_stamp_ns = -1
-        self._clock_ns = 0               # the latest /clock published [ns]
         self._state = 'starting'
         self._chunk_end_tick = 0
         self._wait_started = 0.0
@@ -269,12 +159,6 @@ class SimNode(Node):
                                f'{self._params["attitude_emulation"]}, {timing}')
 
     # -- parameters ------------------------------------------------------------------------------
-    @staticmethod
-    def _check_node_params(values):
-        if values['stamp_source'] not in _STAMP_SOURCES:
-            raise ValueError(f'stamp_source must be one of {list(_STAMP_SOURCES)}, got '
-                             f'{values["stamp_source"]!r}')
-
     def _on_set_parameters(self, parameters):
         """Refuse invalid changes with a reason; apply valid ones to the running vehicle."""
         params = dict(self._params)
@@ -285,10 +169,10 @@ class SimNode(Node):
                     successful=False, reason='the sim owns /clock: use_sim_time must be false')
             if parameter.name in ap_core.PARAMETER_SPECS:
                 params[parameter.name] = parameter.value
-            elif parameter.name in _NODE_SPECS:
+            elif parameter.name in NODE_SPECS:
                 node_params[parameter.name] = parameter.value
         try:
-            self._check_node_params(node_params)
+            check_node_params(node_params)
             config = ap_core.config_from_params(params)
             if params != self._params:
                 self.autopilot.reconfigure(config)
@@ -317,11 +201,12 @@ class SimNode(Node):
         logged. An accepted setpoint, or one DJI ignores (no authority, not in air, a task
         flying), counts as the controller's answer for lockstep; a rejected one does not.
         """
-        if stamp_ns > self._clock_ns:
+        clock_ns = self._publishing.clock_ns
+        if stamp_ns > clock_ns:
             self.future_setpoints += 1
             self.get_logger().warn(
                 f'setpoint refused: stamped {stamp_ns * 1e-9:.3f} s, after the simulated time '
-                f'{self._clock_ns * 1e-9:.3f} s (does the controller run with use_sim_time?)',
+                f'{clock_ns * 1e-9:.3f} s (does the controller run with use_sim_time?)',
                 throttle_duration_sec=2.0)
             return
         try:
@@ -500,33 +385,7 @@ class SimNode(Node):
 
     def diagnostics(self):
         """Return the sim's DiagnosticArray (ERROR while another /clock publisher exists)."""
-        stats = self.autopilot.stats
-        if self.other_clock_publishers > 0:
-            level = DiagnosticStatus.ERROR
-            message = (f'{self.other_clock_publishers} other /clock publisher(s): another '
-                       'simulator on this ROS domain')
-        else:
-            level, message = DiagnosticStatus.OK, self._state
-        values = {'state': self._state, 'sim_time_s': f'{self.autopilot.time:.3f}',
-                  'other_clock_publishers': str(self.other_clock_publishers),
-                  'clock_conflicts': str(self.clock_conflicts),
-                  'setpoints_received': str(stats['received']),
-                  'setpoints_rejected': str(stats['rejected']),
-                  'future_setpoints': str(self.future_setpoints),
-                  'setpoints_ignored': str(self.ignored_setpoints),
-                  'flight_status': str(self.tasks.status),
-                  'task': str(self.tasks.task or ''),
-                  'authority': str(self.tasks.authority),
-                  'local_reference_set': str(self.tasks.local_ref is not None),
-                  'gps_health': str(self.tasks.gps_health),
-                  'rc_mode': self.tasks.rc_mode,
-                  'lockstep_timeouts': str(self.lockstep_timeouts)}
-        status = DiagnosticStatus(level=level, name=f'{self.get_name()}: simulated M100',
-                                  message=message, hardware_id=str(self._params['vehicle']))
-        status.values = [KeyValue(key=key, value=value) for key, value in values.items()]
-        msg = DiagnosticArray(status=[status])
-        _set_stamp(msg.header.stamp, self.autopilot.time)
-        return msg
+        return diagnostic_array(self, self._state, str(self._params['vehicle']))
 
     def _begin(self):
         """Publish the telemetry of time 0; the first chunk follows without waiting."""
@@ -596,78 +455,12 @@ class SimNode(Node):
 
     # -- publishing -------------------------------------------------------------------------------
     def _publish_clock(self):
-        if not self.context.ok():
-            return  # shutting down: publishers are no longer valid
-        autopilot = self.autopilot
-        if autopilot.tick >= self._next_aux_tick:
-            self._next_aux_tick = autopilot.tick + self._aux_period_ticks
-            self._gps_msg.data = int(self.tasks.gps_health)
-            self._gps_pub.publish(self._gps_msg)
-            _set_stamp(self._rc_msg.header.stamp, autopilot.time)
-            self._rc_msg.axes = self.tasks.rc_axes()
-            self._rc_pub.publish(self._rc_msg)
-        _set_stamp(self._clock_msg.clock, autopilot.time)
-        clock = self._clock_msg.clock
-        self._clock_ns = clock.sec * _NANO + clock.nanosec
-        self._clock_pub.publish(self._clock_msg)
+        self._publishing.publish_clock(self.autopilot, self.tasks)
 
     def _publish(self, samples):
         """Turn telemetry samples into dji_sdk messages and publish them."""
-        if not self.context.ok():
-            return
-        use_arrival = self._node_params['stamp_source'] == 'arrival'
-        for sample in samples:
-            topic, data = sample.topic, sample.data
-            stamp = sample.arrival_time if use_arrival else sample.sample_time
-            if topic == sensors.GROUND_TRUTH:
-                self.published[topic] += 1
-                self._publish_truth(sample.sample_time, data)
-                continue
-            msg = self._msg[topic]
-            if topic == 'attitude':
-                _set_stamp(msg.header.stamp, stamp)
-                q = data['quaternion']
-                o = msg.quaternion
-                o.x, o.y, o.z, o.w = q
-            elif topic == 'imu':
-                _set_stamp(msg.header.stamp, stamp)
-                q = data['quaternion']
-                o = msg.orientation
-                o.x, o.y, o.z, o.w = q
-                _vector(msg.angular_velocity, data['angular_velocity'])
-                _vector(msg.linear_acceleration, data['linear_acceleration'])
-            elif topic == 'local_position':
-                local = self.tasks.local_position(data['position'])
-                if local is None:
-                    continue  # dji_sdk publishes it only after set_local_pos_ref
-                _set_stamp(msg.header.stamp, stamp)
-                _vector(msg.point, local)
-            elif topic == 'velocity':
-                _set_stamp(msg.header.stamp, stamp)
-                _vector(msg.vector, data['velocity'])
-            elif topic == 'height_above_takeoff':
-                msg.data = float(data['height'][0])
-            else:
-                msg.data = int(data['status'][0])
-            self.published[topic] += 1
-            self._pub[topic].publish(msg)
-
-    def _publish_truth(self, stamp, data):
-        euler = data['euler']
-        if not all(math.isfinite(v) for v in data['position'] + euler):
-            return
-        self._truth_pub.publish(conversions.state_to_odometry(
-            data['position'], data['velocity'], euler, data['euler_rate'], stamp,
-            frame_id=FRAME_GROUND, child_frame_id=FRAME_BODY))
-        _set_stamp(self._wind_msg.header.stamp, stamp)
-        _vector(self._wind_msg.vector, data['wind'])
-        self._wind_pub.publish(self._wind_msg)
-        _set_stamp(self._inputs_msg.header.stamp, stamp)
-        u1, u2, u3, u4 = data['inputs']
-        wrench = self._inputs_msg.wrench
-        wrench.force.x, wrench.force.y, wrench.force.z = 0.0, 0.0, float(u1)
-        _vector(wrench.torque, (u2, u3, u4))
-        self._inputs_pub.publish(self._inputs_msg)
+        self._publishing.publish(samples, self._node_params['stamp_source'] == 'arrival',
+                                 self.tasks)
 
 
 def help_text():

@@ -46,11 +46,12 @@ like the sim node (same topic names, types and QoS: reliable, depth 10):
 
 roslibpy runs its Twisted reactor on a thread of its own: telemetry is converted and published
 from that thread; setpoints, timers and services run on the executor (a MultiThreadedExecutor,
-so a service waiting for dji_sdk never stalls the watchdog).
+so a service waiting for dji_sdk never stalls the watchdog). The parameter table and its checks
+are :mod:`quadrnn_ros.nodes.bridge_params`, the roslibpy connection
+:mod:`quadrnn_ros.nodes.bridge_link`.
 """
 
 import functools
-import sys
 import threading
 import time
 
@@ -58,7 +59,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped
 from quadrnn_ros.common import dji, rosbridge
 from quadrnn_ros.common.rosbridge import MessageError
-from quadrnn_ros.nodes import parameter_descriptor, run_node, usage
+from quadrnn_ros.nodes import declare_parameters, run_node, table_usage
+from quadrnn_ros.nodes.bridge_link import RosbridgeLink, stop_reactor
+from quadrnn_ros.nodes.bridge_params import (  # noqa: F401 - the schema, re-exported
+    check_values, PARAMETERS, SERVICES_HELP, STAMP_SOURCES)
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -67,71 +71,12 @@ from std_msgs.msg import Float32, UInt8
 from std_srvs.srv import SetBool, Trigger
 
 NODE_NAME = 'bridge'
-STAMP_SOURCES = ('manifold', 'arrival')
-
-SERVICES_HELP = """
-
-services: /bridge/obtain_authority (SetBool), /bridge/set_local_pos_ref, /bridge/takeoff,
-  /bridge/land, /bridge/go_home (Trigger), also as /dji_sdk/sdk_control_authority,
-  /dji_sdk/set_local_pos_ref, /dji_sdk/drone_task_control/{takeoff,land,go_home} (the sim's
-  names). Topics and timing: docs/deployment.md."""
-
-# name -> (default, description, (min, max) or None, read_only)
-PARAMETERS = {
-    'host': ('127.0.0.1', 'rosbridge_server host (the Manifold) name or address', None, True),
-    'port': (9090, 'rosbridge_server websocket port', (1, 65535), True),
-    'setpoint_timeout': (0.15, 'seconds without a valid setpoint from the controller, while '
-                         'authority is held, before the bridge sends the brake setpoint',
-                         (0.02, 2.0), True),
-    'brake_rate': (50.0, 'rate [Hz] of the watchdog check and of its brake setpoints',
-                   (5.0, 50.0), True),
-    'service_timeout': (5.0, 'seconds to wait for a dji_sdk service answer', (0.1, 60.0), True),
-    'time_sync_period': (1.0, 'seconds between /rosapi/get_time clock samples', (0.05, 60.0),
-                         True),
-    'time_sync_window': (8, 'clock samples kept; the one with the shortest round trip is used',
-                         (1, 256), True),
-    'stamp_source': ('manifold', "telemetry stamps: 'manifold' (the ROS 1 stamp moved into "
-                     "this machine's clock by the estimated offset) or 'arrival' (the time the "
-                     'bridge received it)', None, True),
-    'link_timeout': (0.5, 'seconds without any message from rosbridge before the link is '
-                     'dropped and reconnected', (0.05, 30.0), True),
-    'reconnect_initial_delay': (0.1, 'first reconnection delay [s] (doubles per attempt)',
-                                (0.01, 10.0), True),
-    'reconnect_max_delay': (2.0, 'longest reconnection delay [s]', (0.05, 600.0), True),
-    'max_message_bytes': (1_000_000, 'largest rosbridge message accepted [bytes]',
-                          (1024, 100_000_000), True),
-    'diagnostics_period': (1.0, '/diagnostics period [s]', (0.1, 60.0), True),
-    'log_period': (5.0, 'each kind of dropped message is logged at most once per this [s]',
-                   (0.1, 3600.0), True),
-}
-for _entry in rosbridge.TELEMETRY:
-    PARAMETERS['throttle_rate.' + _entry.key] = (
-        0, f'rosbridge throttle_rate of {_entry.topic} [ms between messages], 0 = every one',
-        (0, 10000), True)
-    PARAMETERS['queue_length.' + _entry.key] = (
-        0, f'rosbridge queue_length of {_entry.topic} (messages kept while throttled)',
-        (0, 1000), True)
 
 _MSG_CLASSES = {
     rosbridge.QUATERNION_STAMPED: QuaternionStamped, rosbridge.IMU: Imu,
     rosbridge.VECTOR3_STAMPED: Vector3Stamped, rosbridge.POINT_STAMPED: PointStamped,
     rosbridge.FLOAT32: Float32, rosbridge.UINT8: UInt8, rosbridge.JOY: Joy,
 }
-
-
-def check_values(values):
-    """Raise ValueError with a reason if the parameter values do not make a valid bridge."""
-    if not isinstance(values['host'], str) or not values['host'].strip():
-        raise ValueError('host must be a non-empty host name or address')
-    if values['stamp_source'] not in STAMP_SOURCES:
-        raise ValueError(f'stamp_source must be one of {list(STAMP_SOURCES)}, got '
-                         f"{values['stamp_source']!r}")
-    if values['reconnect_max_delay'] < values['reconnect_initial_delay']:
-        raise ValueError('reconnect_max_delay must be >= reconnect_initial_delay')
-    for name, (_, _, value_range, _) in PARAMETERS.items():
-        if value_range is not None and not value_range[0] <= values[name] <= value_range[1]:
-            raise ValueError(f'{name} must be in [{value_range[0]}, {value_range[1]}], got '
-                             f'{values[name]}')
 
 
 def _stamp(header, stamp_ns):
@@ -184,13 +129,10 @@ class BridgeNode(Node):
             ValueError: an invalid parameter value (the reason is given).
         """
         super().__init__(node_name, **kwargs)
-        for name, (default, description, value_range, read_only) in PARAMETERS.items():
-            self.declare_parameter(name, default, parameter_descriptor(
-                name, default, description, value_range, read_only))
+        values = declare_parameters(self, PARAMETERS)
         if self.get_parameter('use_sim_time').value:
             raise ValueError('the bridge stamps telemetry in wall-clock ROS time: '
                              'use_sim_time must be false')
-        values = {name: self.get_parameter(name).value for name in PARAMETERS}
         check_values(values)
         self._values = values
 
@@ -202,8 +144,6 @@ class BridgeNode(Node):
         self._received_at_diag = dict(self.received)
         self._diag_time = time.monotonic()
         self.status_messages = {}
-        self.connects = 0
-        self.link_losses = 0
         self.setpoints_forwarded = 0
         self.setpoints_rejected = 0
         self.brakes_sent = 0
@@ -211,13 +151,9 @@ class BridgeNode(Node):
         self._controller_active = False
         self._braking = False
         self._last_valid_setpoint = -float('inf')
-        self._last_rx = time.monotonic()
+        self._link = RosbridgeLink(values, self._lock, self.get_logger(), self._intake,
+                                   self._on_time_sync)
         self._seq = 0
-        self._call_id = 0
-        self._proto = None
-        self._link_state = 'connecting'
-        self._taken_proto = None  # the connection _on_ready last set up (reactor thread only)
-        self._closing = False
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self._pubs = {entry.topic: self.create_publisher(_MSG_CLASSES[entry.ros_type],
@@ -239,99 +175,22 @@ class BridgeNode(Node):
                                     callback_group=services)
         self.create_timer(1.0 / values['brake_rate'], self._on_watchdog)
         self.create_timer(values['time_sync_period'], self._on_time_sync)
-        self.create_timer(min(0.1, values['link_timeout'] / 2.0), self._on_link_check)
+        self.create_timer(min(0.1, values['link_timeout'] / 2.0), self._link.check)
         self.create_timer(values['diagnostics_period'], self._on_diagnostics)
-        self._connect()
+        self._link.connect()
         self.get_logger().info(f"bridge to rosbridge at {values['host']}:{values['port']}, "
                                f"stamps {values['stamp_source']}")
 
-    # -- connection -------------------------------------------------------------------------------
-    def _connect(self):
-        import roslibpy  # the Twisted reactor starts here, not at import of this module
-
-        self._roslibpy = roslibpy
-        ros = roslibpy.Ros(self._values['host'], self._values['port'])
-        factory = ros.factory
-        factory.initialDelay = self._values['reconnect_initial_delay']
-        factory.maxDelay = self._values['reconnect_max_delay']
-        factory.factor = 2.0
-        factory.resetDelay()
-        self._ros = ros
-        factory.manager.run()
-        # roslibpy.Ros has already queued the connection; it may open before handlers added
-        # from this thread exist (then its 'ready' would be missed and the link never used).
-        # Attach them on the reactor thread, where every factory event runs, and take a
-        # connection that is already open there.
-        from twisted.internet import reactor
-
-        reactor.callFromThread(self._attach, factory)
-
-    def _attach(self, factory):
-        """Reactor thread: follow the factory's connections, including one already open."""
-        factory.on('ready', self._on_ready)
-        factory.on('close', self._on_close)
-        # Now if already open, else once more at the first 'ready' (_on_ready takes a connection
-        # once). A handler of its own: roslibpy keys listeners by function, so passing
-        # self._on_ready here would replace the lasting one above with a one-shot one.
-        factory.on_ready(lambda proto: self._on_ready(proto))
-
-    def _on_ready(self, proto):
-        """Reactor thread: a connection opened; take its messages, subscribe, advertise."""
-        if self._closing or proto is self._taken_proto:
-            return
-        self._taken_proto = proto
-        original = proto.on_message
-
-        def on_message(payload):
-            self._intake(payload, proto, original)
-
-        proto.on_message = on_message
-        message = self._roslibpy.Message
-        for entry in rosbridge.TELEMETRY:
-            proto.send_ros_message(message({
-                'op': 'subscribe', 'id': f'subscribe:{entry.topic}', 'topic': entry.topic,
-                'type': entry.ros_type,
-                'throttle_rate': self._values['throttle_rate.' + entry.key],
-                'queue_length': self._values['queue_length.' + entry.key]}))
-        proto.send_ros_message(message({
-            'op': 'advertise', 'id': f'advertise:{dji.TOPIC_SETPOINT}',
-            'topic': dji.TOPIC_SETPOINT, 'type': rosbridge.SETPOINT_TYPE}))
-        with self._lock:
-            self._proto = proto
-            self._link_state = 'up'
-            self.connects += 1
-            self._last_rx = time.monotonic()
-        self.get_logger().info(f'rosbridge link up (connection {self.connects})')
-        self._on_time_sync()
-
-    def _on_close(self, proto):
-        """Reactor thread: the connection was lost; roslibpy reconnects with back-off."""
-        with self._lock:
-            was_up = self._proto is not None
-            self._proto = None
-            self._link_state = 'down'
-            if was_up:
-                self.link_losses += 1
-        if was_up and not self._closing:
-            self.get_logger().warning('rosbridge link lost; reconnecting')
-
-    def _on_link_check(self):
-        """Drop a connection that has gone silent, so that it is reconnected."""
-        proto = self._proto
-        if proto is None or time.monotonic() - self._last_rx <= self._values['link_timeout']:
-            return
-        self.get_logger().warning(f"no message from rosbridge for {self._values['link_timeout']}"
-                                  ' s; dropping the link', throttle_duration_sec=5.0)
-        with self._lock:
-            self._last_rx = time.monotonic()
-        from twisted.internet import reactor
-
-        reactor.callFromThread(proto.dropConnection, True)
-
+    # -- link -----------------------------------------------------------------------------------
     @property
     def link_up(self):
         """True while a rosbridge connection is open."""
-        return self._proto is not None
+        return self._link.proto is not None
+
+    connects = property(lambda self: self._link.connects,
+                        doc='Connections to rosbridge taken so far.')
+    link_losses = property(lambda self: self._link.losses,
+                           doc='Connections to rosbridge lost after they were taken.')
 
     @property
     def clock_offset_ns(self):
@@ -357,9 +216,9 @@ class BridgeNode(Node):
     # -- incoming ---------------------------------------------------------------------------------
     def _intake(self, payload, proto, original, depth=0):
         """Reactor thread: one websocket message from rosbridge."""
-        if self._closing or not self.context.ok():
+        if self._link.closing or not self.context.ok():
             return  # shutting down (Ctrl-C shuts the context down before the node is destroyed)
-        self._last_rx = time.monotonic()
+        self._link.last_rx = time.monotonic()
         try:
             message = rosbridge.parse_incoming(payload, self._values['max_message_bytes'])
             op = message['op']
@@ -407,7 +266,7 @@ class BridgeNode(Node):
     # -- clock ------------------------------------------------------------------------------------
     def _on_time_sync(self):
         """Send one /rosapi/get_time call; its answer adds a clock sample."""
-        proto = self._proto
+        proto = self._link.proto
         if proto is None:
             return
         t0 = self._now_ns()
@@ -424,15 +283,7 @@ class BridgeNode(Node):
         def errback(values):
             self._drop('time', f'/rosapi/get_time failed: {values}')
 
-        self._send_call(proto, rosbridge.SERVICE_GET_TIME, {}, callback, errback)
-
-    def _send_call(self, proto, service, args, callback, errback):
-        with self._lock:
-            self._call_id += 1
-            call_id = f'call_service:{service}:{self._call_id}'
-        proto.send_ros_service_request(self._roslibpy.Message({
-            'op': 'call_service', 'id': call_id, 'service': service, 'args': args}),
-            callback, errback)
+        self._link.call(proto, rosbridge.SERVICE_GET_TIME, {}, callback, errback)
 
     # -- setpoints --------------------------------------------------------------------------------
     def _remote_stamp_ns(self, stamp_ns):
@@ -459,12 +310,11 @@ class BridgeNode(Node):
             self.setpoints_forwarded += 1
 
     def _send_setpoint(self, body):
-        proto = self._proto
+        proto = self._link.proto
         if proto is None:
             return False
         self._seq += 1
-        proto.send_ros_message(self._roslibpy.Message({
-            'op': 'publish', 'topic': dji.TOPIC_SETPOINT, 'msg': body}))
+        self._link.send(proto, {'op': 'publish', 'topic': dji.TOPIC_SETPOINT, 'msg': body})
         return True
 
     def _on_watchdog(self):
@@ -486,7 +336,7 @@ class BridgeNode(Node):
     # -- services ---------------------------------------------------------------------------------
     def call_dji(self, service, args, what):
         """Call a dji_sdk service over rosbridge and wait; return ``(success, message)``."""
-        proto = self._proto
+        proto = self._link.proto
         if proto is None:
             return False, f'{what}: the rosbridge link is down'
         done = threading.Event()
@@ -500,7 +350,7 @@ class BridgeNode(Node):
             box['error'] = values
             done.set()
 
-        self._send_call(proto, service, args, callback, errback)
+        self._link.call(proto, service, args, callback, errback)
         timeout = self._values['service_timeout']
         if not done.wait(timeout):
             return False, f'{what}: no answer from {service} within {timeout} s'
@@ -557,9 +407,9 @@ class BridgeNode(Node):
             offset, rtt = self._sync.offset_ns, self._sync.rtt_ns
             latest_rtt = self._sync.latest_rtt_ns
             drops = dict(self._drops.counts)
-            state = self._link_state
+            state = self._link.state
             samples = self._sync.count
-            silence = now - self._last_rx
+            silence = now - self._link.last_rx
         if state != 'up':
             level, text = DiagnosticStatus.ERROR, f'link {state}'
         elif offset is None and self._values['stamp_source'] == 'manifold':
@@ -597,33 +447,19 @@ class BridgeNode(Node):
 
     def destroy_node(self):
         """Stop reconnecting, close the link, then destroy the node."""
-        self._closing = True
-        ros = getattr(self, '_ros', None)
-        if ros is not None:
-            from twisted.internet import reactor
-
-            # Twisted is not thread-safe: the connector belongs to the reactor thread.
-            reactor.callFromThread(ros.factory.stopTrying)
-            proto = self._proto
-            self._proto = None
-            if proto is not None:
-                proto.send_close()
+        link = getattr(self, '_link', None)
+        if link is not None:
+            link.close()
         return super().destroy_node()
 
 
 def help_text():
     """Return the ``--help`` text: usage, every parameter with its default, the services."""
-    text = usage(NODE_NAME, [(name, spec[0], spec[1]) for name, spec in PARAMETERS.items()],
-                 "Carry the M100's dji_sdk 3.8.1 telemetry, setpoints and bring-up services "
-                 'between rosbridge_server on the Manifold (ROS 1) and ROS 2, same names.')
+    text = table_usage(NODE_NAME, PARAMETERS,
+                       "Carry the M100's dji_sdk 3.8.1 telemetry, setpoints and bring-up "
+                       'services between rosbridge_server on the Manifold (ROS 1) and ROS 2, '
+                       'same names.')
     return text + SERVICES_HELP
-
-
-def _stop_reactor():
-    """Stop roslibpy's Twisted reactor thread if this process started it."""
-    reactor = sys.modules.get('twisted.internet.reactor')
-    if reactor is not None and reactor.running:
-        reactor.callFromThread(reactor.stop)
 
 
 def main(argv=None):
@@ -637,7 +473,7 @@ def main(argv=None):
         return run_node(BridgeNode, NODE_NAME, argv, help_text(),
                         functools.partial(MultiThreadedExecutor, num_threads=3))
     finally:
-        _stop_reactor()
+        stop_reactor()
 
 
 if __name__ == '__main__':

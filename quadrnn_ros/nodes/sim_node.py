@@ -42,6 +42,9 @@ starts hovering with authority and the local reference already in place.
 Stamps: ``stamp_source: arrival`` (default) stamps a message with the simulated time it reaches
 the companion computer, as dji_sdk stamps with ``ros::Time::now()`` on reception (latency is
 then invisible in the stamp); ``sample`` stamps with the time the vehicle was measured.
+
+The node's own settings are :mod:`quadrnn_ros.nodes.sim_params`; the publishers and the
+messages they carry :mod:`quadrnn_ros.nodes.sim_publishers`.
 """
 
 import math

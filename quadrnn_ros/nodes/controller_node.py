@@ -182,18 +182,17 @@ class ControllerNode(Node):
 
     # -- subscriptions ----------------------------------------------------------------------------
     def _on_position(self, msg):
-        self._state_arrival_ns = time.perf_counter_ns()
-        sample = Sample(conversions.vector3_to_array(msg.point),
-                        conversions.stamp_to_seconds(msg.header.stamp))
-        self.measurements.position = sample
-        self.supervisor.note_sample('position', *sample)
+        self._on_vector('position', msg.point, msg.header.stamp)
 
     def _on_velocity(self, msg):
+        self._on_vector('velocity', msg.vector, msg.header.stamp)
+
+    def _on_vector(self, name, vector, stamp):
+        """Store the ENU ``name`` ('position' or 'velocity') measured at ``stamp``."""
         self._state_arrival_ns = time.perf_counter_ns()
-        sample = Sample(conversions.vector3_to_array(msg.vector),
-                        conversions.stamp_to_seconds(msg.header.stamp))
-        self.measurements.velocity = sample
-        self.supervisor.note_sample('velocity', *sample)
+        sample = Sample(conversions.vector3_to_array(vector), conversions.stamp_to_seconds(stamp))
+        setattr(self.measurements, name, sample)
+        self.supervisor.note_sample(name, *sample)
 
     def _on_attitude(self, msg):
         self._state_arrival_ns = time.perf_counter_ns()

@@ -27,7 +27,8 @@ What it does, in order, on each tick:
    engagement: from the measured roll and pitch at engagement (on enable, after a brake, after a
    parameter change, which rebuilds the supervisor and needs an enable), from the last command
    after :meth:`reset_observer` or a brake shorter than 0.1 s, the roll and pitch commands move
-   at no more than ``tilt_slew_rate`` [rad/s] until they meet the law's.
+   at no more than ``tilt_slew_rate`` [rad/s] until they meet the law's
+   (:mod:`quadrnn_ros.control.bumpless`, with the warm start of the robust term).
 2. State validity. Position, velocity and attitude (and, with ``require_in_air``, the flight
    status) must be present, finite, plausible (``max_position``, ``max_speed``) and younger
    than ``state_timeout`` (a stamp more than ``state_timeout`` ahead of ``t`` is invalid too).
@@ -75,9 +76,11 @@ import math
 import numpy as np
 
 from quadrnn_ros.common import dji
-from quadrnn_ros.common.rotations import thrust_direction, wrap_angle
+from quadrnn_ros.common.rotations import wrap_angle
 from quadrnn_ros.control import envelope
 from quadrnn_ros.control.backstepping import PositionBackstepping
+from quadrnn_ros.control.bumpless import (  # noqa: F401 - WARM_START_MAX_SPEED, re-exported
+    TiltSlew, warm_start, WARM_START_MAX_SPEED)
 from quadrnn_ros.control.contract import Limits
 from quadrnn_ros.control.pid import PIDPositionLaw
 from quadrnn_ros.control.reference_shaper import ReferenceShaper
@@ -98,15 +101,6 @@ MODE_FAILSAFE = 'failsafe'
 #: again (bumpless reset). The vertical part, the hover thrust, is kept.
 TRIM_DECAY_TIME = 5.0
 _TRIM_DECAYS = np.array([1.0, 1.0, 0.0])
-
-
-#: Age [s] of the last flown command below which engaging slews from it rather than from the
-#: measured attitude (a brake of a tick or two: the attitude loop still tracks that command).
-_SLEW_FROM_LAST_COMMAND = 0.1
-#: Largest measured speed [m/s] at which the first engagement reads the measured tilt as the
-#: trim of a hover (the warm start of the robust term, ``warm_start``): a vehicle that
-#: manoeuvres tilts to accelerate, not only against a disturbance.
-WARM_START_MAX_SPEED = 0.5
 
 
 def _float32_inward(angle):
@@ -173,9 +167,7 @@ class OffboardSupervisor:
         self._trim = np.zeros(3)        # compensation [m/s^2] kept across observer resets
         self._compensation = np.zeros(3)  # the observer's d_hat + Delta of the last law call
         self._last_e2 = np.zeros(3)     # the law's e2 [m/s] of the last call
-        # (t or None, roll, pitch) the slew limiter starts from; None: not limiting
-        self._slew = None
-        self._last_tilt = None          # (t, roll, pitch) of the last flown setpoint
+        self._tilt_slew = TiltSlew(self.config)
         # The robust term starts from the measured hover tilt on the first engagement only.
         self._warm_start_pending = bool(self.config.warm_start)
 
@@ -274,8 +266,8 @@ class OffboardSupervisor:
                 self._trim = np.clip(self._trim + self._compensation - fresh,
                                      -MAX_ESTIMATED_ACCELERATION, MAX_ESTIMATED_ACCELERATION)
             self._compensation = fresh
-        if self._active and not self._failsafe and self._last_tilt is not None:
-            self._slew = self._last_tilt
+        if self._active and not self._failsafe:
+            self._tilt_slew.restart()
 
     def note_sample(self, name, value, stamp):
         """Record one received sample of ``name`` ('position', 'velocity' or 'euler').
@@ -374,43 +366,11 @@ class OffboardSupervisor:
         self.shaper.engage(t, position, euler[2], reference)
         if self._warm_start_pending:
             self._warm_start_pending = False
-            self._warm_start(velocity, euler)
+            warm_start(self.law, self.nominal.gravity, velocity, euler, self._last_e2)
         self._last_law_t = None
-        last = self._last_tilt
-        if last is not None and 0.0 <= t - last[0] <= _SLEW_FROM_LAST_COMMAND:
-            # A short brake: the attitude loop still tracks the last command (the measured
-            # attitude lags it), so carry on from that command.
-            self._slew = last
-        else:
-            self._slew = (None, float(euler[0]), float(euler[1]))
+        self._tilt_slew.engage(t, euler)
         self._active = True
         self._failsafe = False
-
-    def _warm_start(self, velocity, euler):
-        """Start Delta's horizontal part at the disturbance a still hover leans against.
-
-        Hovering still (zero acceleration), the thrust balances gravity plus the horizontal
-        disturbance: along the measured thrust direction ``b3`` (ENU) it gives a horizontal
-        acceleration ``g b3_xy / b3_z`` [m/s^2], so the disturbance is its negative; the law
-        subtracts ``d_hat + Delta`` from its commanded acceleration, so Delta_xy starts at
-        ``-g b3_xy / b3_z - d_hat_xy`` (within ``delta_bound``). Only for the ``'rnn'`` law
-        with its robust term, and only when the measured speed is below
-        :data:`WARM_START_MAX_SPEED` (else the tilt also holds an acceleration).
-        """
-        observer = self.law.observer
-        if observer is None or not getattr(self.law, 'robust', False):
-            return
-        speed = float(np.linalg.norm(velocity))
-        if not (math.isfinite(speed) and speed < WARM_START_MAX_SPEED):
-            return
-        b3 = np.asarray(thrust_direction(float(euler[0]), float(euler[1]), float(euler[2])))
-        if not (np.isfinite(b3).all() and b3[2] > 0.0):
-            return
-        held = -self.nominal.gravity * b3[:2] / b3[2] - observer.estimate(self._last_e2)[:2]
-        bound = min(observer.config.delta_bound, observer.config.weight_bound)
-        delta = observer.delta.copy()
-        delta[:2] = np.clip(held, -bound, bound)
-        observer.delta = delta
 
     def _fly(self, t, position, velocity, euler, reference, diag):
         cfg = self.config
@@ -429,7 +389,7 @@ class OffboardSupervisor:
         if self.law.observer is not None:
             self._compensation = cmd.d_hat + cmd.delta
             self._last_e2 = np.array(cmd.e2, dtype=float)
-        roll, pitch = self._slew_tilt(t, float(cmd.roll), float(cmd.pitch))
+        roll, pitch = self._tilt_slew.limit(t, float(cmd.roll), float(cmd.pitch))
         saturated = bool(cmd.saturated) or cfg.thrust_map.saturated(cmd.thrust)
         if self._yaw_angle_mode:
             yaw = wrap_angle(float(ref.yaw))
@@ -471,27 +431,8 @@ class OffboardSupervisor:
         tilt = math.acos(max(-1.0, min(1.0, math.cos(setpoint.roll) * math.cos(setpoint.pitch))))
         if tilt > cfg.tilt_max * (1.0 + FLOAT32_TOLERANCE):
             return self._brake(diag, f'tilt {math.degrees(tilt):.1f} deg beyond the limit')
-        self._last_tilt = (t, body_tilt[0], body_tilt[1])
+        self._tilt_slew.flown(t, body_tilt[0], body_tilt[1])
         return StepResult(setpoint, diag)
-
-    def _slew_tilt(self, t, roll, pitch):
-        """Limit the roll and pitch commands [rad] to tilt_slew_rate from the slew start.
-
-        Returns the commands to fly; the limiter lets go once both meet the law's.
-        """
-        if self._slew is None or not (math.isfinite(roll) and math.isfinite(pitch)):
-            return roll, pitch
-        last_t, last_roll, last_pitch = self._slew
-        cfg = self.config
-        dt = cfg.period if last_t is None else min(max(t - last_t, 0.0), cfg.max_dt)
-        step = cfg.tilt_slew_rate * dt
-        slewed_roll = min(max(roll, last_roll - step), last_roll + step)
-        slewed_pitch = min(max(pitch, last_pitch - step), last_pitch + step)
-        if slewed_roll == roll and slewed_pitch == pitch:
-            self._slew = None
-        else:
-            self._slew = (t, slewed_roll, slewed_pitch)
-        return slewed_roll, slewed_pitch
 
     @property
     def gps_health(self):

@@ -9,7 +9,9 @@ message, on the same clock as ``t``) and the latest reference; the supervisor re
 
 It is the mode machine; the measurement checks and the state prediction are its
 :class:`~quadrnn_ros.control.state_monitor.StateMonitor`, the commanded reference (extrapolation,
-hold, hover point, ramp) its :class:`~quadrnn_ros.control.reference_shaper.ReferenceShaper`.
+hold, hover point, ramp) its :class:`~quadrnn_ros.control.reference_shaper.ReferenceShaper`; its
+inputs and outputs (:class:`Sample`, :class:`Measurements`, :class:`Diagnostics`,
+:class:`StepResult`) are defined in :mod:`quadrnn_ros.control.supervisor_io` and re-exported here.
 
 What it does, in order, on each tick:
 
@@ -25,7 +27,8 @@ What it does, in order, on each tick:
    engagement: from the measured roll and pitch at engagement (on enable, after a brake, after a
    parameter change, which rebuilds the supervisor and needs an enable), from the last command
    after :meth:`reset_observer` or a brake shorter than 0.1 s, the roll and pitch commands move
-   at no more than ``tilt_slew_rate`` [rad/s] until they meet the law's.
+   at no more than ``tilt_slew_rate`` [rad/s] until they meet the law's
+   (:mod:`quadrnn_ros.control.bumpless`, with the warm start of the robust term).
 2. State validity. Position, velocity and attitude (and, with ``require_in_air``, the flight
    status) must be present, finite, plausible (``max_position``, ``max_speed``) and younger
    than ``state_timeout`` (a stamp more than ``state_timeout`` ahead of ``t`` is invalid too).
@@ -67,16 +70,17 @@ What it does, in order, on each tick:
    never leaves.
 """
 
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 import math
-from typing import NamedTuple, Optional
 
 import numpy as np
 
 from quadrnn_ros.common import dji
-from quadrnn_ros.common.rotations import thrust_direction, wrap_angle
+from quadrnn_ros.common.rotations import wrap_angle
 from quadrnn_ros.control import envelope
 from quadrnn_ros.control.backstepping import PositionBackstepping
+from quadrnn_ros.control.bumpless import (  # noqa: F401 - WARM_START_MAX_SPEED, re-exported
+    TiltSlew, warm_start, WARM_START_MAX_SPEED)
 from quadrnn_ros.control.contract import Limits
 from quadrnn_ros.control.pid import PIDPositionLaw
 from quadrnn_ros.control.reference_shaper import ReferenceShaper
@@ -85,119 +89,18 @@ from quadrnn_ros.control.state_monitor import (FLOAT32_TOLERANCE, MAX_ESTIMATED_
                                                StateMonitor)
 from quadrnn_ros.control.supervisor_config import (CONTROLLER_KINDS, REAL_DRONE_RNN,
                                                    SupervisorConfig)
-
+from quadrnn_ros.control.supervisor_io import Diagnostics, Measurements, Sample, StepResult
 
 MODE_DISABLED = 'disabled'
 MODE_WAITING = 'waiting'
 MODE_ACTIVE = 'active'
 MODE_FAILSAFE = 'failsafe'
 
-# Shared read-only defaults (never written to).
-_ZERO3 = np.zeros(3)
-_ZERO3.flags.writeable = False
-_NAN3 = np.full(3, math.nan)
-_NAN3.flags.writeable = False
 #: Time constant [s] over which the horizontal part of the compensation an observer had
 #: learned, handed over to a trim on reset_observer, decays while the reset observer learns it
 #: again (bumpless reset). The vertical part, the hover thrust, is kept.
 TRIM_DECAY_TIME = 5.0
 _TRIM_DECAYS = np.array([1.0, 1.0, 0.0])
-
-
-#: Age [s] of the last flown command below which engaging slews from it rather than from the
-#: measured attitude (a brake of a tick or two: the attitude loop still tracks that command).
-_SLEW_FROM_LAST_COMMAND = 0.1
-#: Largest measured speed [m/s] at which the first engagement reads the measured tilt as the
-#: trim of a hover (the warm start of the robust term, ``warm_start``): a vehicle that
-#: manoeuvres tilts to accelerate, not only against a disturbance.
-WARM_START_MAX_SPEED = 0.5
-
-
-class Sample(NamedTuple):
-    """A measurement or reference with the stamp [s] of the message that carried it."""
-
-    value: object
-    stamp: float
-
-
-@dataclass
-class Measurements:
-    """Latest measurements, each a :class:`Sample` or None until the first message.
-
-    Attributes:
-        position: (3,) [m] ENU.
-        velocity: (3,) [m/s] ENU.
-        euler: (3,) ZYX (roll, pitch, yaw) [rad], body FLU -> world ENU.
-        euler_rate: (3,) Euler-angle rates [rad/s] (not needed by the position law).
-        flight_status: int, dji_sdk flight status (3 = in air on the M100).
-        gps_health: int 0..5, ``/dji_sdk/gps_health``; below 3 the M100 cannot fly DJI's
-            horizontal-velocity brake, so the failsafe holds a level attitude instead.
-
-    """
-
-    position: Optional[Sample] = None
-    velocity: Optional[Sample] = None
-    euler: Optional[Sample] = None
-    euler_rate: Optional[Sample] = None
-    flight_status: Optional[Sample] = None
-    gps_health: Optional[Sample] = None
-
-
-@dataclass
-class Diagnostics:
-    """What one tick decided, for the tuning topics and /diagnostics.
-
-    Attributes:
-        t: tick time [s].
-        mode: 'disabled', 'waiting', 'active' or 'failsafe'.
-        reason: why the mode is what it is (human-readable).
-        reference_source: 'live', 'held', 'hover' or '' (not active).
-        ramping: True while the reference ramp offset is not yet zero.
-        saturated: thrust or tilt limit active on this tick (adaptation frozen).
-        thrust_newtons: the law's collective thrust [N] (nan when not active).
-        position_error: e1 = x - x_ref [m] ENU (nan when not active).
-        velocity_error: e2 [m/s] ENU (nan when not active).
-        uncertainty_estimate: observer's D_hat [m/s^2] ENU (zeros for classical).
-        robust_term: Delta_hat [m/s^2] ENU (zeros for classical).
-        thrust_vector: u_p [N] ENU after the limits.
-        reference_position: the commanded reference position [m] ENU.
-        weight_norms: observer norms, keys of dji.WEIGHT_NORMS_LAYOUT (empty for classical).
-        state_ages: age [s] of each measurement at t (nan when missing).
-        reference_age: age [s] of the reference at t (nan when missing).
-        failsafe_activations: number of entries into failsafe since construction.
-        nonfinite_rejected: number of ticks whose setpoint was non-finite and braked instead.
-        observer_resets: number of times non-finite observer weights forced a reset.
-        reference_rejected: why the latest reference was not used ('' when it was, or none).
-
-    """
-
-    t: float
-    mode: str
-    reason: str
-    reference_source: str = ''
-    ramping: bool = False
-    saturated: bool = False
-    thrust_newtons: float = math.nan
-    position_error: np.ndarray = field(default_factory=lambda: _NAN3)
-    velocity_error: np.ndarray = field(default_factory=lambda: _NAN3)
-    uncertainty_estimate: np.ndarray = field(default_factory=lambda: _ZERO3)
-    robust_term: np.ndarray = field(default_factory=lambda: _ZERO3)
-    thrust_vector: np.ndarray = field(default_factory=lambda: _ZERO3)
-    reference_position: np.ndarray = field(default_factory=lambda: _NAN3)
-    weight_norms: dict = field(default_factory=dict)
-    state_ages: dict = field(default_factory=dict)
-    reference_age: float = math.nan
-    failsafe_activations: int = 0
-    nonfinite_rejected: int = 0
-    observer_resets: int = 0
-    reference_rejected: str = ''
-
-
-class StepResult(NamedTuple):
-    """Output of one tick: the setpoint to publish (None: publish nothing) and diagnostics."""
-
-    setpoint: Optional[dji.Setpoint]
-    diagnostics: Diagnostics
 
 
 def _float32_inward(angle):
@@ -210,6 +113,17 @@ def _float32_inward(angle):
     if abs(float(single)) > abs(angle):
         single = np.nextafter(single, np.float32(0.0))
     return float(single)
+
+
+def _too_soon(t, last, interval, what):
+    """Return why a command at ``t`` [s] is refused, or None.
+
+    Refused when it comes within ``interval`` [s] of the ``last`` accepted one (None: none yet).
+    """
+    if last is not None and math.isfinite(t) and 0.0 <= t - last < interval:
+        return (f'refused: {t - last:.2f} s since the last {what}, at most one per '
+                f'{interval:g} s')
+    return None
 
 
 class OffboardSupervisor:
@@ -253,9 +167,7 @@ class OffboardSupervisor:
         self._trim = np.zeros(3)        # compensation [m/s^2] kept across observer resets
         self._compensation = np.zeros(3)  # the observer's d_hat + Delta of the last law call
         self._last_e2 = np.zeros(3)     # the law's e2 [m/s] of the last call
-        # (t or None, roll, pitch) the slew limiter starts from; None: not limiting
-        self._slew = None
-        self._last_tilt = None          # (t, roll, pitch) of the last flown setpoint
+        self._tilt_slew = TiltSlew(self.config)
         # The robust term starts from the measured hover tilt on the first engagement only.
         self._warm_start_pending = bool(self.config.warm_start)
 
@@ -303,11 +215,10 @@ class OffboardSupervisor:
                            "the autopilot's)")
         if enabled == self.enabled:
             return True, 'already ' + ('enabled' if enabled else 'disabled')
-        interval = self.config.min_toggle_interval
-        last = self._last_toggle_t
-        if last is not None and math.isfinite(t) and 0.0 <= t - last < interval:
-            return False, (f'refused: {t - last:.2f} s since the last enable/disable change, '
-                           f'at most one per {interval:g} s')
+        refusal = _too_soon(t, self._last_toggle_t, self.config.min_toggle_interval,
+                            'enable/disable change')
+        if refusal is not None:
+            return False, refusal
         self._last_toggle_t = t
         if not enabled:
             self.landed = False
@@ -326,11 +237,10 @@ class OffboardSupervisor:
         t = float(t)
         if self.law.observer is None:
             return False, f'the {self.config.controller} law has no observer'
-        interval = self.config.min_reset_interval
-        last = self._last_reset_t
-        if last is not None and math.isfinite(t) and 0.0 <= t - last < interval:
-            return False, (f'refused: {t - last:.2f} s since the last observer reset, at most '
-                           f'one per {interval:g} s')
+        refusal = _too_soon(t, self._last_reset_t, self.config.min_reset_interval,
+                            'observer reset')
+        if refusal is not None:
+            return False, refusal
         self._last_reset_t = t
         self.reset_observer()
         return True, 'observer reset to its initial weights (learned compensation kept as a trim)'
@@ -356,8 +266,8 @@ class OffboardSupervisor:
                 self._trim = np.clip(self._trim + self._compensation - fresh,
                                      -MAX_ESTIMATED_ACCELERATION, MAX_ESTIMATED_ACCELERATION)
             self._compensation = fresh
-        if self._active and not self._failsafe and self._last_tilt is not None:
-            self._slew = self._last_tilt
+        if self._active and not self._failsafe:
+            self._tilt_slew.restart()
 
     def note_sample(self, name, value, stamp):
         """Record one received sample of ``name`` ('position', 'velocity' or 'euler').
@@ -456,43 +366,11 @@ class OffboardSupervisor:
         self.shaper.engage(t, position, euler[2], reference)
         if self._warm_start_pending:
             self._warm_start_pending = False
-            self._warm_start(velocity, euler)
+            warm_start(self.law, self.nominal.gravity, velocity, euler, self._last_e2)
         self._last_law_t = None
-        last = self._last_tilt
-        if last is not None and 0.0 <= t - last[0] <= _SLEW_FROM_LAST_COMMAND:
-            # A short brake: the attitude loop still tracks the last command (the measured
-            # attitude lags it), so carry on from that command.
-            self._slew = last
-        else:
-            self._slew = (None, float(euler[0]), float(euler[1]))
+        self._tilt_slew.engage(t, euler)
         self._active = True
         self._failsafe = False
-
-    def _warm_start(self, velocity, euler):
-        """Start Delta's horizontal part at the disturbance a still hover leans against.
-
-        Hovering still (zero acceleration), the thrust balances gravity plus the horizontal
-        disturbance: along the measured thrust direction ``b3`` (ENU) it gives a horizontal
-        acceleration ``g b3_xy / b3_z`` [m/s^2], so the disturbance is its negative; the law
-        subtracts ``d_hat + Delta`` from its commanded acceleration, so Delta_xy starts at
-        ``-g b3_xy / b3_z - d_hat_xy`` (within ``delta_bound``). Only for the ``'rnn'`` law
-        with its robust term, and only when the measured speed is below
-        :data:`WARM_START_MAX_SPEED` (else the tilt also holds an acceleration).
-        """
-        observer = self.law.observer
-        if observer is None or not getattr(self.law, 'robust', False):
-            return
-        speed = float(np.linalg.norm(velocity))
-        if not (math.isfinite(speed) and speed < WARM_START_MAX_SPEED):
-            return
-        b3 = np.asarray(thrust_direction(float(euler[0]), float(euler[1]), float(euler[2])))
-        if not (np.isfinite(b3).all() and b3[2] > 0.0):
-            return
-        held = -self.nominal.gravity * b3[:2] / b3[2] - observer.estimate(self._last_e2)[:2]
-        bound = min(observer.config.delta_bound, observer.config.weight_bound)
-        delta = observer.delta.copy()
-        delta[:2] = np.clip(held, -bound, bound)
-        observer.delta = delta
 
     def _fly(self, t, position, velocity, euler, reference, diag):
         cfg = self.config
@@ -511,7 +389,7 @@ class OffboardSupervisor:
         if self.law.observer is not None:
             self._compensation = cmd.d_hat + cmd.delta
             self._last_e2 = np.array(cmd.e2, dtype=float)
-        roll, pitch = self._slew_tilt(t, float(cmd.roll), float(cmd.pitch))
+        roll, pitch = self._tilt_slew.limit(t, float(cmd.roll), float(cmd.pitch))
         saturated = bool(cmd.saturated) or cfg.thrust_map.saturated(cmd.thrust)
         if self._yaw_angle_mode:
             yaw = wrap_angle(float(ref.yaw))
@@ -553,27 +431,8 @@ class OffboardSupervisor:
         tilt = math.acos(max(-1.0, min(1.0, math.cos(setpoint.roll) * math.cos(setpoint.pitch))))
         if tilt > cfg.tilt_max * (1.0 + FLOAT32_TOLERANCE):
             return self._brake(diag, f'tilt {math.degrees(tilt):.1f} deg beyond the limit')
-        self._last_tilt = (t, body_tilt[0], body_tilt[1])
+        self._tilt_slew.flown(t, body_tilt[0], body_tilt[1])
         return StepResult(setpoint, diag)
-
-    def _slew_tilt(self, t, roll, pitch):
-        """Limit the roll and pitch commands [rad] to tilt_slew_rate from the slew start.
-
-        Returns the commands to fly; the limiter lets go once both meet the law's.
-        """
-        if self._slew is None or not (math.isfinite(roll) and math.isfinite(pitch)):
-            return roll, pitch
-        last_t, last_roll, last_pitch = self._slew
-        cfg = self.config
-        dt = cfg.period if last_t is None else min(max(t - last_t, 0.0), cfg.max_dt)
-        step = cfg.tilt_slew_rate * dt
-        slewed_roll = min(max(roll, last_roll - step), last_roll + step)
-        slewed_pitch = min(max(pitch, last_pitch - step), last_pitch + step)
-        if slewed_roll == roll and slewed_pitch == pitch:
-            self._slew = None
-        else:
-            self._slew = (t, slewed_roll, slewed_pitch)
-        return slewed_roll, slewed_pitch
 
     @property
     def gps_health(self):

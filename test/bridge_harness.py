@@ -27,6 +27,7 @@ from quadrnn_ros.tools.cli import stop_process
 import rclpy
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
+from ros_helpers import Spinner
 from rosbridge_server import DELIVERED_PATH, RemoteServer
 from sensor_msgs.msg import Joy
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -110,15 +111,7 @@ class Flight:
         self.executor = MultiThreadedExecutor(num_threads=4, context=context)
         for node in self.nodes:
             self.executor.add_node(node)
-        self._spinning = True
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        # spin_once in a loop rather than spin(): MultiThreadedExecutor.shutdown() destroys its
-        # guard condition without waiting for a spinning thread, so the thread stops first.
-        while self._spinning:
-            self.executor.spin_once(timeout_sec=0.05)
+        self._spinner = Spinner(self.executor)
 
     def _on_reference(self, msg):
         reference, stamp = conversions.msg_to_reference(msg)
@@ -185,8 +178,7 @@ class Flight:
         """Stop the executor, destroy the nodes, stop the processes and the server."""
         for process in self.processes:
             stop_process(process)
-        self._spinning = False
-        self._thread.join(5.0)  # no callback may run on a destroyed node
+        self._spinner.stop()
         time.sleep(0.2)  # nor one still running on the executor's worker threads
         self.executor.shutdown(timeout_sec=5.0)
         for node in self.nodes:

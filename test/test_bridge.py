@@ -9,13 +9,13 @@ import json
 import math
 import subprocess
 import sys
-import threading
 import time
 
 from hypothesis import given, strategies as st
 import pytest
 from quadrnn_ros.common import dji, rosbridge
 from quadrnn_ros.common.rosbridge import MessageError
+from ros_helpers import Spinner
 from rosbridge_server import M100, RosbridgeServer
 
 NANO = 1_000_000_000
@@ -328,14 +328,7 @@ class Bridged:
         self.executor = MultiThreadedExecutor(num_threads=3, context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe)
-        self.spinning = True
-        self.thread = threading.Thread(target=self.spin, daemon=True)
-        self.thread.start()
-
-    def spin(self):
-        # Not executor.spin(): see bridge_harness.Flight._spin.
-        while self.spinning:
-            self.executor.spin_once(timeout_sec=0.05)
+        self.spinner = Spinner(self.executor)
 
     def wait_for(self, predicate, timeout=10.0, what='condition'):
         deadline = time.monotonic() + timeout
@@ -354,8 +347,7 @@ class Bridged:
             self.probe.destroy_client(client)
 
     def close(self):
-        self.spinning = False
-        self.thread.join(5.0)  # no callback may run on a destroyed node
+        self.spinner.stop()
         time.sleep(0.2)  # nor one still running on the executor's worker threads
         self.executor.shutdown(timeout_sec=5.0)
         self.node.destroy_node()

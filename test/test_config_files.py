@@ -67,15 +67,23 @@ def test_the_realistic_plant_file_is_the_preset_and_the_sil_default():
         sil_config.package_params_files('sim', 'kind')
 
 
-def _documented_defaults(heading):
-    """Return {name: default text} of the parameter table under ``heading`` in interfaces.md."""
+#: The header every parameter table in docs/interfaces.md has.
+TABLE_HEADER = '| name | default | range | read-only | description |'
+
+
+def _documented_table(heading):
+    """Return {name: (default text, read-only)} of the table under ``heading`` in interfaces.md."""
     import re
     text = (CONFIG.parent / 'docs' / 'interfaces.md').read_text(encoding='utf-8')
     start = text.index('| name | default |', text.index(heading))
+    lines = text[start:text.index('\n\n', start)].split('\n')
+    assert lines[0] == TABLE_HEADER, heading
     rows = {}
-    for line in text[start:text.index('\n\n', start)].split('\n')[2:]:
-        match = re.match(r'\| `([^`]+)` \| `([^`]*)`', line)
-        rows[match.group(1)] = match.group(2).split(' (')[0]   # '34 (0x22)' -> '34'
+    for line in lines[2:]:
+        match = re.match(r'\| `([^`]+)` \| `([^`]*)`[^|]* \|[^|]*\| (yes|) \|', line)
+        assert match, line
+        # '34 (0x22)' -> '34'
+        rows[match.group(1)] = (match.group(2).split(' (')[0], match.group(3) == 'yes')
     return rows
 
 
@@ -84,10 +92,10 @@ def test_the_parameter_tables_in_the_docs_match_the_nodes(node):
     """docs/interfaces.md lists every parameter of the node with the node's default."""
     import importlib
     table = importlib.import_module(f'quadrnn_ros.nodes.{node}_node').PARAMETERS
-    rows = _documented_defaults(f'### Parameters (`config/{node}.yaml`')
+    rows = _documented_table(f'### Parameters (`config/{node}.yaml`')
     assert set(rows) == set(table)
-    for name, (default, *_) in table.items():
-        assert rows[name] == str(default), name
+    for name, (default, _, _, read_only) in table.items():
+        assert rows[name] == (str(default), read_only), name
 
 
 def _sim_parameters(name):
@@ -124,21 +132,24 @@ def test_the_controller_limits_stay_within_the_sims(name):
 
 
 def test_the_sim_parameter_table_in_the_docs_matches_the_node():
-    """docs/interfaces.md lists every sim parameter with its default (YAML-like values).
+    """docs/interfaces.md lists every sim parameter with its default and read-only flag.
 
-    Rows ``<topic>.X`` stand for the same setting of each telemetry topic; angles are given in
+    Defaults are written as YAML-like values. Rows ``<topic>.X`` stand for the same setting of each telemetry topic; angles are given in
     radians with the degrees beside them.
     """
     from quadrnn_ros.nodes.sim_node import NODE_PARAMETERS
     from quadrnn_ros.plant.autopilot_config import PARAMETERS
     specs = {spec.name: spec.default for spec in PARAMETERS + NODE_PARAMETERS}
-    rows = _documented_defaults('### Parameters (`config/sim.yaml`')
+    read_only = {spec.name: not spec.runtime for spec in PARAMETERS + NODE_PARAMETERS}
+    table = _documented_table('### Parameters (`config/sim.yaml`')
     topics = {name.split('.')[0] for name in specs if name.endswith('.drop_probability')} - {
         'telemetry'}
-    for name in [row for row in rows if row.startswith('<topic>.')]:
-        value = rows.pop(name)
-        rows.update({name.replace('<topic>', topic): value for topic in topics})
-    assert set(rows) == set(specs)
+    for name in [row for row in table if row.startswith('<topic>.')]:
+        value = table.pop(name)
+        table.update({name.replace('<topic>', topic): value for topic in topics})
+    assert set(table) == set(specs)
+    assert {name: row[1] for name, row in table.items()} == read_only
+    rows = {name: row[0] for name, row in table.items()}
     for name, default in specs.items():
         documented = yaml.safe_load(rows[name])
         if isinstance(default, bool) or isinstance(default, str):

@@ -40,7 +40,8 @@ def measure_robustness(config, progress):
     what = ('`quadrnn_ros.tools.campaign.run_campaign(runs, seed, duration)`: lockstep '
             'sim-in-the-loop flights of the lemniscate, in parallel worker processes, with '
             'random mean wind (with turbulence), model error and one injected fault per run in '
-            'turn (see `quadrnn_ros/campaign.py`). Errors are measured on the ground truth '
+            'turn (see `quadrnn_ros/tools/campaign_cases.py`). Errors are measured on the '
+            'ground truth '
             f'after the first {report.fmt(summary["transient_s"])} s (engagement transient); '
             '"from the start" includes it.')
     return {'what': what, 'summary': summary, 'derived': derived}

@@ -61,8 +61,9 @@ CONTROLLERS = {
     'classical_integral': {'controller': 'classical', 'ki': [CLASSICAL_KI] * 3},
     # RNN output frozen at zero (v starts at zero and never learns), Delta_hat adapting.
     'delta_only': {'controller': 'rnn', 'rnn.zero_output_init': True, **_RNN_RATES_OFF},
-    # RNN adapting, the robust bound Delta_hat held at zero (chi e2 stays).
-    'rnn_only': {'controller': 'rnn', 'rnn.eta_delta': 0.0},
+    # RNN adapting, the robust bound Delta_hat held at zero (chi e2 stays; no warm start, which
+    # would hold Delta_hat at the engagement's wind instead).
+    'rnn_only': {'controller': 'rnn', 'rnn.eta_delta': 0.0, 'warm_start': False},
     # The paper's structure and rates as first shipped: K1 = 2, K2 = 3, chi = 1 on every axis,
     # eta_v = 5, eta_delta = 10, no per-axis scaling, no physical bound on Delta_hat.
     'rnn_delta': {'controller': 'rnn', 'k1': [2.0] * 3, 'k2': [3.0] * 3, 'chi': [1.0] * 3,

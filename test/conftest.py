@@ -54,9 +54,11 @@ def ros_context():
     import rclpy
     from rclpy.context import Context
 
+    from ros_helpers import release_context
+
     context = Context()
     rclpy.init(context=context)
     try:
         yield context
     finally:
-        context.try_shutdown()
+        release_context(context)

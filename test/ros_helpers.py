@@ -39,3 +39,43 @@ class Spinner:
         """Stop and join the thread (no callback may run on a node destroyed after this)."""
         self._spinning = False
         self._thread.join(timeout)
+
+
+def release_context(context):
+    """Shut ``context`` down and free its DDS participant, even after a failed test.
+
+    pytest keeps a failed test's frame (for its report), and with it the test's nodes and
+    executors: their handles keep the context, i.e. its DDS participant, alive, and every later
+    test on the same ROS_DOMAIN_ID then sees the dead test's publishers (a second /clock, a
+    second setpoint publisher). So every executor and node still bound to ``context`` is shut
+    down and destroyed here, then the context itself.
+    """
+    import gc
+
+    from rclpy.executors import Executor
+    from rclpy.node import Node
+
+    leftovers = [obj for obj in gc.get_objects()
+                 if isinstance(obj, (Executor, Node)) and _bound_to(obj, context)]
+    for obj in leftovers:
+        if isinstance(obj, Executor):
+            _quietly(obj.shutdown, 0.0)
+    for obj in leftovers:
+        if isinstance(obj, Node):
+            _quietly(obj.destroy_node)
+    _quietly(context.try_shutdown)
+    _quietly(context.destroy)
+
+
+def _bound_to(obj, context):
+    try:
+        return obj.context is context
+    except Exception:  # a half-built or already destroyed object
+        return False
+
+
+def _quietly(call, *args):
+    try:
+        call(*args)
+    except Exception:  # already shut down or destroyed: nothing left to free
+        pass

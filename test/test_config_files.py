@@ -134,8 +134,8 @@ def test_the_controller_limits_stay_within_the_sims(name):
 def test_the_sim_parameter_table_in_the_docs_matches_the_node():
     """docs/interfaces.md lists every sim parameter with its default and read-only flag.
 
-    Defaults are written as YAML-like values. Rows ``<topic>.X`` stand for the same setting of each telemetry topic; angles are given in
-    radians with the degrees beside them.
+    Defaults are written as YAML-like values. Rows ``<topic>.X`` stand for the same setting of
+    each telemetry topic; angles are given in radians with the degrees beside them.
     """
     from quadrnn_ros.nodes.sim_node import NODE_PARAMETERS
     from quadrnn_ros.plant.autopilot_config import PARAMETERS

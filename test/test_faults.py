@@ -343,8 +343,10 @@ def _spin_until(executor, condition, timeout=10.0):
 
 
 def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(ros_context):
+    # A lockstep timeout long enough that an accepted answer on a loaded machine is never late
+    # (0.2 s was seen to time out once on an answered chunk: one idle period too many).
     sim = SimNode(context=ros_context, parameter_overrides=[
-        Parameter('autostart', value=False), Parameter('lockstep_timeout', value=0.2)])
+        Parameter('autostart', value=False), Parameter('lockstep_timeout', value=0.5)])
     source = JoySource(ros_context)
     unanswered = []
     executor = SingleThreadedExecutor(context=ros_context)

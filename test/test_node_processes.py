@@ -68,7 +68,9 @@ def test_a_directory_as_params_file_is_refused_in_one_line(tmp_path):
 #: over the node's construction to a spinning node.
 RUNS_PER_NODE = 20
 PARALLEL = 4
-DOMAINS = (52, 53, 54, 55)
+#: Domains of their own: valid ids (215-232) that the suite's ROS_DOMAIN_ID (the Makefile's
+#: 10-99, and the id after it for a second campaign worker) never takes.
+DOMAINS = (215, 216, 217, 218)
 
 
 def _handlers_installed(process, timeout=10.0):
@@ -142,7 +144,7 @@ def test_sigint_and_sigterm_at_random_moments_end_cleanly(node):
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
 def test_the_one_process_sil_stops_on_sigint_and_sigterm_without_results(signum):
     """Ctrl-C or SIGTERM stops ``sil`` mid-flight: status 130, no traceback, no metrics."""
-    env = dict(os.environ, ROS_DOMAIN_ID='59')
+    env = dict(os.environ, ROS_DOMAIN_ID='219')
     process = subprocess.Popen(node_command('sil', '--duration', '600', '--quiet'), env=env,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(4.0)

@@ -23,7 +23,11 @@ CONTROLLER_M100 = str(REPO / 'config' / 'controller_m100.yaml')
 
 @contextlib.contextmanager
 def processes(domain, *commands):
-    """Start ``python -m quadrnn_ros`` commands on ``domain``; yield their Popen objects."""
+    """Start ``python -m quadrnn_ros`` commands on ``domain``; yield their Popen objects.
+
+    Each test has a domain of its own in 215-232, which the suite's ROS_DOMAIN_ID (the
+    Makefile's 10-99) never takes.
+    """
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     started = [subprocess.Popen([sys.executable, '-m', 'quadrnn_ros', *command], env=env,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -129,7 +133,7 @@ def probe_on(request):
 
 
 def test_lockstep_sim_without_controller_runs_at_real_time_and_warns_once(probe_on):
-    domain = 56
+    domain = 220
     probe = probe_on(domain)
     with processes(domain, ('sim', '--ros-args', '-p', 'wait_for_controller:=0.5')) as (sim,):
         assert probe.spin(30.0, lambda: len(probe.clock) > 0), 'no /clock from the sim'
@@ -156,7 +160,7 @@ def test_lockstep_sim_without_controller_runs_at_real_time_and_warns_once(probe_
 
 def test_separate_sim_trajectory_and_controller_fly_after_enable(probe_on):
     """README: sim, trajectory and controller with -p use_sim_time:=true, then ~/enable."""
-    domain = 57
+    domain = 221
     probe = probe_on(domain)
     with processes(domain, ('sim',),
                    ('trajectory', '--ros-args', '-p', 'use_sim_time:=true'),
@@ -182,7 +186,7 @@ def test_separate_sim_trajectory_and_controller_fly_after_enable(probe_on):
 
 
 def test_controller_without_use_sim_time_beside_the_sim_warns_once(probe_on):
-    domain = 58
+    domain = 222
     probe = probe_on(domain)
     with processes(domain, ('sim', '--ros-args', '-p', 'wait_for_controller:=0.5'),
                    ('controller', '--ros-args', '--params-file', CONTROLLER_M100)) \

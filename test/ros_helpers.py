@@ -55,8 +55,7 @@ def release_context(context):
     from rclpy.executors import Executor
     from rclpy.node import Node
 
-    leftovers = [obj for obj in gc.get_objects()
-                 if isinstance(obj, (Executor, Node)) and _bound_to(obj, context)]
+    leftovers = [obj for obj in gc.get_objects() if _bound_to(obj, (Executor, Node), context)]
     for obj in leftovers:
         if isinstance(obj, Executor):
             _quietly(obj.shutdown, 0.0)
@@ -67,10 +66,10 @@ def release_context(context):
     _quietly(context.destroy)
 
 
-def _bound_to(obj, context):
+def _bound_to(obj, kinds, context):
     try:
-        return obj.context is context
-    except Exception:  # a half-built or already destroyed object
+        return isinstance(obj, kinds) and obj.context is context
+    except Exception:  # a dead weak proxy, a half-built or an already destroyed object
         return False
 
 

@@ -27,7 +27,7 @@ from quadrnn_ros.tools.cli import stop_process
 import rclpy
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
-from ros_helpers import Spinner
+from ros_helpers import call_service, Spinner, wait_for
 from rosbridge_server import DELIVERED_PATH, RemoteServer
 from sensor_msgs.msg import Joy
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -131,22 +131,12 @@ class Flight:
             self.setpoints.append((stamp, list(msg.axes)))
 
     def wait_for(self, predicate, timeout, what):
-        """Poll ``predicate()`` every 10 ms until true; AssertionError after ``timeout`` s."""
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            assert time.monotonic() < deadline, f'timed out waiting for {what}'
-            time.sleep(0.01)
+        """Poll ``predicate()`` until true; AssertionError after ``timeout`` s."""
+        wait_for(predicate, timeout, what)
 
     def call(self, service_type, name, request, timeout=10.0):
         """Call a ROS 2 service from the probe node; return the response."""
-        client = self.probe.create_client(service_type, name)
-        try:
-            assert client.wait_for_service(timeout_sec=timeout), f'{name} not available'
-            future = client.call_async(request)
-            self.wait_for(future.done, timeout, name)
-            return future.result()
-        finally:
-            self.probe.destroy_client(client)
+        return call_service(self.probe, service_type, name, request, timeout)
 
     def wait_clock(self, t, timeout, what='the flight'):
         """Wait until the server's clock (:meth:`RemoteServer.clock`) reads ``t`` [s]."""

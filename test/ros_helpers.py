@@ -78,3 +78,26 @@ def _quietly(call, *args):
         call(*args)
     except Exception:  # already shut down or destroyed: nothing left to free
         pass
+
+
+def wait_for(predicate, timeout, what='condition'):
+    """Poll ``predicate()`` every 10 ms until true; AssertionError after ``timeout`` [s].
+
+    For nodes spun elsewhere (a :class:`Spinner`); :func:`spin_until` spins them itself.
+    """
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f'timed out waiting for {what}'
+        time.sleep(0.01)
+
+
+def call_service(node, service_type, name, request, timeout=10.0):
+    """Call the ROS 2 service ``name`` from ``node`` (spun elsewhere); return the response."""
+    client = node.create_client(service_type, name)
+    try:
+        assert client.wait_for_service(timeout_sec=timeout), f'{name} not available'
+        future = client.call_async(request)
+        wait_for(future.done, timeout, name)
+        return future.result()
+    finally:
+        node.destroy_client(client)

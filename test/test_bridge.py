@@ -15,7 +15,7 @@ from hypothesis import given, strategies as st
 import pytest
 from quadrnn_ros.common import dji, rosbridge
 from quadrnn_ros.common.rosbridge import MessageError
-from ros_helpers import Spinner
+from ros_helpers import call_service, Spinner, wait_for
 from rosbridge_server import M100, RosbridgeServer
 
 NANO = 1_000_000_000
@@ -331,20 +331,10 @@ class Bridged:
         self.spinner = Spinner(self.executor)
 
     def wait_for(self, predicate, timeout=10.0, what='condition'):
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            assert time.monotonic() < deadline, f'timed out waiting for {what}'
-            time.sleep(0.01)
+        wait_for(predicate, timeout, what)
 
     def call(self, service_type, name, request, timeout=10.0):
-        client = self.probe.create_client(service_type, name)
-        try:
-            assert client.wait_for_service(timeout_sec=timeout)
-            future = client.call_async(request)
-            self.wait_for(future.done, timeout, name)
-            return future.result()
-        finally:
-            self.probe.destroy_client(client)
+        return call_service(self.probe, service_type, name, request, timeout)
 
     def close(self):
         self.spinner.stop()

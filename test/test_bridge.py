@@ -491,19 +491,24 @@ def test_setpoints_are_validated_forwarded_and_the_watchdog_brakes(bridged):
     from sensor_msgs.msg import Joy
     from std_srvs.srv import SetBool
 
-    b = bridged(params={'setpoint_timeout': 0.1})
+    # A link kept through a stalled machine (link_timeout 5 s, not 0.5 s): a stall that drops
+    # the link loses the setpoints sent meanwhile, which is the link-loss tests' subject.
+    b = bridged(params={'setpoint_timeout': 0.1, 'link_timeout': 5.0})
     b.wait_for(lambda: b.node.link_up and b.node.clock_offset_ns is not None)
     pub = b.probe.create_publisher(Joy, dji.TOPIC_SETPOINT, 10)
     b.wait_for(lambda: pub.get_subscription_count() > 0, 10, 'the bridge to subscribe')
     m100 = b.server.m100
     assert b.call(SetBool, '/bridge/obtain_authority', SetBool.Request(data=True)).success
     hover = [0.0, 0.0, 8.945 + 0.7389 * 3.6 * 9.81, 0.0, float(dji.DEFAULT_FLAG)]
-    for _ in range(10):
+    # One at a time, each counted before the next: a valid one is forwarded, a NaN one is not.
+    for k in range(1, 11):
         pub.publish(Joy(axes=hover))
+        b.wait_for(lambda: b.node.setpoints_forwarded == k, 5, f'valid setpoint {k} forwarded')
         pub.publish(Joy(axes=[0.0, math.nan, 50.0, 0.0, float(dji.DEFAULT_FLAG)]))
-        time.sleep(0.02)
-    b.wait_for(lambda: len(m100.applied) >= 10 and b.node.setpoints_rejected >= 10, 5,
-               'setpoints at the vehicle and the invalid ones counted')
+        b.wait_for(lambda: b.node.setpoints_rejected == k, 5, f'NaN setpoint {k} rejected')
+    # A stalled machine may slip a watchdog brake in among the applied setpoints.
+    b.wait_for(lambda: sum(axes[4] != dji.BRAKE_FLAG for _, axes in m100.applied) >= 10, 5,
+               'the setpoints at the vehicle')
     assert b.node.setpoints_rejected == 10 and b.node.setpoints_forwarded == 10
     assert all(math.isfinite(v) for _, axes in m100.applied for v in axes)
     assert m100.applied[0][1] == pytest.approx(hover)

@@ -321,7 +321,10 @@ class Bridged:
 
         self.server = RosbridgeServer(m100 if m100 is not None else M100(), **server)
         port = self.server.start()
-        values = dict({'port': port}, **(params or {}))
+        # A link kept through a stalled machine (5 s, not the node's 0.5 s): on this 2-core
+        # machine a stall of half a second was seen to drop the link mid-test. The tests of
+        # the silent-link drop set their own.
+        values = dict({'port': port, 'link_timeout': 5.0}, **(params or {}))
         self.node = BridgeNode(context=context, parameter_overrides=[
             Parameter(name, value=value) for name, value in values.items()])
         self.probe = rclpy.create_node('bridge_probe', context=context)
@@ -491,9 +494,7 @@ def test_setpoints_are_validated_forwarded_and_the_watchdog_brakes(bridged):
     from sensor_msgs.msg import Joy
     from std_srvs.srv import SetBool
 
-    # A link kept through a stalled machine (link_timeout 5 s, not 0.5 s): a stall that drops
-    # the link loses the setpoints sent meanwhile, which is the link-loss tests' subject.
-    b = bridged(params={'setpoint_timeout': 0.1, 'link_timeout': 5.0})
+    b = bridged(params={'setpoint_timeout': 0.1})
     b.wait_for(lambda: b.node.link_up and b.node.clock_offset_ns is not None)
     pub = b.probe.create_publisher(Joy, dji.TOPIC_SETPOINT, 10)
     b.wait_for(lambda: pub.get_subscription_count() > 0, 10, 'the bridge to subscribe')

@@ -176,11 +176,10 @@ class Autopilot:
         self._thrust_cmd = thrust
         self._u = np.array([thrust, 0.0, 0.0, 0.0])
         # What the hold's integrators were giving: the thrust vector over the mass, less
-        # gravity (see VelocityLoops.targets), within their limit.
-        limit = self.config.velocity_loop.integral_limit
+        # gravity (see VelocityLoops.targets).
         accel = thrust * thrust_direction(roll, pitch, float(x[YAW])) / self.plant.mass
         accel[2] -= self.plant.gravity
-        self.loops.start_integrals([max(-limit, min(limit, float(a))) for a in accel])
+        self.loops.start_integrals(accel)
         speeds = self.model.mixer.speeds(tuple(self._u), self.config.rotor_limits)
         self._speed_sum = float(np.sum(speeds))
         if self._motor_lag is not None:

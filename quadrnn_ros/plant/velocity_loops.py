@@ -58,8 +58,12 @@ class VelocityLoops:
         self._yaw_target = float(x[YAW])
 
     def start_integrals(self, values):
-        """Start the integrators at ``values`` (3 accelerations [m/s^2], ENU) on the next reset."""
-        self._initial_integral = values
+        """Start the integrators at ``values`` (3 accelerations [m/s^2], ENU) on the next reset.
+
+        Each is held within ``integral_limit``, as the integrators themselves are.
+        """
+        limit = self.config.velocity_loop.integral_limit
+        self._initial_integral = [max(-limit, min(limit, float(v))) for v in values]
 
     def _velocity_loop(self, active, x):
         """Return (ax, ay, az) [m/s^2] ENU from the velocity/height commands (None if not used)."""

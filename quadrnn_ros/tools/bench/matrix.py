@@ -26,7 +26,7 @@ def _matrix_is_current(result, robustness):
     return ([c.get('settings') for c in cells] == today
             and all(set(c.get('controllers', {})) == set(robustness.CONTROLLERS)
                     for c in cells)
-            and result.get('design') == json.loads(json.dumps(json_safe(robustness.designs()))))
+            and result.get('design') == json_safe(robustness.designs()))
 
 
 def _matrix_row_label(settings):

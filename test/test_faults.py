@@ -342,13 +342,19 @@ def _spin_until(executor, condition, timeout=10.0):
     return True
 
 
+#: Lockstep timeout [s] of the Joy fuzz (long enough that a loaded machine's answers are rarely
+#: late; the late ones are counted).
+LOCKSTEP_TIMEOUT = 0.5
+
+
 def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(ros_context):
-    # A lockstep timeout long enough that an accepted answer on a loaded machine is never late
-    # (0.2 s was seen to time out once on an answered chunk: one idle period too many).
     sim = SimNode(context=ros_context, parameter_overrides=[
-        Parameter('autostart', value=False), Parameter('lockstep_timeout', value=0.5)])
+        Parameter('autostart', value=False),
+        Parameter('lockstep_timeout', value=LOCKSTEP_TIMEOUT)])
     source = JoySource(ros_context)
     unanswered = []
+    late = []       # answers sent more than a lockstep timeout after the chunk began waiting
+    waiting_since = [None]
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(sim)
     executor.add_node(source)
@@ -366,11 +372,14 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
         assert _spin_until(executor, lambda: abs(source.clock - sim.autopilot.time) < 1e-9)
         source.values.clear()
         accepted = sim.autopilot.stats['accepted']
+        if waiting_since[0] is not None:
+            late.append(time.monotonic() - waiting_since[0] > LOCKSTEP_TIMEOUT)
         for axes in burst:
             source.send(axes)
         # Lockstep advances one chunk on an accepted answer, and on its timeout when every Joy
         # of the burst was rejected (a rejected setpoint is no answer): the sim never stops.
         assert _spin_until(executor, lambda: sim.autopilot.tick >= tick + 20), 'sim stopped'
+        waiting_since[0] = time.monotonic()
         unanswered.append(sim.autopilot.stats['accepted'] == accepted)
         assert _spin_until(executor, lambda: len(source.values) > 0)
         assert all(math.isfinite(v) for v in source.values)
@@ -384,7 +393,10 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
     # idle pace (no more timeouts) until an accepted setpoint resumes lockstep.
     runs = sum(1 for i, flag in enumerate(unanswered)
                if flag and (i == 0 or not unanswered[i - 1]))
-    assert sim.lockstep_timeouts == sim.idle_periods == runs
+    assert sim.lockstep_timeouts == sim.idle_periods
+    # An answer this test itself sent late (a stalled machine between two examples) times out
+    # too: it may add one idle period each, and nothing else may.
+    assert runs <= sim.idle_periods <= runs + sum(late)
     sim.destroy_node()
     source.destroy_node()
 

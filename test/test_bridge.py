@@ -518,8 +518,15 @@ def test_setpoints_are_validated_forwarded_and_the_watchdog_brakes(bridged):
     # Silent since the last setpoint reached the vehicle. (A stalled machine may already brake
     # between the setpoints published above; the brake that counts is the first after them.)
     silent = max(t for t, axes in m100.applied if axes[4] != dji.BRAKE_FLAG)
-    brakes = [(t, axes) for t, axes in m100.applied if axes[4] == dji.BRAKE_FLAG and t > silent]
-    assert brakes and brakes[0][1] == [0.0, 0.0, 0.0, 0.0, float(dji.BRAKE_FLAG)]
+
+    def brakes_after_silence():
+        return [(t, axes) for t, axes in list(m100.applied)
+                if axes[4] == dji.BRAKE_FLAG and t > silent]
+
+    # Counted as sent by the bridge is not yet flown: wait for the vehicle to apply one.
+    b.wait_for(lambda: brakes_after_silence(), 5, 'a brake at the vehicle after the setpoints')
+    brakes = brakes_after_silence()
+    assert brakes[0][1] == [0.0, 0.0, 0.0, 0.0, float(dji.BRAKE_FLAG)]
     # setpoint_timeout 0.1 s, then the 50 Hz watchdog check and the link: 0.1-0.15 s idle,
     # up to ~1 s while two cores are loaded several times over.
     assert 0.08 <= brakes[0][0] - silent <= 1.0

@@ -523,8 +523,8 @@ def test_setpoints_are_validated_forwarded_and_the_watchdog_brakes(bridged):
         return [(t, axes) for t, axes in list(m100.applied)
                 if axes[4] == dji.BRAKE_FLAG and t > silent]
 
-    # Counted as sent by the bridge is not yet flown: wait for the vehicle to apply one.
-    b.wait_for(lambda: brakes_after_silence(), 5, 'a brake at the vehicle after the setpoints')
+    # Counted as sent by the bridge is not yet flown: wait for the vehicle to apply them.
+    b.wait_for(lambda: len(brakes_after_silence()) >= 3, 5, 'brakes at the vehicle after them')
     brakes = brakes_after_silence()
     assert brakes[0][1] == [0.0, 0.0, 0.0, 0.0, float(dji.BRAKE_FLAG)]
     # setpoint_timeout 0.1 s, then the 50 Hz watchdog check and the link: 0.1-0.15 s idle,

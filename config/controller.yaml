@@ -62,6 +62,7 @@ controller:
     setpoint_flag: 34             # 0x22 = VERTICAL_THRUST | HORIZONTAL_ANGLE | YAW_ANGLE | BODY
     require_in_air: true
     warm_start: true              # rnn: Delta starts at the wind the hover tilt leans into
+    thrust_estimate_time_constant: 0.2  # s; thrust effectiveness from /dji_sdk/imu (0: off)
     auto_enable: true             # sim-in-the-loop only
     use_odometry: false
     odometry_topic: /quadrnn/odometry

@@ -21,4 +21,5 @@ sim:
     telemetry: {latency: 0.03}
     local_position: {noise: 0.025, noise_correlation_time: 1.5}
     velocity: {noise: 0.02}
+    imu: {accel_noise: 0.3}
     thrust_map: {slope: 0.81279}

@@ -69,6 +69,9 @@ class Drone(Node):
         self.reference = Hover(POSITION, REFERENCE_YAW).sample(0.0)
         self.last_state_stamp = None
         self.clock_ns = 0
+        # None: the IMU reads zero specific force; k: k x the last setpoint's thrust / mass.
+        self.thrust_effectiveness = None
+        self.mass = None
 
     @property
     def t(self):
@@ -94,7 +97,11 @@ class Drone(Node):
                 header=header, vector=conversions.array_to_vector3([0.0] * 3)))
             self.attitude_pub.publish(QuaternionStamped(
                 header=header, quaternion=conversions.euler_to_quaternion(*euler)))
-            self.imu_pub.publish(Imu(header=header))
+            imu = Imu(header=header)
+            if self.thrust_effectiveness is not None and self.joys:
+                newtons = dji.ThrustMap().to_newtons(self.joys[-1][1][2])
+                imu.linear_acceleration.z = self.thrust_effectiveness * newtons / self.mass
+            self.imu_pub.publish(imu)
         else:
             self.odometry_pub.publish(conversions.state_to_odometry(
                 self.position, np.zeros(3), euler, np.zeros(3), t))
@@ -633,3 +640,24 @@ def test_remote_mode_and_gps_health_in_diagnostics_and_a_level_hold_without_gps(
     assert last.flag == dji.LEVEL_HOLD_FLAG and last.to_axes()[:4] == [0.0] * 4
     values = {pair.key: pair.value for pair in controller.diagnostic_status().values}
     assert values['rc_mode'] == 'F' and values['mode'] == 'failsafe'
+
+
+def test_the_imu_specific_force_corrects_the_thrust_and_a_zero_reading_is_refused(rig):
+    rig = rig()
+    drone, controller = rig.drone, rig.controller
+    assert rig.run_until(lambda: len(drone.joys) >= 10)
+    values = {pair.key: pair.value for pair in controller.diagnostic_status().values}
+    # The fake IMU reads no specific force (gravity removed, say): never learnt from.
+    assert values['thrust_effectiveness'] == '1.0000'
+    assert int(values['thrust_samples_rejected']) > 0 and values['thrust_samples_used'] == '0'
+    before = dji.Setpoint.from_axes(drone.joys[-1][1]).z
+    # Now it reads 80 % of the thrust each setpoint asks for (a heavier vehicle).
+    drone.mass = controller.supervisor.nominal.mass
+    drone.thrust_effectiveness = 0.8
+    rig.run_until(lambda: False, max_steps=150)
+    values = {pair.key: pair.value for pair in controller.diagnostic_status().values}
+    assert float(values['thrust_effectiveness']) == pytest.approx(0.8, abs=0.01)
+    after = dji.Setpoint.from_axes(drone.joys[-1][1]).z
+    thrust_map = dji.ThrustMap()
+    assert thrust_map.to_newtons(after) == pytest.approx(thrust_map.to_newtons(before) / 0.8,
+                                                         rel=0.02)

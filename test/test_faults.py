@@ -242,7 +242,9 @@ def test_payload_step_rnn_adapts_where_the_classical_law_does_not():
     assert (window_max(rnn, FAULT_TIME) < 0.19).all()
     late_rnn = window_max(rnn, DURATION - 2.0)
     assert late_rnn[2] < 0.032  # adapted: the height error is back to centimetres
-    classical = fly(payload, {'controller': 'classical'})
+    # The paper's classical law (without the supervisor's thrust estimate, which would learn
+    # the payload from the IMU as it learns the model error).
+    classical = fly(payload, {'controller': 'classical', 'thrust_estimate_time_constant': 0.0})
     late_classical = window_max(classical, DURATION - 2.0)
     # Without the observer the extra 0.47 kg (and the 20 % model error and the weak thrust map)
     # leave a height offset: measured 90.9 cm, 43 times rnn's.

@@ -187,9 +187,15 @@ def test_controller_table_builds_every_variant():
     assert configs['delta_only'].rnn.zero_output_init
     assert configs['rnn_only'].rnn.eta_delta == 0.0 and configs['rnn_only'].rnn.eta_v > 0
     assert configs['pid'].controller == 'pid'
+    # Classical is the paper's law; the shipped supervisor's thrust estimate is a row apart.
+    assert configs['classical'].thrust_estimate_time_constant == 0.0
+    assert configs['no_thrust_estimate'].thrust_estimate_time_constant == 0.0
+    assert configs['classical_thrust_estimate'].controller == 'classical'
+    assert configs['classical_thrust_estimate'].thrust_estimate_time_constant > 0.0
+    assert configs['rnn'].thrust_estimate_time_constant > 0.0
     # The paper's rates as first shipped differ from the default; identical sets fly once.
     assert configs['rnn_delta'].rnn.eta_v == 5.0 and configs['rnn'].rnn.eta_v == 0.3
-    assert index[(0, 'rnn')] != index[(0, 'rnn_delta')] and len(tasks) == 7
+    assert index[(0, 'rnn')] != index[(0, 'rnn_delta')] and len(tasks) == 9
     assert len(robustness.grid_a()) == 72 and len(robustness.grid_b()) == 12
     worst = {'natural_frequency': 5.0, 'delay': 0.04, 'motor_time_constant': 0.05,
              'rotor_drag': True, 'wind': 5.0}
@@ -216,11 +222,12 @@ def test_cli_refuses_an_unknown_controller(capsys):
 
 
 # -- the integral option of the classical law --------------------------------------------------
-def _hover_sag(ki):
+def _hover_sag(ki, thrust_estimate=0.0):
     record = flight.fly(sim={'attitude_emulation': 'first_order', 'wind.speed': 0.0,
                              'wind.turbulence': 0.0, 'physics_rate_hz': 500.0},
                         controller={'controller': 'classical', 'ki': [ki] * 3,
-                                    'model_error': -0.2},
+                                    'model_error': -0.2,
+                                    'thrust_estimate_time_constant': thrust_estimate},
                         trajectory={'shape': 'hover'}, duration=14.0)
     late = record.time >= 10.0
     return float(np.mean((record.position - record.ref_position)[late, 2]))
@@ -230,11 +237,12 @@ def test_classical_integral_removes_the_mass_error_sag():
     """Classical at hover with the nominal mass 20 % low: e_z = -(m / m_n - 1) g / (K1 K2 + 1).
 
     With K1 = 2, K2 = 3 /s that is -0.25 * 9.81 / 7 = -35 cm; the integral (Ki = 1 /s^2) drives
-    it to zero.
+    it to zero, and so does the supervisor's thrust estimate from the IMU without any integral.
     """
     expected = -(1.0 / 0.8 - 1.0) * 9.81 / (2.0 * 3.0 + 1.0)
     assert _hover_sag(0.0) == pytest.approx(expected, rel=0.05)
     assert abs(_hover_sag(1.0)) < 0.01
+    assert abs(_hover_sag(0.0, thrust_estimate=0.2)) < 0.01
 
 
 def test_integral_clamp_and_freeze_under_saturation():

@@ -64,10 +64,12 @@ What it does, in order, on each tick:
    gives thrust [N], roll and pitch [rad] for the measured yaw, within the tilt limit and the
    thrust range that the thrust map can express; the core freezes the observer (and the PID
    its integrator) while thrust or tilt saturates.
-6. Setpoint. Thrust [N] -> percent through :class:`~quadrnn_ros.common.dji.ThrustMap`
-   (clamped), yaw = the reference yaw (YAW_ANGLE) or a clipped yaw rate (YAW_RATE). A final
-   guard turns anything non-finite or outside the limits into the brake setpoint: a NaN or inf
-   never leaves.
+6. Setpoint. Thrust [N], divided by the thrust-effectiveness estimate from the IMU's specific
+   force (:mod:`quadrnn_ros.control.thrust_estimate`, ``thrust_estimate_time_constant``; it
+   stays at 1 without IMU samples), -> percent through
+   :class:`~quadrnn_ros.common.dji.ThrustMap` (clamped), yaw = the reference yaw (YAW_ANGLE)
+   or a clipped yaw rate (YAW_RATE). A final guard turns anything non-finite or outside the
+   limits into the brake setpoint: a NaN or inf never leaves.
 """
 
 from dataclasses import replace
@@ -90,6 +92,7 @@ from quadrnn_ros.control.state_monitor import (FLOAT32_TOLERANCE, MAX_ESTIMATED_
 from quadrnn_ros.control.supervisor_config import (CONTROLLER_KINDS, REAL_DRONE_RNN,
                                                    SupervisorConfig)
 from quadrnn_ros.control.supervisor_io import Diagnostics, Measurements, Sample, StepResult
+from quadrnn_ros.control.thrust_estimate import ThrustEffectiveness
 
 MODE_DISABLED = 'disabled'
 MODE_WAITING = 'waiting'
@@ -170,6 +173,9 @@ class OffboardSupervisor:
         self._tilt_slew = TiltSlew(self.config)
         # The robust term starts from the measured hover tilt on the first engagement only.
         self._warm_start_pending = bool(self.config.warm_start)
+        tau = self.config.thrust_estimate_time_constant
+        self.thrust_estimate = ThrustEffectiveness(tau) if tau > 0.0 else None
+        self._thrust_sent = None        # thrust [N] of the last setpoint (None: not ours)
 
     @staticmethod
     def _limits(nominal, config):
@@ -358,7 +364,8 @@ class OffboardSupervisor:
                 'or the acceleration and yaw-rate bounds): holding the hover point'
         if not self._active or self._failsafe:
             self._engage(t, position, velocity, euler, reference)
-        return self._fly(t, position, velocity, euler, reference, diag)
+        return self._fly(t, position, velocity, euler, reference, diag,
+                         measurements.specific_force)
 
     # -- internals -------------------------------------------------------------------------
     def _engage(self, t, position, velocity, euler, reference):
@@ -368,11 +375,12 @@ class OffboardSupervisor:
             self._warm_start_pending = False
             warm_start(self.law, self.nominal.gravity, velocity, euler, self._last_e2)
         self._last_law_t = None
+        self._thrust_sent = None  # what the IMU reads next answers the autopilot's thrust
         self._tilt_slew.engage(t, euler)
         self._active = True
         self._failsafe = False
 
-    def _fly(self, t, position, velocity, euler, reference, diag):
+    def _fly(self, t, position, velocity, euler, reference, diag, specific_force=None):
         cfg = self.config
         ref, source, ref_age, ramping = self.shaper.command(t, reference)
         dt = 0.0 if self._last_law_t is None else min(max(t - self._last_law_t, 0.0), cfg.max_dt)
@@ -390,7 +398,15 @@ class OffboardSupervisor:
             self._compensation = cmd.d_hat + cmd.delta
             self._last_e2 = np.array(cmd.e2, dtype=float)
         roll, pitch = self._tilt_slew.limit(t, float(cmd.roll), float(cmd.pitch))
-        saturated = bool(cmd.saturated) or cfg.thrust_map.saturated(cmd.thrust)
+        effectiveness = 1.0
+        if self.thrust_estimate is not None:
+            # The sample answers the previous setpoint's thrust (None: not ours to learn from).
+            sent = self._thrust_sent
+            effectiveness = self.thrust_estimate.fold(
+                t, dt, specific_force, sent, self.nominal.mass, cfg.state_timeout,
+                sent is not None and cfg.thrust_map.saturated(sent))
+        thrust = float(cmd.thrust) / effectiveness
+        saturated = bool(cmd.saturated) or cfg.thrust_map.saturated(thrust)
         if self._yaw_angle_mode:
             yaw = wrap_angle(float(ref.yaw))
         else:
@@ -400,6 +416,7 @@ class OffboardSupervisor:
         diag.mode, diag.reason = MODE_ACTIVE, 'flying'
         diag.reference_source, diag.ramping, diag.saturated = source, ramping, saturated
         diag.thrust_newtons = float(cmd.thrust)
+        diag.thrust_effectiveness = effectiveness
         diag.position_error, diag.velocity_error = cmd.e1, cmd.e2
         diag.uncertainty_estimate, diag.robust_term = cmd.d_hat, cmd.delta
         diag.thrust_vector, diag.reference_position = cmd.u_p, ref.position
@@ -423,7 +440,7 @@ class OffboardSupervisor:
             if not math.isfinite(cmd.thrust):
                 raise ValueError(f'thrust not finite ({cmd.thrust})')
             setpoint = dji.Setpoint(_float32_inward(roll), _float32_inward(pitch),
-                                    cfg.thrust_map.to_percent(cmd.thrust), yaw, cfg.flag)
+                                    cfg.thrust_map.to_percent(thrust), yaw, cfg.flag)
         except ValueError as error:
             self.nonfinite_rejected += 1
             diag.nonfinite_rejected = self.nonfinite_rejected
@@ -432,6 +449,7 @@ class OffboardSupervisor:
         if tilt > cfg.tilt_max * (1.0 + FLOAT32_TOLERANCE):
             return self._brake(diag, f'tilt {math.degrees(tilt):.1f} deg beyond the limit')
         self._tilt_slew.flown(t, body_tilt[0], body_tilt[1])
+        self._thrust_sent = thrust
         return StepResult(setpoint, diag)
 
     @property
@@ -457,6 +475,7 @@ class OffboardSupervisor:
             self.failsafe_activations += 1
         self._failsafe = True
         self._last_law_t = None
+        self._thrust_sent = None
         setpoint = self.failsafe_setpoint()
         if not setpoint.is_brake:
             reason += f' (level hold: GPS health {self._gps_health})'

@@ -30,6 +30,11 @@ def _positive(name, value):
 REAL_DRONE_RNN = RNNConfig(eta_v=0.3, eta_delta=0.3, weight_bound=50.0, delta_bound=3.0,
                            zero_output_init=True)
 
+#: Time constant [s] of the real-drone design's thrust-effectiveness estimate: several times
+#: the M100's telemetry latency plus motor lag (about 0.06 s), short against the 1-2 s a hover
+#: sag takes to build (docs/method.md, 'Thrust effectiveness from the IMU').
+THRUST_ESTIMATE_TIME_CONSTANT = 0.2
+
 
 @dataclass(frozen=True)
 class SupervisorConfig:
@@ -59,6 +64,11 @@ class SupervisorConfig:
             term Delta of the ``'rnn'`` law at the horizontal disturbance the measured tilt
             holds against (``-g tan`` of the tilt, ENU): the wind the autopilot's position hold
             was leaning into. False: Delta starts at zero (the paper's).
+        thrust_estimate_time_constant: time constant [s] of the thrust-effectiveness estimate
+            from the IMU's specific force (:mod:`quadrnn_ros.control.thrust_estimate`); the
+            law's thrust is divided by it before the thrust map, for every law. 0 = off (the
+            paper's: the law trusts its nominal mass and the map). Without IMU samples the
+            estimate stays at 1.
         flag: setpoint flag; must be HORIZONTAL_ANGLE and VERTICAL_THRUST (the law commands
             angles and thrust), yaw angle or rate, stable on or off, either frame: with
             HORIZONTAL_BODY the law's body ZYX roll and pitch are sent, with HORIZONTAL_GROUND
@@ -109,6 +119,7 @@ class SupervisorConfig:
     ramp_speed: float = 0.5
     require_in_air: bool = True
     warm_start: bool = True
+    thrust_estimate_time_constant: float = THRUST_ESTIMATE_TIME_CONSTANT
     flag: int = dji.DEFAULT_FLAG
     max_dt: float = 0.1
     max_position: float = 1.0e4
@@ -150,6 +161,8 @@ class SupervisorConfig:
         object.__setattr__(self, 'state_timeout', timeout)
         object.__setattr__(self, 'measurement_delay', number_in_range(
             'measurement_delay', self.measurement_delay, 0, 1, ' s'))
+        object.__setattr__(self, 'thrust_estimate_time_constant', number_in_range(
+            'thrust_estimate_time_constant', self.thrust_estimate_time_constant, 0, 10, ' s'))
         object.__setattr__(self, 'acceleration_filter_gain', number_in_range(
             'acceleration_filter_gain', self.acceleration_filter_gain, 0, 1))
         if self.status_timeout is None:

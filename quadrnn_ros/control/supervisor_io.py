@@ -40,6 +40,8 @@ class Measurements:
         euler: (3,) ZYX (roll, pitch, yaw) [rad], body FLU -> world ENU.
         euler_rate: (3,) Euler-angle rates [rad/s] (not needed by the position law).
         flight_status: int, dji_sdk flight status (3 = in air on the M100).
+        specific_force: (3,) IMU specific force [m/s^2], body FLU (``/dji_sdk/imu``
+            ``linear_acceleration``: +g on z at hover), for the thrust-effectiveness estimate.
         gps_health: int 0..5, ``/dji_sdk/gps_health``; below 3 the M100 cannot fly DJI's
             horizontal-velocity brake, so the failsafe holds a level attitude instead.
 
@@ -51,6 +53,7 @@ class Measurements:
     euler_rate: Optional[Sample] = None
     flight_status: Optional[Sample] = None
     gps_health: Optional[Sample] = None
+    specific_force: Optional[Sample] = None
 
 
 @dataclass
@@ -65,6 +68,8 @@ class Diagnostics:
         ramping: True while the reference ramp offset is not yet zero.
         saturated: thrust or tilt limit active on this tick (adaptation frozen).
         thrust_newtons: the law's collective thrust [N] (nan when not active).
+        thrust_effectiveness: the estimate k of produced over nominal thrust the law's thrust
+            was divided by before the thrust map (1 = nominal, or the estimate is off).
         position_error: e1 = x - x_ref [m] ENU (nan when not active).
         velocity_error: e2 [m/s] ENU (nan when not active).
         uncertainty_estimate: observer's D_hat [m/s^2] ENU (zeros for classical).
@@ -88,6 +93,7 @@ class Diagnostics:
     ramping: bool = False
     saturated: bool = False
     thrust_newtons: float = math.nan
+    thrust_effectiveness: float = 1.0
     position_error: np.ndarray = field(default_factory=lambda: _NAN3)
     velocity_error: np.ndarray = field(default_factory=lambda: _NAN3)
     uncertainty_estimate: np.ndarray = field(default_factory=lambda: _ZERO3)

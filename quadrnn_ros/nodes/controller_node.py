@@ -206,13 +206,15 @@ class ControllerNode(Node):
         self.supervisor.note_sample('euler', *sample)
 
     def _on_imu(self, msg):
+        stamp = conversions.stamp_to_seconds(msg.header.stamp)
+        self.measurements.specific_force = Sample(
+            conversions.vector3_to_array(msg.linear_acceleration), stamp)
         attitude = self.measurements.euler
         if attitude is None:
             return
         rates = conversions.angular_velocity_to_euler_rates(msg.angular_velocity,
                                                             attitude.value)
-        self.measurements.euler_rate = Sample(rates,
-                                              conversions.stamp_to_seconds(msg.header.stamp))
+        self.measurements.euler_rate = Sample(rates, stamp)
 
     def _on_odometry(self, msg):
         self._state_arrival_ns = time.perf_counter_ns()
@@ -372,6 +374,11 @@ class ControllerNode(Node):
         observer = self.supervisor.observer
         if observer is not None:
             values['rnn_backend'] = observer.backend
+        estimate = self.supervisor.thrust_estimate
+        if estimate is not None:
+            values['thrust_effectiveness'] = f'{estimate.value:.4f}'
+            values['thrust_samples_used'] = str(estimate.samples_used)
+            values['thrust_samples_rejected'] = str(estimate.samples_rejected)
         if result is not None:
             for name, age in result.diagnostics.state_ages.items():
                 values[f'age_{name}_s'] = f'{age:.3f}'

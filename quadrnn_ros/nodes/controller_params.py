@@ -156,6 +156,11 @@ PARAMETERS = {
                    'rnn: on the first engagement from a hover start the robust term at the '
                    'horizontal disturbance the measured tilt holds against (false: at zero, the '
                    "paper's)", None, False),
+    'thrust_estimate_time_constant': (
+        _D.thrust_estimate_time_constant,
+        'time constant [s] of the thrust-effectiveness estimate from /dji_sdk/imu specific force '
+        "(the law's thrust is divided by it, every law); 0 = off (the paper's)",
+        (0.0, 10.0), False),
     'auto_enable': (False,
                     'enable at start (for sim-in-the-loop); else call ~/enable', None, True),
     'use_odometry': (False,
@@ -212,6 +217,7 @@ def build_supervisor_config(values):
         reference_timeout=values['reference_timeout'],
         max_reference_jump=values['max_reference_jump'], ramp_speed=values['ramp_speed'],
         require_in_air=values['require_in_air'], warm_start=values['warm_start'],
+        thrust_estimate_time_constant=values['thrust_estimate_time_constant'],
         flag=values['setpoint_flag'],
         max_position=values['max_position'], max_speed=values['max_speed'],
         measurement_delay=values['measurement_delay'],

@@ -46,6 +46,9 @@ REALISTIC_M100 = {
     # Fused velocity and attitude: our guesses, white.
     'velocity.noise': 0.02,
     'attitude.noise': 0.003,
+    # IMU specific force: our guess, 0.3 m/s^2 white per axis (a MEMS accelerometer on a
+    # vibrating airframe after the flight controller's own filtering; raw it reads 0.5-2).
+    'imu.accel_noise': 0.3,
     # Thrust map 10 % off: the autopilot's slope is 1.1 x the controller's 0.7389 %/N, so a
     # percent gives 1/1.1 = 91 % of the thrust the controller expects. Our choice of sign: the
     # weaker vehicle is the harder case (it sinks on the feed-forward, and the thrust headroom

@@ -16,12 +16,12 @@ three pieces, each built from the same flat parameters as its node, in one Pytho
 Every control period (the controller's ``control_rate``, 50 Hz) the physics advances one period
 (the setpoint of the last tick held), the telemetry that arrived by then is handed to the
 supervisor as the controller node's callbacks would (stamped on arrival, like dji_sdk:
-attitude quaternion -> ZYX Euler, imu body rates -> Euler rates with the latest attitude, the
-flight status stamped on arrival), so latency, noise and drops apply; the reference is the
-trajectory at the tick time; the setpoint goes to the autopilot as the float32 Joy axes the
-node would publish (thrust through the autopilot's own thrust map). The truth is taken at every
-tick from the plant (what the SIL's ground-truth topic carries), paired with the reference of
-that instant.
+attitude quaternion -> ZYX Euler, imu body rates -> Euler rates with the latest attitude and its
+specific force as it is, the flight status stamped on arrival), so latency, noise and drops
+apply; the reference is the trajectory at the tick time; the setpoint goes to the autopilot
+as the float32 Joy axes the node would publish (thrust through the autopilot's own thrust map).
+The truth is taken at every tick from the plant (what the SIL's ground-truth topic carries),
+paired with the reference of that instant.
 
 Only importing the two node modules (for their parameter tables and builders) touches rclpy; no
 context, no DDS, no domain: flights run in any number of processes at once.
@@ -186,6 +186,7 @@ class _Telemetry:
                     euler = np.full(3, math.nan)
                 m.euler = Sample(euler, stamp)
             elif topic == 'imu':
+                m.specific_force = Sample(np.array(data['linear_acceleration']), stamp)
                 attitude = m.euler
                 if attitude is not None:
                     roll, pitch = float(attitude.value[0]), float(attitude.value[1])

@@ -56,7 +56,8 @@ _RNN_RATES_OFF = {'rnn.eta_v': 0.0, 'rnn.eta_b': 0.0, 'rnn.eta_c': 0.0, 'rnn.eta
 #: name -> controller-node parameter overrides over :data:`BASE_FILE` (add a variant here).
 CONTROLLERS = {
     'rnn': {},
-    'classical': {'controller': 'classical'},
+    # The paper's classical law: no observer, no robust term, no thrust estimate.
+    'classical': {'controller': 'classical', 'thrust_estimate_time_constant': 0.0},
     'pid': {'controller': 'pid'},
     'classical_integral': {'controller': 'classical', 'ki': [CLASSICAL_KI] * 3},
     # RNN output frozen at zero (v starts at zero and never learns), Delta_hat adapting.
@@ -64,6 +65,10 @@ CONTROLLERS = {
     # RNN adapting, the robust bound Delta_hat held at zero (chi e2 stays; no warm start, which
     # would hold Delta_hat at the engagement's wind instead).
     'rnn_only': {'controller': 'rnn', 'rnn.eta_delta': 0.0, 'warm_start': False},
+    # The default without the thrust-effectiveness estimate (the law trusts its nominal mass),
+    # and the classical law with it (the shipped file's supervisor).
+    'no_thrust_estimate': {'controller': 'rnn', 'thrust_estimate_time_constant': 0.0},
+    'classical_thrust_estimate': {'controller': 'classical'},
     # The paper's structure and rates as first shipped: K1 = 2, K2 = 3, chi = 1 on every axis,
     # eta_v = 5, eta_delta = 10, no per-axis scaling, no physical bound on Delta_hat.
     'rnn_delta': {'controller': 'rnn', 'k1': [2.0] * 3, 'k2': [3.0] * 3, 'chi': [1.0] * 3,

@@ -8,8 +8,15 @@ import numpy as np
 from quadrnn_ros.tools.bench.common import fmt_s, module_missing, ratio
 
 
+#: Controller-node overrides per kind: classical is the paper's law, without the supervisor's
+#: thrust-effectiveness estimate (as in the robustness matrix's ``classical`` entry).
+HEADLINE_OVERRIDES = {'classical': {'thrust_estimate_time_constant': 0.0}}
+
+
 def _headline_flight(sil, kind, config, seed, settle):
-    flight = sil.fly(None, config.headline_duration, seed, controller=kind)
+    overrides = HEADLINE_OVERRIDES.get(kind)
+    flight = sil.fly(None if overrides is None else {'controller': dict(overrides)},
+                     config.headline_duration, seed, controller=kind)
     error = np.abs(flight.position - flight.ref_position)
     after = flight.time >= settle
     if not after.any():

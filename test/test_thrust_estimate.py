@@ -98,19 +98,25 @@ def test_the_supervisor_setting_is_validated(value):
         SupervisorConfig(thrust_estimate_time_constant=value)
 
 
-def _hover_ticks(supervisor, ticks, k, with_imu=True, t0=0.0):
+REFERENCE = Hover((0.0, 0.0, 2.0), 0.0).sample(0.0)
+
+
+def _hovering(t, specific_force):
+    """Measurements [ENU, FLU] of a vehicle hovering at the reference at time t [s]."""
+    return Measurements(position=Sample(np.array([0.0, 0.0, 2.0]), t),
+                        velocity=Sample(np.zeros(3), t), euler=Sample(np.zeros(3), t),
+                        euler_rate=Sample(np.zeros(3), t),
+                        flight_status=Sample(dji.STATUS_IN_AIR, t),
+                        specific_force=specific_force)
+
+
+def _hover_ticks(supervisor, ticks, k, with_imu=True):
     """Tick a hover at the reference; the IMU reads k x the previous setpoint's thrust / m."""
-    reference = Hover((0.0, 0.0, 2.0), 0.0).sample(0.0)
     results = []
     force = None
     for n in range(ticks):
-        t = t0 + n * PERIOD
-        state = Measurements(position=Sample(np.array([0.0, 0.0, 2.0]), t),
-                             velocity=Sample(np.zeros(3), t), euler=Sample(np.zeros(3), t),
-                             euler_rate=Sample(np.zeros(3), t),
-                             flight_status=Sample(dji.STATUS_IN_AIR, t),
-                             specific_force=force)
-        result = supervisor.step(t, state, Sample(reference, t))
+        t = n * PERIOD
+        result = supervisor.step(t, _hovering(t, force), Sample(REFERENCE, t))
         results.append(result)
         if with_imu and result.setpoint is not None:
             newtons = supervisor.config.thrust_map.to_newtons(result.setpoint.z)
@@ -149,13 +155,8 @@ def test_without_imu_or_switched_off_the_setpoints_are_the_nominal_ones():
 def test_the_first_tick_after_engagement_learns_nothing():
     supervisor = _supervisor(thrust_estimate_time_constant=0.2)
     # A sample present at engagement answers the autopilot's own thrust, not ours.
-    reference = Hover((0.0, 0.0, 2.0), 0.0).sample(0.0)
     force = Sample(np.array([0.0, 0.0, 0.5 * G]), 0.0)
-    state = Measurements(position=Sample(np.array([0.0, 0.0, 2.0]), 0.0),
-                         velocity=Sample(np.zeros(3), 0.0), euler=Sample(np.zeros(3), 0.0),
-                         euler_rate=Sample(np.zeros(3), 0.0),
-                         flight_status=Sample(dji.STATUS_IN_AIR, 0.0), specific_force=force)
-    result = supervisor.step(0.0, state, Sample(reference, 0.0))
+    result = supervisor.step(0.0, _hovering(0.0, force), Sample(REFERENCE, 0.0))
     assert result.diagnostics.thrust_effectiveness == 1.0
     assert supervisor.thrust_estimate.samples_used == 0
 

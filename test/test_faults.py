@@ -11,9 +11,9 @@ instants that have both.
 
 Every error bound is a measurement times a margin: the flight of the test (seed 3, the
 conditions above) measured the value quoted beside the bound, and the bound is 1.5 times it,
-rounded up to the centimetre. The start of each flight (until about 4 s: the observer learning
-the 20 % model error, the weak thrust map and the wind while the lemniscate ramps up) carries
-errors up to 36 cm with no fault at all; bounds on whole flights include it.
+rounded up to the centimetre. The start of each flight (until about 4 s: the engagement from the
+hover, the thrust estimate converging, the lemniscate ramping up) carries errors up to 8 cm with
+no fault at all; bounds on whole flights include it.
 
 Also here: the property-based tests of issue 4 through the real topics (arbitrary Joy messages
 at the sim, arbitrary state messages at the controller), and the refusal of invalid parameters
@@ -100,19 +100,18 @@ def assert_setpoints_safe(flight):
 LOSSY = {'telemetry.drop_probability': 0.3, 'telemetry.latency': 0.05}
 
 
-def test_telemetry_drops_and_latency_keep_the_lemniscate_within_20_cm():
+def test_telemetry_drops_and_latency_keep_the_lemniscate_within_14_cm():
     # 30 % of every telemetry topic dropped and 50 ms latency (instead of the plant's 30 ms).
     # The controller is set up for such a link as docs/interfaces.md prescribes: told the 50 ms
     # (dji_sdk's stamps do not show it) and given a 200 ms state timeout (10 periods; the
     # default is 3).
     flight = fly(LOSSY, {'measurement_delay': 0.05, 'state_timeout': 0.2}, duration=12.0)
     assert_setpoints_safe(flight)
-    # Measured after the start (from 4 s): 12.6, 13.0, 3.8 cm (the same flight without drops
-    # and with the plant's 30 ms: 12.2, 11.7, 3.7 cm); over the whole flight 35, 29, 24 cm,
-    # the start transient of the flight without any fault.
+    # Measured after the start (from 4 s): 6.0, 9.3, 3.7 cm (the flight without a fault: 5.1,
+    # 3.6, 2.7 cm); over the whole flight 6.0, 9.3, 8.6 cm.
     worst = window_max(flight, 4.0)
-    assert (worst <= 0.20).all(), f'max error {np.round(100 * worst, 1)} cm'
-    assert (errors(flight).max(axis=0) <= 0.54).all()
+    assert (worst <= 0.14).all(), f'max error {np.round(100 * worst, 1)} cm'
+    assert (errors(flight).max(axis=0) <= 0.14).all()
     assert flight.metrics['failsafe_activations'] == 0
 
 
@@ -123,18 +122,18 @@ def test_lossy_telemetry_with_the_default_state_timeout_brakes_often_but_safely(
     assert_setpoints_safe(flight)
     assert flight.metrics['failsafe_activations'] >= 20   # measured: 25
     # The flight oscillates between brakes; after each one the tilt command slews back at
-    # tilt_slew_rate (bumpless engagement). Measured from 4 s: 24.3, 18.7, 3.8 cm (twice the
+    # tilt_slew_rate (bumpless engagement). Measured from 4 s: 7.5, 15.3, 3.1 cm (1.6 times the
     # flight with the 200 ms timeout).
-    assert (window_max(flight, 4.0) < 0.37).all()
+    assert (window_max(flight, 4.0) < 0.23).all()
 
 
 def test_an_instant_tilt_reengagement_does_not_narrow_the_lossy_swings():
     # The same lossy flight with a tilt slew fast enough to never act. On the ideal plant the
     # slew widened the swings; behind the realistic plant's lagging attitude loop it changes
-    # little: measured from 4 s 25.2, 18.5, 3.8 cm (with the slew 24.3, 18.7, 3.8 cm).
+    # nothing measurable: from 4 s 7.5, 15.3, 3.1 cm, as with the slew.
     flight = fly(LOSSY, {'measurement_delay': 0.05, 'tilt_slew_rate': 100.0}, duration=12.0)
     assert_setpoints_safe(flight)
-    assert (window_max(flight, 4.0) < 0.38).all()
+    assert (window_max(flight, 4.0) < 0.23).all()
 
 
 # -- NaN bursts -----------------------------------------------------------------------------------
@@ -151,31 +150,32 @@ def test_nan_burst_brakes_never_publishes_nan_and_the_flight_resumes(topic):
     assert brakes[-1] <= FAULT_TIME + LATENCY + burst + PERIOD + 1e-6
     assert len(brakes) >= round(burst / PERIOD) - 1
     assert flight.metrics['failsafe_activations'] == 1
-    # Measured from the burst: 35.1, 10.0, 3.8 cm (the brake stops the vehicle while the
-    # reference moves on; without a fault 12.2, 5.4, 3.7 cm).
-    assert (window_max(flight, FAULT_TIME) < 0.53).all()
+    # Measured from the burst: 26.9, 6.0, 3.2 cm (the brake stops the vehicle while the
+    # reference moves on; without a fault 5.1, 3.6, 2.7 cm).
+    assert (window_max(flight, FAULT_TIME) < 0.41).all()
     # Resumed tracking; the tilt command slews from the braking attitude at tilt_slew_rate
     # (bumpless), so the error left by the brake closes more slowly than with a tilt step.
-    # Measured from 1.5 s after the burst: 14.8, 6.3, 3.4 cm (without a fault 9.6, 4.5, 1.2 cm).
-    assert (window_max(flight, FAULT_TIME + burst + 1.5) < 0.23).all()
+    # Measured from 1.5 s after the burst: 5.4, 3.0, 1.2 cm.
+    assert (window_max(flight, FAULT_TIME + burst + 1.5) < 0.09).all()
 
 
 def test_nan_burst_on_the_rates_needs_no_brake():
-    # The position law does not use the body rates: NaN rates change nothing.
+    # The position law does not use the body rates, and the thrust estimate refuses NaN
+    # specific force (it holds its value): a NaN imu changes next to nothing.
     flight = fly({'faults.nan.topic': 'imu', 'faults.nan.start': FAULT_TIME,
                   'faults.nan.duration': 0.3})
     assert_setpoints_safe(flight)
     assert len(brake_stamps(flight)) == 0
-    # Measured from the burst: 12.2, 5.4, 3.7 cm, the flight without a fault to the millimetre.
-    assert (window_max(flight, FAULT_TIME) < 0.19).all()
+    # Measured from the burst: 5.0, 3.6, 2.7 cm (without a fault 5.1, 3.6, 2.7 cm).
+    assert (window_max(flight, FAULT_TIME) < 0.08).all()
 
 
 # -- stuck sensor ---------------------------------------------------------------------------------
-# bound, recovered: measured from the freeze 24.7 / 27.2 / 107.9 cm (x, the worst axis) and
-# 2.5 s after it 3.3 / 3.1 / 25.0 cm (the 1.5 s freeze: the last instant of the flight only).
+# bound, recovered: measured from the freeze 18.0 / 19.0 / 97.6 cm (x, the worst axis) and
+# 2.5 s after it 4.1 / 4.1 / 11.3 cm (the 1.5 s freeze: the last instant of the flight only).
 @pytest.mark.parametrize('topic, stuck, bound, recovered', [
-    ('local_position', 0.5, 0.37, 0.05), ('velocity', 0.5, 0.41, 0.05),
-    ('local_position', 1.5, 1.62, 0.38)])
+    ('local_position', 0.5, 0.27, 0.07), ('velocity', 0.5, 0.29, 0.07),
+    ('local_position', 1.5, 1.47, 0.17)])
 def test_stuck_sensor_is_detected_and_braked_until_it_moves_again(topic, stuck, bound,
                                                                   recovered):
     # A sensor that repeats its last value with fresh stamps passes the age checks; the
@@ -194,8 +194,8 @@ def test_stuck_sensor_is_detected_and_braked_until_it_moves_again(topic, stuck, 
     assert len(brakes) >= 0.5 * round((stuck - 0.25) / PERIOD)   # braked most of the time
     gaps = np.diff(np.concatenate([brakes, [stuck]]))
     assert gaps.max() <= 0.5 + 1e-6   # never flies on the frozen value for long
-    # Before the freeze: the start transient, measured 35.6, 27.7, 24.2 cm.
-    assert (window_max(flight, 0.0, FAULT_TIME) < 0.54).all()
+    # Before the freeze: the start transient, measured 5.7, 5.8, 7.6 cm.
+    assert (window_max(flight, 0.0, FAULT_TIME) < 0.12).all()
     assert (window_max(flight, FAULT_TIME) < bound).all()
     assert (window_max(flight, FAULT_TIME + stuck + 2.5) < recovered).all()
 
@@ -207,19 +207,19 @@ def test_attitude_stuck_during_slow_turns_is_not_braked_and_changes_nothing():
                   'faults.freeze.duration': 0.5})
     assert_setpoints_safe(flight)
     assert len(brake_stamps(flight)) == 0
-    # Measured from the freeze: 12.2, 5.4, 3.7 cm, the flight without a fault.
-    assert (window_max(flight, FAULT_TIME) < 0.19).all()
+    # Measured from the freeze: 5.1, 3.6, 2.7 cm, the flight without a fault.
+    assert (window_max(flight, FAULT_TIME) < 0.08).all()
 
 
 # -- environment and airframe faults --------------------------------------------------------------
 def test_gust_step_error_bounded_and_recovers():
     flight = fly({'faults.gust.start': FAULT_TIME, 'faults.gust.velocity': [5.0, -3.0, 1.0]})
     assert_setpoints_safe(flight)
-    # Measured from the gust: 49.6, 46.9, 3.7 cm; from 2 s after it 38.1, 36.6, 0.6 cm. The
+    # Measured from the gust: 40.4, 32.5, 2.8 cm; from 2 s after it 18.6, 20.6, 1.1 cm. The
     # validated design adapts slowly (eta_delta 0.3: time-scale separation behind the lagging
     # attitude loop), so a 5.9 m/s step takes seconds to absorb (docs/safety.md).
-    assert (window_max(flight, FAULT_TIME) < 0.75).all()
-    assert (window_max(flight, FAULT_TIME + 2.0) < 0.58).all()
+    assert (window_max(flight, FAULT_TIME) < 0.61).all()
+    assert (window_max(flight, FAULT_TIME + 2.0) < 0.31).all()
 
 
 def test_motor_thrust_loss_error_bounded():
@@ -228,26 +228,27 @@ def test_motor_thrust_loss_error_bounded():
     flight = fly({'faults.motor.index': 1, 'faults.motor.start': FAULT_TIME,
                   'faults.motor.fraction': 0.2})
     assert_setpoints_safe(flight)
-    # Measured from the fault: 13.0, 5.4, 3.7 cm; from 2 s after it 10.5, 4.5, 1.1 cm (without a
-    # fault 12.2, 5.4, 3.7 cm and 8.7, 4.2, 1.2 cm).
-    assert (window_max(flight, FAULT_TIME) < 0.20).all()
-    assert (window_max(flight, FAULT_TIME + 2.0) < 0.16).all()
+    # Measured from the fault: 4.9, 3.6, 2.6 cm (without a fault 5.1, 3.6, 2.7 cm); from 2 s
+    # after it 4.9, 3.4, 1.3 cm.
+    assert (window_max(flight, FAULT_TIME) < 0.08).all()
+    assert (window_max(flight, FAULT_TIME + 2.0) < 0.08).all()
 
 
 def test_payload_step_rnn_adapts_where_the_classical_law_does_not():
     payload = {'faults.payload.start': FAULT_TIME, 'faults.payload.mass': 0.2 * 2.355}  # +20 %
     rnn = fly(payload)
     assert_setpoints_safe(rnn)
-    # Measured from the step: 11.5, 5.4, 12.1 cm; height in the last 2 s: 2.1 cm.
-    assert (window_max(rnn, FAULT_TIME) < 0.19).all()
+    # Measured from the step: 3.6, 3.5, 2.6 cm; height in the last 2 s: 1.3 cm (the thrust
+    # estimate reads the added mass from the IMU).
+    assert (window_max(rnn, FAULT_TIME) < 0.06).all()
     late_rnn = window_max(rnn, DURATION - 2.0)
-    assert late_rnn[2] < 0.032  # adapted: the height error is back to centimetres
+    assert late_rnn[2] < 0.02  # adapted: the height error is back to centimetres
     # The paper's classical law (without the supervisor's thrust estimate, which would learn
     # the payload from the IMU as it learns the model error).
     classical = fly(payload, {'controller': 'classical', 'thrust_estimate_time_constant': 0.0})
     late_classical = window_max(classical, DURATION - 2.0)
     # Without the observer the extra 0.47 kg (and the 20 % model error and the weak thrust map)
-    # leave a height offset: measured 90.9 cm, 43 times rnn's.
+    # leave a height offset: measured 90.9 cm, 70 times rnn's.
     assert late_classical[2] > 10.0 * late_rnn[2]
 
 
@@ -267,9 +268,9 @@ def test_state_stopped_for_100_ms_brakes_within_3_periods_and_resumes():
     assert resumed[0] - end <= 1.0
     assert (flags[stamps >= resumed[0]] == dji.DEFAULT_FLAG).all()  # and keeps flying
     assert flight.metrics['failsafe_activations'] == 1
-    # Measured from the stop: 12.1, 4.5, 1.2 cm; from 1 s after it 5.3, 2.2, 1.2 cm.
-    assert (window_max(flight, start) < 0.19).all()
-    assert (window_max(flight, end + 1.0) < 0.08).all()
+    # Measured from the stop: 7.2, 3.3, 1.1 cm; from 1 s after it 7.1, 3.3, 0.7 cm.
+    assert (window_max(flight, start) < 0.11).all()
+    assert (window_max(flight, end + 1.0) < 0.11).all()
 
 
 # -- invalid parameters on the way into a run ----------------------------------------------------

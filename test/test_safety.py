@@ -74,21 +74,21 @@ def churn_flight(trajectory):
 @pytest.mark.ros
 @pytest.mark.slow
 def test_enable_and_reset_churn_at_100_hz_keeps_the_hover_height():
-    # Measured (seed 0): horizontal 30.7 cm (each accepted disable brakes in the wind), height
-    # 6.2 cm; bounds 1.25 times that.
+    # Measured (seed 0): horizontal 16.8 cm (each accepted disable brakes in the wind), height
+    # 6.0 cm; bounds 1.5 times that (which calls get through depends on the service timing).
     error, _ = churn_flight({'shape': 'hover', 'position': [0.0, 0.0, 2.0]})
-    assert np.abs(error[:, :2]).max() <= 0.39
-    assert np.abs(error[:, 2]).max() <= 0.08
+    assert np.abs(error[:, :2]).max() <= 0.26
+    assert np.abs(error[:, 2]).max() <= 0.09
 
 
 @pytest.mark.ros
 @pytest.mark.slow
 def test_enable_and_reset_churn_on_the_lemniscate_never_walks_the_vehicle_down():
-    # Measured (seed 0): horizontal 105 cm (braked while the reference moves on), height
-    # 5.9 cm, mean height error 0.4 cm, lowest 1.94 m; bounds 1.25 times the errors.
+    # Measured (seed 0): horizontal 66.8 cm (braked while the reference moves on), height
+    # 6.4 cm, mean height error 0.7 cm, lowest 1.94 m; bounds 1.5 times the errors.
     error, height = churn_flight({'shape': 'lemniscate'})
-    assert np.abs(error[:, :2]).max() <= 1.32
-    assert np.abs(error[:, 2]).max() <= 0.08
+    assert np.abs(error[:, :2]).max() <= 1.01
+    assert np.abs(error[:, 2]).max() <= 0.10
     assert abs(np.mean(error[:, 2])) < 0.02
     assert height.min() > 1.9
 

@@ -140,11 +140,11 @@ def test_bring_up_from_the_ground_takes_off_flies_and_lands_through_the_services
     assert metrics['duration_s'] == pytest.approx(6.0, abs=0.03)
     assert flight.time[0] == pytest.approx(bring['flight_start_s'], abs=0.03)
     assert flight.time[-1] == pytest.approx(bring['flight_end_s'], abs=0.03)
-    # Realistic plant: the flight phase starts while the observer still learns the thrust
-    # deficit. Measured over the demo's flight phase: seed 0 max 30.2 / 19.6 / 7.8 cm (the
-    # maximum falls in these first 6 s), 5 seeds 37.7 / 27.7 / 10.7 cm; bound 1.2 x the latter.
+    # Realistic plant: the flight phase starts just after the engagement. Measured: these 6 s
+    # 7.7 / 4.6 / 2.8 cm; the demo's 40 s flight phase, seed 0, 8.3 / 5.1 / 6.1 cm, 5 seeds
+    # 8.3 / 7.5 / 6.6 cm; bound 1.2 x the latter.
     assert not metrics['diverged']
-    assert np.all(np.array(metrics['max_error_m']) <= 1.2 * np.array([0.377, 0.277, 0.107]))
+    assert np.all(np.array(metrics['max_error_m']) <= 1.2 * np.array([0.083, 0.075, 0.066]))
     assert metrics['failsafe_activations'] == 0 and metrics['setpoints_rejected'] == 0
     assert metrics['lockstep_timeouts'] == 0
     # The flight phase starts on the reference (2 m up), not on the take-off height.
@@ -210,10 +210,11 @@ def test_sim_in_another_process_still_closes_the_loop(ros_context):
     assert len(flight.time) >= 0.9 * duration / 0.02
     error = flight.position - flight.ref_position
     assert np.all(np.isfinite(error))
-    # Measured over these 10 s (the start of the one-process flight: the observer still
-    # learning): max 28.9, 21.5, 24.1 cm, RMS 13.4, 8.9, 7.1 cm; bounds 1.2 times the worst axis.
-    assert np.abs(error).max(axis=0).max() <= 0.35
-    assert np.sqrt(np.mean(error ** 2, axis=0)).max() <= 0.17
+    # Measured over these 10 s (the start of the one-process flight): max 6.4, 4.8, 6.9 cm, RMS
+    # 3.1, 2.1, 2.8 cm; bounds twice the worst axis (across processes the order of the ticks'
+    # inputs is the middleware's, so two runs differ more than in one process).
+    assert np.abs(error).max(axis=0).max() <= 0.14
+    assert np.sqrt(np.mean(error ** 2, axis=0)).max() <= 0.07
     assert len(flight.setpoints) >= 0.9 * duration / 0.02
     assert np.all(flight.setpoints[:, 4] == 0x22)
 

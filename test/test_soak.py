@@ -206,11 +206,11 @@ def check_soak(context, duration, warm_up):
     assert 0.0 < recorder.weights_max_abs < 0.5 * WEIGHT_BOUND
     # Still tracking at the end. Measured (the same flight in the ROS-free loop of
     # tools.flight, which the SIL matches to millimetres; seed 0, realistic plant): over the
-    # flight 28.9, 21.5, 24.1 cm (the start, both soaks); in the last minute 9.6, 7.8, 8.6 cm
-    # (120 s) and 8.6, 11.8, 5.4 cm (600 s), the wandering position noise and the gusts.
-    # Bounds 1.25 times the worst.
-    assert (recorder.max_error < 0.37).all()
-    assert (recorder.late_max_error < 0.15).all()
+    # flight 7.9, 7.3, 8.5 cm (120 s) and 8.6, 8.6, 8.5 cm (600 s); in the last minute 7.3, 7.3,
+    # 8.5 cm and 7.2, 7.0, 5.4 cm, the wandering position noise and the gusts. Bounds 1.25 times
+    # the worst.
+    assert (recorder.max_error < 0.11).all()
+    assert (recorder.late_max_error < 0.11).all()
     assert len(recorder.pending) < 200
     assert rss_end - rss_warm < RSS_GROWTH_LIMIT, \
         f'RSS grew by {(rss_end - rss_warm) / 1e6:.1f} MB'

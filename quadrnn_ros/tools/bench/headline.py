@@ -92,9 +92,11 @@ def measure_headline(config, progress):
     what = ('`quadrnn_ros.tools.sil.fly(None, duration, seed, controller=kind)`: the sim, '
             'trajectory and controller nodes in one process, lockstep, the package config '
             f"files with the realistic plant (`config/{plant}`: DJI's lagging attitude loop, "
-            'motor lag, drag, 30 ms telemetry latency, position, velocity and attitude noise, a '
-            '10 % weak thrust map), the controller of `config/controller.yaml` (the design the '
-            'robustness matrix validates) with its model 20 % light, the 20 s lemniscate '
+            'motor lag, drag, 30 ms telemetry latency, position, velocity, attitude and '
+            'accelerometer noise, a 10 % weak thrust map), the controller of '
+            '`config/controller.yaml` (the design the robustness matrix validates; classical '
+            "flies the paper's law, without the supervisor's thrust estimate: "
+            '`HEADLINE_OVERRIDES`) with its model 20 % light, the 20 s lemniscate '
             '(2 m, start at 2 s, 5 s ramp) in 2.85 m/s of wind towards the south-west with '
             f'light turbulence. Each seed draws other sensor noise, gusts and initial RNN '
             f'weights; the headline is the maximum over the seeds per axis, over the whole '

@@ -79,7 +79,10 @@ def test_fold_uses_each_sample_once_and_only_fresh_ones_that_answer_our_thrust()
     assert estimate.fold(1.04, PERIOD, short, thrust, MASS, 0.06) == value
     late = Sample(np.array([0.0, 0.0, 0.8 * G]), 1.06)
     assert estimate.fold(1.06, PERIOD, late, thrust, MASS, 0.06, sent_saturated=True) == value
-    assert estimate.samples_rejected == 3 and estimate.samples_used == 1
+    # Not numbers at all (value or stamp): rejected, never raised.
+    assert estimate.fold(1.08, PERIOD, Sample(['a', 'b', 'c'], 1.08), thrust, MASS, 0.06) == value
+    assert estimate.fold(1.1, PERIOD, Sample(np.zeros(3), 'now'), thrust, MASS, 0.06) == value
+    assert estimate.samples_rejected == 5 and estimate.samples_used == 1
 
 
 @pytest.mark.parametrize('kwargs', [{'time_constant': 0.0}, {'time_constant': -1.0},

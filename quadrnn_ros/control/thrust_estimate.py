@@ -79,8 +79,12 @@ class ThrustEffectiveness:
         if sample is None or thrust_sent is None or sample.stamp == self._stamp:
             return self.value
         self._stamp = sample.stamp
-        value = np.asarray(sample.value, dtype=float).reshape(-1)
-        if not abs(t - float(sample.stamp)) <= timeout or value.shape != (3,) or sent_saturated:
+        try:
+            value = np.asarray(sample.value, dtype=float).reshape(-1)
+            age = abs(t - float(sample.stamp))
+        except (TypeError, ValueError):
+            value, age = np.zeros(0), math.inf
+        if not age <= timeout or value.shape != (3,) or sent_saturated:
             self.samples_rejected += 1
             return self.value
         self.update(dt, value[2], thrust_sent, mass)

@@ -255,3 +255,15 @@ def test_command_line_writes_json_plots_and_an_mcap_recording(tmp_path):
         [sys.executable, '-m', 'quadrnn_ros', 'sil', '--duration', '0.2', '--record', str(bag),
          '--quiet'], capture_output=True, text=True, timeout=120)
     assert again.returncode == 1 and 'does not overwrite' in again.stderr
+
+
+def test_a_signal_is_noted_and_stops_the_loop_between_two_turns(monkeypatch):
+    # The handler itself never raises (a KeyboardInterrupt at an arbitrary instant can leave an
+    # rclpy object half-built, whose finaliser prints a traceback); the loop's hook does.
+    import signal
+    monkeypatch.setattr(sil, '_INTERRUPTED', [])
+    sil._stop_if_interrupted({})
+    sil._interrupt(signal.SIGINT, None)
+    assert sil._INTERRUPTED == [signal.SIGINT]
+    with pytest.raises(KeyboardInterrupt):
+        sil._stop_if_interrupted({})

@@ -316,14 +316,21 @@ _INTERRUPTED = []  # holds the signal number once SIGINT or SIGTERM arrived
 
 
 def _interrupt(signum, frame):
-    """SIGINT/SIGTERM handler: stop the flight (clean-up, status 130).
+    """SIGINT/SIGTERM handler: note the signal; the flight stops at its next loop turn.
 
-    The signal is noted first: a KeyboardInterrupt raised inside an rclpy (pybind11) call can
-    come back as another exception, which must still end as an interruption.
+    Raising KeyboardInterrupt from the handler would interrupt whatever runs at that instant,
+    e.g. an rclpy Task half-way through its constructor, whose finaliser then prints a
+    traceback; :func:`_stop_if_interrupted` raises it between two turns of the loop instead.
     """
     del frame
     _INTERRUPTED.append(signum)
-    raise KeyboardInterrupt
+
+
+def _stop_if_interrupted(nodes):
+    """Flight-loop hook: raise KeyboardInterrupt (clean-up, status 130) once a signal came."""
+    del nodes
+    if _INTERRUPTED:
+        raise KeyboardInterrupt
 
 
 def main(argv=None):
@@ -362,7 +369,9 @@ def main(argv=None):
         flight = fly(duration=args.duration, seed=args.seed, controller=args.controller,
                      params_file=args.params_file, record=args.record,
                      progress=None if args.quiet else progress, bring_up=args.bring_up,
-                     plant=args.plant)
+                     plant=args.plant, hook=_stop_if_interrupted)
+        if _INTERRUPTED:  # after the loop: the flight is not complete
+            raise KeyboardInterrupt
     except KeyboardInterrupt:
         print('\nquadrnn_ros sil: interrupted; no results', file=sys.stderr)
         return 130

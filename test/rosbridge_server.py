@@ -23,9 +23,9 @@ bridge node can be tested without either. Not product code.
   Setpoints fly only with authority and in the air; with none for the autopilot's
   ``setpoint_timeout`` it brakes and hovers.
 * Link faults: one-way ``latency`` + uniform ``jitter`` [s] in each direction (order kept, as
-  TCP does), ``drop_probability`` of telemetry, ``link_down(duration, mode)`` ('disconnect':
-  connections aborted and refused; 'silent': nothing passes either way), ``inject`` of raw text
-  and ``send_fragmented``.
+  TCP does), ``drop_probability`` of telemetry, ``link_down(duration, mode, clock)`` (a window
+  of wall or flight time; 'disconnect': connections aborted and refused; 'silent': nothing
+  passes either way), ``inject`` of raw text and ``send_fragmented``.
 * ``lockstep`` (closed-loop flights on a loaded machine): simulated time follows the wall clock
   but never catches up a stall of this process (at most ``max_step`` per loop) and, once
   setpoints flow, never runs more than ``slack`` seconds past the newest setpoint's stamp, nor,
@@ -389,6 +389,7 @@ class RosbridgeServer:
         self.counts = collections.Counter()
         self.statuses = []  # status messages sent (level, msg)
         self.down_until = 0.0
+        self.down_until_clock = None  # flight-clock end [s] of a link_down(clock=True) window
         self.down_mode = None
         self.link_down_at = []
         self._loop = None
@@ -442,14 +443,20 @@ class RosbridgeServer:
             return function(*args)
         return asyncio.run_coroutine_threadsafe(run(), self._loop).result(10.0)
 
-    def link_down(self, duration, mode='disconnect'):
-        """Take the link down for ``duration`` [s] from now ('disconnect' or 'silent')."""
-        self.call(self._link_down, duration, mode)
+    def link_down(self, duration, mode='disconnect', clock=False):
+        """Take the link down for ``duration`` [s] from now ('disconnect' or 'silent').
 
-    def _link_down(self, duration, mode='disconnect'):
+        ``clock``: the duration is of the flight's clock (simulated time when paced) rather than
+        of the wall clock, so a starved machine still sees the whole window in the flight.
+        """
+        self.call(self._link_down, duration, mode, clock)
+
+    def _link_down(self, duration, mode='disconnect', clock=False):
+        now = self.m100.clock()
         self.down_until = time.monotonic() + duration
+        self.down_until_clock = now + duration if clock else None
         self.down_mode = mode
-        self.link_down_at.append(self.m100.clock())
+        self.link_down_at.append(now)
         self.m100.release()
         if mode == 'disconnect':
             for client in list(self.clients):
@@ -457,7 +464,9 @@ class RosbridgeServer:
 
     @property
     def is_down(self):
-        """True while a link_down window lasts."""
+        """True while a link_down window lasts (on the wall clock, or the flight's)."""
+        if self.down_until_clock is not None:
+            return self.m100.clock() < self.down_until_clock
         return time.monotonic() < self.down_until
 
     def inject(self, text):
@@ -790,9 +799,9 @@ class RemoteServer:
         self._control.send(json.dumps({'action': action, 'args': list(args)}))
         return json.loads(self._control.recv(timeout=20.0))['result']
 
-    def link_down(self, duration, mode='disconnect'):
-        """Take the link down for ``duration`` [s] from now ('disconnect' or 'silent')."""
-        self._ask('link_down', duration, mode)
+    def link_down(self, duration, mode='disconnect', clock=False):
+        """Take the link down for ``duration`` [s] (see :meth:`RosbridgeServer.link_down`)."""
+        self._ask('link_down', duration, mode, clock)
 
     def inject(self, text):
         """Send raw text to every client."""

@@ -95,7 +95,10 @@ def fly(latency, jitter, state_timeout, cut=False):
         record = {'engaged': engaged, 'end': end, 'wall_s': time.monotonic() - wall,
                   'offset_at_start': offset_at_start}
         if cut:
-            flight.server.link_down(CUT, mode='disconnect')
+            # CUT seconds of the flight's clock: a starved machine paces the flight's clock
+            # slower than the wall, and a wall-clock window could then end before the state
+            # timeout ran out in the flight.
+            flight.server.link_down(CUT, mode='disconnect', clock=True)
             flight.wait_clock(end + AFTER_CUT, 30 + WALL_PER_FLIGHT_S * AFTER_CUT, 'recovery')
         snapshot = flight.server.snapshot()
         record['error'] = flight.tracking_error(engaged + SETTLE, end, snapshot)

@@ -388,8 +388,8 @@ class RosbridgeServer:
         self.clients = []
         self.counts = collections.Counter()
         self.statuses = []  # status messages sent (level, msg)
-        self.down_until = 0.0
-        self.down_until_clock = None  # flight-clock end [s] of a link_down(clock=True) window
+        self.down_until = 0.0         # end [s] of the link_down window, on _down_clock
+        self._down_clock = time.monotonic
         self.down_mode = None
         self.link_down_at = []
         self._loop = None
@@ -452,11 +452,10 @@ class RosbridgeServer:
         self.call(self._link_down, duration, mode, clock)
 
     def _link_down(self, duration, mode='disconnect', clock=False):
-        now = self.m100.clock()
-        self.down_until = time.monotonic() + duration
-        self.down_until_clock = now + duration if clock else None
+        self._down_clock = self.m100.clock if clock else time.monotonic
+        self.down_until = self._down_clock() + duration
         self.down_mode = mode
-        self.link_down_at.append(now)
+        self.link_down_at.append(self.m100.clock())
         self.m100.release()
         if mode == 'disconnect':
             for client in list(self.clients):
@@ -465,9 +464,7 @@ class RosbridgeServer:
     @property
     def is_down(self):
         """True while a link_down window lasts (on the wall clock, or the flight's)."""
-        if self.down_until_clock is not None:
-            return self.m100.clock() < self.down_until_clock
-        return time.monotonic() < self.down_until
+        return self._down_clock() < self.down_until
 
     def inject(self, text):
         """Send raw text to every client now (malformed-message tests)."""

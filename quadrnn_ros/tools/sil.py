@@ -370,8 +370,7 @@ def main(argv=None):
                      params_file=args.params_file, record=args.record,
                      progress=None if args.quiet else progress, bring_up=args.bring_up,
                      plant=args.plant, hook=_stop_if_interrupted)
-        if _INTERRUPTED:  # after the loop: the flight is not complete
-            raise KeyboardInterrupt
+        _stop_if_interrupted(None)  # a signal after the loop: the flight is not complete
     except KeyboardInterrupt:
         print('\nquadrnn_ros sil: interrupted; no results', file=sys.stderr)
         return 130

@@ -404,9 +404,9 @@ def test_telemetry_is_republished_restamped_into_the_local_clock(bridged):
     ages = sorted((arrival - (m.header.stamp.sec * NANO + m.header.stamp.nanosec)) * 1e-9
                   for arrival, m in got['position'])
     # Restamped into this clock: the median age is the link plus this process's scheduling
-    # (0.01-0.2 s idle, up to ~0.5 s while the rest of a suite loads two cores), not the
-    # 1234.5 s of an offset left in or applied twice.
-    assert -0.01 < ages[len(ages) // 2] < 1.0
+    # (0.01-0.2 s idle; 1.1 s was seen while the rest of a suite starved two cores), not the
+    # 1234.5 s of an offset left in or applied twice, nor a negative age (stamps from the future).
+    assert -0.01 < ages[len(ages) // 2] < 10.0
     position = got['position'][-1][1]
     assert position.header.frame_id == '/local'
     assert position.point.z == pytest.approx(2.0, abs=0.2)

@@ -152,9 +152,13 @@ def measure(duration=20.0, progress=None):
                 raise RuntimeError(f'the bridge exited ({bridge.returncode})')
             executor.spin_once(timeout_sec=0.05)
         start_ns = time.time_ns() + int(WARMUP_S * 1e9)
-        skipped = len(server.snapshot()['setpoint_ages_ns'])
         progress(f'bridge latency: measuring for {duration} s after {WARMUP_S} s of warm-up')
-        end = time.monotonic() + WARMUP_S + duration
+        warm_end = time.monotonic() + WARMUP_S
+        end = warm_end + duration
+        while time.monotonic() < warm_end:
+            executor.spin_once(timeout_sec=0.05)
+        # Setpoints the server read during the warm-up (however many a loaded machine sent).
+        skipped = len(server.snapshot()['setpoint_ages_ns'])
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         snapshot = server.snapshot()
@@ -175,9 +179,8 @@ def measure(duration=20.0, progress=None):
         telemetry = {key: [age + error if key != 'direct' else age
                            for t, age in values if t >= start_ns]
                      for key, values in arrivals.items()}
-    # Setpoints: drop those of the warm-up (counted by arrival order at the server).
-    warm = int(round(WARMUP_S * SETPOINT_RATE))
-    setpoint_ages = [age - error for age in snapshot['setpoint_ages_ns'][skipped + warm:]]
+    # Setpoints: drop those the server read before the warm-up ended.
+    setpoint_ages = [age - error for age in snapshot['setpoint_ages_ns'][skipped:]]
     rows = [
         latency_row('telemetry in: test server writes it -> ROS 2 subscriber after the bridge '
                     '(attitude, imu, velocity, local_position)', telemetry['telemetry']),

@@ -138,11 +138,20 @@ class Flight:
         """Call a ROS 2 service from the probe node; return the response."""
         return call_service(self.probe, service_type, name, request, timeout)
 
-    def wait_clock(self, t, timeout, what='the flight'):
-        """Wait until the server's clock (:meth:`RemoteServer.clock`) reads ``t`` [s]."""
-        deadline = time.monotonic() + timeout
-        while self.server.clock() < t:
-            assert time.monotonic() < deadline, f'timed out waiting for {what}'
+    def wait_clock(self, t, timeout, what='the flight', stalled=30.0):
+        """Wait until the server's clock (:meth:`RemoteServer.clock`) reads ``t`` [s].
+
+        AssertionError after ``timeout`` wall seconds, or once the clock stood still for
+        ``stalled`` wall seconds (a flight that stopped, not one a starved machine slowed).
+        """
+        started = time.monotonic()
+        last, moved = self.server.clock(), started
+        while (now := self.server.clock()) < t:
+            wall = time.monotonic()
+            if now > last:
+                last, moved = now, wall
+            assert wall - moved < stalled, f'{what}: the clock stood still for {stalled:g} s'
+            assert wall - started < timeout, f'timed out waiting for {what}'
             time.sleep(0.05)
 
     def tracking_error(self, start, end, snapshot=None):

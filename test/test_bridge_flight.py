@@ -50,8 +50,10 @@ SETTLE = 2.0
 CUT, AFTER_CUT = 0.5, 6.0
 #: Clock samples of the bridge (1 Hz) before authority is taken.
 CLOCK_SAMPLES = 3
-#: Wall-time allowance [s] per flight second (the flight slows down while the machine starves).
-WALL_PER_FLIGHT_S = 4.0
+#: Wall-time allowance [s] per flight second (the flight slows down while the machine starves:
+#: a 24.5 s period was seen to take 120 s); a flight whose clock stands still for 30 s fails
+#: sooner.
+WALL_PER_FLIGHT_S = 10.0
 
 
 def flying(setpoints):

@@ -130,6 +130,7 @@ class SimNode(Node):
         self.other_clock_publishers = 0  # other /clock publishers at the latest check
         self.clock_conflicts = 0         # times another /clock publisher appeared
         self.wall_started = None
+        self.real_time_skipped = 0.0     # simulated s given up to catch up with the wall
         self._latest_stamp_ns = -1
         self._state = 'starting'
         self._chunk_end_tick = 0
@@ -448,6 +449,7 @@ class SimNode(Node):
         if behind * autopilot.dt > 0.25:
             self.get_logger().warn(f'real time: {behind * autopilot.dt:.2f} s behind; '
                                    'skipping ahead', throttle_duration_sec=2.0)
+            self.real_time_skipped += (behind - 1) * autopilot.dt
             self._rt_wall0, self._rt_tick0 = now, autopilot.tick
             target = autopilot.tick + 1
         while autopilot.tick < target:

@@ -237,6 +237,12 @@ def test_matrix_summary_heat_maps_and_reuse(quick_run):
         cells = [v for line in matrix['max_error_cm'][row['controller']] for v in line
                  if v is not None]
         assert len(cells) == row['cells'] and max(cells) == row['worst_max_error_cm']
+    # Both readings of the acceptance check, with their failing cells, reach the report.
+    assert set(matrix['acceptance']) == {'acceptance', 'acceptance_noise_floor'}
+    for check in matrix['acceptance'].values():
+        assert isinstance(check['passed'], bool)
+        assert check['passed'] == (not check['failing_cells'])
+    assert "with the position sensor's own error as a floor: " in markdown
     assert len(matrix['figures']) == len(matrix['rows'])
     for item in matrix['figures']:
         with open(paths['out'].parent / item['link'], 'rb') as stream:

@@ -59,6 +59,27 @@ def test_loop_flies_like_the_lockstep_sil():
     assert np.abs(np.array([loop_error[k] for k in common])).max() > 0.05
 
 
+def test_the_loop_records_the_position_sensor_error_of_each_tick():
+    # Noise off on a moving vehicle: measured minus true is zero at the sample's own instant
+    # (a sample paired with another tick's truth would be off by the speed x 20 ms: up to 1 cm
+    # in these 8 s of ramping up the lemniscate).
+    sim = {'attitude_emulation': 'first_order', 'wind.turbulence': 0.0,
+           'physics_rate_hz': 500.0, 'telemetry.latency': 0.03}
+    clean = flight.fly(sim=sim, duration=8.0, seed=1)
+    noted = np.isfinite(clean.position_noise).all(axis=1)
+    assert noted.mean() > 0.95  # one local_position sample per 50 Hz tick
+    assert np.abs(clean.position_noise[noted]).max() < 1e-9
+    assert np.abs(np.diff(clean.position[noted], axis=0)).max() > 0.005  # it moved
+    # Noise on: the recorded error is the sensor's, of the configured size.
+    noisy = flight.fly(sim=dict(sim, **{'local_position.noise': 0.05,
+                                        'local_position.noise_correlation_time': 0.0}),
+                       duration=8.0, seed=1)
+    error = noisy.position_noise[np.isfinite(noisy.position_noise).all(axis=1)]
+    assert np.std(error, axis=0) == pytest.approx([0.05] * 3, rel=0.15)
+    metrics = robustness.flight_metrics(noisy)
+    assert np.all(np.array(metrics['position_noise_max_m']) > 0.1)
+
+
 # -- limit-cycle detector ----------------------------------------------------------------------
 def test_limit_cycle_detects_a_sustained_tilt_oscillation():
     time = _ticks()
@@ -172,6 +193,36 @@ def test_acceptance_conditions():
     assert failing[4]['excludable'] and check['excludable_cells'] == [4]
     assert not check['passed']
     assert robustness.acceptance(cells[:1] + cells[2:3] + cells[4:])['passed']
+
+
+def test_acceptance_with_the_sensor_error_as_a_floor():
+    def cell(rnn, classical, pid, noise):
+        mine = dict(_result(rnn), position_noise_max_m=list(noise))
+        return {'controllers': {'rnn': mine, 'classical': _result(classical),
+                                'pid': _result(pid)}}
+
+    cells = [
+        # 0: above half of classical and pid + 1 cm on y, but within the sensor's own error.
+        cell([0.02, 0.06, 0.02], [0.1] * 3, [0.04] * 3, [0.07] * 3),
+        # 1: the same errors with a finer sensor: fails both bars, as strictly.
+        cell([0.02, 0.06, 0.02], [0.1] * 3, [0.04] * 3, [0.03] * 3),
+        # 2: no sensor figure (an older matrix): read strictly.
+        {'controllers': {'rnn': _result([0.02, 0.06, 0.02]), 'classical': _result([0.1] * 3),
+                         'pid': _result([0.04] * 3)}},
+        # 3: within the floor, but a limit cycle still fails.
+        {'controllers': {'rnn': dict(_result([0.01] * 3, cycle=True),
+                                     position_noise_max_m=[0.07] * 3),
+                         'classical': _result([0.1] * 3), 'pid': _result([0.1] * 3)}},
+    ]
+    strict = robustness.acceptance(cells)
+    floor = robustness.acceptance(cells, noise_floor=True)
+    assert [f['cell'] for f in strict['failing_cells']] == [0, 1, 2, 3]
+    assert not strict['noise_floor'] and floor['noise_floor']
+    failing = {f['cell']: f['reasons'] for f in floor['failing_cells']}
+    assert sorted(failing) == [1, 2, 3] and len(failing[1]) == 2
+    assert failing[3] == ['limit_cycle']
+    summary = robustness.summarise(cells)
+    assert summary['acceptance'] == strict and summary['acceptance_noise_floor'] == floor
 
 
 def test_controller_table_builds_every_variant():

@@ -127,6 +127,9 @@ class FlightRecord:
         thrust_percent: (N,) commanded thrust [%] (nan on ticks without a setpoint).
         saturated: (N,) bool, the law's thrust or tilt limit active on the tick.
         active: (N,) bool, the supervisor flew its law on the tick (mode 'active').
+        position_noise: (N, 3) error of the local_position sample taken at the tick [m], ENU
+            (measured minus true position of that instant: the GNSS noise the loop sees; nan
+            on ticks without a sample or with a non-finite one).
         weights_max_abs: largest |observer weight| over the flight (0 without observer).
         failsafe_activations: entries of the supervisor into failsafe (brake).
         stopped_early: the flight stopped at an error beyond :data:`STOP_ERROR_M`.
@@ -140,6 +143,7 @@ class FlightRecord:
     thrust_percent: np.ndarray
     saturated: np.ndarray
     active: np.ndarray
+    position_noise: np.ndarray
     weights_max_abs: float = 0.0
     failsafe_activations: int = 0
     stopped_early: bool = False
@@ -197,6 +201,21 @@ class _Telemetry:
                 m.flight_status = Sample(int(data['status'][0]), stamp)
 
 
+def _note_position_noise(rows, row_of_tick, samples, dt):
+    """Write each local_position sample's error (measured - true) [m] into its tick's row.
+
+    ``row_of_tick``: physics tick -> row of the tick (its true position in columns 1-3); a
+    sample taken between two control ticks is not noted.
+    """
+    for sample in samples:
+        if sample.topic != 'local_position':
+            continue
+        row = row_of_tick.get(int(round(sample.sample_time / dt)))
+        if row is not None:
+            measured = np.asarray(sample.data['position'], dtype=float)
+            rows[row, 12:15] = measured - rows[row, 1:4]
+
+
 def fly(sim=None, controller=None, trajectory=None, duration=30.0, seed=0,
         controller_file=CONTROLLER_FILE, start_on_reference=True):
     """Fly one closed loop and return its :class:`FlightRecord`.
@@ -244,14 +263,16 @@ def fly(sim=None, controller=None, trajectory=None, duration=30.0, seed=0,
     ticks = int(round(duration / period))
     telemetry = _Telemetry()
     telemetry.deliver(vehicle.pop_telemetry())
-    rows = np.full((ticks, 12), math.nan)
+    rows = np.full((ticks, 15), math.nan)
+    row_of_tick = {}
     weights_max = 0.0
     stopped = False
     started = time.perf_counter()
     n = 0
     for k in range(1, ticks + 1):
         vehicle.step_ticks(period_ticks)
-        telemetry.deliver(vehicle.pop_telemetry())
+        samples = vehicle.pop_telemetry()
+        telemetry.deliver(samples)
         t = _clock_seconds(vehicle.tick * vehicle.dt)
         reference = path.sample(t)
         result = supervisor.step(t, telemetry.measurements,
@@ -262,6 +283,8 @@ def fly(sim=None, controller=None, trajectory=None, duration=30.0, seed=0,
         row[0] = t
         row[1:4] = vehicle.state.position
         row[4:7] = reference.position
+        row_of_tick[vehicle.tick] = n
+        _note_position_noise(rows, row_of_tick, samples, vehicle.dt)
         if setpoint is not None:
             axes = np.asarray(setpoint.to_axes(), dtype=np.float32).tolist()
             vehicle.command(axes)
@@ -287,6 +310,6 @@ def fly(sim=None, controller=None, trajectory=None, duration=30.0, seed=0,
     return FlightRecord(
         time=rows[:, 0], position=rows[:, 1:4], ref_position=rows[:, 4:7],
         tilt_command=rows[:, 7:9], thrust_percent=rows[:, 9], saturated=rows[:, 10] > 0.5,
-        active=rows[:, 11] > 0.5, weights_max_abs=weights_max,
+        active=rows[:, 11] > 0.5, position_noise=rows[:, 12:15], weights_max_abs=weights_max,
         failsafe_activations=int(supervisor.failsafe_activations), stopped_early=stopped,
         wall_s=time.perf_counter() - started)

@@ -409,7 +409,20 @@ def _matrix(data):
     lines += _table(['controller', 'cells', 'diverged cells', 'limit-cycle cells',
                      'median of the max error [cm]', 'worst max error [cm]',
                      'median saturated share'], rows)
-    if matrix.get('acceptance_passed') is not None:
+    checks = matrix.get('acceptance') or {}
+    if checks:
+        lines += ['', 'Acceptance check of the default controller (docs/robustness.md):', '']
+        for key, how in (('acceptance', 'as the bars read'),
+                         ('acceptance_noise_floor', "with the position sensor's own error as "
+                                                    'a floor')):
+            check = checks.get(key)
+            if check is None:
+                continue
+            cells = check['failing_cells']
+            lines.append(f'- {how}: ' + ('passed' if check['passed'] else 'failed') + (
+                f" ({len(cells)} failing cells: {', '.join(str(c) for c in cells)})"
+                if cells else '') + '.')
+    elif matrix.get('acceptance_passed') is not None:
         lines += ['', 'Acceptance check of the default controller (docs/robustness.md): '
                   + ('passed' if matrix['acceptance_passed'] else 'failed') + '.']
     lines += ['']

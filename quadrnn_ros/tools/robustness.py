@@ -21,9 +21,12 @@ ENU axis): ``max_error_m``, ``rms_error_m``, ``diverged`` (error norm above
 :data:`DIVERGED_ERROR_M` or non-finite, at any time), ``limit_cycle`` (a sustained narrow-band
 oscillation of the commanded roll or pitch: :func:`quadrnn_ros.tools.metrics.limit_cycle`),
 ``saturated_fraction`` (share of ticks after the start with the law's thrust or tilt limit
-active), ``weights_max_abs``. The summary counts the diverged and limit-cycling cells per
-controller, their worst max error, and checks the default controller (:data:`DEFAULT`, the
-shipped ``rnn``) against the acceptance conditions (:func:`acceptance`).
+active), ``weights_max_abs``, ``position_noise_max_m`` (the largest error of the local_position
+samples themselves after the start, measured minus true, per axis: the sensor's own error,
+the same for every controller of a cell since the noise is seeded per channel). The summary
+counts the diverged and limit-cycling cells per controller, their worst max error, and checks
+the default controller (:data:`DEFAULT`, the shipped ``rnn``) against the acceptance conditions
+(:func:`acceptance`), strictly and with the sensor's error as a floor.
 
 Output: a progress bar (stderr), a table with one row per cell (max error norm over the axes
 per controller, cm; D = diverged, L = limit cycle), the wall time; ``--json FILE``:
@@ -204,6 +207,9 @@ def flight_metrics(record, start=START_S):
         after = np.ones(len(record.time), dtype=bool)
     err = np.nan_to_num(error[after], nan=math.inf)
     cycle = limit_cycle(record.time, record.tilt_command, start)
+    noise = np.abs(record.position_noise[after])
+    noted = np.isfinite(noise).all(axis=1)
+    noise_max = noise[noted].max(axis=0).tolist() if noted.any() else None
     return {
         'max_error_m': np.abs(err).max(axis=0).tolist(),
         'rms_error_m': np.sqrt(np.mean(np.square(err), axis=0)).tolist(),
@@ -213,6 +219,7 @@ def flight_metrics(record, start=START_S):
         'limit_cycle_frequency_hz': cycle['frequency_hz'],
         'saturated_fraction': float(np.mean(record.saturated[after])),
         'weights_max_abs': float(record.weights_max_abs),
+        'position_noise_max_m': noise_max,
         'failsafe_activations': int(record.failsafe_activations),
         'flown_s': float(record.time[-1]) if len(record.time) else 0.0,
         'wall_s': float(record.wall_s),
@@ -237,7 +244,7 @@ def _work(item):
 
 
 # -- summary -----------------------------------------------------------------------------------
-def acceptance(cells, default=DEFAULT):
+def acceptance(cells, default=DEFAULT, noise_floor=False):
     """Return the acceptance check of the default controller as data.
 
     A cell fails when the default controller diverged or limit-cycled, or its max error on
@@ -245,6 +252,12 @@ def acceptance(cells, default=DEFAULT):
     saturate on any tick after the start), or exceeds pid's by more than :data:`PID_MARGIN_M`.
     A cell where classical and pid both diverged is excludable (no baseline to compare with).
     Comparisons with a controller that was not flown are skipped.
+
+    With ``noise_floor`` the two error bars are read against the sensor: an axis whose max
+    error is within the largest error of the position samples themselves
+    (``position_noise_max_m`` of the default's flight) is not counted against the controller,
+    as no law that flies on that sensor can be asked to be more exact than it. Divergence and
+    limit cycles count as before.
     """
     failing, excludable = [], []
     for c, cell in enumerate(cells):
@@ -252,6 +265,10 @@ def acceptance(cells, default=DEFAULT):
         if default not in results:
             continue
         mine = results[default]
+        errors = list(mine['max_error_m'])
+        floor = mine.get('position_noise_max_m') if noise_floor else None
+        if floor is not None:
+            errors = [0.0 if a <= f else a for a, f in zip(errors, floor)]
         classical, pid = results.get('classical'), results.get('pid')
         if classical is not None and pid is not None and classical['diverged'] \
                 and pid['diverged']:
@@ -262,17 +279,16 @@ def acceptance(cells, default=DEFAULT):
         if mine['limit_cycle']:
             reasons.append('limit_cycle')
         if classical is not None and classical['saturated_fraction'] == 0.0 and any(
-                a > CLASSICAL_RATIO * b for a, b in zip(mine['max_error_m'],
-                                                        classical['max_error_m'])):
+                a > CLASSICAL_RATIO * b for a, b in zip(errors, classical['max_error_m'])):
             reasons.append(f'max error above {CLASSICAL_RATIO:g} x classical')
         if pid is not None and any(a > b + PID_MARGIN_M
-                                   for a, b in zip(mine['max_error_m'], pid['max_error_m'])):
+                                   for a, b in zip(errors, pid['max_error_m'])):
             reasons.append(f'max error above pid + {PID_MARGIN_M * 100:g} cm')
         if reasons:
             failing.append({'cell': c, 'reasons': reasons, 'excludable': c in excludable})
     counted = [f for f in failing if not f['excludable']]
-    return {'controller': default, 'failing_cells': failing, 'excludable_cells': excludable,
-            'passed': not counted}
+    return {'controller': default, 'noise_floor': bool(noise_floor), 'failing_cells': failing,
+            'excludable_cells': excludable, 'passed': not counted}
 
 
 def summarise(cells, default=DEFAULT):
@@ -294,7 +310,8 @@ def summarise(cells, default=DEFAULT):
             'worst_max_error_m': max(worst[1]['max_error_m']),
             'worst_cell': worst[0],
         }
-    return {'controllers': per, 'acceptance': acceptance(cells, default)}
+    return {'controllers': per, 'acceptance': acceptance(cells, default),
+            'acceptance_noise_floor': acceptance(cells, default, noise_floor=True)}
 
 
 # -- running ---------------------------------------------------------------------------------
@@ -395,10 +412,14 @@ def table(result):
         lines.append(f"  {name:<20} diverged {s['diverged']:3d}, limit cycle "
                      f"{s['limit_cycle']:3d}, worst max error {100 * s['worst_max_error_m']:.1f}"
                      f" cm (cell {s['worst_cell']})")
-    check = summary['acceptance']
-    lines.append(f"  acceptance of {check['controller']}: "
-                 f"{'PASS' if check['passed'] else 'FAIL'} ({len(check['failing_cells'])} "
-                 f"failing cells, {len(check['excludable_cells'])} excludable)")
+    readings = (('acceptance', ''), ('acceptance_noise_floor', ', the sensor error as a floor'))
+    for key, how in readings:
+        check = summary.get(key)
+        if check is None:
+            continue
+        lines.append(f"  acceptance of {check['controller']}{how}: "
+                     f"{'PASS' if check['passed'] else 'FAIL'} ({len(check['failing_cells'])} "
+                     f"failing cells, {len(check['excludable_cells'])} excludable)")
     lines.append(f"  {summary['flights']} flights, wall {result['wall_s']:.1f} s with "
                  f"{summary['jobs']} job(s)")
     return '\n'.join(lines)

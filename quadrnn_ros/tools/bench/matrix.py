@@ -74,9 +74,17 @@ def matrix_summary(result):
         j = winds.index(cell['settings']['wind'])
         for name, r in cell['controllers'].items():
             grid[name][i][j] = 100.0 * max(r['max_error_m'])
-    acceptance = result.get('summary', {}).get('acceptance', {})
+    summary = result.get('summary', {})
+    checks = {}
+    for key in ('acceptance', 'acceptance_noise_floor'):
+        check = summary.get(key)
+        if check is not None:
+            checks[key] = {'passed': check.get('passed'),
+                           'failing_cells': [f['cell'] for f in check.get('failing_cells', [])
+                                             if not f.get('excludable')]}
     return {'rows': rows, 'labels': labels, 'winds': winds, 'max_error_cm': grid,
-            'acceptance_passed': acceptance.get('passed')}
+            'acceptance_passed': checks.get('acceptance', {}).get('passed'),
+            'acceptance': checks}
 
 
 def measure_matrix(config, progress):

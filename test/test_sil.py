@@ -107,6 +107,14 @@ def test_sil_lemniscate_over_five_seeds_misses_the_10_cm_target_by_the_measured_
           f'(target {100 * TARGET_MAX_ERROR_M:.0f} cm)')
 
 
+def test_a_run_keeps_the_sim_watchdog_as_a_stall_detector_only():
+    # One process: unanswered chunks are advanced when the executor is idle, so the sim's
+    # wall-clock lockstep timeout is long (a loaded machine tripped the sim's 1 s), unless set.
+    assert sil.run_overrides(None, 0)['sim']['lockstep_timeout'] == sil_config.LOCKSTEP_TIMEOUT_S
+    mine = sil.run_overrides({'sim': {'lockstep_timeout': 0.5}}, 0)
+    assert mine['sim']['lockstep_timeout'] == 0.5 and mine['sim']['lockstep']
+
+
 def test_sil_is_deterministic():
     # Same seed, same flight (to the tolerance below); another seed, another flight.
     first = sil.run_sil(duration=2.0, seed=3)

@@ -192,10 +192,10 @@ def check_soak(context, duration, warm_up):
           f'{np.round(100 * recorder.late_max_error, 2)}; max |w| '
           f'{recorder.weights_max_abs:.3f}; unanswered {unanswered}, timeouts {timeouts}')
     assert unanswered <= 1
-    # A lockstep timeout is the sim's wall-clock watchdog (1 s without an answer): a process
-    # stalled by other work trips it, and the sim then advances one chunk on the last command.
-    # Measured on the 2-minute soak with the 2-core machine's load average at 7-12: 3, 4 and 26
-    # (the SIL runner's own 120 s flight at load 7: 1). Bound: 1 % of the chunks.
+    # A lockstep timeout is the sim's wall-clock watchdog: a process stalled by other work for
+    # longer trips it, and the sim then advances one chunk on the last command. With the sim's
+    # 1 s it was measured on this 2-minute soak at a load average of 7-12: 3, 4 and 26; a SIL
+    # run's own timeout is now 60 s (sil_config.LOCKSTEP_TIMEOUT_S). Bound: 1 % of the chunks.
     assert timeouts <= 0.01 * duration / 0.02
     assert recorder.samples >= 0.95 * duration / 0.02
     assert recorder.setpoints >= 0.95 * duration / 0.02

@@ -3,7 +3,7 @@
 Each node of :mod:`quadrnn_ros.tools.sil` reads its package file (``config/<node>.yaml``), for
 the sim then the plant's file (:data:`PLANTS`), then the run's overrides
 (:func:`run_overrides`: the caller's values, the lockstep and simulated-time settings, the
-seed).
+seed, a long lockstep timeout).
 """
 
 import os
@@ -18,6 +18,12 @@ NODE_NAMES = ('sim', 'trajectory', 'controller')
 #: perfect sensors, no lag).
 PLANTS = {'realistic': 'sil_realistic.yaml', 'ideal': None}
 DEFAULT_PLANT = 'realistic'
+#: The sim's lockstep timeout [s] in a one-process run, unless the caller sets one. There the
+#: runner advances an unanswered chunk as soon as the executor is idle, so the sim's wall-clock
+#: watchdog only matters when the whole process stalls; with the sim's 1 s it fired after such
+#: stalls on a loaded machine (the controller's answer was queued behind the watchdog's timer)
+#: and the flight then skipped a setpoint. 60 s keeps it as a stall detector only.
+LOCKSTEP_TIMEOUT_S = 60.0
 
 
 def _node_defaults():
@@ -69,6 +75,7 @@ def run_overrides(config, seed, controller=None):
                      for name, value in values.items()}
     out['sim'].setdefault('seed', int(seed))
     out['sim'].update({'lockstep': True, 'autostart': False, 'use_sim_time': False})
+    out['sim'].setdefault('lockstep_timeout', LOCKSTEP_TIMEOUT_S)
     out['controller'].setdefault('rnn.seed', int(seed))
     out['controller'].update({'auto_enable': True, 'use_sim_time': True})
     if controller is not None:

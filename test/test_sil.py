@@ -197,12 +197,14 @@ def test_sim_in_another_process_still_closes_the_loop(ros_context):
         executor.add_node(node)
     sim = subprocess.Popen(
         [sys.executable, '-m', 'quadrnn_ros', 'sim', '--ros-args', *sim_files,
-         '-p', 'lockstep_timeout:=0.5',
+         # The first chunk goes unanswered (its telemetry is still on the 30 ms link) and
+         # costs one timeout; 3 s rides out the stalls of a loaded machine, 0.5 s did not.
+         '-p', 'lockstep_timeout:=3.0',
          '-p', 'wait_for_controller:=20.0'],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     duration = 10.0
     try:
-        deadline = time.monotonic() + 60.0
+        deadline = time.monotonic() + 90.0
         while not recorder.truth or max(recorder.truth) < duration * 1e9:
             assert sim.poll() is None, sim.stdout.read()
             assert time.monotonic() < deadline, 'the two-process flight did not progress'

@@ -375,15 +375,18 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
         assert _spin_until(executor, lambda: abs(source.clock - sim.autopilot.time) < 1e-9)
         source.values.clear()
         accepted = sim.autopilot.stats['accepted']
-        if waiting_since[0] is not None:
-            late.append(time.monotonic() - waiting_since[0] > LOCKSTEP_TIMEOUT)
         for axes in burst:
             source.send(axes)
         # Lockstep advances one chunk on an accepted answer, and on its timeout when every Joy
         # of the burst was rejected (a rejected setpoint is no answer): the sim never stops.
         assert _spin_until(executor, lambda: sim.autopilot.tick >= tick + 20), 'sim stopped'
-        waiting_since[0] = time.monotonic()
         unanswered.append(sim.autopilot.stats['accepted'] == accepted)
+        # Late: an accepted answer, but the chunk advanced more than a timeout after the sim
+        # began to wait (a stalled machine, before or after the send): it may have timed out.
+        if waiting_since[0] is not None:
+            late.append(not unanswered[-1]
+                        and time.monotonic() - waiting_since[0] > LOCKSTEP_TIMEOUT)
+        waiting_since[0] = time.monotonic()
         assert _spin_until(executor, lambda: len(source.values) > 0)
         assert all(math.isfinite(v) for v in source.values)
         assert np.isfinite(sim.autopilot.state.to_vector()).all()

@@ -269,4 +269,14 @@ def test_merge_keeps_the_sections_not_measured_and_says_from_which_commit():
     merged = runner.merge_sections(data, previous, ('machine', 'headline'))
     assert merged['compute'] == {'x': 1.0} and merged['headline'] == {'new': True}
     assert merged['machine']['commit'] == 'b' * 40
-    assert merged['merged'] == {'sections': ['compute'], 'commit': 'a' * 40, 'date': 'then'}
+    assert merged['merged'] == {'sections': ['compute'], 'commit': 'a' * 40, 'date': 'then',
+                                'origins': [{'sections': ['compute'], 'commit': 'a' * 40,
+                                             'date': 'then'}]}
+    # Merged again: compute still comes from the run that measured it, headline from b.
+    again = runner.merge_sections({'machine': {'commit': 'c' * 40}}, merged, ('machine',))
+    assert again['merged']['origins'] == [
+        {'sections': ['headline'], 'commit': 'b' * 40, 'date': None},
+        {'sections': ['compute'], 'commit': 'a' * 40, 'date': 'then'}]
+    text = '\n'.join(report.merged_lines(again['merged']))
+    assert (f"kept from earlier runs, of commit `{'b' * 40}` (None): headline; of commit "
+            f"`{'a' * 40}` (then): compute.") in text

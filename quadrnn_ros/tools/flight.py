@@ -201,17 +201,19 @@ class _Telemetry:
                 m.flight_status = Sample(int(data['status'][0]), stamp)
 
 
-def _note_position_noise(rows, row_of_tick, samples, dt):
+def _note_position_noise(rows, filled, samples, dt, period_ticks):
     """Write each local_position sample's error (measured - true) [m] into its tick's row.
 
-    ``row_of_tick``: physics tick -> row of the tick (its true position in columns 1-3); a
-    sample taken between two control ticks is not noted.
+    Row ``k`` holds control tick ``k + 1`` (physics tick ``(k + 1) * period_ticks``), its true
+    position in columns 1-3; rows up to ``filled`` are written. A sample taken between two
+    control ticks is not noted.
     """
     for sample in samples:
         if sample.topic != 'local_position':
             continue
-        row = row_of_tick.get(int(round(sample.sample_time / dt)))
-        if row is not None:
+        tick = int(round(sample.sample_time / dt))
+        row = tick // period_ticks - 1
+        if tick % period_ticks == 0 and 0 <= row <= filled:
             measured = np.asarray(sample.data['position'], dtype=float)
             rows[row, 12:15] = measured - rows[row, 1:4]
 
@@ -264,7 +266,6 @@ def fly(sim=None, controller=None, trajectory=None, duration=30.0, seed=0,
     telemetry = _Telemetry()
     telemetry.deliver(vehicle.pop_telemetry())
     rows = np.full((ticks, 15), math.nan)
-    row_of_tick = {}
     weights_max = 0.0
     stopped = False
     started = time.perf_counter()
@@ -283,8 +284,7 @@ def fly(sim=None, controller=None, trajectory=None, duration=30.0, seed=0,
         row[0] = t
         row[1:4] = vehicle.state.position
         row[4:7] = reference.position
-        row_of_tick[vehicle.tick] = n
-        _note_position_noise(rows, row_of_tick, samples, vehicle.dt)
+        _note_position_noise(rows, n, samples, vehicle.dt, period_ticks)
         if setpoint is not None:
             axes = np.asarray(setpoint.to_axes(), dtype=np.float32).tolist()
             vehicle.command(axes)

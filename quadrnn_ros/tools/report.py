@@ -412,16 +412,12 @@ def _matrix(data):
     checks = matrix.get('acceptance') or {}
     if checks:
         lines += ['', 'Acceptance check of the default controller (docs/robustness.md):', '']
-        for key, how in (('acceptance', 'as the bars read'),
-                         ('acceptance_noise_floor', "with the position sensor's own error as "
-                                                    'a floor')):
-            check = checks.get(key)
-            if check is None:
-                continue
+        for check in checks.values():
             cells = check['failing_cells']
-            lines.append(f'- {how}: ' + ('passed' if check['passed'] else 'failed') + (
-                f" ({len(cells)} failing cells: {', '.join(str(c) for c in cells)})"
-                if cells else '') + '.')
+            verdict = 'passed' if check['passed'] else 'failed'
+            listed = f" ({len(cells)} failing cells: {', '.join(str(c) for c in cells)})" \
+                if cells else ''
+            lines.append(f"- {check['reading']}: {verdict}{listed}.")
     elif matrix.get('acceptance_passed') is not None:
         lines += ['', 'Acceptance check of the default controller (docs/robustness.md): '
                   + ('passed' if matrix['acceptance_passed'] else 'failed') + '.']
@@ -429,6 +425,17 @@ def _matrix(data):
     for item in matrix.get('figures', []):
         lines += [f'**{item["title"]}**', '', f'![{item["title"]}]({item["link"]})', '']
     return lines
+
+
+def merged_lines(merged):
+    """Return the report's lines naming the sections a merged run kept, and their runs."""
+    if not merged or not merged.get('sections'):
+        return []
+    origins = merged.get('origins') or [merged]
+    kept = '; '.join(f'of commit `{o.get("commit")}` ({o.get("date")}): '
+                     + ', '.join(o['sections']) for o in origins)
+    return ['This run measured only some sections; these are kept from earlier runs, '
+            + kept + '.', '']
 
 
 def render(data):
@@ -457,11 +464,7 @@ def render(data):
              '']
     if data.get('wall_s') is not None:
         lines += [f'The whole run took {fmt(data["wall_s"])} s of wall time.', '']
-    merged = data.get('merged')
-    if merged and merged.get('sections'):
-        lines += ['This run measured only some sections; these are kept from the earlier run '
-                  f'of commit `{merged.get("commit")}` ({merged.get("date")}): '
-                  + ', '.join(merged['sections']) + '.', '']
+    lines += merged_lines(data.get('merged'))
     lines += _machine(data) + ['']
     lines += _headline(data)
     lines += _matrix(data)

@@ -105,6 +105,9 @@ TRAJECTORIES = {
 #: share of classical's (where classical does not saturate) and at most pid's plus the margin.
 CLASSICAL_RATIO = 0.5
 PID_MARGIN_M = 0.01
+#: The summary's readings of the acceptance check: key -> what the report calls it.
+ACCEPTANCE_READINGS = {'acceptance': 'as the bars read',
+                       'acceptance_noise_floor': "with the position sensor's own error as a floor"}
 
 
 # -- cells -----------------------------------------------------------------------------------
@@ -412,12 +415,11 @@ def table(result):
         lines.append(f"  {name:<20} diverged {s['diverged']:3d}, limit cycle "
                      f"{s['limit_cycle']:3d}, worst max error {100 * s['worst_max_error_m']:.1f}"
                      f" cm (cell {s['worst_cell']})")
-    readings = (('acceptance', ''), ('acceptance_noise_floor', ', the sensor error as a floor'))
-    for key, how in readings:
+    for key, how in ACCEPTANCE_READINGS.items():
         check = summary.get(key)
         if check is None:
             continue
-        lines.append(f"  acceptance of {check['controller']}{how}: "
+        lines.append(f"  acceptance of {check['controller']}, {how}: "
                      f"{'PASS' if check['passed'] else 'FAIL'} ({len(check['failing_cells'])} "
                      f"failing cells, {len(check['excludable_cells'])} excludable)")
     lines.append(f"  {summary['flights']} flights, wall {result['wall_s']:.1f} s with "

@@ -74,12 +74,13 @@ def matrix_summary(result):
         j = winds.index(cell['settings']['wind'])
         for name, r in cell['controllers'].items():
             grid[name][i][j] = 100.0 * max(r['max_error_m'])
+    robustness = importlib.import_module('quadrnn_ros.tools.robustness')
     summary = result.get('summary', {})
     checks = {}
-    for key in ('acceptance', 'acceptance_noise_floor'):
+    for key, how in robustness.ACCEPTANCE_READINGS.items():
         check = summary.get(key)
         if check is not None:
-            checks[key] = {'passed': check.get('passed'),
+            checks[key] = {'reading': how, 'passed': check.get('passed'),
                            'failing_cells': [f['cell'] for f in check.get('failing_cells', [])
                                              if not f.get('excludable')]}
     return {'rows': rows, 'labels': labels, 'winds': winds, 'max_error_cm': grid,

@@ -40,12 +40,33 @@ def merge_sections(data, previous, sections):
     kept = [name for name in SECTIONS if name not in sections and name != 'machine'
             and name in previous]
     merged = dict(data)
+    origins = []
     for name in kept:
         merged[name] = previous[name]
-    machine = previous.get('machine', {})
-    merged['merged'] = {'sections': kept, 'commit': machine.get('commit'),
-                        'date': machine.get('date')}
+        commit, date = _origin(previous, name)
+        for origin in origins:
+            if (origin['commit'], origin['date']) == (commit, date):
+                origin['sections'].append(name)
+                break
+        else:
+            origins.append({'sections': [name], 'commit': commit, 'date': date})
+    first = origins[0] if origins else {'commit': None, 'date': None}
+    merged['merged'] = {'sections': kept, 'commit': first['commit'], 'date': first['date'],
+                        'origins': origins}
     return merged
+
+
+def _origin(previous, name):
+    """Return (commit, date) of the run that measured section ``name`` of ``previous``.
+
+    A section ``previous`` itself kept from an earlier run keeps that run's commit and date.
+    """
+    earlier = previous.get('merged') or {}
+    for origin in earlier.get('origins', [earlier]):
+        if name in origin.get('sections', []):
+            return origin.get('commit'), origin.get('date')
+    machine = previous.get('machine', {})
+    return machine.get('commit'), machine.get('date')
 
 
 def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=None,

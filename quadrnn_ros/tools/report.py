@@ -455,7 +455,8 @@ def render(data):
              f'machine: {machine.get("cpu_model", "unknown CPU")}, '
              f'{machine.get("cores", "?")} cores.',
              '',
-             'Every figure below was measured in that run and is stored in '
+             'Every figure below was measured in that run (or, where the next paragraph says '
+             'so, in the earlier run it names) and is stored in '
              f'`{data.get("json_name", "results.json")}` (the same values, unrounded); nothing is '
              'typed in except the compute and latency targets (stored with the results) and the '
              "paper's hardware figures, which are quoted and labelled so. All our flights are "

@@ -111,8 +111,10 @@ def fly(latency, jitter, state_timeout, cut=False):
         with flight._lock:
             record['setpoints'] = list(flight.setpoints)
             record['references'] = [t for t, _ in flight.references]
+        diagnostics = {kv.key: kv.value for kv in flight.bridge.diagnostic_status().values}
         record.update(
             snapshot=snapshot, offset=flight.bridge.clock_offset_ns * 1e-9,
+            round_trip=float(diagnostics['round_trip_s']),
             losses=flight.bridge.link_losses, connects=flight.bridge.connects,
             watchdog_brakes=flight.bridge.brakes_sent)
         return record
@@ -174,8 +176,11 @@ def test_lemniscate_through_the_bridge_within_the_sil_bars(request, name, latenc
     assert counts.get('setpoints_rejected', 0) == 0
     # NTP-style estimate from the shortest round trip: its error is at most half that trip's
     # asymmetry, which scheduling adds to on a loaded machine (seen 6.8 ms off on the 10 ms link,
-    # the flight held 81 s for late setpoints); it stays well inside the 60 ms state timeout.
-    assert record['offset'] == pytest.approx(1234.5, abs=max(0.01, jitter))
+    # the flight held 81 s for late setpoints), and never more than half the trip itself; it
+    # stays well inside the 60 ms state timeout.
+    bound = max(0.01, jitter, 0.5 * record['round_trip'] + 0.001)
+    assert record['offset'] == pytest.approx(1234.5, abs=bound)
+    assert record['round_trip'] < 0.2  # the bound stays meaningful
 
 
 def test_link_loss_mid_flight_brakes_the_controller_and_recovers(flight_10ms):

@@ -399,8 +399,12 @@ def test_telemetry_is_republished_restamped_into_the_local_clock(bridged):
                                 lambda m: got['gps'].append(m.data), qos)
     b.probe.create_subscription(Joy, rosbridge.TOPIC_RC, lambda m: got['rc'].append(m), qos)
     b.wait_for(lambda: len(got['position']) >= 50 and got['gps'] and got['rc'], 20, 'telemetry')
-    # The server's clock runs 1234.5 s behind this one: the offset is found and removed.
-    assert b.node.clock_offset_ns * 1e-9 == pytest.approx(1234.5, abs=0.01)
+    # The server's clock runs 1234.5 s behind this one: the offset is found and removed, to
+    # within half the round trip of its sample (the NTP estimate's own limit; 10 ms at least).
+    status = b.node.diagnostic_status()
+    round_trip = float({kv.key: kv.value for kv in status.values}['round_trip_s'])
+    within = max(0.01, 0.5 * round_trip + 0.001)
+    assert b.node.clock_offset_ns * 1e-9 == pytest.approx(1234.5, abs=within)
     ages = sorted((arrival - (m.header.stamp.sec * NANO + m.header.stamp.nanosec)) * 1e-9
                   for arrival, m in got['position'])
     # Restamped into this clock: the median age is the link plus this process's scheduling
@@ -419,7 +423,7 @@ def test_telemetry_is_republished_restamped_into_the_local_clock(bridged):
     status = b.node.diagnostic_status()
     values = {kv.key: kv.value for kv in status.values}
     assert values['link'] == 'up'
-    assert float(values['clock_offset_s']) == pytest.approx(1234.5, abs=0.01)
+    assert float(values['clock_offset_s']) == pytest.approx(1234.5, abs=within)
     assert float(values['round_trip_s']) >= 0.01  # two 5 ms legs
     # The rate is the count since the last report (this call's or the 1 Hz timer's) over the
     # time since: telemetry that keeps flowing shows a positive, plausible rate.

@@ -157,12 +157,13 @@ class Rig:
         for _ in range(steps):
             self.drone.clock_ns += STEP_NS
             self.drone.publish_telemetry()
-            assert spin_until(self.executor, self._received, timeout=2.0), 'telemetry lost'
+            assert spin_until(self.executor, self._received, timeout=10.0), 'telemetry lost'
             self.drone.publish_clock()
             if self.drone.clock_ns % (2 * STEP_NS) == 0:
                 # A control tick is due at this time; wait for the controller's clock to move.
-                spin_until(self.executor, lambda: self.controller.get_clock().now().nanoseconds
-                           >= self.drone.clock_ns, timeout=2.0)
+                assert spin_until(self.executor, lambda: self.controller.get_clock().now()
+                                  .nanoseconds >= self.drone.clock_ns, timeout=10.0), \
+                    'the controller did not see /clock'
                 for _ in range(3):
                     self.executor.spin_once(timeout_sec=0.0)
 

@@ -295,7 +295,8 @@ class Forger(Responder):
 @pytest.mark.parametrize('axes', [[math.nan, 0.0, 30.0, 0.0, 34.0], [0.0, 0.0, 90.0, 0.0, 34.0]],
                          ids=['rejected', 'valid'])
 def test_a_setpoint_stamped_in_the_future_never_releases_lockstep(ros_context, axes):
-    sim = make_sim(ros_context, Parameter('lockstep_timeout', value=0.2))
+    # 1 s: long enough that a stall of a loaded machine is not a timeout of its own.
+    sim = make_sim(ros_context, Parameter('lockstep_timeout', value=1.0))
     forger = Forger(ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(sim)

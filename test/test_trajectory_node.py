@@ -58,7 +58,8 @@ def test_points_match_the_core_lemniscate_at_their_stamps(rig):
     step_ns = 10_000_000
     for k in range(1, 301):
         publish_clock(clock, k * step_ns)
-        spin_until(executor, lambda: node.get_clock().now().nanoseconds >= k * step_ns, 1.0)
+        assert spin_until(executor, lambda: node.get_clock().now().nanoseconds >= k * step_ns,
+                          10.0), 'the node did not see /clock'
         for _ in range(3):
             executor.spin_once(timeout_sec=0.0)
     assert spin_until(executor, lambda: len(received) >= 140)

@@ -125,13 +125,16 @@ def test_sil_is_deterministic():
             # Measured: of three runs in one process two agreed bit for bit and one differed
             # from 0.1 s on by 0.06 mm in position (2e-5 relative in the RMS): the executor may
             # hand the controller a tick's reference or a telemetry sample one tick late in the
-            # first ticks (DDS delivers each topic on its own; see docs/robustness.md). 1e-3
-            # relative is 50 times that and far below any tracking figure; a different seed
-            # changes these numbers by percents.
-            assert np.allclose(first[key], again[key], rtol=1e-3, atol=1e-6), key
+            # first ticks (DDS delivers each topic on its own; see docs/robustness.md). With
+            # four CPU hogs on the two cores that was 4e-3 relative (0.2 mm). 1e-2 relative is
+            # far below any tracking figure; a different seed changes these numbers by tens of
+            # percent (seeds 3, 4, 5: y RMS 1.0, 7.5, 4.9 cm).
+            assert np.allclose(first[key], again[key], rtol=1e-2, atol=1e-6), key
         else:
             assert first[key] == again[key], key
-    assert np.abs(np.subtract(other['rms_error_m'], first['rms_error_m'])).max() > 1e-4
+    change = np.abs(np.subtract(other['rms_error_m'], first['rms_error_m'])) / np.abs(
+        first['rms_error_m'])
+    assert change.max() > 0.1
 
 
 def test_bring_up_from_the_ground_takes_off_flies_and_lands_through_the_services():

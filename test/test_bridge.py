@@ -536,10 +536,15 @@ def test_setpoints_are_validated_forwarded_and_the_watchdog_brakes(bridged):
     b.wait_for(lambda: len(brakes_after_silence()) >= 3, 5, 'brakes at the vehicle after them')
     brakes = brakes_after_silence()
     assert brakes[0][1] == [0.0, 0.0, 0.0, 0.0, float(dji.BRAKE_FLAG)]
-    # setpoint_timeout 0.1 s, then the 50 Hz watchdog check and the link: 0.1-0.15 s idle,
-    # up to ~1 s while two cores are loaded several times over (and a starved machine holds
-    # messages for seconds): not before the timeout, and not never.
-    assert 0.08 <= brakes[0][0] - silent <= 5.0
+    # Not before the timeout: the bridge began braking after at least setpoint_timeout (0.1 s)
+    # of silence on its own clock, and reports it. At the vehicle the gap is 0.1-0.15 s idle;
+    # a loaded machine can queue the last setpoint on the link (seen 63 ms) or hold messages
+    # for a second, so there it is only bounded above: not never.
+    assert 0.1 <= b.node.brake_silence_s <= 5.0
+    values = {kv.key: kv.value for kv in b.node.diagnostic_status().values}
+    assert float(values['brake_after_silence_s']) == pytest.approx(b.node.brake_silence_s,
+                                                                   abs=1e-3)
+    assert brakes[0][0] - silent <= 5.0
     # Releasing authority ends it.
     assert b.call(SetBool, '/bridge/obtain_authority', SetBool.Request(data=False)).success
     sent = b.node.brakes_sent

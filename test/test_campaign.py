@@ -162,11 +162,11 @@ def test_run_case_returns_every_key_and_is_a_function_of_its_case():
     for key in set(result) - set(machine):
         if isinstance(result[key], float) or (isinstance(result[key], list) and result[key]
                                               and isinstance(result[key][0], float)):
-            # Equal to 1e-2: re-runs were seen to differ at 1e-9 relative in an RMS and, on a
-            # loaded machine, by more (the executor's order of the topics' callbacks; with four
-            # CPU hogs on the two cores 4e-3 relative, 0.2 mm); counts and flags must match
-            # exactly.
-            assert np.allclose(again[key], result[key], rtol=1e-2, atol=1e-6), key
+            # Equal to 1e-2 relative or 1 mm: re-runs were seen to differ at 1e-9 relative in an
+            # RMS and, on a loaded machine, by more (the executor's order of the topics'
+            # callbacks; with four CPU hogs on the two cores 4e-3 relative, 0.2 mm); counts and
+            # flags must match exactly.
+            assert np.allclose(again[key], result[key], rtol=1e-2, atol=1e-3), key
         else:
             assert again[key] == result[key], key
 

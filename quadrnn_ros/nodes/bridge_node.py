@@ -147,6 +147,7 @@ class BridgeNode(Node):
         self.setpoints_forwarded = 0
         self.setpoints_rejected = 0
         self.brakes_sent = 0
+        self.brake_silence_s = None  # s without a valid setpoint when the latest braking began
         self.authority_held = False
         self._controller_active = False
         self._braking = False
@@ -325,6 +326,7 @@ class BridgeNode(Node):
             return
         if not self._braking:
             self._braking = True
+            self.brake_silence_s = time.monotonic() - self._last_valid_setpoint
             self.get_logger().warning(
                 f"no valid setpoint for {self._values['setpoint_timeout']} s with authority "
                 'held: sending the brake setpoint')
@@ -428,6 +430,8 @@ class BridgeNode(Node):
             'setpoints_forwarded': str(self.setpoints_forwarded),
             'setpoints_rejected': str(self.setpoints_rejected),
             'watchdog_brakes': str(self.brakes_sent),
+            'brake_after_silence_s': ('none' if self.brake_silence_s is None
+                                      else f'{self.brake_silence_s:.3f}'),
             'authority_held': str(self.authority_held),
             'drops_total': str(sum(drops.values())),
         }

@@ -17,6 +17,11 @@ def spin_until(executor, condition, timeout=5.0):
     return condition()
 
 
+def diagnostic_values(node):
+    """Return the key -> value strings of ``node.diagnostic_status()`` (one DiagnosticStatus)."""
+    return {item.key: item.value for item in node.diagnostic_status().values}
+
+
 class Spinner:
     """Spin an executor on a daemon thread until :meth:`stop`.
 

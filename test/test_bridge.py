@@ -15,7 +15,7 @@ from hypothesis import given, strategies as st
 import pytest
 from quadrnn_ros.common import dji, rosbridge
 from quadrnn_ros.common.rosbridge import MessageError
-from ros_helpers import call_service, Spinner, wait_for
+from ros_helpers import call_service, diagnostic_values, Spinner, wait_for
 from rosbridge_server import M100, RosbridgeServer
 
 NANO = 1_000_000_000
@@ -401,8 +401,7 @@ def test_telemetry_is_republished_restamped_into_the_local_clock(bridged):
     b.wait_for(lambda: len(got['position']) >= 50 and got['gps'] and got['rc'], 20, 'telemetry')
     # The server's clock runs 1234.5 s behind this one: the offset is found and removed, to
     # within half the round trip of its sample (the NTP estimate's own limit; 10 ms at least).
-    status = b.node.diagnostic_status()
-    round_trip = float({kv.key: kv.value for kv in status.values}['round_trip_s'])
+    round_trip = float(diagnostic_values(b.node)['round_trip_s'])
     within = max(0.01, 0.5 * round_trip + 0.001)
     assert b.node.clock_offset_ns * 1e-9 == pytest.approx(1234.5, abs=within)
     ages = sorted((arrival - (m.header.stamp.sec * NANO + m.header.stamp.nanosec)) * 1e-9
@@ -420,8 +419,7 @@ def test_telemetry_is_republished_restamped_into_the_local_clock(bridged):
     assert got['gps'][-1] == 5 and got['rc'][-1].axes[4] == dji.RC_MODE_F
     # Only telemetry that came before the first clock sample may have been held back.
     assert set(b.node.drops) <= {'unsynced'}
-    status = b.node.diagnostic_status()
-    values = {kv.key: kv.value for kv in status.values}
+    values = diagnostic_values(b.node)
     assert values['link'] == 'up'
     assert float(values['clock_offset_s']) == pytest.approx(1234.5, abs=within)
     assert float(values['round_trip_s']) >= 0.01  # two 5 ms legs
@@ -429,7 +427,7 @@ def test_telemetry_is_republished_restamped_into_the_local_clock(bridged):
     # time since: telemetry that keeps flowing shows a positive, plausible rate.
     count = b.node.received['attitude']
     b.wait_for(lambda: b.node.received['attitude'] >= count + 30, 30, 'attitude')
-    values = {kv.key: kv.value for kv in b.node.diagnostic_status().values}
+    values = diagnostic_values(b.node)
     assert 0.0 < float(values['rate_attitude_hz']) < 1000.0
 
 
@@ -494,7 +492,7 @@ def test_malformed_oversized_and_fragmented_messages_are_counted_not_fatal(bridg
     count = b.node.received['attitude']
     b.wait_for(lambda: b.node.received['attitude'] > count + 20, 10, 'telemetry after')
     assert b.node.link_up and b.node.connects == 1
-    values = {kv.key: kv.value for kv in b.node.diagnostic_status().values}
+    values = diagnostic_values(b.node)
     assert values['drops_json'] == '1' and int(values['drops_total']) == 10 + before
 
 
@@ -541,7 +539,7 @@ def test_setpoints_are_validated_forwarded_and_the_watchdog_brakes(bridged):
     # a loaded machine can queue the last setpoint on the link (seen 63 ms) or hold messages
     # for a second, so there it is only bounded above: not never.
     assert 0.1 <= b.node.brake_silence_s <= 5.0
-    values = {kv.key: kv.value for kv in b.node.diagnostic_status().values}
+    values = diagnostic_values(b.node)
     assert float(values['brake_after_silence_s']) == pytest.approx(b.node.brake_silence_s,
                                                                    abs=1e-3)
     assert brakes[0][0] - silent <= 5.0

@@ -32,6 +32,7 @@ from bridge_harness import CONTROL_PERIOD, Flight, make_server
 import numpy as np
 import pytest
 from quadrnn_ros.common import dji
+from ros_helpers import diagnostic_values
 from std_srvs.srv import SetBool
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -63,8 +64,7 @@ def flying(setpoints):
 
 def clock_samples(bridge):
     """Return how many clock samples the bridge has (its /diagnostics ``clock_samples``)."""
-    values = {item.key: item.value for item in bridge.diagnostic_status().values}
-    return int(values['clock_samples'])
+    return int(diagnostic_values(bridge)['clock_samples'])
 
 
 def fly(latency, jitter, state_timeout, cut=False):
@@ -111,10 +111,9 @@ def fly(latency, jitter, state_timeout, cut=False):
         with flight._lock:
             record['setpoints'] = list(flight.setpoints)
             record['references'] = [t for t, _ in flight.references]
-        diagnostics = {kv.key: kv.value for kv in flight.bridge.diagnostic_status().values}
         record.update(
             snapshot=snapshot, offset=flight.bridge.clock_offset_ns * 1e-9,
-            round_trip=float(diagnostics['round_trip_s']),
+            round_trip=float(diagnostic_values(flight.bridge)['round_trip_s']),
             losses=flight.bridge.link_losses, connects=flight.bridge.connects,
             watchdog_brakes=flight.bridge.brakes_sent)
         return record

@@ -651,6 +651,9 @@ def test_the_imu_specific_force_corrects_the_thrust_and_a_zero_reading_is_refuse
     # The fake IMU reads no specific force (gravity removed, say): never learnt from.
     assert values['thrust_effectiveness'] == '1.0000'
     assert int(values['thrust_samples_rejected']) > 0 and values['thrust_samples_used'] == '0'
+    # The rnn law's attitude-lag schedule reports its reading and the factor on the rate.
+    assert 0.0 <= float(values['attitude_lag_s']) <= 2.0
+    assert 0.5 <= float(values['adaptation_scale']) <= 1.0
     before = dji.Setpoint.from_axes(drone.joys[-1][1]).z
     # Now it reads 80 % of the thrust each setpoint asks for (a heavier vehicle).
     drone.mass = controller.supervisor.nominal.mass

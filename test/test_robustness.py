@@ -246,7 +246,11 @@ def test_controller_table_builds_every_variant():
     assert configs['rnn'].thrust_estimate_time_constant > 0.0
     # The paper's rates as first shipped differ from the default; identical sets fly once.
     assert configs['rnn_delta'].rnn.eta_v == 5.0 and configs['rnn'].rnn.eta_v == 0.3
-    assert index[(0, 'rnn')] != index[(0, 'rnn_delta')] and len(tasks) == 9
+    assert index[(0, 'rnn')] != index[(0, 'rnn_delta')] and len(tasks) == 10
+    # The attitude-lag schedule is on in the default, off in its own ablation row.
+    assert configs['rnn'].adaptation_lag_reference > 0.0
+    assert configs['no_lag_schedule'].adaptation_lag_reference == 0.0
+    assert configs['rnn_delta'].adaptation_lag_reference == 0.0
     assert len(robustness.grid_a()) == 72 and len(robustness.grid_b()) == 12
     worst = {'natural_frequency': 5.0, 'delay': 0.04, 'motor_time_constant': 0.05,
              'rotor_drag': True, 'wind': 5.0}
@@ -326,11 +330,14 @@ def test_quick_matrix_default_never_diverges_or_limit_cycles_and_beats_classical
 
     Stability: no divergence, no limit cycle in any cell. Quality where the evidence supports a
     claim: in every cell with wind, the default's largest per-axis max error is at most half of
-    classical's with the same gains. (The full acceptance check is reported, not asserted:
-    docs/results.md lists the cells where it fails and why.)
+    classical's with the same gains; and read against the position sensor's own error, it is
+    nowhere worse than pid's + 1 cm on any axis (measured on the full matrix: the closest cell
+    of this subset, 5 rad/s with 40 ms of delay in 2.85 m/s, 7.8 cm on y against pid's 7.3).
+    (The full acceptance check is reported, not asserted: docs/results.md lists the cells where
+    its 0.5 x classical bar fails without wind, and why.)
     """
     cells = robustness.quick_cells()
-    result = robustness.execute(cells, ['rnn', 'classical'], jobs=2)
+    result = robustness.execute(cells, ['rnn', 'classical', 'pid'], jobs=2)
     for cell in result['cells']:
         mine, classical = cell['controllers']['rnn'], cell['controllers']['classical']
         label = robustness._label(cell['settings'])
@@ -338,6 +345,10 @@ def test_quick_matrix_default_never_diverges_or_limit_cycles_and_beats_classical
         assert mine['weights_max_abs'] < robustness_weight_bound(), label
         if cell['settings']['wind'] > 0.0:
             assert max(mine['max_error_m']) <= 0.5 * max(classical['max_error_m']), label
+    verdict = robustness.acceptance(result['cells'], noise_floor=True)
+    pid_failures = [f for f in verdict['failing_cells']
+                    if any('pid' in reason for reason in f['reasons'])]
+    assert not pid_failures, pid_failures
 
 
 def robustness_weight_bound():

@@ -189,7 +189,7 @@ def test_a_small_engagement_offset_ramps_out_without_a_velocity_step():
     supervisor.enable()
     reference = Sample(hover_reference((0.05, 0.0, 2.0)), 0.0)
     speeds, previous = [], 0.0
-    for k in range(300):
+    for k in range(400):
         t = k * PERIOD
         result = supervisor.step(t, measurements(t), reference)
         position = result.diagnostics.reference_position

@@ -143,6 +143,9 @@ class PositionBackstepping:
         self._rho = np.array(nominal.damping_translational)
         self._gravity = np.array([0.0, 0.0, -nominal.gravity])
         self.adapt = True
+        #: Factor per axis [-] on gamma, set by the caller each tick (the supervisor's
+        #: attitude-lag schedule); 1 = the gains' own rates.
+        self.adaptation_scale = np.ones(3)
 
     def reset(self):
         """Reset the observer to its initial weights and the integrator to zero."""
@@ -184,7 +187,7 @@ class PositionBackstepping:
                                                                     self.limits)
         delta = np.zeros(3)
         if self.observer is not None:
-            delta = self.observer.update(self._gamma * e2, dt,
+            delta = self.observer.update(self._gamma * self.adaptation_scale * e2, dt,
                                          adapt=self.adapt and not saturated).copy()
         if self._integral_on and dt > 0.0 and not saturated:
             limit = self._integral_limit

@@ -23,9 +23,13 @@ from quadrnn_ros.control.state_monitor import finite_stamp, norm3
 #: Reference acceleration [m/s^2] and yaw rate [rad/s] beyond which a reference is implausible.
 MAX_REFERENCE_ACCELERATION = 100.0
 MAX_REFERENCE_YAW_RATE = 100.0
-#: Time constant [s] of the exponential tail of a ramp offset; an offset below 1 mm is done.
-RAMP_TAIL_TIME = 0.5
-_RAMP_DONE = 1e-3
+#: Time constant [s] of the exponential tail of a ramp offset; an offset below 0.1 mm is done
+#: (snapping it to zero then moves the reference by less than 5 mm/s over one 50 Hz tick).
+#: The real-drone position loop's own time constant (1 / k1 = 1 s horizontally): an offset
+#: asked out faster than the loop can follow (a GNSS error of several centimetres at
+#: engagement) comes back as overshoot behind the lagging attitude loop (docs/method.md).
+RAMP_TAIL_TIME = 1.0
+_RAMP_DONE = 1e-4
 
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False

@@ -80,6 +80,7 @@ import numpy as np
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.rotations import wrap_angle
 from quadrnn_ros.control import envelope
+from quadrnn_ros.control.attitude_lag import AttitudeLag
 from quadrnn_ros.control.backstepping import PositionBackstepping
 from quadrnn_ros.control.bumpless import (  # noqa: F401 - WARM_START_MAX_SPEED, re-exported
     TiltSlew, warm_start, WARM_START_MAX_SPEED)
@@ -176,6 +177,10 @@ class OffboardSupervisor:
         tau = self.config.thrust_estimate_time_constant
         self.thrust_estimate = ThrustEffectiveness(tau) if tau > 0.0 else None
         self._thrust_sent = None        # thrust [N] of the last setpoint (None: not ours)
+        lag = self.config.adaptation_lag_reference
+        self.attitude_lag = (AttitudeLag(lag) if lag > 0.0 and self.config.controller == 'rnn'
+                             else None)
+        self._tilt_sent = None          # body (roll, pitch) [rad] of the last setpoint
 
     @staticmethod
     def _limits(nominal, config):
@@ -375,7 +380,7 @@ class OffboardSupervisor:
             self._warm_start_pending = False
             warm_start(self.law, self.nominal.gravity, velocity, euler, self._last_e2)
         self._last_law_t = None
-        self._thrust_sent = None  # what the IMU reads next answers the autopilot's thrust
+        self._thrust_sent = self._tilt_sent = None  # the next samples answer the autopilot
         self._tilt_slew.engage(t, euler)
         self._active = True
         self._failsafe = False
@@ -392,6 +397,9 @@ class OffboardSupervisor:
                                            * (1.0 - math.exp(-dt / TRIM_DECAY_TIME)))
             # The trim enters like d_hat: subtracted from the commanded acceleration.
             acceleration = acceleration - self._trim
+        if self.attitude_lag is not None:
+            self.law.adaptation_scale[:2] = self.attitude_lag.fold(
+                dt, self._tilt_sent, (float(euler[0]), float(euler[1])))
         cmd = self.law.update(dt, position, velocity, ref.position, ref.velocity,
                               acceleration, float(euler[2]))
         if self.law.observer is not None:
@@ -449,7 +457,7 @@ class OffboardSupervisor:
         if tilt > cfg.tilt_max * (1.0 + FLOAT32_TOLERANCE):
             return self._brake(diag, f'tilt {math.degrees(tilt):.1f} deg beyond the limit')
         self._tilt_slew.flown(t, body_tilt[0], body_tilt[1])
-        self._thrust_sent = thrust
+        self._thrust_sent, self._tilt_sent = thrust, body_tilt
         return StepResult(setpoint, diag)
 
     @property
@@ -475,7 +483,7 @@ class OffboardSupervisor:
             self.failsafe_activations += 1
         self._failsafe = True
         self._last_law_t = None
-        self._thrust_sent = None
+        self._thrust_sent = self._tilt_sent = None
         setpoint = self.failsafe_setpoint()
         if not setpoint.is_brake:
             reason += f' (level hold: GPS health {self._gps_health})'

@@ -34,6 +34,10 @@ REAL_DRONE_RNN = RNNConfig(eta_v=0.3, eta_delta=0.3, weight_bound=50.0, delta_bo
 #: the M100's telemetry latency plus motor lag (about 0.06 s), short against the 1-2 s a hover
 #: sag takes to build (docs/method.md, 'Thrust effectiveness from the IMU').
 THRUST_ESTIMATE_TIME_CONSTANT = 0.2
+#: Attitude-loop lag [s] up to which the real-drone design adapts at its full horizontal rate
+#: (:mod:`quadrnn_ros.control.attitude_lag`; docs/method.md, 'Adaptation rate scheduled on the
+#: measured attitude lag').
+ADAPTATION_LAG_REFERENCE = 0.36
 
 
 @dataclass(frozen=True)
@@ -69,6 +73,10 @@ class SupervisorConfig:
             law's thrust is divided by it before the thrust map, for every law. 0 = off (the
             paper's: the law trusts its nominal mass and the map). Without IMU samples the
             estimate stays at 1.
+        adaptation_lag_reference: ``'rnn'`` only: the attitude-loop lag [s] up to which the
+            horizontal adaptation runs at the full rate of ``gains.gamma``; above it the
+            rate falls with the cube of the lag measured in flight, to half at the least
+            (:mod:`quadrnn_ros.control.attitude_lag`). 0 = off (the rates as set).
         flag: setpoint flag; must be HORIZONTAL_ANGLE and VERTICAL_THRUST (the law commands
             angles and thrust), yaw angle or rate, stable on or off, either frame: with
             HORIZONTAL_BODY the law's body ZYX roll and pitch are sent, with HORIZONTAL_GROUND
@@ -120,6 +128,7 @@ class SupervisorConfig:
     require_in_air: bool = True
     warm_start: bool = True
     thrust_estimate_time_constant: float = THRUST_ESTIMATE_TIME_CONSTANT
+    adaptation_lag_reference: float = ADAPTATION_LAG_REFERENCE
     flag: int = dji.DEFAULT_FLAG
     max_dt: float = 0.1
     max_position: float = 1.0e4
@@ -163,6 +172,8 @@ class SupervisorConfig:
             'measurement_delay', self.measurement_delay, 0, 1, ' s'))
         object.__setattr__(self, 'thrust_estimate_time_constant', number_in_range(
             'thrust_estimate_time_constant', self.thrust_estimate_time_constant, 0, 10, ' s'))
+        object.__setattr__(self, 'adaptation_lag_reference', number_in_range(
+            'adaptation_lag_reference', self.adaptation_lag_reference, 0, 2, ' s'))
         object.__setattr__(self, 'acceleration_filter_gain', number_in_range(
             'acceleration_filter_gain', self.acceleration_filter_gain, 0, 1))
         if self.status_timeout is None:

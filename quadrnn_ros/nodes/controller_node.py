@@ -379,6 +379,10 @@ class ControllerNode(Node):
             values['thrust_effectiveness'] = f'{estimate.value:.4f}'
             values['thrust_samples_used'] = str(estimate.samples_used)
             values['thrust_samples_rejected'] = str(estimate.samples_rejected)
+        lag = self.supervisor.attitude_lag
+        if lag is not None:
+            values['attitude_lag_s'] = f'{lag.lag:.3f}'
+            values['adaptation_scale'] = f'{lag.scale:.3f}'
         if result is not None:
             for name, age in result.diagnostics.state_ages.items():
                 values[f'age_{name}_s'] = f'{age:.3f}'

@@ -161,6 +161,11 @@ PARAMETERS = {
         'time constant [s] of the thrust-effectiveness estimate from /dji_sdk/imu specific force '
         "(the law's thrust is divided by it, every law); 0 = off (the paper's)",
         (0.0, 10.0), False),
+    'adaptation_lag_reference': (
+        _D.adaptation_lag_reference,
+        'rnn: attitude-loop lag [s] up to which the horizontal adaptation runs at the gamma '
+        'rate; above it the rate falls with the cube of the lag measured in flight (to half '
+        'at least); 0 = off', (0.0, 2.0), False),
     'auto_enable': (False,
                     'enable at start (for sim-in-the-loop); else call ~/enable', None, True),
     'use_odometry': (False,
@@ -218,6 +223,7 @@ def build_supervisor_config(values):
         max_reference_jump=values['max_reference_jump'], ramp_speed=values['ramp_speed'],
         require_in_air=values['require_in_air'], warm_start=values['warm_start'],
         thrust_estimate_time_constant=values['thrust_estimate_time_constant'],
+        adaptation_lag_reference=values['adaptation_lag_reference'],
         flag=values['setpoint_flag'],
         max_position=values['max_position'], max_speed=values['max_speed'],
         measurement_delay=values['measurement_delay'],

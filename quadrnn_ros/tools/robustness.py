@@ -72,11 +72,14 @@ CONTROLLERS = {
     # and the classical law with it (the shipped file's supervisor).
     'no_thrust_estimate': {'controller': 'rnn', 'thrust_estimate_time_constant': 0.0},
     'classical_thrust_estimate': {'controller': 'classical'},
+    # The default with its adaptation rate fixed (no schedule on the measured attitude lag).
+    'no_lag_schedule': {'controller': 'rnn', 'adaptation_lag_reference': 0.0},
     # The paper's structure and rates as first shipped: K1 = 2, K2 = 3, chi = 1 on every axis,
-    # eta_v = 5, eta_delta = 10, no per-axis scaling, no physical bound on Delta_hat.
+    # eta_v = 5, eta_delta = 10, no per-axis scaling, no physical bound on Delta_hat, no
+    # schedule of the rate.
     'rnn_delta': {'controller': 'rnn', 'k1': [2.0] * 3, 'k2': [3.0] * 3, 'chi': [1.0] * 3,
                   'gamma': [1.0] * 3, 'rnn.eta_v': 5.0, 'rnn.eta_delta': 10.0,
-                  'rnn.delta_bound': 1.0e6},
+                  'rnn.delta_bound': 1.0e6, 'adaptation_lag_reference': 0.0},
 }
 
 #: Simulated seconds of a flight; errors count from START_S on.

@@ -1,0 +1,204 @@
+"""The lag of DJI's attitude loop, measured in flight, and the adaptation rate it allows.
+
+The position law flies through the autopilot's attitude loop: it sends roll and pitch [rad]
+(body FLU) and the vehicle reaches them after a lag. How much lag depends on the airframe, the
+firmware, the payload and the link, and the rate at which the observer may learn depends on it:
+its update laws act as integral action on e2, and integral action must slow down as the loop it
+closes around slows down (PI tuning rules scale the integral gain with the square of the loop's
+speed, 1/T^2). The robustness matrix measured exactly that: the adaptation rate that is best for
+a 10-20 rad/s attitude loop is too fast for a 5 rad/s one with a 40 ms delay, and half of it is
+too slow in strong wind on the fast loops.
+
+:class:`AttitudeLag` estimates the lag from what the controller already has: the tilt it sent
+and the tilt the attitude topic reports. Both go through the same low-pass state-variable
+filter (critically damped, :data:`FILTER_BANDWIDTH`), which keeps their relation (the same
+linear filter on both sides) and gives the measurement's derivative without differentiating
+noise. Per axis (roll, pitch) the filtered signals are fitted with a first-order response::
+
+    T measured_f_dot + measured_f = g command_f + bias
+
+a linear regression in (g, T, bias_roll, bias_pitch) on the rows
+``[command_f, -measured_f_dot, 1]`` (exact for a first-order loop of time constant T; for
+DJI's critically damped second-order loop the best fit reads close to its mean lag
+``2 zeta / wn`` plus the transport delay, and the controller's view adds the telemetry
+latency), solved by least squares with exponential forgetting (:data:`WINDOW_S`) and a weak
+prior at (g, T) = (1, ``reference``): without excitation (a level hover without wind) the
+estimate stays at the prior and the rate at full.
+
+:func:`adaptation_scale` turns the estimate into the factor on the horizontal adaptation rate:
+``min(1, (reference / T)^3)``, never below :data:`MIN_SCALE` (the slowest rate validated across
+the robustness matrix). At or below the reference lag (the lag the shipped rates were validated
+at, with margin) nothing changes.
+"""
+
+import math
+
+from quadrnn_ros.common.checks import number_in_range
+
+#: Bandwidth [rad/s] of the state-variable filter applied to command and measurement: above the
+#: position loop's crossover (~1-2.5 rad/s), below the attitude loops' bandwidths and the noise.
+FILTER_BANDWIDTH = 4.0
+#: Time constant [s] of the least-squares forgetting: several lemniscate lobes.
+WINDOW_S = 20.0
+#: Prior weight of g, of T and of each bias, in units of the accumulated sum of squared
+#: filtered tilt (rad^2) or tilt rate ((rad/s)^2): about one second of ordinary flight.
+PRIOR_WEIGHT = (0.05, 0.05, 0.05)
+#: Exponent of the schedule. PI tuning rules give 2 (the integral gain falls with the square of
+#: the lag); the robustness matrix needed 3 to keep the 5 rad/s, 40 ms attitude loop within the
+#: pid's error (docs/method.md).
+EXPONENT = 3.0
+#: Lowest factor :func:`adaptation_scale` returns (the matrix flew every cell at half the rate).
+MIN_SCALE = 0.5
+#: Plausible range of the estimated steady gain g; outside it the lag estimate is not used.
+GAIN_BOUNDS = (0.5, 2.0)
+#: Largest lag [s] reported (a worse fit says "very slow", not a number to trust).
+MAX_LAG = 2.0
+
+
+def adaptation_scale(lag, reference, minimum=MIN_SCALE):
+    """Return the factor on the adaptation rate for a loop lag ``lag`` [s].
+
+    ``min(1, (reference / lag)^EXPONENT)`` clipped to ``[minimum, 1]``; ``reference`` [s] > 0
+    is the lag the full rate was validated at. A non-finite lag returns 1.
+    """
+    if not math.isfinite(lag) or lag <= reference:
+        return 1.0
+    return max(minimum, (reference / lag) ** EXPONENT)
+
+
+class _Filter:
+    """Critically damped second-order low pass per axis, exact for a held input: (x, x_dot).
+
+    Plain floats: it runs on every control tick.
+    """
+
+    def __init__(self, bandwidth, size):
+        self.wn = float(bandwidth)
+        self.x = [0.0] * size
+        self.xd = [0.0] * size
+        self.started = False
+        self._dt = None
+        self._coefficients = None
+
+    def reset(self):
+        self.started = False
+
+    def update(self, value, dt):
+        if not self.started:
+            self.x, self.xd, self.started = [float(v) for v in value], [0.0] * len(value), True
+            return self.x, self.xd
+        if dt != self._dt:
+            wn = self.wn
+            decay = math.exp(-wn * dt)
+            self._dt = dt
+            self._coefficients = ((1.0 + wn * dt) * decay, dt * decay,
+                                  -wn * wn * dt * decay, (1.0 - wn * dt) * decay)
+        a, b, c, d = self._coefficients
+        x, xd = self.x, self.xd
+        for i, target in enumerate(value):
+            err = x[i] - target
+            x[i], xd[i] = target + a * err + b * xd[i], c * err + d * xd[i]
+        return x, xd
+
+
+class AttitudeLag:
+    """Online estimate of the attitude loop's lag T [s] and steady gain g (see module).
+
+    Args:
+        reference: prior lag [s] (also the lag at which :attr:`scale` starts to fall), > 0.
+        window: forgetting time constant [s], > 0.
+        bandwidth: state-variable filter bandwidth [rad/s], > 0.
+
+    Attributes:
+        lag: the estimate of T [s] (the prior until the fit has seen excitation).
+        gain: the estimate of g [-].
+        scale: :func:`adaptation_scale` of ``lag``.
+        samples: ticks folded in.
+    """
+
+    def __init__(self, reference, window=WINDOW_S, bandwidth=FILTER_BANDWIDTH):
+        """Start at the prior: T = ``reference``, g = 1, scale 1."""
+        self.reference = number_in_range('reference', reference, 1e-3, MAX_LAG, ' s')
+        self.window = number_in_range('window', window, 0.1, 3600.0, ' s')
+        self._bandwidth = number_in_range('bandwidth', bandwidth, 0.1, 100.0, ' rad/s')
+        self._command = _Filter(self._bandwidth, 2)
+        self._measured = _Filter(self._bandwidth, 2)
+        # Exponentially forgotten sums of the normal equations in (g, T, bias_roll,
+        # bias_pitch) for the rows [u_i, -v_i, e_i] and targets y_i of both axes i (u the
+        # filtered command, y the filtered measurement, v its rate): u.u, u.v, v.v, u.y, v.y
+        # over both axes; per axis u_i, v_i, y_i; and the count.
+        self._sums = [0.0] * 5
+        self._axis_sums = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+        self._count = 0.0
+        self._forget = (None, 1.0)      # (dt, exp(-dt / window))
+        self.lag = self.reference
+        self.gain = 1.0
+        self.scale = 1.0
+        self.samples = 0
+
+    def interrupt(self):
+        """Forget the filter states (after a gap in the commands); the regression is kept."""
+        self._command.reset()
+        self._measured.reset()
+
+    def fold(self, dt, sent, measured):
+        """Add one tick and return the adaptation scale.
+
+        Args:
+            dt: time since the previous tick [s]; a tick with ``dt <= 0`` (the first after an
+                engagement) restarts the filters and adds nothing.
+            sent: (roll, pitch) [rad] body FLU the previous setpoint asked for (what the vehicle
+                was flying towards during ``dt``), or None when it was not ours (the filters
+                restart on the next one).
+            measured: (roll, pitch) [rad] of the latest attitude sample.
+        """
+        if sent is None or dt <= 0.0:
+            self.interrupt()
+            return self.scale
+        sent = (float(sent[0]), float(sent[1]))
+        measured = (float(measured[0]), float(measured[1]))
+        if not all(math.isfinite(v) for v in (*sent, *measured)):
+            return self.scale
+        u, _ = self._command.update(sent, dt)
+        y, v = self._measured.update(measured, dt)
+        if dt != self._forget[0]:
+            self._forget = (dt, math.exp(-dt / self.window))
+        forget = self._forget[1]
+        sums = self._sums
+        sums[0] = forget * sums[0] + u[0] * u[0] + u[1] * u[1]
+        sums[1] = forget * sums[1] + u[0] * v[0] + u[1] * v[1]
+        sums[2] = forget * sums[2] + v[0] * v[0] + v[1] * v[1]
+        sums[3] = forget * sums[3] + u[0] * y[0] + u[1] * y[1]
+        sums[4] = forget * sums[4] + v[0] * y[0] + v[1] * y[1]
+        for i, axis in enumerate(self._axis_sums):
+            axis[0] = forget * axis[0] + u[i]
+            axis[1] = forget * axis[1] + v[i]
+            axis[2] = forget * axis[2] + y[i]
+        self._count = forget * self._count + 1.0
+        self.samples += 1
+        gain, lag = self._solve()
+        if GAIN_BOUNDS[0] <= gain <= GAIN_BOUNDS[1]:
+            self.gain = gain
+            self.lag = min(MAX_LAG, max(0.0, lag))
+            self.scale = adaptation_scale(self.lag, self.reference)
+        return self.scale
+
+    def _solve(self):
+        """Return (g, T): the biases eliminated from the normal equations (Schur complement)."""
+        p_gain, p_lag, p_bias = PRIOR_WEIGHT
+        uu, uv, vv, uy, vy = self._sums
+        n = self._count + p_bias
+        # Normal equations: [[uu + p_g, -uv], [-uv, vv + p_T]] (g, T) + B (biases) = rhs,
+        # B = [[u_r, u_p], [-v_r, -v_p]], the bias block diagonal n, its right side (y_r, y_p).
+        m00, m01, m11 = uu + p_gain, -uv, vv + p_lag
+        r0, r1 = uy + p_gain, -vy + p_lag * self.reference
+        for su, sv, sy in self._axis_sums:
+            m00 -= su * su / n
+            m01 += su * sv / n
+            m11 -= sv * sv / n
+            r0 -= su * sy / n
+            r1 += sv * sy / n
+        det = m00 * m11 - m01 * m01
+        if not det > 0.0:
+            return math.nan, math.nan
+        return (m11 * r0 - m01 * r1) / det, (m00 * r1 - m01 * r0) / det

@@ -122,7 +122,7 @@ def test_an_invalid_reference_is_refused_with_its_name(value):
         AttitudeLag(value)
 
 
-@pytest.mark.parametrize('value', [-0.1, 2.5, math.nan])
+@pytest.mark.parametrize('value', [-0.1, 2.5, math.nan, 1e-4])
 def test_the_supervisor_setting_is_validated(value):
     with pytest.raises(ValueError, match='adaptation_lag_reference'):
         SupervisorConfig(adaptation_lag_reference=value)

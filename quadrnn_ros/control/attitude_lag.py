@@ -34,6 +34,8 @@ at, with margin) nothing changes.
 import math
 
 from quadrnn_ros.common.checks import number_in_range
+from quadrnn_ros.control.backstepping import critically_damped_step
+from quadrnn_ros.control.supervisor_config import MIN_LAG_REFERENCE
 
 #: Bandwidth [rad/s] of the state-variable filter applied to command and measurement: above the
 #: position loop's crossover (~1-2.5 rad/s), below the attitude loops' bandwidths and the noise.
@@ -67,9 +69,12 @@ def adaptation_scale(lag, reference, minimum=MIN_SCALE):
 
 
 class _Filter:
-    """Critically damped second-order low pass per axis, exact for a held input: (x, x_dot).
+    """The filter of :class:`~quadrnn_ros.control.backstepping.CommandFilter` for tilt signals.
 
-    Plain floats: it runs on every control tick.
+    The same exact step per axis
+    (:func:`~quadrnn_ros.control.backstepping.critically_damped_step`), returning (x, x_dot) as
+    plain float lists, the step's coefficients kept while ``dt`` stays: it runs on every control
+    tick, on roll and pitch that never wrap (no unwrapping, no second derivative).
     """
 
     def __init__(self, bandwidth, size):
@@ -88,11 +93,7 @@ class _Filter:
             self.x, self.xd, self.started = [float(v) for v in value], [0.0] * len(value), True
             return self.x, self.xd
         if dt != self._dt:
-            wn = self.wn
-            decay = math.exp(-wn * dt)
-            self._dt = dt
-            self._coefficients = ((1.0 + wn * dt) * decay, dt * decay,
-                                  -wn * wn * dt * decay, (1.0 - wn * dt) * decay)
+            self._dt, self._coefficients = dt, critically_damped_step(self.wn, dt)
         a, b, c, d = self._coefficients
         x, xd = self.x, self.xd
         for i, target in enumerate(value):
@@ -118,7 +119,7 @@ class AttitudeLag:
 
     def __init__(self, reference, window=WINDOW_S, bandwidth=FILTER_BANDWIDTH):
         """Start at the prior: T = ``reference``, g = 1, scale 1."""
-        self.reference = number_in_range('reference', reference, 1e-3, MAX_LAG, ' s')
+        self.reference = number_in_range('reference', reference, MIN_LAG_REFERENCE, MAX_LAG, ' s')
         self.window = number_in_range('window', window, 0.1, 3600.0, ' s')
         self._bandwidth = number_in_range('bandwidth', bandwidth, 0.1, 100.0, ' rad/s')
         self._command = _Filter(self._bandwidth, 2)

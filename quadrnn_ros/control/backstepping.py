@@ -195,6 +195,20 @@ class PositionBackstepping:
         return PositionCommand(u1, roll, pitch, yaw, u_p, e1, e2, d_hat, delta, saturated)
 
 
+def critically_damped_step(wn, dt):
+    """Return (a, b, c, d): one exact step of ``x_ddot = wn^2 (r - x) - 2 wn x_dot``.
+
+    Exact for ``r`` held over ``dt`` [s] (zero-order hold), ``wn`` [rad/s]: with ``err = x - r``,
+    ``x' = r + a err + b x_dot`` and ``x_dot' = c err + d x_dot``. A ``dt`` that is not > 0 is
+    the identity.
+    """
+    if not dt > 0.0:
+        return 1.0, 0.0, 0.0, 1.0
+    decay = math.exp(-wn * dt)
+    return ((1.0 + wn * dt) * decay, dt * decay, -wn * wn * dt * decay,
+            (1.0 - wn * dt) * decay)
+
+
 class CommandFilter:
     """Critically damped second-order filter giving a command and its two derivatives.
 
@@ -231,12 +245,7 @@ class CommandFilter:
         wn = self.wn
         x, xd = self.x.tolist(), self.xd.tolist()
         two_pi = 2.0 * math.pi
-        if dt > 0.0:
-            decay = math.exp(-wn * dt)
-            a, b = (1.0 + wn * dt) * decay, dt * decay
-            c, d = -wn * wn * dt * decay, (1.0 - wn * dt) * decay
-        else:
-            a, b, c, d = 1.0, 0.0, 0.0, 1.0
+        a, b, c, d = critically_damped_step(wn, dt)
         xdd = []
         for i, goal in enumerate(target):
             r = x[i] + ((goal - x[i] + math.pi) % two_pi - math.pi)

@@ -38,6 +38,8 @@ THRUST_ESTIMATE_TIME_CONSTANT = 0.2
 #: (:mod:`quadrnn_ros.control.attitude_lag`; docs/method.md, 'Adaptation rate scheduled on the
 #: measured attitude lag').
 ADAPTATION_LAG_REFERENCE = 0.36
+#: The smallest reference lag [s] the estimate takes (one millisecond; 0 switches it off).
+MIN_LAG_REFERENCE = 1e-3
 
 
 @dataclass(frozen=True)
@@ -172,8 +174,12 @@ class SupervisorConfig:
             'measurement_delay', self.measurement_delay, 0, 1, ' s'))
         object.__setattr__(self, 'thrust_estimate_time_constant', number_in_range(
             'thrust_estimate_time_constant', self.thrust_estimate_time_constant, 0, 10, ' s'))
-        object.__setattr__(self, 'adaptation_lag_reference', number_in_range(
-            'adaptation_lag_reference', self.adaptation_lag_reference, 0, 2, ' s'))
+        lag = number_in_range('adaptation_lag_reference', self.adaptation_lag_reference, 0, 2,
+                              ' s')
+        if 0.0 < lag < MIN_LAG_REFERENCE:
+            raise ValueError(f'adaptation_lag_reference must be 0 (off) or at least '
+                             f'{MIN_LAG_REFERENCE} s, got {lag}')
+        object.__setattr__(self, 'adaptation_lag_reference', lag)
         object.__setattr__(self, 'acceleration_filter_gain', number_in_range(
             'acceleration_filter_gain', self.acceleration_filter_gain, 0, 1))
         if self.status_timeout is None:

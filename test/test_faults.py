@@ -346,7 +346,7 @@ def _spin_until(executor, condition, timeout=10.0):
 
 
 #: Lockstep timeout [s] of the Joy fuzz (long enough that a loaded machine's answers are rarely
-#: late; the late ones are counted).
+#: late; the sim counts the timeouts of the late ones).
 LOCKSTEP_TIMEOUT = 0.5
 
 
@@ -356,8 +356,8 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
         Parameter('lockstep_timeout', value=LOCKSTEP_TIMEOUT)])
     source = JoySource(ros_context)
     unanswered = []
-    late = []       # answers sent more than a lockstep timeout after the chunk began waiting
-    waiting_since = [None]
+    timeouts = []   # the sim's lockstep timeouts during each example
+    before_examples = []
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(sim)
     executor.add_node(source)
@@ -371,6 +371,9 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
     @given(burst=st.lists(_AXES, min_size=1, max_size=3))
     def check(burst):
         tick = sim.autopilot.tick
+        timed_out = sim.lockstep_timeouts
+        if not before_examples:
+            before_examples.append(timed_out)
         # The sim waits for an answer stamped at the chunk end: these Joys are that answer.
         assert _spin_until(executor, lambda: abs(source.clock - sim.autopilot.time) < 1e-9)
         source.values.clear()
@@ -381,12 +384,7 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
         # of the burst was rejected (a rejected setpoint is no answer): the sim never stops.
         assert _spin_until(executor, lambda: sim.autopilot.tick >= tick + 20), 'sim stopped'
         unanswered.append(sim.autopilot.stats['accepted'] == accepted)
-        # Late: an accepted answer, but the chunk advanced more than a timeout after the sim
-        # began to wait (a stalled machine, before or after the send): it may have timed out.
-        if waiting_since[0] is not None:
-            late.append(not unanswered[-1]
-                        and time.monotonic() - waiting_since[0] > LOCKSTEP_TIMEOUT)
-        waiting_since[0] = time.monotonic()
+        timeouts.append(sim.lockstep_timeouts - timed_out)
         assert _spin_until(executor, lambda: len(source.values) > 0)
         assert all(math.isfinite(v) for v in source.values)
         assert np.isfinite(sim.autopilot.state.to_vector()).all()
@@ -400,9 +398,12 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
     runs = sum(1 for i, flag in enumerate(unanswered)
                if flag and (i == 0 or not unanswered[i - 1]))
     assert sim.lockstep_timeouts == sim.idle_periods
-    # An answer this test itself sent late (a stalled machine between two examples) times out
-    # too: it may add one idle period each, and nothing else may.
-    assert runs <= sim.idle_periods <= runs + sum(late)
+    # A chunk that an accepted answer reached only after the timeout (a stalled machine: the
+    # sim's own count says so, whatever the test's clock saw) times out too, and so may the
+    # chunk waiting before the first example; each may add one idle period, and nothing else
+    # may: a run of rejected bursts times out once.
+    late = sum(count for count, none in zip(timeouts, unanswered) if not none)
+    assert runs <= sim.idle_periods <= runs + before_examples[0] + late
     sim.destroy_node()
     source.destroy_node()
 

@@ -346,7 +346,7 @@ def _spin_until(executor, condition, timeout=10.0):
 
 
 #: Lockstep timeout [s] of the Joy fuzz (long enough that a loaded machine's answers are rarely
-#: late; the sim counts the timeouts of the late ones).
+#: late).
 LOCKSTEP_TIMEOUT = 0.5
 
 
@@ -356,8 +356,17 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
         Parameter('lockstep_timeout', value=LOCKSTEP_TIMEOUT)])
     source = JoySource(ros_context)
     unanswered = []
-    timeouts = []   # the sim's lockstep timeouts during each example
-    before_examples = []
+    # The setpoints the sim had accepted when each lockstep timeout sent it idle, read in the
+    # sim's own callback (the test's view of which chunk an answer reached races the sim's
+    # idle pace on a starved machine).
+    accepted_at_timeouts = []
+    enter_idle = sim._enter_idle
+
+    def recording_enter_idle():
+        accepted_at_timeouts.append(sim.autopilot.stats['accepted'])
+        enter_idle()
+
+    sim._enter_idle = recording_enter_idle
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(sim)
     executor.add_node(source)
@@ -371,9 +380,6 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
     @given(burst=st.lists(_AXES, min_size=1, max_size=3))
     def check(burst):
         tick = sim.autopilot.tick
-        timed_out = sim.lockstep_timeouts
-        if not before_examples:
-            before_examples.append(timed_out)
         # The sim waits for an answer stamped at the chunk end: these Joys are that answer.
         assert _spin_until(executor, lambda: abs(source.clock - sim.autopilot.time) < 1e-9)
         source.values.clear()
@@ -384,7 +390,6 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
         # of the burst was rejected (a rejected setpoint is no answer): the sim never stops.
         assert _spin_until(executor, lambda: sim.autopilot.tick >= tick + 20), 'sim stopped'
         unanswered.append(sim.autopilot.stats['accepted'] == accepted)
-        timeouts.append(sim.lockstep_timeouts - timed_out)
         assert _spin_until(executor, lambda: len(source.values) > 0)
         assert all(math.isfinite(v) for v in source.values)
         assert np.isfinite(sim.autopilot.state.to_vector()).all()
@@ -394,16 +399,15 @@ def test_arbitrary_joy_messages_never_stop_the_sim_or_make_it_publish_nonfinite(
     assert stats['received'] >= 60 and stats['rejected'] > 0 and stats['accepted'] > 0
     assert 0 < sum(unanswered) < len(unanswered)
     # Each run of unanswered chunks is one lockstep timeout: after it the sim advances at its
-    # idle pace (no more timeouts) until an accepted setpoint resumes lockstep.
+    # idle pace (no more timeouts) until an accepted setpoint resumes lockstep. So every run
+    # the test saw timed out at least once (a starved test may see two runs as one, never
+    # one as two), and between two timeouts the sim accepted a setpoint.
     runs = sum(1 for i, flag in enumerate(unanswered)
                if flag and (i == 0 or not unanswered[i - 1]))
-    assert sim.lockstep_timeouts == sim.idle_periods
-    # A chunk that an accepted answer reached only after the timeout (a stalled machine: the
-    # sim's own count says so, whatever the test's clock saw) times out too, and so may the
-    # chunk waiting before the first example; each may add one idle period, and nothing else
-    # may: a run of rejected bursts times out once.
-    late = sum(count for count, none in zip(timeouts, unanswered) if not none)
-    assert runs <= sim.idle_periods <= runs + before_examples[0] + late
+    assert sim.lockstep_timeouts == sim.idle_periods == len(accepted_at_timeouts)
+    assert runs <= sim.idle_periods
+    assert all(later > earlier for earlier, later
+               in zip(accepted_at_timeouts, accepted_at_timeouts[1:])), accepted_at_timeouts
     sim.destroy_node()
     source.destroy_node()
 

@@ -121,9 +121,9 @@ class AttitudeLag:
         """Start at the prior: T = ``reference``, g = 1, scale 1."""
         self.reference = number_in_range('reference', reference, MIN_LAG_REFERENCE, MAX_LAG, ' s')
         self.window = number_in_range('window', window, 0.1, 3600.0, ' s')
-        self._bandwidth = number_in_range('bandwidth', bandwidth, 0.1, 100.0, ' rad/s')
-        self._command = _Filter(self._bandwidth, 2)
-        self._measured = _Filter(self._bandwidth, 2)
+        bandwidth = number_in_range('bandwidth', bandwidth, 0.1, 100.0, ' rad/s')
+        self._command = _Filter(bandwidth, 2)
+        self._measured = _Filter(bandwidth, 2)
         # Exponentially forgotten sums of the normal equations in (g, T, bias_roll,
         # bias_pitch) for the rows [u_i, -v_i, e_i] and targets y_i of both axes i (u the
         # filtered command, y the filtered measurement, v its rate): u.u, u.v, v.v, u.y, v.y
@@ -151,7 +151,8 @@ class AttitudeLag:
             sent: (roll, pitch) [rad] body FLU the previous setpoint asked for (what the vehicle
                 was flying towards during ``dt``), or None when it was not ours (the filters
                 restart on the next one).
-            measured: (roll, pitch) [rad] of the latest attitude sample.
+            measured: the latest attitude sample: roll, pitch [rad] first (further entries,
+                e.g. the yaw of a ZYX Euler triple, are not read).
         """
         if sent is None or dt <= 0.0:
             self.interrupt()

@@ -398,8 +398,7 @@ class OffboardSupervisor:
             # The trim enters like d_hat: subtracted from the commanded acceleration.
             acceleration = acceleration - self._trim
         if self.attitude_lag is not None:
-            self.law.adaptation_scale[:2] = self.attitude_lag.fold(
-                dt, self._tilt_sent, (float(euler[0]), float(euler[1])))
+            self.law.adaptation_scale[:2] = self.attitude_lag.fold(dt, self._tilt_sent, euler)
         cmd = self.law.update(dt, position, velocity, ref.position, ref.velocity,
                               acceleration, float(euler[2]))
         if self.law.observer is not None:

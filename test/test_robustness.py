@@ -2,6 +2,7 @@
 
 import json
 import math
+import pathlib
 
 import numpy as np
 import pytest
@@ -268,6 +269,42 @@ def test_plant_parameters_apply_the_cell_on_the_preset():
     assert params['telemetry.latency'] == presets.REALISTIC_M100['telemetry.latency']
     on = robustness.plant_parameters({**cell, 'rotor_drag': True})
     assert on['drag.rotor_coefficient'] == presets.REALISTIC_M100['drag.rotor_coefficient'] > 0
+
+
+def test_exact_position_turns_only_the_gnss_error_off():
+    cell = robustness.grid_a()[0]
+    noisy = robustness.plant_parameters(cell)
+    exact = robustness.plant_parameters(cell, exact_position=True)
+    assert noisy['local_position.noise'] > 0.0 and exact['local_position.noise'] == 0.0
+    assert {k: v for k, v in exact.items() if k != 'local_position.noise'} == \
+        {k: v for k, v in noisy.items() if k != 'local_position.noise'}
+    # Flown: the recorded sensor error is zero without it and centimetres with it, and the
+    # table says how the matrix was flown.
+    runs = {flag: robustness.execute([cell], ['rnn'], duration=8.0, exact_position=flag)
+            for flag in (False, True)}
+    sensor = {flag: run['cells'][0]['controllers']['rnn']['position_noise_max_m']
+              for flag, run in runs.items()}
+    assert max(sensor[True]) < 1e-9 < 0.01 < min(sensor[False])
+    assert runs[True]['summary']['exact_position'] is True
+    assert runs[False]['summary']['exact_position'] is False
+    assert 'GNSS position error off' in robustness.table(runs[True])
+    assert 'GNSS position error off' not in robustness.table(runs[False])
+
+
+def test_committed_exact_position_matrix_is_todays():
+    # docs/robustness.md quotes this file: it must hold today's cells, flown with today's
+    # parameters of its controllers, without the GNSS error.
+    root = pathlib.Path(__file__).resolve().parent.parent
+    with open(root / 'docs' / 'robustness_exact_position.json', encoding='utf-8') as stream:
+        committed = json.load(stream)
+    names = list(committed['design'])
+    assert names == ['rnn', 'classical', 'pid']
+    assert [c['settings'] for c in committed['cells']] == \
+        robustness.grid_a() + robustness.grid_b()
+    assert committed['design'] == json_safe(robustness.designs(names))
+    assert committed['summary']['exact_position'] is True
+    assert all(max(c['controllers']['rnn']['position_noise_max_m']) == 0.0
+               for c in committed['cells'])
 
 
 def test_cli_refuses_an_unknown_controller(capsys):

@@ -28,6 +28,10 @@ counts the diverged and limit-cycling cells per controller, their worst max erro
 the default controller (:data:`DEFAULT`, the shipped ``rnn``) against the acceptance conditions
 (:func:`acceptance`), strictly and with the sensor's error as a floor.
 
+``--exact-position`` flies the same cells with the GNSS error of the position samples off (the
+rest of the realistic preset stays): it tells what the sensor costs from what the controllers
+do (docs/robustness.md).
+
 Output: a progress bar (stderr), a table with one row per cell (max error norm over the axes
 per controller, cm; D = diverged, L = limit cycle), the wall time; ``--json FILE``:
 ``{"cells": [{"settings": {...}, "controllers": {name: {...}}}], "wall_s": ..., "summary": ...}``.
@@ -147,11 +151,17 @@ def quick_cells():
     return cells
 
 
-def plant_parameters(settings):
-    """Return the flat sim parameters of a cell: the realistic preset with the cell's changes."""
+def plant_parameters(settings, exact_position=False):
+    """Return the flat sim parameters of a cell: the realistic preset with the cell's changes.
+
+    ``exact_position`` turns the wandering GNSS error of ``/dji_sdk/local_position`` off (its
+    noise 0); everything else (velocity and attitude noise, latency, the plant) stays.
+    """
     from quadrnn_ros.plant import presets
     base = presets.REALISTIC_M100
     changes = {'wind.speed': float(settings['wind']), 'physics_rate_hz': PHYSICS_RATE_HZ}
+    if exact_position:
+        changes['local_position.noise'] = 0.0
     if 'natural_frequency' in settings:
         wn = float(settings['natural_frequency'])
         yaw = list(base.get('attitude.natural_frequency', [wn, wn, wn]))[2]
@@ -172,8 +182,12 @@ def designs(controllers=None):
                                     BASE_FILE) for name in names}
 
 
-def flight_tasks(cells, controllers, duration=DURATION_S, seed=0, sim_overrides=None):
+def flight_tasks(cells, controllers, duration=DURATION_S, seed=0, sim_overrides=None,
+                 exact_position=False):
     """Return (tasks, index): the distinct flights of the cells x controllers.
+
+    The plant of a cell is :func:`plant_parameters` (with ``exact_position``), or
+    ``sim_overrides(settings)`` when given.
 
     Controllers whose parameters coincide (e.g. ``rnn`` and ``rnn_delta`` while the shipped
     file is the paper's structure) fly once per cell; ``index[(cell, name)]`` is the task.
@@ -184,8 +198,8 @@ def flight_tasks(cells, controllers, duration=DURATION_S, seed=0, sim_overrides=
         merged[name] = (overrides, json.dumps(values, sort_keys=True))
     tasks, index, seen = [], {}, {}
     for c, settings in enumerate(cells):
-        sim = plant_parameters(settings) if sim_overrides is None else dict(sim_overrides(
-            settings))
+        sim = (plant_parameters(settings, exact_position) if sim_overrides is None
+               else dict(sim_overrides(settings)))
         trajectory = dict(TRAJECTORIES[settings['trajectory']])
         for name in controllers:
             overrides, values = merged[name]
@@ -343,7 +357,7 @@ class ProgressBar:
 
 
 def execute(cells, controllers=None, jobs=1, duration=DURATION_S, seed=0, progress=False,
-            sim_overrides=None):
+            sim_overrides=None, exact_position=False):
     """Fly every cell with every controller; return ``{'cells', 'wall_s', 'summary', 'design'}``.
 
     ``design`` holds, per controller, every controller-node parameter it flew.
@@ -356,12 +370,15 @@ def execute(cells, controllers=None, jobs=1, duration=DURATION_S, seed=0, progre
         progress: draw a progress bar on stderr.
         sim_overrides: optional callable(settings) -> flat sim parameters replacing
             :func:`plant_parameters` (tests, other plant families).
+        exact_position: fly without the GNSS position error (:func:`plant_parameters`), to
+            tell what the sensor costs from what the controllers do; the summary records it.
     """
     controllers = list(CONTROLLERS) if controllers is None else list(controllers)
     unknown = [name for name in controllers if name not in CONTROLLERS]
     if unknown:
         raise ValueError(f'unknown controller(s) {unknown}; known: {list(CONTROLLERS)}')
-    tasks, index = flight_tasks(cells, controllers, duration, seed, sim_overrides)
+    tasks, index = flight_tasks(cells, controllers, duration, seed, sim_overrides,
+                                exact_position)
     bar = ProgressBar(len(tasks)) if progress and tasks else None
     started = time.monotonic()
     results = [None] * len(tasks)
@@ -385,7 +402,8 @@ def execute(cells, controllers=None, jobs=1, duration=DURATION_S, seed=0, progre
            for c, settings in enumerate(cells)]
     summary = summarise(out)
     summary.update({'flights': len(tasks), 'jobs': int(jobs), 'seed': int(seed),
-                    'duration_s': float(duration), 'physics_rate_hz': PHYSICS_RATE_HZ})
+                    'duration_s': float(duration), 'physics_rate_hz': PHYSICS_RATE_HZ,
+                    'exact_position': bool(exact_position and sim_overrides is None)})
     return {'cells': out, 'wall_s': wall, 'summary': summary,
             'design': json_safe(designs(controllers))}
 
@@ -425,6 +443,8 @@ def table(result):
         lines.append(f"  acceptance of {check['controller']}, {how}: "
                      f"{'PASS' if check['passed'] else 'FAIL'} ({len(check['failing_cells'])} "
                      f"failing cells, {len(check['excludable_cells'])} excludable)")
+    if summary.get('exact_position'):
+        lines.append('  flown with the GNSS position error off (--exact-position)')
     lines.append(f"  {summary['flights']} flights, wall {result['wall_s']:.1f} s with "
                  f"{summary['jobs']} job(s)")
     return '\n'.join(lines)
@@ -444,6 +464,9 @@ def main(argv=None):
                         + ')')
     parser.add_argument('--seed', type=int_at_least(0), default=0)
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
+    parser.add_argument('--exact-position', action='store_true',
+                        help='fly without the GNSS position error (local_position noise 0; '
+                        'everything else stays): what the controllers do without the sensor')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     controllers = [name.strip() for name in args.controllers.split(',') if name.strip()]
     unknown = [name for name in controllers if name not in CONTROLLERS]
@@ -456,7 +479,7 @@ def main(argv=None):
             (grid_b() if args.grid in ('B', 'all') else [])
     try:
         result = execute(cells, controllers, args.jobs, seed=args.seed,
-                         progress=not args.quiet)
+                         progress=not args.quiet, exact_position=args.exact_position)
     except KeyboardInterrupt:
         return 130
     print(table(result))

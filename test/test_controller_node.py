@@ -643,6 +643,16 @@ def test_remote_mode_and_gps_health_in_diagnostics_and_a_level_hold_without_gps(
     assert values['rc_mode'] == 'F' and values['mode'] == 'failsafe'
 
 
+def test_the_reference_lead_option_reports_its_lead(rig):
+    rig = rig([Parameter('reference_lead_rate', value=0.1)])
+    drone, controller = rig.drone, rig.controller
+    assert rig.run_until(lambda: len(drone.joys) >= 10)
+    assert controller.supervisor.reference_lead.rate == 0.1
+    values = {pair.key: pair.value for pair in controller.diagnostic_status().values}
+    leads = [float(v) for v in values['reference_lead_s'].split()]
+    assert len(leads) == 2 and all(-0.5 <= v <= 1.0 for v in leads)
+
+
 def test_the_imu_specific_force_corrects_the_thrust_and_a_zero_reading_is_refused(rig):
     rig = rig()
     drone, controller = rig.drone, rig.controller
@@ -654,6 +664,7 @@ def test_the_imu_specific_force_corrects_the_thrust_and_a_zero_reading_is_refuse
     # The rnn law's attitude-lag schedule reports its reading and the factor on the rate.
     assert 0.0 <= float(values['attitude_lag_s']) <= 2.0
     assert 0.5 <= float(values['adaptation_scale']) <= 1.0
+    assert 'reference_lead_s' not in values  # the lead on the reference jerk is an option
     before = dji.Setpoint.from_axes(drone.joys[-1][1]).z
     # Now it reads 80 % of the thrust each setpoint asks for (a heavier vehicle).
     drone.mass = controller.supervisor.nominal.mass

@@ -247,11 +247,15 @@ def test_controller_table_builds_every_variant():
     assert configs['rnn'].thrust_estimate_time_constant > 0.0
     # The paper's rates as first shipped differ from the default; identical sets fly once.
     assert configs['rnn_delta'].rnn.eta_v == 5.0 and configs['rnn'].rnn.eta_v == 0.3
-    assert index[(0, 'rnn')] != index[(0, 'rnn_delta')] and len(tasks) == 10
+    assert index[(0, 'rnn')] != index[(0, 'rnn_delta')] and len(tasks) == 11
     # The attitude-lag schedule is on in the default, off in its own ablation row.
     assert configs['rnn'].adaptation_lag_reference > 0.0
     assert configs['no_lag_schedule'].adaptation_lag_reference == 0.0
     assert configs['rnn_delta'].adaptation_lag_reference == 0.0
+    # The adaptive lead on the reference jerk is an option: off in the default, on in its row.
+    assert configs['reference_lead'].reference_lead_rate > 0.0
+    assert all(configs[name].reference_lead_rate == 0.0 for name in configs
+               if name != 'reference_lead')
     assert len(robustness.grid_a()) == 72 and len(robustness.grid_b()) == 12
     worst = {'natural_frequency': 5.0, 'delay': 0.04, 'motor_time_constant': 0.05,
              'rotor_drag': True, 'wind': 5.0}

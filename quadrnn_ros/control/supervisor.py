@@ -63,7 +63,9 @@ What it does, in order, on each tick:
    :class:`~quadrnn_ros.control.pid.PIDPositionLaw`)
    gives thrust [N], roll and pitch [rad] for the measured yaw, within the tilt limit and the
    thrust range that the thrust map can express; the core freezes the observer (and the PID
-   its integrator) while thrust or tilt saturates.
+   its integrator) while thrust or tilt saturates. With ``reference_lead_rate`` > 0 the law's
+   reference acceleration gets a learnt lead on the reference jerk
+   (:mod:`quadrnn_ros.control.reference_lead`).
 6. Setpoint. Thrust [N], divided by the thrust-effectiveness estimate from the IMU's specific
    force (:mod:`quadrnn_ros.control.thrust_estimate`, ``thrust_estimate_time_constant``; it
    stays at 1 without IMU samples), -> percent through
@@ -86,6 +88,7 @@ from quadrnn_ros.control.bumpless import (  # noqa: F401 - WARM_START_MAX_SPEED,
     TiltSlew, warm_start, WARM_START_MAX_SPEED)
 from quadrnn_ros.control.contract import Limits
 from quadrnn_ros.control.pid import PIDPositionLaw
+from quadrnn_ros.control.reference_lead import ReferenceLead
 from quadrnn_ros.control.reference_shaper import ReferenceShaper
 from quadrnn_ros.control.rnn import RNNObserver
 from quadrnn_ros.control.state_monitor import (FLOAT32_TOLERANCE, MAX_ESTIMATED_ACCELERATION,
@@ -181,6 +184,9 @@ class OffboardSupervisor:
         self.attitude_lag = (AttitudeLag(lag) if lag > 0.0 and self.config.controller == 'rnn'
                              else None)
         self._tilt_sent = None          # body (roll, pitch) [rad] of the last setpoint
+        lead = self.config.reference_lead_rate
+        self.reference_lead = (ReferenceLead(lead, self.config.gains.k1, self.config.gains.k2)
+                               if lead > 0.0 else None)
 
     @staticmethod
     def _limits(nominal, config):
@@ -382,6 +388,8 @@ class OffboardSupervisor:
         self._last_law_t = None
         self._thrust_sent = self._tilt_sent = None  # the next samples answer the autopilot
         self._tilt_slew.engage(t, euler)
+        if self.reference_lead is not None:
+            self.reference_lead.reset()
         self._active = True
         self._failsafe = False
 
@@ -397,10 +405,16 @@ class OffboardSupervisor:
                                            * (1.0 - math.exp(-dt / TRIM_DECAY_TIME)))
             # The trim enters like d_hat: subtracted from the commanded acceleration.
             acceleration = acceleration - self._trim
-        if self.attitude_lag is not None:
-            self.law.adaptation_scale[:2] = self.attitude_lag.fold(dt, self._tilt_sent, euler)
+        lag = self.attitude_lag
+        if lag is not None:
+            self.law.adaptation_scale[:2] = lag.fold(dt, self._tilt_sent, euler)
+        lead = self.reference_lead
+        if lead is not None:
+            acceleration = acceleration + lead.feed_forward(dt, ref.acceleration)
         cmd = self.law.update(dt, position, velocity, ref.position, ref.velocity,
                               acceleration, float(euler[2]))
+        if lead is not None:
+            lead.adapt(dt, cmd.e2, None if lag is None else lag.lag, bool(cmd.saturated))
         if self.law.observer is not None:
             self._compensation = cmd.d_hat + cmd.delta
             self._last_e2 = np.array(cmd.e2, dtype=float)

@@ -79,6 +79,10 @@ class SupervisorConfig:
             horizontal adaptation runs at the full rate of ``gains.gamma``; above it the
             rate falls with the cube of the lag measured in flight, to half at the least
             (:mod:`quadrnn_ros.control.attitude_lag`). 0 = off (the rates as set).
+        reference_lead_rate: ``'rnn'`` and ``'classical'``: learning rate [1/s] of an adaptive
+            lead on the reference jerk, per horizontal axis, for lagging attitude loops
+            (:mod:`quadrnn_ros.control.reference_lead`); in [0, 1]. 0 = off (the default
+            design; the robustness matrix's ``reference_lead`` row flies 0.1).
         flag: setpoint flag; must be HORIZONTAL_ANGLE and VERTICAL_THRUST (the law commands
             angles and thrust), yaw angle or rate, stable on or off, either frame: with
             HORIZONTAL_BODY the law's body ZYX roll and pitch are sent, with HORIZONTAL_GROUND
@@ -131,6 +135,7 @@ class SupervisorConfig:
     warm_start: bool = True
     thrust_estimate_time_constant: float = THRUST_ESTIMATE_TIME_CONSTANT
     adaptation_lag_reference: float = ADAPTATION_LAG_REFERENCE
+    reference_lead_rate: float = 0.0
     flag: int = dji.DEFAULT_FLAG
     max_dt: float = 0.1
     max_position: float = 1.0e4
@@ -180,6 +185,11 @@ class SupervisorConfig:
             raise ValueError(f'adaptation_lag_reference must be 0 (off) or at least '
                              f'{MIN_LAG_REFERENCE} s, got {lag}')
         object.__setattr__(self, 'adaptation_lag_reference', lag)
+        lead = number_in_range('reference_lead_rate', self.reference_lead_rate, 0, 1, ' 1/s')
+        if lead > 0.0 and self.controller == 'pid':
+            raise ValueError('reference_lead_rate must be 0 with controller pid: the lead learns '
+                             "from the backstepping law's e2")
+        object.__setattr__(self, 'reference_lead_rate', lead)
         object.__setattr__(self, 'acceleration_filter_gain', number_in_range(
             'acceleration_filter_gain', self.acceleration_filter_gain, 0, 1))
         if self.status_timeout is None:

@@ -383,6 +383,9 @@ class ControllerNode(Node):
         if lag is not None:
             values['attitude_lag_s'] = f'{lag.lag:.3f}'
             values['adaptation_scale'] = f'{lag.scale:.3f}'
+        lead = self.supervisor.reference_lead
+        if lead is not None:
+            values['reference_lead_s'] = f'{lead.theta[0]:.3f} {lead.theta[1]:.3f}'
         if result is not None:
             for name, age in result.diagnostics.state_ages.items():
                 values[f'age_{name}_s'] = f'{age:.3f}'

@@ -166,6 +166,10 @@ PARAMETERS = {
         'rnn: attitude-loop lag [s] up to which the horizontal adaptation runs at the gamma '
         'rate; above it the rate falls with the cube of the lag measured in flight (to half '
         'at least); 0 = off', (0.0, 2.0), False),
+    'reference_lead_rate': (
+        _D.reference_lead_rate,
+        'rnn, classical: learning rate [1/s] of the adaptive lead on the reference jerk for a '
+        'lagging attitude loop (docs/method.md); 0 = off', (0.0, 1.0), False),
     'auto_enable': (False,
                     'enable at start (for sim-in-the-loop); else call ~/enable', None, True),
     'use_odometry': (False,
@@ -224,6 +228,7 @@ def build_supervisor_config(values):
         require_in_air=values['require_in_air'], warm_start=values['warm_start'],
         thrust_estimate_time_constant=values['thrust_estimate_time_constant'],
         adaptation_lag_reference=values['adaptation_lag_reference'],
+        reference_lead_rate=values['reference_lead_rate'],
         flag=values['setpoint_flag'],
         max_position=values['max_position'], max_speed=values['max_speed'],
         measurement_delay=values['measurement_delay'],

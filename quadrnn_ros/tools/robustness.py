@@ -78,6 +78,8 @@ CONTROLLERS = {
     'classical_thrust_estimate': {'controller': 'classical'},
     # The default with its adaptation rate fixed (no schedule on the measured attitude lag).
     'no_lag_schedule': {'controller': 'rnn', 'adaptation_lag_reference': 0.0},
+    # The default with the adaptive lead on the reference jerk (an option, off by default).
+    'reference_lead': {'controller': 'rnn', 'reference_lead_rate': 0.1},
     # The paper's structure and rates as first shipped: K1 = 2, K2 = 3, chi = 1 on every axis,
     # eta_v = 5, eta_delta = 10, no per-axis scaling, no physical bound on Delta_hat, no
     # schedule of the rate.

@@ -1,0 +1,120 @@
+"""An adaptive lead on the reference jerk: the feed-forward a lagging attitude loop needs.
+
+The position law commands an acceleration (through roll, pitch and thrust) and the vehicle
+reaches it after the attitude loop's lag. For a reference that keeps accelerating, a loop of lag
+T needs the acceleration ``T`` seconds early: ``a_ref + T j_ref`` (j the reference jerk). How
+much lead is right is not the attitude lag alone: drag on the velocity advances the vehicle's
+response, and the law's observer learns part of what is left. :class:`ReferenceLead` therefore
+learns the lead ``theta`` [s] per horizontal axis from the tracking error.
+
+- The jerk is the rate of the reference acceleration through a first-order washout of
+  :data:`WASHOUT_S` (the controller receives the acceleration, not the jerk; the washout is the
+  derivative below 1/WASHOUT_S rad/s and bounded above), scaled so that a ramp's slope comes out
+  exactly at the tick rate.
+- A lead mismatch ``theta - theta*`` acts on the loop as an acceleration disturbance
+  ``(theta - theta*) j``; e2 answers it through the attitude lag and the law's error dynamics
+  ``e1_dot = e2 - K1 e1``, ``e2_dot = -K2 e2 - e1 + w``. The regressor ``z`` is the jerk sent
+  through that model (the lag from the caller's estimate), so ``e2 ~ (theta - theta*) z``.
+- ``theta`` follows the normalised gradient of ``e2^2 / 2``:
+  ``theta_dot = -rate e2 z / (mean(z^2) + Z_FLOOR^2)``, with ``mean`` a running mean over
+  :data:`POWER_TIME_S`, projected to :data:`BOUNDS`. Normalised, the rate [1/s] is the speed of
+  learning whatever the trajectory's jerk; a plain gradient on the raw jerk limit-cycled behind
+  a slow attitude loop on a fast path (docs/robustness.md). It does not learn while the law is
+  saturated.
+
+``rate`` 0 is the law without it (the default design). The robustness matrix's
+``reference_lead`` row flies it (docs/robustness.md).
+"""
+
+import math
+
+import numpy as np
+
+from quadrnn_ros.common.checks import number_in_range
+
+#: Washout time constant [s] of the jerk estimate from the reference acceleration.
+WASHOUT_S = 0.1
+#: Time constant [s] of the running mean of the squared regressor (the normalisation).
+POWER_TIME_S = 5.0
+#: Regressor floor [m/s^2] of the normalisation: below it (hover, slow paths) learning slows.
+Z_FLOOR = 0.05
+#: Projection bounds [s] of the lead: a negative lead for plants whose drag leads, at most 1 s.
+BOUNDS = (-0.5, 1.0)
+#: Largest rate [1/s] accepted.
+MAX_RATE = 1.0
+#: Lag [s] of the regressor model while no estimate is given.
+DEFAULT_LAG = 0.36
+_HORIZONTAL = np.array([1.0, 1.0, 0.0])
+
+
+class ReferenceLead:
+    """Adaptive lead ``theta`` [s] per ENU axis on the reference jerk (x and y; z stays 0).
+
+    Args:
+        rate: normalised learning rate [1/s], in [0, :data:`MAX_RATE`]; 0 = off.
+        k1, k2: the position law's K1, K2 [1/s] per ENU axis (the regressor's error model).
+
+    Attributes:
+        theta: (3,) the lead [s] per ENU axis.
+        jerk: (3,) the latest reference-jerk estimate [m/s^3], ENU (z 0).
+    """
+
+    def __init__(self, rate, k1, k2):
+        """Start with no lead and the filters at rest."""
+        self.rate = number_in_range('rate', rate, 0.0, MAX_RATE, ' 1/s')
+        self._k1 = np.array(k1, dtype=float).reshape(3)
+        self._k2 = np.array(k2, dtype=float).reshape(3)
+        self.theta = np.zeros(3)
+        self.jerk = np.zeros(3)
+        self._power = np.zeros(3)
+        self.reset()
+
+    def reset(self):
+        """Forget the filters (after a gap or an engagement); the learnt lead is kept."""
+        self._acceleration = None
+        self.jerk = np.zeros(3)
+        self._model = (np.zeros(3), np.zeros(3), np.zeros(3))  # lag state, e1, e2 of the model
+
+    def feed_forward(self, dt, ref_acceleration):
+        """Return the lead's acceleration [m/s^2], ENU: ``theta * jerk``, for this tick.
+
+        Args:
+            dt: time [s] since the previous tick; ``dt <= 0`` restarts the washout (no lead).
+            ref_acceleration: (3,) reference acceleration [m/s^2], ENU.
+        """
+        a = np.asarray(ref_acceleration, dtype=float).reshape(3)
+        if self._acceleration is None or not dt > 0.0:
+            self._acceleration = a.copy()
+            self.jerk = np.zeros(3)
+        else:
+            # Exact low-pass step; on a ramp the filtered value trails the input by
+            # decay / (1 - decay) steps, so the difference over that is the ramp's slope.
+            decay = math.exp(-dt / WASHOUT_S)
+            self._acceleration = decay * self._acceleration + (1.0 - decay) * a
+            self.jerk = (a - self._acceleration) * ((1.0 - decay) / (decay * dt)) * _HORIZONTAL
+        return self.theta * self.jerk
+
+    def adapt(self, dt, e2, lag=None, frozen=False):
+        """Advance the regressor model and learn from this tick's ``e2``.
+
+        Args:
+            dt: time [s] since the previous tick (the same as :meth:`feed_forward`'s).
+            e2: (3,) the law's e2 [m/s], ENU, of the command the lead entered.
+            lag: the attitude loop's lag [s] (e.g. :class:`~quadrnn_ros.control.attitude_lag.
+                AttitudeLag` ``.lag``); None: :data:`DEFAULT_LAG`.
+            frozen: do not learn (the law saturated); the model still advances.
+        """
+        if not dt > 0.0:
+            return
+        lag = DEFAULT_LAG if lag is None else max(float(lag), dt)
+        filtered, m1, m2 = self._model
+        filtered = filtered + dt * (self.jerk - filtered) / lag
+        m2 = m2 + dt * (-self._k2 * m2 - m1 + filtered)
+        m1 = m1 + dt * (m2 - self._k1 * m1)
+        self._model = (filtered, m1, m2)
+        self._power = self._power + (m2 * m2 - self._power) * (dt / POWER_TIME_S)
+        e2 = np.asarray(e2, dtype=float).reshape(3)
+        if frozen or self.rate == 0.0 or not np.all(np.isfinite(e2)):
+            return
+        step = self.rate * e2 * m2 / (self._power + Z_FLOOR ** 2) * dt
+        self.theta = np.clip(self.theta - step * _HORIZONTAL, BOUNDS[0], BOUNDS[1])

@@ -32,6 +32,19 @@ def test_the_jerk_is_the_rate_of_the_reference_acceleration():
     assert np.all(lead.feed_forward(0.0, [5.0, 5.0, 5.0]) == 0.0)
 
 
+def test_a_step_of_the_reference_acceleration_gives_a_bounded_lead():
+    # A held reference drops its acceleration to zero at once: the jerk spikes for a washout,
+    # the feed-forward stays within MAX_FEED_FORWARD.
+    lead = ReferenceLead(0.1, K1, K2)
+    lead.theta = np.array([1.0, -0.5, 0.0])
+    dt = 1.0 / RATE_HZ
+    lead.feed_forward(0.0, [3.0, 3.0, 3.0])
+    extra = lead.feed_forward(dt, [0.0, 0.0, 0.0])
+    assert lead.jerk[0] < -20.0  # the spike: -3 m/s^2 in one tick reads about -27 m/s^3
+    assert extra.tolist() == [-reference_lead.MAX_FEED_FORWARD, reference_lead.MAX_FEED_FORWARD,
+                              0.0]
+
+
 def _track(rate, lag, drag=0.0, duration=120.0):
     """Fly the y reference ``sin(OMEGA t)`` [m] through a first-order acceleration lag.
 

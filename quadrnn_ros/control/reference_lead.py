@@ -31,6 +31,7 @@ import math
 import numpy as np
 
 from quadrnn_ros.common.checks import number_in_range
+from quadrnn_ros.control.supervisor_config import ADAPTATION_LAG_REFERENCE
 
 #: Washout time constant [s] of the jerk estimate from the reference acceleration.
 WASHOUT_S = 0.1
@@ -42,8 +43,11 @@ Z_FLOOR = 0.05
 BOUNDS = (-0.5, 1.0)
 #: Largest rate [1/s] accepted.
 MAX_RATE = 1.0
-#: Lag [s] of the regressor model while no estimate is given.
-DEFAULT_LAG = 0.36
+#: Largest feed-forward [m/s^2] per axis: a step of the reference acceleration (a reference
+#: held after a timeout drops it to zero) is a jerk spike for one washout, not a tilt kick.
+MAX_FEED_FORWARD = 1.0
+#: Lag [s] of the regressor model while no estimate is given (the attitude-lag prior).
+DEFAULT_LAG = ADAPTATION_LAG_REFERENCE
 _HORIZONTAL = np.array([1.0, 1.0, 0.0])
 
 
@@ -76,7 +80,7 @@ class ReferenceLead:
         self._model = (np.zeros(3), np.zeros(3), np.zeros(3))  # lag state, e1, e2 of the model
 
     def feed_forward(self, dt, ref_acceleration):
-        """Return the lead's acceleration [m/s^2], ENU: ``theta * jerk``, for this tick.
+        """Return the lead's acceleration [m/s^2], ENU: ``theta * jerk`` (clipped), this tick.
 
         Args:
             dt: time [s] since the previous tick; ``dt <= 0`` restarts the washout (no lead).
@@ -92,7 +96,7 @@ class ReferenceLead:
             decay = math.exp(-dt / WASHOUT_S)
             self._acceleration = decay * self._acceleration + (1.0 - decay) * a
             self.jerk = (a - self._acceleration) * ((1.0 - decay) / (decay * dt)) * _HORIZONTAL
-        return self.theta * self.jerk
+        return np.clip(self.theta * self.jerk, -MAX_FEED_FORWARD, MAX_FEED_FORWARD)
 
     def adapt(self, dt, e2, lag=None, frozen=False):
         """Advance the regressor model and learn from this tick's ``e2``.

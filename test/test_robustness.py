@@ -12,6 +12,7 @@ from quadrnn_ros.control.backstepping import PositionBackstepping, PositionGains
 from quadrnn_ros.control.contract import Limits
 from quadrnn_ros.plant import presets
 from quadrnn_ros.tools import flight, robustness
+from quadrnn_ros.tools.bench import matrix as bench_matrix
 from quadrnn_ros.tools.cli import json_safe
 from quadrnn_ros.tools.metrics import limit_cycle
 
@@ -301,11 +302,7 @@ def test_committed_exact_position_matrix_is_todays():
     root = pathlib.Path(__file__).resolve().parent.parent
     with open(root / 'docs' / 'robustness_exact_position.json', encoding='utf-8') as stream:
         committed = json.load(stream)
-    names = list(committed['design'])
-    assert names == ['rnn', 'classical', 'pid']
-    assert [c['settings'] for c in committed['cells']] == \
-        robustness.grid_a() + robustness.grid_b()
-    assert committed['design'] == json_safe(robustness.designs(names))
+    assert bench_matrix._matrix_is_current(committed, robustness, ['rnn', 'classical', 'pid'])
     assert committed['summary']['exact_position'] is True
     assert all(max(c['controllers']['rnn']['position_noise_max_m']) == 0.0
                for c in committed['cells'])

@@ -69,7 +69,6 @@ class ReferenceLead:
         self._k1 = np.array(k1, dtype=float).reshape(3)
         self._k2 = np.array(k2, dtype=float).reshape(3)
         self.theta = np.zeros(3)
-        self.jerk = np.zeros(3)
         self._power = np.zeros(3)
         self.reset()
 

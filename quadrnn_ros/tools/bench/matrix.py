@@ -15,18 +15,19 @@ from quadrnn_ros.tools.cli import json_safe
 MATRIX_JSON = os.path.join('docs', 'robustness_matrix.json')
 
 
-def _matrix_is_current(result, robustness):
+def _matrix_is_current(result, robustness, controllers=None):
     """Return True when a matrix result holds today's cells, controllers and their parameters.
 
+    ``controllers``: the entries it must hold (None: every entry of ``robustness.CONTROLLERS``).
     The parameters are the ``design`` record the matrix wrote (every controller-node parameter
     of every entry); a matrix without it, or flown with other gains, is not current.
     """
+    names = list(robustness.CONTROLLERS) if controllers is None else list(controllers)
     cells = result.get('cells', [])
     today = robustness.grid_a() + robustness.grid_b()
     return ([c.get('settings') for c in cells] == today
-            and all(set(c.get('controllers', {})) == set(robustness.CONTROLLERS)
-                    for c in cells)
-            and result.get('design') == json_safe(robustness.designs()))
+            and all(set(c.get('controllers', {})) == set(names) for c in cells)
+            and result.get('design') == json_safe(robustness.designs(names)))
 
 
 def _matrix_row_label(settings):

@@ -19,6 +19,8 @@ controller:
     ki: [0.0, 0.0, 0.0]           # 1/s^2, integral of the position error (0: none, the paper's)
     integral_limit: 2.0           # m/s, anti-windup clamp on ki * integral
     gamma: [1.0, 1.0, 10.0]       # adaptation scaling per axis (z learns hover thrust faster)
+    lead_time: [0.4, 0.4, 0.0]    # s; phase lead on the feedback for the attitude lag (0: none)
+    lead_ratio: 0.4               # lead's pole/zero ratio: +25 deg at 4 rad/s, gain 2.5 above
     rnn:
       neurons: 5
       eta_v: 0.3                  # slow against the position loop (time-scale separation)

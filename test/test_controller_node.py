@@ -333,6 +333,10 @@ def test_invalid_parameters_refused_with_a_reason(rig):
     assert not result.successful and 'out of range' in result.reason
     result, = set_parameters([Parameter('k2', value=[1.0, -1.0, 1.0])])
     assert not result.successful and 'k2' in result.reason
+    result, = set_parameters([Parameter('lead_ratio', value=1.5)])
+    assert not result.successful and 'out of range' in result.reason
+    result, = set_parameters([Parameter('lead_time', value=[0.4, -0.1, 0.0])])
+    assert not result.successful and 'lead_time' in result.reason
     result, = set_parameters([Parameter('setpoint_flag', value=dji.BRAKE_FLAG)])
     assert not result.successful and 'HORIZONTAL_ANGLE' in result.reason
     result, = set_parameters([Parameter('thrust_map.max_percent', value=5.0)])
@@ -531,7 +535,8 @@ def test_configurations_outside_the_flight_envelope_are_refused_with_the_reason(
     # Gains and learning rates outside the validated region.
     for name, value in (('k1', [50.0, 50.0, 50.0]), ('k2', [50.0, 50.0, 50.0]),
                         ('rnn.eta_v', 1000.0), ('rnn.eta_delta', 100.0),
-                        ('rnn.weight_bound', 1.0e6), ('rnn.neurons', 50)):
+                        ('rnn.weight_bound', 1.0e6), ('rnn.neurons', 50),
+                        ('lead_time', [1.0, 1.0, 0.0]), ('lead_ratio', 0.1)):
         result, = set_parameters([Parameter(name, value=value)])
         assert not result.successful, name
         assert result.reason.startswith(name) and 'validated' in result.reason, result.reason

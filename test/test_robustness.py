@@ -248,11 +248,16 @@ def test_controller_table_builds_every_variant():
     assert configs['rnn'].thrust_estimate_time_constant > 0.0
     # The paper's rates as first shipped differ from the default; identical sets fly once.
     assert configs['rnn_delta'].rnn.eta_v == 5.0 and configs['rnn'].rnn.eta_v == 0.3
-    assert index[(0, 'rnn')] != index[(0, 'rnn_delta')] and len(tasks) == 11
+    assert index[(0, 'rnn')] != index[(0, 'rnn_delta')] and len(tasks) == 12
     # The attitude-lag schedule is on in the default, off in its own ablation row.
     assert configs['rnn'].adaptation_lag_reference > 0.0
     assert configs['no_lag_schedule'].adaptation_lag_reference == 0.0
     assert configs['rnn_delta'].adaptation_lag_reference == 0.0
+    # The phase lead on the feedback is in the default (x, y), not in the paper's laws.
+    assert configs['rnn'].gains.lead_time == (0.4, 0.4, 0.0)
+    for name in ('classical', 'no_lead', 'rnn_delta'):
+        assert configs[name].gains.lead_time == (0.0, 0.0, 0.0)
+    assert configs['classical_thrust_estimate'].gains.lead_time == configs['rnn'].gains.lead_time
     # The adaptive lead on the reference jerk is an option: off in the default, on in its row.
     assert configs['reference_lead'].reference_lead_rate > 0.0
     assert all(configs[name].reference_lead_rate == 0.0 for name in configs

@@ -25,15 +25,15 @@ from quadrnn_ros.plant.model import QuadrotorModel
 
 PERIOD = 0.02
 TILT_MAX = math.radians(30.0)
-GAINS = PositionGains(k1=2.0, k2=3.0, chi=1.0, gamma=1.0)
+GAINS = PositionGains(k1=2.0, k2=3.0, chi=1.0, gamma=1.0, lead_time=0.0)
 
 
 def nominal():
     return load_vehicle('m100').scaled(-0.2, -0.2, -0.2)
 
 
-# The unit tests fix the law they exercise (the paper's adaptation rates, stamps trusted)
-# rather than inherit the real-drone defaults.
+# The unit tests fix the law they exercise (the paper's gains and adaptation rates, no phase
+# lead, stamps trusted) rather than inherit the real-drone defaults.
 SETTINGS = {'gains': GAINS, 'rnn': RNNConfig(weight_bound=50.0), 'measurement_delay': 0.0}
 
 
@@ -854,7 +854,7 @@ def test_an_observer_reset_keeps_the_learned_hover_thrust():
 
 
 # -- bumpless engagement -------------------------------------------------------------------------
-def _largest_tilt_step(event, slew_rate, controller='rnn'):
+def _largest_tilt_step(event, slew_rate, controller='rnn', gains=GAINS):
     """Fly the lemniscate; return the largest roll/pitch step [rad] a tick after ``event``.
 
     ``event`` is 'enable', 'brake', 'reset_observer' or 'parameters'; the steps are those of
@@ -863,7 +863,8 @@ def _largest_tilt_step(event, slew_rate, controller='rnn'):
     """
     plant = Plant()
     trajectory = Lemniscate(amplitude=2.0, period=20.0, altitude=2.0, ramp_time=3.0)
-    overrides = {'require_in_air': False, 'tilt_slew_rate': slew_rate, 'controller': controller}
+    overrides = {'require_in_air': False, 'tilt_slew_rate': slew_rate, 'controller': controller,
+                 'gains': gains}
     supervisor = make(**overrides)
     event_t = 6.0
     if event != 'enable':
@@ -883,8 +884,8 @@ def _largest_tilt_step(event, slew_rate, controller='rnn'):
             supervisor.enable(False)        # disabled for 0.5 s: the drone brakes
         elif event == 'parameters' and at_event:
             # What the node does on a parameter change (only accepted while disabled).
-            gains = PositionGains(k1=4.0, k2=5.0, chi=2.0, gamma=1.0)
-            supervisor = make(**dict(overrides, gains=gains))
+            changed = PositionGains(k1=4.0, k2=5.0, chi=2.0, gamma=1.0, lead_time=0.0)
+            supervisor = make(**dict(overrides, gains=changed))
             supervisor.enable()
         result = supervisor.step(t, state, Sample(trajectory.sample(t), t))
         setpoint = result.setpoint if result.setpoint is not None else dji.Setpoint.brake()
@@ -912,6 +913,15 @@ def test_engagement_is_bumpless_within_the_tilt_slew_rate(event):
     # alone is already smooth: the learned compensation is handed to the trim.)
     if event != 'reset_observer':
         assert _largest_tilt_step(event, 1.0e3) > 1.25 * slew * PERIOD
+
+
+@pytest.mark.parametrize('event', ['enable', 'brake', 'reset_observer'])
+def test_the_shipped_design_with_its_phase_lead_engages_within_the_tilt_slew_rate(event):
+    # The real-drone gains (K1 1, K2 2 and the lead on x and y): the lead starts in steady
+    # state on engagement, so it adds no kick of its own.
+    assert SupervisorConfig().gains.lead_time[0] > 0.0
+    slew = 2.0
+    assert _largest_tilt_step(event, slew, gains=SupervisorConfig().gains) <= slew * PERIOD + 1e-6
 
 
 # -- the M100's edges: frame bit, GPS, the bring-up sequence ---------------------------------

@@ -11,6 +11,10 @@ Position subsystem (eq. 15-28, 37-39)::
 
 With an integral gain Ki > 0 (:class:`PositionGains`, default 0), ``Omega`` gets
 ``- Ki int(e1)`` (so ``e2`` gets ``+ Ki int(e1)``, clamped) and ``u_p`` gets ``- m Ki e1``.
+With a lead time T > 0 on an axis (:class:`PositionGains`, the real-drone default on x and y),
+the feedback part ``-K2 e2 - e1 - K1 e1_dot - Ki e1 - chi e2`` passes through the phase lead
+``(1 + T s) / (1 + lead_ratio T s)`` (:mod:`quadrnn_ros.control.lead_filter`) before it is
+added to the feed-forward and adaptive terms; T = 0 is the paper's law.
 
 then u1 = |u_p|, phi_d = asin((ux sin psi_d - uy cos psi_d)/u1) and
 theta_d = atan2(ux cos psi_d + uy sin psi_d, uz) (eq. 48-50, atan2 so that uz <= 0 cannot
@@ -38,6 +42,7 @@ from quadrnn_ros.common.checks import gain_vector
 from quadrnn_ros.control.contract import (AttitudeCommand, check_finite_inputs, Controller,
                                           ControlOutput, Limits, PositionCommand,
                                           thrust_vector_to_attitude)
+from quadrnn_ros.control.lead_filter import LeadFilter
 from quadrnn_ros.control.rnn import RNNObserver
 
 
@@ -71,9 +76,11 @@ class PositionGains:
     ki: tuple = (0.0, 0.0, 0.0)
     integral_limit: float = 2.0
     gamma: tuple = (1.0, 1.0, 10.0)
+    lead_time: tuple = (0.4, 0.4, 0.0)
+    lead_ratio: float = 0.4
 
     def __post_init__(self):
-        """Validate: K1, K2 positive; chi, Ki, gamma non-negative; integral_limit positive."""
+        """Validate the gains (ranges in the attributes; ValueError names the field)."""
         object.__setattr__(self, 'k1', gain_vector('k1', self.k1))
         object.__setattr__(self, 'k2', gain_vector('k2', self.k2))
         object.__setattr__(self, 'chi', gain_vector('chi', self.chi, positive=False))
@@ -84,6 +91,12 @@ class PositionGains:
             raise ValueError(f'integral_limit must be finite and > 0 m/s, got '
                              f'{self.integral_limit}')
         object.__setattr__(self, 'integral_limit', limit)
+        object.__setattr__(self, 'lead_time',
+                           gain_vector('lead_time', self.lead_time, positive=False))
+        ratio = float(self.lead_ratio)
+        if not (math.isfinite(ratio) and 0.0 < ratio <= 1.0):
+            raise ValueError(f'lead_ratio must be in (0, 1], got {self.lead_ratio}')
+        object.__setattr__(self, 'lead_ratio', ratio)
 
 
 @dataclass(frozen=True)
@@ -138,6 +151,7 @@ class PositionBackstepping:
         self._gamma = np.array(self.gains.gamma)
         self._integral_on = bool(np.any(self._ki > 0.0))
         self._integral_limit = self.gains.integral_limit
+        self.lead = LeadFilter(self.gains.lead_time, self.gains.lead_ratio)
         # Ki * int(e1) [m/s], ENU (the integrator's contribution to the virtual velocity).
         self.integral = np.zeros(3)
         self._rho = np.array(nominal.damping_translational)
@@ -148,10 +162,11 @@ class PositionBackstepping:
         self.adaptation_scale = np.ones(3)
 
     def reset(self):
-        """Reset the observer to its initial weights and the integrator to zero."""
+        """Reset the observer to its initial weights, the integrator to zero, the lead's past."""
         if self.observer is not None:
             self.observer.reset()
         self.integral = np.zeros(3)
+        self.lead.reset()
 
     def update(self, dt, position, velocity, ref_position, ref_velocity, ref_acceleration,
                yaw):
@@ -178,11 +193,14 @@ class PositionBackstepping:
             d_hat = self.observer.estimate(e2)
         else:
             d_hat = np.zeros(3)
-        accel = -self._k2 * e2 - e1 - f - d_hat - self._k1 * e1_dot + ref_acceleration
+        feedback = -self._k2 * e2 - e1 - self._k1 * e1_dot
         if self._integral_on:
-            accel = accel - self._ki * e1
+            feedback = feedback - self._ki * e1
         if self.robust:
-            accel = accel - (self.observer.delta + self._chi * e2)
+            feedback = feedback - self._chi * e2
+        accel = self.lead.update(feedback, dt) - f - d_hat + ref_acceleration
+        if self.robust:
+            accel = accel - self.observer.delta
         u1, roll, pitch, u_p, saturated = thrust_vector_to_attitude(m * accel, yaw,
                                                                     self.limits)
         delta = np.zeros(3)

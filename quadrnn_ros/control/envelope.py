@@ -31,6 +31,8 @@ VALIDATED = {
     'k1': (0.5, 5.0),
     'k2': (0.5, 5.0),
     'chi': (0.0, 5.0),
+    'lead_time': (0.0, 0.6),
+    'lead_ratio': (0.25, 1.0),
     'rnn.neurons': (1, 10),
     'rnn.eta_v': (0.0, 20.0),
     'rnn.eta_delta': (0.0, 20.0),
@@ -73,7 +75,7 @@ def unvalidated(values, controller='rnn'):
             continue
         if name.startswith('rnn.') and controller != 'rnn':
             continue
-        if name in ('k1', 'k2', 'chi') and controller == 'pid':
+        if name in ('k1', 'k2', 'chi', 'lead_time', 'lead_ratio') and controller == 'pid':
             continue
         if name == 'chi' and controller != 'rnn':
             continue

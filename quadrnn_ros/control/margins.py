@@ -7,11 +7,14 @@ a transport delay ``delay`` [s]. Linearised about hover, per horizontal axis, th
 obeys ``e1'' = G(s) a_cmd`` with ``G(s) = gain wn^2 exp(-s delay) / (s^2 + 2 zeta wn s + wn^2)``
 and the law is the compensator::
 
-    a_cmd = -[(K1 + K2 + chi) s + (1 + K1 K2 + K1 chi + eta) + eta K1 / s] e1
+    a_cmd = -[C(s) ((K1 + K2 + chi) s + 1 + K1 K2 + K1 chi) + eta + eta K1 / s] e1
 
-where ``eta`` [1/s] is the rate at which the adaptive terms integrate e2 = e1' + K1 e1 (the
-robust bound's ``eta_delta`` plus the RNN output layer's ``eta_v * sum_i h_i^2``, see
-:func:`adaptive_rate`). The classical law is ``chi = eta = 0``. :func:`loop_margins` returns
+where ``C(s) = (1 + T s) / ((1 + ratio T s) (1 + ratio T s / 8))`` is the phase lead on the
+feedback terms with its roll-off (:mod:`quadrnn_ros.control.lead_filter`; ``T = 0``: none, the
+paper's law) and ``eta`` [1/s]
+is the rate at which the adaptive terms integrate e2 = e1' + K1 e1 (the robust bound's
+``eta_delta`` plus the RNN output layer's ``eta_v * sum_i h_i^2``, see :func:`adaptive_rate`).
+The classical law is ``chi = eta = 0`` and ``T = 0``. :func:`loop_margins` returns
 the crossover frequency and the phase and gain margins of this loop: a quick, conservative
 check of a gain set against an inner loop, before any flight.
 """
@@ -19,6 +22,8 @@ check of a gain set against an inner loop, before any flight.
 from typing import NamedTuple
 
 import numpy as np
+
+from quadrnn_ros.control.lead_filter import ROLLOFF_FACTOR
 
 
 class Margins(NamedTuple):
@@ -46,7 +51,8 @@ def adaptive_rate(eta_delta, eta_v=0.0, activations=()):
     return float(eta_delta) + float(eta_v) * float(np.sum(h * h))
 
 
-def loop_transfer(omega, k1, k2, chi=0.0, eta=0.0, wn=7.07, zeta=1.0, gain=1.0, delay=0.0):
+def loop_transfer(omega, k1, k2, chi=0.0, eta=0.0, wn=7.07, zeta=1.0, gain=1.0, delay=0.0,
+                  lead_time=0.0, lead_ratio=1.0):
     """Return the open-loop frequency response L(j omega) (complex array) of one axis.
 
     Args:
@@ -56,21 +62,27 @@ def loop_transfer(omega, k1, k2, chi=0.0, eta=0.0, wn=7.07, zeta=1.0, gain=1.0, 
         wn, zeta, gain: the attitude loop's natural frequency [rad/s], damping and
             steady-state gain from command to tilt.
         delay: transport delay [s] between the law's command and the attitude loop.
+        lead_time, lead_ratio: the phase lead's T [s] and pole-to-zero ratio on the feedback
+            terms (0 and 1: no lead).
     """
     s = 1j * np.asarray(omega, dtype=float)
     inner = gain * wn ** 2 * np.exp(-s * delay) / (s * s + 2.0 * zeta * wn * s + wn ** 2)
-    law = (k1 + k2 + chi) * s + (1.0 + k1 * k2 + k1 * chi + eta) + eta * k1 / s
+    pole = lead_ratio * lead_time
+    lead = (1.0 + lead_time * s) / ((1.0 + pole * s) * (1.0 + pole / ROLLOFF_FACTOR * s))
+    law = (lead * ((k1 + k2 + chi) * s + 1.0 + k1 * k2 + k1 * chi) + eta + eta * k1 / s)
     return inner * law / (s * s)
 
 
-def loop_margins(k1, k2, chi=0.0, eta=0.0, wn=7.07, zeta=1.0, gain=1.0, delay=0.0):
+def loop_margins(k1, k2, chi=0.0, eta=0.0, wn=7.07, zeta=1.0, gain=1.0, delay=0.0,
+                 lead_time=0.0, lead_ratio=1.0):
     """Return the :class:`Margins` of one horizontal axis (arguments as :func:`loop_transfer`).
 
     Evaluated on a dense logarithmic grid from 1e-3 to 1e3 rad/s; the phase is unwrapped from
     the low-frequency end (-180 deg for the classical law, -270 deg with integral action).
     """
     omega = np.logspace(-3.0, 3.0, 60001)
-    response = loop_transfer(omega, k1, k2, chi, eta, wn, zeta, gain, delay)
+    response = loop_transfer(omega, k1, k2, chi, eta, wn, zeta, gain, delay, lead_time,
+                             lead_ratio)
     magnitude = np.abs(response)
     phase = np.degrees(np.unwrap(np.angle(response)))
     base = -270.0 if eta > 0.0 else -180.0

@@ -55,6 +55,13 @@ PARAMETERS = {
     'gamma': (_floats(_D.gains.gamma),
               'per-axis scaling [-] of the RNN observer adaptation (the update laws integrate '
               'gamma * e2; 1 = the paper; rnn only)', (0.0, 100.0), False),
+    'lead_time': (_floats(_D.gains.lead_time),
+                  'phase lead T [s] per ENU axis on the feedback terms of the law, (1 + T s) / '
+                  '(1 + lead_ratio T s), against the lag of the attitude loop (rnn and '
+                  'classical; 0 = none, as in the paper)', (0.0, 2.0), False),
+    'lead_ratio': (_D.gains.lead_ratio,
+                   'pole-to-zero ratio [-] of the phase lead (its high-frequency gain is '
+                   '1 / lead_ratio; 1 = no lead)', (0.05, 1.0), False),
     'rnn.neurons': (_D.rnn.neurons, 'hidden neurons of the RNN observer', (1, 50), False),
     'rnn.eta_v': (_D.rnn.eta_v, 'learning rate of the output weights v', (0.0, 1000.0), False),
     'rnn.eta_b': (_D.rnn.eta_b, 'learning rate of the widths b', (0.0, 100.0), False),
@@ -218,7 +225,9 @@ def build_supervisor_config(values):
         gains=PositionGains(k1=tuple(values['k1']), k2=tuple(values['k2']),
                             chi=tuple(values['chi']), ki=tuple(values['ki']),
                             integral_limit=values['integral_limit'],
-                            gamma=tuple(values['gamma'])),
+                            gamma=tuple(values['gamma']),
+                            lead_time=tuple(values['lead_time']),
+                            lead_ratio=values['lead_ratio']),
         rnn=rnn, thrust_map=thrust_map, tilt_max=math.radians(values['tilt_max_deg']),
         thrust_max_fraction=values['thrust_max_fraction'],
         yaw_rate_max=math.radians(values['yaw_rate_max_deg']), yaw_gain=values['yaw_gain'],

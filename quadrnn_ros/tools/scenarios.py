@@ -69,7 +69,7 @@ REGULATION = Scenario(
     name='regulation', vehicle='literature', duration=20.0,
     trajectory={'shape': 'hover', 'position': [1.0, 1.0, 1.0], 'yaw': 0.5},
     rotor_limits=False, sinusoid=True,
-    position_gains=PositionGains(k1=2.0, k2=3.0, chi=1.0, gamma=1.0),
+    position_gains=PositionGains(k1=2.0, k2=3.0, chi=1.0, gamma=1.0, lead_time=0.0),
     attitude_gains=AttitudeGains(m1=8.0, m2=10.0, beta=1.0, filter_bandwidth=30.0))
 
 LEMNISCATE = Scenario(
@@ -77,7 +77,7 @@ LEMNISCATE = Scenario(
     trajectory={'shape': 'lemniscate', 'amplitude': 2.0, 'period': 20.0, 'altitude': 2.0,
                 'yaw': 0.0},
     wind_speed=PAPER_WIND_SPEED_MPS, turbulence_intensity=0.3,
-    position_gains=PositionGains(k1=2.0, k2=3.0, chi=1.0, gamma=1.0),
+    position_gains=PositionGains(k1=2.0, k2=3.0, chi=1.0, gamma=1.0, lead_time=0.0),
     attitude_gains=AttitudeGains(m1=8.0, m2=10.0, beta=1.0, filter_bandwidth=30.0))
 
 SCENARIOS = {s.name: s for s in (REGULATION, LEMNISCATE)}

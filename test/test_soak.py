@@ -204,11 +204,10 @@ def check_soak(context, duration, warm_up):
     # Weights bounded: finite, inside the projection bound, and far from it.
     assert recorder.weights_nonfinite == 0
     assert 0.0 < recorder.weights_max_abs < 0.5 * WEIGHT_BOUND
-    # Still tracking at the end. Measured (the same flight in the ROS-free loop of
-    # tools.flight, which the SIL matches to millimetres; seed 0, realistic plant): over the
-    # flight 7.9, 7.3, 8.5 cm (120 s) and 8.6, 8.6, 8.5 cm (600 s); in the last minute 7.3, 7.3,
-    # 8.5 cm and 7.2, 7.0, 5.4 cm, the wandering position noise and the gusts. Bounds 1.25 times
-    # the worst.
+    # Still tracking at the end. Measured (this SIL, seed 0, realistic plant): over the flight
+    # 7.4, 6.9, 8.5 cm (120 s) and 8.9, 7.8, 8.5 cm (600 s); in the last minute 7.0, 6.9, 8.5 cm
+    # and 7.6, 7.5, 5.4 cm, the wandering position noise and the gusts. Bounds about 1.25 times
+    # the worst (set at 8.6-8.8 cm before the phase lead).
     assert (recorder.max_error < 0.11).all()
     assert (recorder.late_max_error < 0.11).all()
     assert len(recorder.pending) < 200

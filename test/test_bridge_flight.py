@@ -186,16 +186,29 @@ def test_link_loss_mid_flight_brakes_the_controller_and_recovers(flight_10ms):
     record = flight_10ms
     down, setpoints = record['down'], record['setpoints']
     # The controller brakes on its stale state: DJI's brake setpoint within 3 control periods
-    # of the state timeout running out after the cut.
+    # of the state timeout (0.1 s) running out after the cut. The stamps are the controller's
+    # tick times on the flight's clock, which runs on without it: a machine that starves the
+    # controller's process for longer than a tick delays the tick itself (once in a full suite
+    # the first brake came 0.164 s after the cut, 0.086-0.098 s in three runs alone). So the
+    # bound on the first brake adds the ticks the controller missed around it, and the safety
+    # property is asserted strictly: no setpoint stamped after the timeout and 3 periods flies
+    # on the stale state while the link is down.
+    deadline = down + 0.1 + 3 * CONTROL_PERIOD
     brakes = [t for t, axes in setpoints if t > down and axes[dji.AXIS_FLAG] == dji.BRAKE_FLAG]
     assert brakes, 'the controller never braked'
-    assert brakes[0] - down <= 0.1 + 3 * CONTROL_PERIOD
+    stamps = [t for t, _ in setpoints if down - CONTROL_PERIOD <= t <= brakes[0]]
+    missed = max(0.0, max(np.diff(stamps), default=0.0) - CONTROL_PERIOD)
+    assert brakes[0] - down <= 0.1 + 3 * CONTROL_PERIOD + missed
+    stale_flying = [t for t, axes in setpoints if deadline < t < down + CUT
+                    and axes[dji.AXIS_FLAG] == dji.DEFAULT_FLAG]
+    assert not stale_flying, f'flew on stale state at {[round(t - down, 3) for t in stale_flying]}'
     assert record['losses'] >= 1 and record['connects'] >= 2
     # Recovery: the controller flies again (angle/thrust setpoints) after the link is back.
     resumed = [t for t, axes in setpoints if t > brakes[0]
                and axes[dji.AXIS_FLAG] == dji.DEFAULT_FLAG]
     assert resumed and resumed[0] - down < 4.0
     max_error, rms_error = errors(record['error_after'], AFTER_CUT - 3.0)
-    print(f'brake after {brakes[0] - down:.3f} s, flying again after {resumed[0] - down:.3f} s; '
+    print(f'brake after {brakes[0] - down:.3f} s (controller ticks missed {missed:.3f} s), '
+          f'flying again after {resumed[0] - down:.3f} s; '
           f'afterwards max {max_error} m, rms {rms_error} m')
     assert max_error.max() <= 0.2 and rms_error.max() <= 0.1

@@ -42,7 +42,7 @@ from quadrnn_ros.common.checks import gain_vector
 from quadrnn_ros.control.contract import (AttitudeCommand, check_finite_inputs, Controller,
                                           ControlOutput, Limits, PositionCommand,
                                           thrust_vector_to_attitude)
-from quadrnn_ros.control.lead_filter import LeadFilter
+from quadrnn_ros.control.lead_filter import check_ratio, LeadFilter
 from quadrnn_ros.control.rnn import RNNObserver
 
 
@@ -93,10 +93,7 @@ class PositionGains:
         object.__setattr__(self, 'integral_limit', limit)
         object.__setattr__(self, 'lead_time',
                            gain_vector('lead_time', self.lead_time, positive=False))
-        ratio = float(self.lead_ratio)
-        if not (math.isfinite(ratio) and 0.0 < ratio <= 1.0):
-            raise ValueError(f'lead_ratio must be in (0, 1], got {self.lead_ratio}')
-        object.__setattr__(self, 'lead_ratio', ratio)
+        object.__setattr__(self, 'lead_ratio', check_ratio(self.lead_ratio))
 
 
 @dataclass(frozen=True)

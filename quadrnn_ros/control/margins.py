@@ -11,10 +11,10 @@ and the law is the compensator::
 
 where ``C(s) = (1 + T s) / ((1 + ratio T s) (1 + ratio T s / 8))`` is the phase lead on the
 feedback terms with its roll-off (:mod:`quadrnn_ros.control.lead_filter`; ``T = 0``: none, the
-paper's law) and ``eta`` [1/s]
-is the rate at which the adaptive terms integrate e2 = e1' + K1 e1 (the robust bound's
-``eta_delta`` plus the RNN output layer's ``eta_v * sum_i h_i^2``, see :func:`adaptive_rate`).
-The classical law is ``chi = eta = 0`` and ``T = 0``. :func:`loop_margins` returns
+paper's law) and ``eta`` [1/s] is the rate at which the adaptive terms integrate e2 = e1' + K1
+e1 (the robust bound's ``eta_delta`` plus the RNN output layer's ``eta_v * sum_i h_i^2``, see
+:func:`adaptive_rate`). The classical law is ``chi = eta = 0`` and ``T = 0``.
+:func:`loop_margins` returns
 the crossover frequency and the phase and gain margins of this loop: a quick, conservative
 check of a gain set against an inner loop, before any flight.
 """

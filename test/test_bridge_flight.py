@@ -198,7 +198,7 @@ def test_link_loss_mid_flight_brakes_the_controller_and_recovers(flight_10ms):
     assert brakes, 'the controller never braked'
     stamps = [t for t, _ in setpoints if down - CONTROL_PERIOD <= t <= brakes[0]]
     missed = max(0.0, max(np.diff(stamps), default=0.0) - CONTROL_PERIOD)
-    assert brakes[0] - down <= 0.1 + 3 * CONTROL_PERIOD + missed
+    assert brakes[0] <= deadline + missed
     stale_flying = [t for t, axes in setpoints if deadline < t < down + CUT
                     and axes[dji.AXIS_FLAG] == dji.DEFAULT_FLAG]
     assert not stale_flying, f'flew on stale state at {[round(t - down, 3) for t in stale_flying]}'

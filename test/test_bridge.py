@@ -424,11 +424,18 @@ def test_telemetry_is_republished_restamped_into_the_local_clock(bridged):
     assert float(values['clock_offset_s']) == pytest.approx(1234.5, abs=within)
     assert float(values['round_trip_s']) >= 0.01  # two 5 ms legs
     # The rate is the count since the last report (this call's or the 1 Hz timer's) over the
-    # time since: telemetry that keeps flowing shows a positive, plausible rate.
-    count = b.node.received['attitude']
-    b.wait_for(lambda: b.node.received['attitude'] >= count + 30, 30, 'attitude')
-    values = diagnostic_values(b.node)
-    assert 0.0 < float(values['rate_attitude_hz']) < 1000.0
+    # time since: telemetry that keeps flowing shows a positive, plausible rate. The timer can
+    # report between the wait and the read below, leaving no sample since it (seen once in a
+    # full suite: 0.0); then the read is the report, and a second one after more samples
+    # must show the flow.
+    rates = []
+    for _ in range(2):
+        count = b.node.received['attitude']
+        b.wait_for(lambda: b.node.received['attitude'] >= count + 30, 30, 'attitude')
+        rates.append(float(diagnostic_values(b.node)['rate_attitude_hz']))
+        if rates[-1] > 0.0:
+            break
+    assert 0.0 < rates[-1] < 1000.0, rates
 
 
 @pytest.mark.ros

@@ -10,7 +10,7 @@ the wind). Bars: test_sil.py's (max 10 cm, RMS 5 cm per axis) with 10 ms of link
 way, twice those with 30 ms + up to 10 ms of jitter each way, over a whole lemniscate period
 (20 s, plus half the ramp, plus the start). The 10 ms flight then loses the link for 0.5 s
 (connections aborted and refused): the controller must brake within 3 control periods of its
-state timeout and fly again after.
+state timeout, fly again after, rejoin the path at its ramp speed and track it again.
 
 The flights are paced (``lockstep``, see rosbridge_server and bridge_harness): the server's
 vehicle follows the wall clock but pauses when this machine starves a process of CPU (the
@@ -26,12 +26,14 @@ the mean one-way latency, the delay of the setpoint's way to the vehicle, which 
 (its state prediction then reaches the instant the setpoint acts).
 """
 
+import math
 import time
 
 from bridge_harness import CONTROL_PERIOD, Flight, make_server
 import numpy as np
 import pytest
 from quadrnn_ros.common import dji
+from quadrnn_ros.control.reference_shaper import RAMP_TAIL_TIME
 from ros_helpers import diagnostic_values
 from std_srvs.srv import SetBool
 
@@ -47,8 +49,14 @@ START = 1.0
 FULL_PERIOD = START + 2.5 + 20.0 + 1.0
 #: Scoring starts this long [s] after engagement and goes on to the end of the period.
 SETTLE = 2.0
-#: The link loss of the 10 ms flight: its length, and the flight time after it [s].
+#: The link loss of the 10 ms flight: its length, and the flight time after it [s] (longer
+#: when the rejoin below needs it).
 CUT, AFTER_CUT = 0.5, 6.0
+#: The controller's ``ramp_speed`` [m/s] (config/controller.yaml), at which it rejoins the path.
+RAMP_SPEED = 0.5
+#: Scoring after the link loss starts once the rejoin ramp has left this much [m] of the offset,
+#: and lasts RECOVERED seconds.
+REJOIN_LEFT, RECOVERED = 0.05, 3.0
 #: Clock samples of the bridge (1 Hz) before authority is taken.
 CLOCK_SAMPLES = 3
 #: Wall-time allowance [s] per flight second (the flight slows down while the machine starves:
@@ -65,6 +73,28 @@ def flying(setpoints):
 def clock_samples(bridge):
     """Return how many clock samples the bridge has (its /diagnostics ``clock_samples``)."""
     return int(diagnostic_values(bridge)['clock_samples'])
+
+
+def rejoin_time(offset):
+    """Return the time [s] the controller's rejoin ramp takes to leave REJOIN_LEFT of ``offset``.
+
+    On flying again after braking the controller takes the offset from the path [m] and ramps it
+    out: at RAMP_SPEED down to RAMP_SPEED * RAMP_TAIL_TIME, exponentially (time constant
+    RAMP_TAIL_TIME) after that (``ReferenceShaper``).
+    """
+    tail = RAMP_SPEED * RAMP_TAIL_TIME
+    if offset <= REJOIN_LEFT:
+        return 0.0
+    linear = max(0.0, offset - tail) / RAMP_SPEED
+    return linear + RAMP_TAIL_TIME * math.log(min(offset, tail) / REJOIN_LEFT)
+
+
+def resumption(setpoints, down):
+    """Return the stamps [s] of the first brake after ``down`` and of the first flying after it."""
+    brakes = [t for t, axes in setpoints if t > down and axes[dji.AXIS_FLAG] == dji.BRAKE_FLAG]
+    resumed = [t for t, axes in setpoints if brakes and t > brakes[0]
+               and axes[dji.AXIS_FLAG] == dji.DEFAULT_FLAG]
+    return (brakes[0] if brakes else None), (resumed[0] if resumed else None)
 
 
 def fly(latency, jitter, state_timeout, cut=False):
@@ -102,12 +132,28 @@ def fly(latency, jitter, state_timeout, cut=False):
             # timeout ran out in the flight.
             flight.server.link_down(CUT, mode='disconnect', clock=True)
             flight.wait_clock(end + AFTER_CUT, 30 + WALL_PER_FLIGHT_S * AFTER_CUT, 'recovery')
+            # How long the controller braked depends on the reconnection back-off (attempts
+            # 0.1, 0.3, 0.7, 1.5 s after the cut; a full suite once saw it fly again 2.3 s after
+            # it): the vehicle stood while the path went on, and the controller rejoins it at
+            # its ramp speed. Score from the end of that rejoin, for RECOVERED seconds.
+            down = flight.server.snapshot()['link_down_at'][0]
+            with flight._lock:
+                _, resumed = resumption(list(flight.setpoints), down)
+            if resumed is not None:
+                error = flight.tracking_error(resumed - 0.1, resumed + 0.1)
+                offset = float(np.linalg.norm(error, axis=1).max())
+                rejoined = resumed + rejoin_time(offset)
+                flight.wait_clock(rejoined + RECOVERED,
+                                  30 + WALL_PER_FLIGHT_S * (rejoined + RECOVERED - end),
+                                  'the rejoin')
+                record.update(resumed=resumed, offset_at_resume=offset, rejoined=rejoined)
         snapshot = flight.server.snapshot()
         record['error'] = flight.tracking_error(engaged + SETTLE, end, snapshot)
         if cut:
-            down = snapshot['link_down_at'][0]
             record['down'] = down
-            record['error_after'] = flight.tracking_error(down + 3.0, down + AFTER_CUT, snapshot)
+            if 'rejoined' in record:
+                record['error_after'] = flight.tracking_error(
+                    record['rejoined'], record['rejoined'] + RECOVERED, snapshot)
         with flight._lock:
             record['setpoints'] = list(flight.setpoints)
             record['references'] = [t for t, _ in flight.references]
@@ -194,21 +240,23 @@ def test_link_loss_mid_flight_brakes_the_controller_and_recovers(flight_10ms):
     # property is asserted strictly: no setpoint stamped after the timeout and 3 periods flies
     # on the stale state while the link is down.
     deadline = down + 0.1 + 3 * CONTROL_PERIOD
-    brakes = [t for t, axes in setpoints if t > down and axes[dji.AXIS_FLAG] == dji.BRAKE_FLAG]
-    assert brakes, 'the controller never braked'
-    stamps = [t for t, _ in setpoints if down - CONTROL_PERIOD <= t <= brakes[0]]
+    brake, resumed = resumption(setpoints, down)
+    assert brake is not None, 'the controller never braked'
+    stamps = [t for t, _ in setpoints if down - CONTROL_PERIOD <= t <= brake]
     missed = max(0.0, max(np.diff(stamps), default=0.0) - CONTROL_PERIOD)
-    assert brakes[0] <= deadline + missed
+    assert brake <= deadline + missed
     stale_flying = [t for t, axes in setpoints if deadline < t < down + CUT
                     and axes[dji.AXIS_FLAG] == dji.DEFAULT_FLAG]
     assert not stale_flying, f'flew on stale state at {[round(t - down, 3) for t in stale_flying]}'
     assert record['losses'] >= 1 and record['connects'] >= 2
-    # Recovery: the controller flies again (angle/thrust setpoints) after the link is back.
-    resumed = [t for t, axes in setpoints if t > brakes[0]
-               and axes[dji.AXIS_FLAG] == dji.DEFAULT_FLAG]
-    assert resumed and resumed[0] - down < 4.0
-    max_error, rms_error = errors(record['error_after'], AFTER_CUT - 3.0)
-    print(f'brake after {brakes[0] - down:.3f} s (controller ticks missed {missed:.3f} s), '
-          f'flying again after {resumed[0] - down:.3f} s; '
-          f'afterwards max {max_error} m, rms {rms_error} m')
+    # Recovery: the controller flies again (angle/thrust setpoints) after the link is back, once
+    # the back-off's next attempt finds it up; then, its rejoin of the path done, it tracks.
+    assert resumed is not None and resumed - down < 4.0
+    assert record['resumed'] == resumed
+    max_error, rms_error = errors(record['error_after'], RECOVERED)
+    print(f'brake after {brake - down:.3f} s (controller ticks missed {missed:.3f} s), '
+          f'flying again after {resumed - down:.3f} s {record["offset_at_resume"]:.3f} m off '
+          f'the path, rejoined it {record["rejoined"] - resumed:.2f} s later; then max '
+          f'{max_error} m, '
+          f'rms {rms_error} m')
     assert max_error.max() <= 0.2 and rms_error.max() <= 0.1

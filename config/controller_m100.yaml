@@ -64,7 +64,7 @@ controller:
     warm_start: true              # rnn: Delta starts at the wind the hover tilt leans into
     thrust_estimate_time_constant: 0.2  # s; thrust effectiveness from /dji_sdk/imu (0: off)
     adaptation_lag_reference: 0.36  # s; rnn: slower attitude loops adapt slower (0: off)
-    reference_lead_rate: 0.0        # 1/s; adaptive lead on the reference jerk (0: off)
+    reference_lead_rate: 0.1        # 1/s; adaptive lead on the reference jerk (0: off)
     auto_enable: false            # enable with the /controller/enable service
     use_odometry: false
     odometry_topic: /quadrnn/odometry

@@ -536,7 +536,8 @@ def test_configurations_outside_the_flight_envelope_are_refused_with_the_reason(
     for name, value in (('k1', [50.0, 50.0, 50.0]), ('k2', [50.0, 50.0, 50.0]),
                         ('rnn.eta_v', 1000.0), ('rnn.eta_delta', 100.0),
                         ('rnn.weight_bound', 1.0e6), ('rnn.neurons', 50),
-                        ('lead_time', [1.0, 1.0, 0.0]), ('lead_ratio', 0.1)):
+                        ('lead_time', [1.0, 1.0, 0.0]), ('lead_ratio', 0.1),
+                        ('reference_lead_rate', 0.5)):
         result, = set_parameters([Parameter(name, value=value)])
         assert not result.successful, name
         assert result.reason.startswith(name) and 'validated' in result.reason, result.reason
@@ -648,11 +649,11 @@ def test_remote_mode_and_gps_health_in_diagnostics_and_a_level_hold_without_gps(
     assert values['rc_mode'] == 'F' and values['mode'] == 'failsafe'
 
 
-def test_the_reference_lead_option_reports_its_lead(rig):
-    rig = rig([Parameter('reference_lead_rate', value=0.1)])
+def test_the_reference_lead_reports_its_lead(rig):
+    rig = rig([Parameter('reference_lead_rate', value=0.2)])
     drone, controller = rig.drone, rig.controller
     assert rig.run_until(lambda: len(drone.joys) >= 10)
-    assert controller.supervisor.reference_lead.rate == 0.1
+    assert controller.supervisor.reference_lead.rate == 0.2
     values = {pair.key: pair.value for pair in controller.diagnostic_status().values}
     leads = [float(v) for v in values['reference_lead_s'].split()]
     assert len(leads) == 2 and all(-0.5 <= v <= 1.0 for v in leads)
@@ -669,7 +670,7 @@ def test_the_imu_specific_force_corrects_the_thrust_and_a_zero_reading_is_refuse
     # The rnn law's attitude-lag schedule reports its reading and the factor on the rate.
     assert 0.0 <= float(values['attitude_lag_s']) <= 2.0
     assert 0.5 <= float(values['adaptation_scale']) <= 1.0
-    assert 'reference_lead_s' not in values  # the lead on the reference jerk is an option
+    assert len(values['reference_lead_s'].split()) == 2  # the lead on the reference jerk
     before = dji.Setpoint.from_axes(drone.joys[-1][1]).z
     # Now it reads 80 % of the thrust each setpoint asks for (a heavier vehicle).
     drone.mass = controller.supervisor.nominal.mass

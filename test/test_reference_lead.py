@@ -124,14 +124,16 @@ def test_an_invalid_rate_is_refused(rate):
         SupervisorConfig(reference_lead_rate=rate)
 
 
-def test_the_supervisor_runs_the_lead_only_when_asked():
+def test_the_supervisor_runs_the_lead_in_the_backstepping_laws_unless_switched_off():
     from quadrnn_ros.common.params import load_vehicle
+    from quadrnn_ros.control.supervisor_config import REFERENCE_LEAD_RATE
     nominal = load_vehicle('m100')
-    assert OffboardSupervisor(nominal).reference_lead is None  # the default design
-    on = OffboardSupervisor(nominal, SupervisorConfig(reference_lead_rate=0.1))
-    assert on.reference_lead is not None and on.reference_lead.rate == 0.1
-    classical = SupervisorConfig(controller='classical', reference_lead_rate=0.1)
-    assert OffboardSupervisor(nominal, classical).reference_lead is not None
-    # The pid law has no e2 to learn from.
-    with pytest.raises(ValueError, match='pid'):
-        SupervisorConfig(controller='pid', reference_lead_rate=0.1)
+    default = OffboardSupervisor(nominal).reference_lead  # the default design has it
+    assert default is not None and default.rate == REFERENCE_LEAD_RATE > 0.0
+    assert OffboardSupervisor(nominal, SupervisorConfig(reference_lead_rate=0.0)).reference_lead \
+        is None
+    classical = SupervisorConfig(controller='classical', reference_lead_rate=0.2)
+    assert OffboardSupervisor(nominal, classical).reference_lead.rate == 0.2
+    # The pid law has no e2 to learn from: it ignores the rate (so one file serves every law).
+    pid = SupervisorConfig(controller='pid', reference_lead_rate=0.1)
+    assert OffboardSupervisor(nominal, pid).reference_lead is None

@@ -258,10 +258,12 @@ def test_controller_table_builds_every_variant():
     for name in ('classical', 'no_lead', 'rnn_delta'):
         assert configs[name].gains.lead_time == (0.0, 0.0, 0.0)
     assert configs['classical_thrust_estimate'].gains.lead_time == configs['rnn'].gains.lead_time
-    # The adaptive lead on the reference jerk is an option: off in the default, on in its row.
-    assert configs['reference_lead'].reference_lead_rate > 0.0
-    assert all(configs[name].reference_lead_rate == 0.0 for name in configs
-               if name != 'reference_lead')
+    # The adaptive lead on the reference jerk is in the default, not in the paper's laws nor in
+    # its own ablation row; the ablations of the phase lead keep it.
+    assert configs['rnn'].reference_lead_rate > 0.0
+    for name in ('classical', 'rnn_delta', 'no_reference_lead'):
+        assert configs[name].reference_lead_rate == 0.0
+    assert configs['no_lead'].reference_lead_rate == configs['rnn'].reference_lead_rate
     assert len(robustness.grid_a()) == 72 and len(robustness.grid_b()) == 12
     worst = {'natural_frequency': 5.0, 'delay': 0.04, 'motor_time_constant': 0.05,
              'rotor_drag': True, 'wind': 5.0}

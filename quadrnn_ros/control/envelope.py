@@ -33,6 +33,7 @@ VALIDATED = {
     'chi': (0.0, 5.0),
     'lead_time': (0.0, 0.6),
     'lead_ratio': (0.25, 1.0),
+    'reference_lead_rate': (0.0, 0.2),
     'rnn.neurons': (1, 10),
     'rnn.eta_v': (0.0, 20.0),
     'rnn.eta_delta': (0.0, 20.0),
@@ -75,7 +76,8 @@ def unvalidated(values, controller='rnn'):
             continue
         if name.startswith('rnn.') and controller != 'rnn':
             continue
-        if name in ('k1', 'k2', 'chi', 'lead_time', 'lead_ratio') and controller == 'pid':
+        if name in ('k1', 'k2', 'chi', 'lead_time', 'lead_ratio', 'reference_lead_rate') \
+                and controller == 'pid':
             continue
         if name == 'chi' and controller != 'rnn':
             continue

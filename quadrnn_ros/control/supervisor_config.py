@@ -38,6 +38,10 @@ THRUST_ESTIMATE_TIME_CONSTANT = 0.2
 #: (:mod:`quadrnn_ros.control.attitude_lag`; docs/method.md, 'Adaptation rate scheduled on the
 #: measured attitude lag').
 ADAPTATION_LAG_REFERENCE = 0.36
+#: Learning rate [1/s] of the real-drone design's adaptive lead on the reference jerk
+#: (:mod:`quadrnn_ros.control.reference_lead`; docs/method.md, point 10 of the design): 0.05
+#: and 0.2 fly the matrix's hardest cells within a few millimetres of it.
+REFERENCE_LEAD_RATE = 0.1
 #: The smallest reference lag [s] the estimate takes (one millisecond; 0 switches it off).
 MIN_LAG_REFERENCE = 1e-3
 
@@ -81,8 +85,9 @@ class SupervisorConfig:
             (:mod:`quadrnn_ros.control.attitude_lag`). 0 = off (the rates as set).
         reference_lead_rate: ``'rnn'`` and ``'classical'``: learning rate [1/s] of an adaptive
             lead on the reference jerk, per horizontal axis, for lagging attitude loops
-            (:mod:`quadrnn_ros.control.reference_lead`); in [0, 1]. 0 = off (the default
-            design; the robustness matrix's ``reference_lead`` row flies 0.1).
+            (:mod:`quadrnn_ros.control.reference_lead`); in [0, 1]. 0 = off (the paper's);
+            the default :data:`REFERENCE_LEAD_RATE`. ``'pid'`` has no e2 to learn it from
+            and ignores it.
         flag: setpoint flag; must be HORIZONTAL_ANGLE and VERTICAL_THRUST (the law commands
             angles and thrust), yaw angle or rate, stable on or off, either frame: with
             HORIZONTAL_BODY the law's body ZYX roll and pitch are sent, with HORIZONTAL_GROUND
@@ -135,7 +140,7 @@ class SupervisorConfig:
     warm_start: bool = True
     thrust_estimate_time_constant: float = THRUST_ESTIMATE_TIME_CONSTANT
     adaptation_lag_reference: float = ADAPTATION_LAG_REFERENCE
-    reference_lead_rate: float = 0.0
+    reference_lead_rate: float = REFERENCE_LEAD_RATE
     flag: int = dji.DEFAULT_FLAG
     max_dt: float = 0.1
     max_position: float = 1.0e4
@@ -185,11 +190,8 @@ class SupervisorConfig:
             raise ValueError(f'adaptation_lag_reference must be 0 (off) or at least '
                              f'{MIN_LAG_REFERENCE} s, got {lag}')
         object.__setattr__(self, 'adaptation_lag_reference', lag)
-        lead = number_in_range('reference_lead_rate', self.reference_lead_rate, 0, 1, ' 1/s')
-        if lead > 0.0 and self.controller == 'pid':
-            raise ValueError('reference_lead_rate must be 0 with controller pid: the lead learns '
-                             "from the backstepping law's e2")
-        object.__setattr__(self, 'reference_lead_rate', lead)
+        object.__setattr__(self, 'reference_lead_rate', number_in_range(
+            'reference_lead_rate', self.reference_lead_rate, 0, 1, ' 1/s'))
         object.__setattr__(self, 'acceleration_filter_gain', number_in_range(
             'acceleration_filter_gain', self.acceleration_filter_gain, 0, 1))
         if self.status_timeout is None:

@@ -176,7 +176,8 @@ PARAMETERS = {
     'reference_lead_rate': (
         _D.reference_lead_rate,
         'rnn, classical: learning rate [1/s] of the adaptive lead on the reference jerk for a '
-        'lagging attitude loop (docs/method.md); 0 = off', (0.0, 1.0), False),
+        'lagging attitude loop (docs/method.md); 0 = off (as in the paper); pid ignores it',
+        (0.0, 1.0), False),
     'auto_enable': (False,
                     'enable at start (for sim-in-the-loop); else call ~/enable', None, True),
     'use_odometry': (False,

@@ -59,14 +59,16 @@ MODEL_ERROR = -0.2
 #: Integral gain [1/s^2] of ``classical_integral``.
 CLASSICAL_KI = 1.0
 _RNN_RATES_OFF = {'rnn.eta_v': 0.0, 'rnn.eta_b': 0.0, 'rnn.eta_c': 0.0, 'rnn.eta_w': 0.0}
-#: The paper's law without the phase lead on the feedback (lead_time 0 on every axis).
+#: The default without the phase lead on the feedback (lead_time 0 on every axis).
 _NO_LEAD = {'lead_time': [0.0] * 3}
+#: The paper's law has neither lead: not the phase lead, not the one on the reference jerk.
+_NO_LEADS = {**_NO_LEAD, 'reference_lead_rate': 0.0}
 
 #: name -> controller-node parameter overrides over :data:`BASE_FILE` (add a variant here).
 CONTROLLERS = {
     'rnn': {},
     # The paper's classical law: no observer, no robust term, no thrust estimate, no lead.
-    'classical': {'controller': 'classical', 'thrust_estimate_time_constant': 0.0, **_NO_LEAD},
+    'classical': {'controller': 'classical', 'thrust_estimate_time_constant': 0.0, **_NO_LEADS},
     'pid': {'controller': 'pid'},
     'classical_integral': {'controller': 'classical', 'ki': [CLASSICAL_KI] * 3},
     # RNN output frozen at zero (v starts at zero and never learns), Delta_hat adapting.
@@ -82,14 +84,14 @@ CONTROLLERS = {
     'no_lag_schedule': {'controller': 'rnn', 'adaptation_lag_reference': 0.0},
     # The default without the phase lead on the feedback (the paper's law there).
     'no_lead': {'controller': 'rnn', **_NO_LEAD},
-    # The default with the adaptive lead on the reference jerk (an option, off by default).
-    'reference_lead': {'controller': 'rnn', 'reference_lead_rate': 0.1},
+    # The default without the adaptive lead on the reference jerk (the paper's feed-forward).
+    'no_reference_lead': {'controller': 'rnn', 'reference_lead_rate': 0.0},
     # The paper's structure and rates as first shipped: K1 = 2, K2 = 3, chi = 1 on every axis,
     # eta_v = 5, eta_delta = 10, no per-axis scaling, no physical bound on Delta_hat, no
     # schedule of the rate, no lead.
     'rnn_delta': {'controller': 'rnn', 'k1': [2.0] * 3, 'k2': [3.0] * 3, 'chi': [1.0] * 3,
                   'gamma': [1.0] * 3, 'rnn.eta_v': 5.0, 'rnn.eta_delta': 10.0,
-                  'rnn.delta_bound': 1.0e6, 'adaptation_lag_reference': 0.0, **_NO_LEAD},
+                  'rnn.delta_bound': 1.0e6, 'adaptation_lag_reference': 0.0, **_NO_LEADS},
 }
 
 #: Simulated seconds of a flight; errors count from START_S on.

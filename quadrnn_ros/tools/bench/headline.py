@@ -5,12 +5,16 @@ import importlib
 
 import numpy as np
 
+from quadrnn_ros.tools import robustness
 from quadrnn_ros.tools.bench.common import fmt_s, module_missing, ratio
 
 
 #: Controller-node overrides per kind: classical is the paper's law, without the supervisor's
-#: thrust-effectiveness estimate (as in the robustness matrix's ``classical`` entry).
-HEADLINE_OVERRIDES = {'classical': {'thrust_estimate_time_constant': 0.0}}
+#: thrust-effectiveness estimate and without either lead (the robustness matrix's
+#: ``classical`` entry).
+HEADLINE_OVERRIDES = {'classical': {name: value for name, value
+                                    in robustness.CONTROLLERS['classical'].items()
+                                    if name != 'controller'}}
 
 
 def _headline_flight(sil, kind, config, seed, settle):
@@ -95,8 +99,8 @@ def measure_headline(config, progress):
             'motor lag, drag, 30 ms telemetry latency, position, velocity, attitude and '
             'accelerometer noise, a 10 % weak thrust map), the controller of '
             '`config/controller.yaml` (the design the robustness matrix validates; classical '
-            "flies the paper's law, without the supervisor's thrust estimate: "
-            '`HEADLINE_OVERRIDES`) with its model 20 % light, the 20 s lemniscate '
+            "flies the paper's law, without the supervisor's thrust estimate and without "
+            'either lead: `HEADLINE_OVERRIDES`) with its model 20 % light, the 20 s lemniscate '
             '(2 m, start at 2 s, 5 s ramp) in 2.85 m/s of wind towards the south-west with '
             f'light turbulence. Each seed draws other sensor noise, gusts and initial RNN '
             f'weights; the headline is the maximum over the seeds per axis, over the whole '

@@ -22,8 +22,9 @@ learns the lead ``theta`` [s] per horizontal axis from the tracking error.
   a slow attitude loop on a fast path (docs/robustness.md). It does not learn while the law is
   saturated.
 
-``rate`` 0 is the law without it (the default design). The robustness matrix's
-``reference_lead`` row flies it (docs/robustness.md).
+``rate`` 0 is the law without it (the paper's feed-forward); the default design flies
+``REFERENCE_LEAD_RATE`` of :mod:`quadrnn_ros.control.supervisor_config`, and the robustness
+matrix's ``no_reference_lead`` row flies it without (docs/robustness.md).
 """
 
 import math
@@ -48,7 +49,6 @@ MAX_RATE = 1.0
 MAX_FEED_FORWARD = 1.0
 #: Lag [s] of the regressor model while no estimate is given (the attitude-lag prior).
 DEFAULT_LAG = ADAPTATION_LAG_REFERENCE
-_HORIZONTAL = np.array([1.0, 1.0, 0.0])
 
 
 class ReferenceLead:
@@ -59,24 +59,45 @@ class ReferenceLead:
         k1, k2: the position law's K1, K2 [1/s] per ENU axis (the regressor's error model).
 
     Attributes:
-        theta: (3,) the lead [s] per ENU axis.
+        theta: (3,) the lead [s] per ENU axis (a copy; assign a (3,) to set x and y).
         jerk: (3,) the latest reference-jerk estimate [m/s^3], ENU (z 0).
+
+    The state is kept as plain floats per horizontal axis (a controller tick runs it once: the
+    3-vector numpy version cost several times more per tick for the same arithmetic).
     """
 
     def __init__(self, rate, k1, k2):
         """Start with no lead and the filters at rest."""
         self.rate = number_in_range('rate', rate, 0.0, MAX_RATE, ' 1/s')
-        self._k1 = np.array(k1, dtype=float).reshape(3)
-        self._k2 = np.array(k2, dtype=float).reshape(3)
-        self.theta = np.zeros(3)
-        self._power = np.zeros(3)
+        k1 = np.array(k1, dtype=float).reshape(3)
+        k2 = np.array(k2, dtype=float).reshape(3)
+        self._k1 = (float(k1[0]), float(k1[1]))
+        self._k2 = (float(k2[0]), float(k2[1]))
+        self._theta = [0.0, 0.0]
+        self._power = [0.0, 0.0]
         self.reset()
+
+    @property
+    def theta(self):
+        """The lead [s] per ENU axis, (3,) (z 0)."""
+        return np.array((self._theta[0], self._theta[1], 0.0))
+
+    @theta.setter
+    def theta(self, value):
+        value = np.asarray(value, dtype=float).reshape(3)
+        self._theta = [float(value[0]), float(value[1])]
+
+    @property
+    def jerk(self):
+        """The latest reference-jerk estimate [m/s^3], ENU, (3,) (z 0)."""
+        return np.array((self._jerk[0], self._jerk[1], 0.0))
 
     def reset(self):
         """Forget the filters (after a gap or an engagement); the learnt lead is kept."""
         self._acceleration = None
-        self.jerk = np.zeros(3)
-        self._model = (np.zeros(3), np.zeros(3), np.zeros(3))  # lag state, e1, e2 of the model
+        self._jerk = [0.0, 0.0]
+        # Per horizontal axis: the lag state, e1 and e2 of the regressor model.
+        self._model = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
 
     def feed_forward(self, dt, ref_acceleration):
         """Return the lead's acceleration [m/s^2], ENU: ``theta * jerk`` (clipped), this tick.
@@ -85,17 +106,23 @@ class ReferenceLead:
             dt: time [s] since the previous tick; ``dt <= 0`` restarts the washout (no lead).
             ref_acceleration: (3,) reference acceleration [m/s^2], ENU.
         """
-        a = np.asarray(ref_acceleration, dtype=float).reshape(3)
+        a = (float(ref_acceleration[0]), float(ref_acceleration[1]))
         if self._acceleration is None or not dt > 0.0:
-            self._acceleration = a.copy()
-            self.jerk = np.zeros(3)
+            self._acceleration = list(a)
+            self._jerk = [0.0, 0.0]
         else:
             # Exact low-pass step; on a ramp the filtered value trails the input by
             # decay / (1 - decay) steps, so the difference over that is the ramp's slope.
             decay = math.exp(-dt / WASHOUT_S)
-            self._acceleration = decay * self._acceleration + (1.0 - decay) * a
-            self.jerk = (a - self._acceleration) * ((1.0 - decay) / (decay * dt)) * _HORIZONTAL
-        return np.clip(self.theta * self.jerk, -MAX_FEED_FORWARD, MAX_FEED_FORWARD)
+            scale = (1.0 - decay) / (decay * dt)
+            filtered = self._acceleration
+            for i in (0, 1):
+                filtered[i] = decay * filtered[i] + (1.0 - decay) * a[i]
+                self._jerk[i] = (a[i] - filtered[i]) * scale
+        theta, jerk = self._theta, self._jerk
+        return np.array((min(max(theta[0] * jerk[0], -MAX_FEED_FORWARD), MAX_FEED_FORWARD),
+                         min(max(theta[1] * jerk[1], -MAX_FEED_FORWARD), MAX_FEED_FORWARD),
+                         0.0))
 
     def adapt(self, dt, e2, lag=None, frozen=False):
         """Advance the regressor model and learn from this tick's ``e2``.
@@ -110,14 +137,18 @@ class ReferenceLead:
         if not dt > 0.0:
             return
         lag = DEFAULT_LAG if lag is None else max(float(lag), dt)
-        filtered, m1, m2 = self._model
-        filtered = filtered + dt * (self.jerk - filtered) / lag
-        m2 = m2 + dt * (-self._k2 * m2 - m1 + filtered)
-        m1 = m1 + dt * (m2 - self._k1 * m1)
-        self._model = (filtered, m1, m2)
-        self._power = self._power + (m2 * m2 - self._power) * (dt / POWER_TIME_S)
-        e2 = np.asarray(e2, dtype=float).reshape(3)
-        if frozen or self.rate == 0.0 or not np.all(np.isfinite(e2)):
+        blend = dt / POWER_TIME_S
+        for i in (0, 1):
+            model = self._model[i]
+            filtered = model[0] + dt * (self._jerk[i] - model[0]) / lag
+            m2 = model[2] + dt * (-self._k2[i] * model[2] - model[1] + filtered)
+            m1 = model[1] + dt * (m2 - self._k1[i] * model[1])
+            model[0], model[1], model[2] = filtered, m1, m2
+            self._power[i] = self._power[i] + (m2 * m2 - self._power[i]) * blend
+        e2 = [float(e2[0]), float(e2[1]), float(e2[2])]
+        if frozen or self.rate == 0.0 or not all(math.isfinite(v) for v in e2):
             return
-        step = self.rate * e2 * m2 / (self._power + Z_FLOOR ** 2) * dt
-        self.theta = np.clip(self.theta - step * _HORIZONTAL, BOUNDS[0], BOUNDS[1])
+        for i in (0, 1):
+            m2 = self._model[i][2]
+            step = self.rate * e2[i] * m2 / (self._power[i] + Z_FLOOR ** 2) * dt
+            self._theta[i] = min(max(self._theta[i] - step, BOUNDS[0]), BOUNDS[1])

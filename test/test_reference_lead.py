@@ -132,8 +132,10 @@ def test_the_supervisor_runs_the_lead_in_the_backstepping_laws_unless_switched_o
     assert default is not None and default.rate == REFERENCE_LEAD_RATE > 0.0
     assert OffboardSupervisor(nominal, SupervisorConfig(reference_lead_rate=0.0)).reference_lead \
         is None
-    classical = SupervisorConfig(controller='classical', reference_lead_rate=0.2)
-    assert OffboardSupervisor(nominal, classical).reference_lead.rate == 0.2
-    # The pid law has no e2 to learn from: it ignores the rate (so one file serves every law).
-    pid = SupervisorConfig(controller='pid', reference_lead_rate=0.1)
-    assert OffboardSupervisor(nominal, pid).reference_lead is None
+    assert OffboardSupervisor(nominal, SupervisorConfig(reference_lead_rate=0.2)) \
+        .reference_lead.rate == 0.2
+    # The laws without the observer ignore the rate (so one file serves every law): the pid has
+    # no e2, and on the classical law e2 carries the wind and drag the lead would learn.
+    for law in ('classical', 'pid'):
+        config = SupervisorConfig(controller=law, reference_lead_rate=0.1)
+        assert OffboardSupervisor(nominal, config).reference_lead is None, law

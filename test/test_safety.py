@@ -121,11 +121,12 @@ def test_gains_outside_the_validated_region_are_refused_or_flagged():
     # The observer's rates do not matter to the laws without observer.
     assert envelope.gains_problem({**shipped, 'rnn.eta_v': 1000.0}, 'classical') == (None, None)
     assert envelope.gains_problem({**shipped, 'k1': [50.0] * 3}, 'pid') == (None, None)
-    # The lead on the reference jerk: validated up to 0.2 1/s, and nothing the pid law flies.
+    # The lead on the reference jerk: validated up to 0.2 1/s, and only the rnn law flies it.
     assert envelope.gains_problem({**shipped, 'reference_lead_rate': 0.2}) == (None, None)
     assert envelope.gains_problem({**shipped, 'reference_lead_rate': 0.5})[0].startswith(
         'reference_lead_rate = 0.5 outside the validated [0, 0.2]')
-    assert envelope.gains_problem({**shipped, 'reference_lead_rate': 0.5}, 'pid') == (None, None)
+    for law in ('classical', 'pid'):
+        assert envelope.gains_problem({**shipped, 'reference_lead_rate': 0.5}, law) == (None, None)
 
 
 def test_altitude_floor():

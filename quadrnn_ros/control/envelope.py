@@ -76,10 +76,9 @@ def unvalidated(values, controller='rnn'):
             continue
         if name.startswith('rnn.') and controller != 'rnn':
             continue
-        if name in ('k1', 'k2', 'chi', 'lead_time', 'lead_ratio', 'reference_lead_rate') \
-                and controller == 'pid':
+        if name in ('k1', 'k2', 'chi', 'lead_time', 'lead_ratio') and controller == 'pid':
             continue
-        if name == 'chi' and controller != 'rnn':
+        if name in ('chi', 'reference_lead_rate') and controller != 'rnn':
             continue
         value = values[name]
         entries = [float(v) for v in value] if hasattr(value, '__iter__') else [float(value)]

@@ -64,8 +64,8 @@ What it does, in order, on each tick:
    gives thrust [N], roll and pitch [rad] for the measured yaw, within the tilt limit and the
    thrust range that the thrust map can express; the core freezes the observer (and the PID
    its integrator) while thrust or tilt saturates. With ``reference_lead_rate`` > 0 (the
-   default) the backstepping laws' reference acceleration gets a learnt lead on the reference
-   jerk (:mod:`quadrnn_ros.control.reference_lead`); the PID has none.
+   default) the rnn law's reference acceleration gets a learnt lead on the reference jerk
+   (:mod:`quadrnn_ros.control.reference_lead`); the classical law and the PID have none.
 6. Setpoint. Thrust [N], divided by the thrust-effectiveness estimate from the IMU's specific
    force (:mod:`quadrnn_ros.control.thrust_estimate`, ``thrust_estimate_time_constant``; it
    stays at 1 without IMU samples), -> percent through
@@ -186,7 +186,7 @@ class OffboardSupervisor:
         self._tilt_sent = None          # body (roll, pitch) [rad] of the last setpoint
         lead = self.config.reference_lead_rate
         self.reference_lead = (ReferenceLead(lead, self.config.gains.k1, self.config.gains.k2)
-                               if lead > 0.0 and self.config.controller != 'pid' else None)
+                               if lead > 0.0 and self.config.controller == 'rnn' else None)
 
     @staticmethod
     def _limits(nominal, config):

@@ -83,11 +83,13 @@ class SupervisorConfig:
             horizontal adaptation runs at the full rate of ``gains.gamma``; above it the
             rate falls with the cube of the lag measured in flight, to half at the least
             (:mod:`quadrnn_ros.control.attitude_lag`). 0 = off (the rates as set).
-        reference_lead_rate: ``'rnn'`` and ``'classical'``: learning rate [1/s] of an adaptive
-            lead on the reference jerk, per horizontal axis, for lagging attitude loops
+        reference_lead_rate: ``'rnn'`` only: learning rate [1/s] of an adaptive lead on the
+            reference jerk, per horizontal axis, for lagging attitude loops
             (:mod:`quadrnn_ros.control.reference_lead`); in [0, 1]. 0 = off (the paper's);
-            the default :data:`REFERENCE_LEAD_RATE`. ``'pid'`` has no e2 to learn it from
-            and ignores it.
+            the default :data:`REFERENCE_LEAD_RATE`. ``'classical'`` and ``'pid'`` ignore it:
+            the lead learns from e2, which only the observer's law keeps free of the wind and
+            drag (on the classical law it learnt those instead and made the robustness
+            matrix's fast paths worse).
         flag: setpoint flag; must be HORIZONTAL_ANGLE and VERTICAL_THRUST (the law commands
             angles and thrust), yaw angle or rate, stable on or off, either frame: with
             HORIZONTAL_BODY the law's body ZYX roll and pitch are sent, with HORIZONTAL_GROUND

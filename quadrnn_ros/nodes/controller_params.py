@@ -175,8 +175,8 @@ PARAMETERS = {
         'at least); 0 = off', (0.0, 2.0), False),
     'reference_lead_rate': (
         _D.reference_lead_rate,
-        'rnn, classical: learning rate [1/s] of the adaptive lead on the reference jerk for a '
-        'lagging attitude loop (docs/method.md); 0 = off (as in the paper); pid ignores it',
+        'rnn: learning rate [1/s] of the adaptive lead on the reference jerk for a lagging '
+        'attitude loop (docs/method.md); 0 = off (as in the paper); classical and pid ignore it',
         (0.0, 1.0), False),
     'auto_enable': (False,
                     'enable at start (for sim-in-the-loop); else call ~/enable', None, True),

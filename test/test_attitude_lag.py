@@ -130,11 +130,17 @@ def test_the_supervisor_setting_is_validated(value):
 
 def test_only_the_rnn_law_is_scheduled_and_zero_switches_it_off():
     nominal = load_vehicle('m100')
-    assert OffboardSupervisor(nominal, SupervisorConfig()).attitude_lag is not None
+    default = OffboardSupervisor(nominal, SupervisorConfig())
+    assert default.attitude_lag is not None and default.lag_schedule
     for kind in ('classical', 'pid'):
         assert OffboardSupervisor(nominal, SupervisorConfig(controller=kind)).attitude_lag is None
-    off = SupervisorConfig(adaptation_lag_reference=0.0)
-    assert OffboardSupervisor(nominal, off).attitude_lag is None
+    # Without the schedule the lag is still measured for the reference lead's model of the
+    # loop, from the same prior, but it scales nothing.
+    off = OffboardSupervisor(nominal, SupervisorConfig(adaptation_lag_reference=0.0))
+    assert off.attitude_lag is not None and not off.lag_schedule
+    assert off.attitude_lag.reference == default.attitude_lag.reference
+    neither = SupervisorConfig(adaptation_lag_reference=0.0, reference_lead_rate=0.0)
+    assert OffboardSupervisor(nominal, neither).attitude_lag is None
 
 
 def test_the_scale_multiplies_gamma_in_the_update_laws():

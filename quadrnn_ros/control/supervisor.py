@@ -93,8 +93,8 @@ from quadrnn_ros.control.reference_shaper import ReferenceShaper
 from quadrnn_ros.control.rnn import RNNObserver
 from quadrnn_ros.control.state_monitor import (FLOAT32_TOLERANCE, MAX_ESTIMATED_ACCELERATION,
                                                StateMonitor)
-from quadrnn_ros.control.supervisor_config import (CONTROLLER_KINDS, REAL_DRONE_RNN,
-                                                   SupervisorConfig)
+from quadrnn_ros.control.supervisor_config import (ADAPTATION_LAG_REFERENCE, CONTROLLER_KINDS,
+                                                   REAL_DRONE_RNN, SupervisorConfig)
 from quadrnn_ros.control.supervisor_io import Diagnostics, Measurements, Sample, StepResult
 from quadrnn_ros.control.thrust_estimate import ThrustEffectiveness
 
@@ -180,13 +180,17 @@ class OffboardSupervisor:
         tau = self.config.thrust_estimate_time_constant
         self.thrust_estimate = ThrustEffectiveness(tau) if tau > 0.0 else None
         self._thrust_sent = None        # thrust [N] of the last setpoint (None: not ours)
-        lag = self.config.adaptation_lag_reference
-        self.attitude_lag = (AttitudeLag(lag) if lag > 0.0 and self.config.controller == 'rnn'
-                             else None)
-        self._tilt_sent = None          # body (roll, pitch) [rad] of the last setpoint
+        rnn = self.config.controller == 'rnn'
         lead = self.config.reference_lead_rate
         self.reference_lead = (ReferenceLead(lead, self.config.gains.k1, self.config.gains.k2)
-                               if lead > 0.0 and self.config.controller == 'rnn' else None)
+                               if lead > 0.0 and rnn else None)
+        # The attitude lag measured in flight: the schedule of the adaptation rate reads it, and
+        # so does the reference lead's model of the loop (which keeps it with the schedule off).
+        lag = self.config.adaptation_lag_reference
+        self.lag_schedule = lag > 0.0 and rnn
+        self.attitude_lag = (AttitudeLag(lag if self.lag_schedule else ADAPTATION_LAG_REFERENCE)
+                             if self.lag_schedule or self.reference_lead is not None else None)
+        self._tilt_sent = None          # body (roll, pitch) [rad] of the last setpoint
 
     @staticmethod
     def _limits(nominal, config):
@@ -407,7 +411,9 @@ class OffboardSupervisor:
             acceleration = acceleration - self._trim
         lag = self.attitude_lag
         if lag is not None:
-            self.law.adaptation_scale[:2] = lag.fold(dt, self._tilt_sent, euler)
+            scale = lag.fold(dt, self._tilt_sent, euler)
+            if self.lag_schedule:
+                self.law.adaptation_scale[:2] = scale
         lead = self.reference_lead
         if lead is not None:
             acceleration = acceleration + lead.feed_forward(dt, ref.acceleration)

@@ -382,7 +382,8 @@ class ControllerNode(Node):
         lag = self.supervisor.attitude_lag
         if lag is not None:
             values['attitude_lag_s'] = f'{lag.lag:.3f}'
-            values['adaptation_scale'] = f'{lag.scale:.3f}'
+            if self.supervisor.lag_schedule:
+                values['adaptation_scale'] = f'{lag.scale:.3f}'
         lead = self.supervisor.reference_lead
         if lead is not None:
             values['reference_lead_s'] = f'{lead.theta[0]:.3f} {lead.theta[1]:.3f}'

@@ -205,8 +205,8 @@ def check_soak(context, duration, warm_up):
     assert recorder.weights_nonfinite == 0
     assert 0.0 < recorder.weights_max_abs < 0.5 * WEIGHT_BOUND
     # Still tracking at the end. Measured (this SIL, seed 0, realistic plant): over the flight
-    # 7.4, 6.9, 8.5 cm (120 s) and 8.9, 7.8, 8.5 cm (600 s); in the last minute 7.0, 6.9, 8.5 cm
-    # and 7.6, 7.5, 5.4 cm, the wandering position noise and the gusts. Bounds about 1.25 times
+    # 7.4, 5.3, 8.5 cm (120 s) and 8.2, 6.9, 8.5 cm (600 s); in the last minute 6.7, 5.3, 8.5 cm
+    # and 6.9, 6.0, 5.4 cm, the wandering position noise and the gusts. Bounds about 1.25 times
     # the worst (set at 8.6-8.8 cm before the phase lead).
     assert (recorder.max_error < 0.11).all()
     assert (recorder.late_max_error < 0.11).all()

@@ -40,7 +40,7 @@ THRUST_ESTIMATE_TIME_CONSTANT = 0.2
 ADAPTATION_LAG_REFERENCE = 0.36
 #: Learning rate [1/s] of the real-drone design's adaptive lead on the reference jerk
 #: (:mod:`quadrnn_ros.control.reference_lead`; docs/method.md, point 10 of the design): 0.05
-#: and 0.2 fly the matrix's hardest cells within a few millimetres of it.
+#: and 0.2 fly 17 of the matrix's hardest cells within about 1 cm of it.
 REFERENCE_LEAD_RATE = 0.1
 #: The smallest reference lag [s] the estimate takes (one millisecond; 0 switches it off).
 MIN_LAG_REFERENCE = 1e-3

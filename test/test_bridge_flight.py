@@ -34,6 +34,7 @@ import numpy as np
 import pytest
 from quadrnn_ros.common import dji
 from quadrnn_ros.control.reference_shaper import RAMP_TAIL_TIME
+from quadrnn_ros.tools.flight import package_parameters
 from ros_helpers import diagnostic_values
 from std_srvs.srv import SetBool
 
@@ -52,8 +53,9 @@ SETTLE = 2.0
 #: The link loss of the 10 ms flight: its length, and the flight time after it [s] (longer
 #: when the rejoin below needs it).
 CUT, AFTER_CUT = 0.5, 6.0
-#: The controller's ``ramp_speed`` [m/s] (config/controller.yaml), at which it rejoins the path.
-RAMP_SPEED = 0.5
+#: The controller's ``ramp_speed`` [m/s] (config/controller.yaml, which the flights run), at
+#: which it rejoins the path.
+RAMP_SPEED = package_parameters('controller.yaml', 'controller')['ramp_speed']
 #: Scoring after the link loss starts once the rejoin ramp has left this much [m] of the offset,
 #: and lasts RECOVERED seconds.
 REJOIN_LEFT, RECOVERED = 0.05, 3.0

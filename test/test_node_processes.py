@@ -161,3 +161,37 @@ def test_the_tools_answer_help_too(tool):
     result = run(tool, '--help')
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith('usage:') and result.stderr == ''
+
+
+#: A node that reports, from its first timer tick, how many objects the garbage collector
+#: keeps out of its scans, then asks run_node to stop.
+FROZEN_PROBE = """
+import gc, os, signal, sys
+from quadrnn_ros.nodes import run_node
+from rclpy.node import Node
+
+
+class Probe(Node):
+    def __init__(self, context):
+        super().__init__('gc_probe', context=context)
+        self.create_timer(0.05, self.tick)
+
+    def tick(self):
+        print(gc.get_freeze_count(), flush=True)
+        os.kill(os.getpid(), signal.SIGINT)
+
+
+sys.exit(run_node(Probe, 'gc_probe', ['gc_probe']))
+"""
+
+
+def test_a_spinning_node_keeps_its_start_up_objects_out_of_the_garbage_collectors_scans():
+    # A full collection scans every tracked object: tens of ms every few seconds in a busy node
+    # (the bridge: 24-47 ms), longer than a control period. run_node freezes what start-up
+    # built (modules, the node, its parameters), so later collections scan only new objects
+    # (measured in the bridge: 0-1 ms each).
+    result = subprocess.run([sys.executable, '-c', FROZEN_PROBE], capture_output=True,
+                            text=True, timeout=60, env=dict(os.environ), check=False)
+    assert result.returncode == 0, result.stderr
+    frozen = int(result.stdout.split()[0])
+    assert frozen > 10000, result.stdout

@@ -7,6 +7,7 @@ imported, so Ctrl-C or SIGTERM at any moment, start-up included, ends the proces
 status 0. :func:`use_local_ros` is the one place the DDS environment of our tools is set.
 """
 
+import gc
 import os
 import signal
 import sys
@@ -210,6 +211,11 @@ def run_node(node_class, name, argv=None, help_text=None, executor_class=None):
         node = node_class(context=context)
         executor = (executor_class or SingleThreadedExecutor)(context=context)
         executor.add_node(node)
+        # Everything built so far (modules, the node, its parameters) lives as long as the
+        # process: keep the cyclic garbage collector from scanning it again on every full
+        # collection (tens of milliseconds each, every few seconds, in a busy node).
+        gc.collect()
+        gc.freeze()
         while not stop_requested() and context.ok():
             executor.spin_once(timeout_sec=SPIN_PERIOD)
     except ExternalShutdownException:

@@ -54,9 +54,10 @@ SETTLE = 2.0
 #: The link loss of the 10 ms flight: its length, and the flight time after it [s] (longer
 #: when the rejoin below needs it).
 CUT, AFTER_CUT = 0.5, 6.0
-#: The controller's ``ramp_speed`` [m/s] (config/controller.yaml, which the flights run), at
-#: which it rejoins the path.
-RAMP_SPEED = package_parameters('controller.yaml', 'controller')['ramp_speed']
+#: The controller's parameters: config/controller.yaml, which the flights run.
+CONTROLLER = package_parameters('controller.yaml', 'controller')
+#: Its ``ramp_speed`` [m/s], at which it rejoins the path.
+RAMP_SPEED = CONTROLLER['ramp_speed']
 #: Scoring after the link loss starts once the rejoin ramp has left this much [m] of the offset,
 #: and lasts RECOVERED seconds.
 REJOIN_LEFT, RECOVERED = 0.05, 3.0
@@ -65,7 +66,7 @@ REJOIN_LEFT, RECOVERED = 0.05, 3.0
 #: more. A flight that flew again 1.07 s after the cut, 0.20 m off, fell to 0.31 m behind in the
 #: 0.4 s after, was within 5 cm 2.2 s after and overshot by 6.8 cm: 14.9 cm when the ramp was done,
 #: 6.8 cm at most from one time constant later.
-CATCH_UP = 1.0 / package_parameters('controller.yaml', 'controller')['k1'][0]
+CATCH_UP = 1.0 / CONTROLLER['k1'][0]
 #: Clock samples of the bridge (1 Hz) before authority is taken.
 CLOCK_SAMPLES = 3
 #: Wall-time allowance [s] per flight second (the flight slows down while the machine starves:
@@ -273,7 +274,8 @@ def test_link_loss_mid_flight_brakes_the_controller_and_recovers(flight_10ms):
     max_error, rms_error = errors(record['error_after'], RECOVERED)
     print(f'brake after {brake - down:.3f} s (controller ticks missed {missed:.3f} s), '
           f'flying again after {resumed - down:.3f} s {record["offset_at_resume"]:.3f} m off '
-          f'the path, rejoined it {record["rejoined"] - resumed:.2f} s later; then max '
+          f'the path, rejoined it and caught up {record["rejoined"] - resumed:.2f} s later; '
+          f'then max '
           f'{max_error} m, '
           f'rms {rms_error} m')
     assert max_error.max() <= 0.2 and rms_error.max() <= 0.1

@@ -27,14 +27,13 @@ the mean one-way latency, the delay of the setpoint's way to the vehicle, which 
 (its state prediction then reaches the instant the setpoint acts).
 """
 
-import math
 import time
 
 from bridge_harness import CONTROL_PERIOD, Flight, make_server
 import numpy as np
 import pytest
 from quadrnn_ros.common import dji
-from quadrnn_ros.control.reference_shaper import RAMP_TAIL_TIME
+from quadrnn_ros.control.reference_shaper import ramp_time
 from quadrnn_ros.tools.flight import package_parameters
 from ros_helpers import diagnostic_values
 from std_srvs.srv import SetBool
@@ -83,20 +82,6 @@ def flying(setpoints):
 def clock_samples(bridge):
     """Return how many clock samples the bridge has (its /diagnostics ``clock_samples``)."""
     return int(diagnostic_values(bridge)['clock_samples'])
-
-
-def rejoin_time(offset):
-    """Return the time [s] the controller's rejoin ramp takes to leave REJOIN_LEFT of ``offset``.
-
-    On flying again after braking the controller takes the offset from the path [m] and ramps it
-    out: at RAMP_SPEED down to RAMP_SPEED * RAMP_TAIL_TIME, exponentially (time constant
-    RAMP_TAIL_TIME) after that (``ReferenceShaper``).
-    """
-    tail = RAMP_SPEED * RAMP_TAIL_TIME
-    if offset <= REJOIN_LEFT:
-        return 0.0
-    linear = max(0.0, offset - tail) / RAMP_SPEED
-    return linear + RAMP_TAIL_TIME * math.log(min(offset, tail) / REJOIN_LEFT)
 
 
 def resumption(setpoints, down):
@@ -160,7 +145,7 @@ def fly(latency, jitter, state_timeout, cut=False):
             if resumed is not None:
                 error = flight.tracking_error(resumed - 0.1, resumed + 0.1)
                 offset = float(np.linalg.norm(error, axis=1).max())
-                rejoined = resumed + rejoin_time(offset) + CATCH_UP
+                rejoined = resumed + ramp_time(offset, RAMP_SPEED, REJOIN_LEFT) + CATCH_UP
                 flight.wait_clock(rejoined + RECOVERED,
                                   30 + WALL_PER_FLIGHT_S * (rejoined + RECOVERED - end),
                                   'the rejoin')
@@ -275,7 +260,5 @@ def test_link_loss_mid_flight_brakes_the_controller_and_recovers(flight_10ms):
     print(f'brake after {brake - down:.3f} s (controller ticks missed {missed:.3f} s), '
           f'flying again after {resumed - down:.3f} s {record["offset_at_resume"]:.3f} m off '
           f'the path, rejoined it and caught up {record["rejoined"] - resumed:.2f} s later; '
-          f'then max '
-          f'{max_error} m, '
-          f'rms {rms_error} m')
+          f'then max {max_error} m, rms {rms_error} m')
     assert max_error.max() <= 0.2 and rms_error.max() <= 0.1

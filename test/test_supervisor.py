@@ -202,6 +202,23 @@ def test_a_small_engagement_offset_ramps_out_without_a_velocity_step():
     assert not result.diagnostics.ramping and position[0] == pytest.approx(0.05)
 
 
+@pytest.mark.parametrize('offset', [0.03, 0.3, 1.2])
+def test_ramp_time_is_how_long_the_ramp_takes(offset):
+    """reference_shaper.ramp_time against the supervisor's own ramp, tick by tick."""
+    supervisor = make(require_in_air=False)
+    supervisor.enable()
+    target = (offset, 0.0, 2.0)
+    left, t = 0.01, 0.0
+    while True:
+        result = supervisor.step(t, measurements(t), Sample(hover_reference(target), t))
+        if offset - result.diagnostics.reference_position[0] <= left:
+            break
+        t += PERIOD
+    expected = reference_shaper.ramp_time(offset, supervisor.config.ramp_speed, left)
+    assert t == pytest.approx(expected, abs=PERIOD)
+    assert reference_shaper.ramp_time(left, supervisor.config.ramp_speed, left) == 0.0
+
+
 def _engage_leaning(roll, pitch, velocity=(0.0, 0.0, 0.0), **overrides):
     supervisor = make(require_in_air=False, **overrides)
     supervisor.enable()

@@ -35,6 +35,20 @@ _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 
 
+def ramp_time(offset, ramp_speed, left):
+    """Return the time [s] the ramp takes to bring an ``offset`` [m] down to ``left`` [m].
+
+    At ``ramp_speed`` [m/s] down to ``ramp_speed * RAMP_TAIL_TIME``, exponentially (time
+    constant :data:`RAMP_TAIL_TIME`) after that; 0 for an offset already within ``left``
+    (> 0). E.g. the time a controller flying again after a brake takes to rejoin the path.
+    """
+    if offset <= left:
+        return 0.0
+    tail = ramp_speed * RAMP_TAIL_TIME
+    linear = max(0.0, offset - tail) / ramp_speed
+    return linear + RAMP_TAIL_TIME * math.log(min(offset, tail) / left)
+
+
 class Target(NamedTuple):
     """A reference point at the tick time: (3,) m, m/s, m/s^2 ENU; yaw rad, yaw_rate rad/s."""
 

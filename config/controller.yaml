@@ -18,14 +18,14 @@ controller:
     k1: [1.0, 1.0, 2.0]           # 1/s, per ENU axis x, y, z
     k2: [2.0, 2.0, 3.0]           # 1/s
     chi: [0.0, 0.0, 0.5]          # 1/s (rnn only; 0 horizontally: stiffness behind the lag)
-    ki: [0.0, 0.0, 0.0]           # 1/s^2, integral of the position error (0: none, the paper's)
+    ki: [1.0, 1.0, 0.0]           # 1/s^2, integral of the position error (0: none, the paper's)
     integral_limit: 2.0           # m/s, anti-windup clamp on ki * integral
     gamma: [1.0, 1.0, 10.0]       # adaptation scaling per axis (z learns hover thrust faster)
     lead_time: [0.4, 0.4, 0.0]    # s; phase lead on the feedback for the attitude lag (0: none)
     lead_ratio: 0.4               # lead's pole/zero ratio: +25 deg at 4 rad/s, gain 2.5 above
     rnn:
       neurons: 5
-      eta_v: 0.3                  # slow against the position loop (time-scale separation)
+      eta_v: 6.0                  # on the residual's prediction error (no loop in it)
       eta_b: 0.05
       eta_c: 0.05
       eta_w: 0.05
@@ -66,7 +66,9 @@ controller:
     warm_start: true              # rnn: Delta starts at the wind the hover tilt leans into
     thrust_estimate_time_constant: 0.2  # s; thrust effectiveness from /dji_sdk/imu (0: off)
     adaptation_lag_reference: 0.36  # s; rnn: slower attitude loops adapt slower (0: off)
-    reference_lead_rate: 0.1        # 1/s; adaptive lead on the reference jerk (0: off)
+    reference_lead_rate: 0.1        # 1/s; lead on the reference jerk (0: off; docs/method.md)
+    observer_training: residual     # rnn: learn the IMU's residual ('error': the paper's e2)
+    gain_schedule_max: 1.0          # rnn: stiffer k1, k2 on a faster attitude loop (1: off)
     auto_enable: true             # sim-in-the-loop only
     use_odometry: false
     odometry_topic: /quadrnn/odometry

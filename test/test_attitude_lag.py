@@ -7,6 +7,7 @@ command with the spectrum of a position loop's (0.3-2.5 rad/s). Then the schedul
 supervisor's wiring and one closed loop each on a fast and a slow attitude loop.
 """
 
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -139,8 +140,13 @@ def test_only_the_rnn_law_is_scheduled_and_zero_switches_it_off():
     off = OffboardSupervisor(nominal, SupervisorConfig(adaptation_lag_reference=0.0))
     assert off.attitude_lag is not None and not off.lag_schedule
     assert off.attitude_lag.reference == default.attitude_lag.reference
+    # The residual-trained observer reads the velocity one measured lag ahead, so it keeps the
+    # estimate too; only the paper's error-trained observer with neither lead nor schedule
+    # goes without it.
     neither = SupervisorConfig(adaptation_lag_reference=0.0, reference_lead_rate=0.0)
-    assert OffboardSupervisor(nominal, neither).attitude_lag is None
+    assert OffboardSupervisor(nominal, neither).attitude_lag is not None
+    paper = replace(neither, observer_training='error')
+    assert OffboardSupervisor(nominal, paper).attitude_lag is None
 
 
 def test_the_scale_multiplies_gamma_in_the_update_laws():

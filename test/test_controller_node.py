@@ -650,13 +650,27 @@ def test_remote_mode_and_gps_health_in_diagnostics_and_a_level_hold_without_gps(
 
 
 def test_the_reference_lead_reports_its_lead(rig):
-    rig = rig([Parameter('reference_lead_rate', value=0.2)])
+    # The paper-structured observer learns the lead at the rate given.
+    rig = rig([Parameter('reference_lead_rate', value=0.2),
+               Parameter('observer_training', value='error')])
     drone, controller = rig.drone, rig.controller
     assert rig.run_until(lambda: len(drone.joys) >= 10)
     assert controller.supervisor.reference_lead.rate == 0.2
     values = {pair.key: pair.value for pair in controller.diagnostic_status().values}
     leads = [float(v) for v in values['reference_lead_s'].split()]
     assert len(leads) == 2 and all(-0.5 <= v <= 1.0 for v in leads)
+    assert 'residual_samples_used' not in values
+
+
+def test_the_residual_observer_leads_by_the_measured_lag_and_counts_its_samples(rig):
+    rig = rig()
+    drone, controller = rig.drone, rig.controller
+    assert rig.run_until(lambda: len(drone.joys) >= 10)
+    values = {pair.key: pair.value for pair in controller.diagnostic_status().values}
+    leads = [float(v) for v in values['reference_lead_s'].split()]
+    assert leads == [float(values['attitude_lag_s'])] * 2
+    assert 0.5 <= float(values['attitude_gain']) <= 2.0
+    assert int(values['residual_samples_used']) > 0
 
 
 def test_the_imu_specific_force_corrects_the_thrust_and_a_zero_reading_is_refused(rig):

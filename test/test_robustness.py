@@ -236,9 +236,21 @@ def test_controller_table_builds_every_variant():
         tasks[index[(0, name)]]['controller'], robustness.BASE_FILE))
         for name in robustness.CONTROLLERS}
     assert configs['classical_integral'].gains.ki == (robustness.CLASSICAL_KI,) * 3
+    # delta_only: the default's structure with its network frozen at zero.
     assert configs['delta_only'].rnn.eta_v == 0.0 and configs['delta_only'].rnn.eta_delta > 0
     assert configs['delta_only'].rnn.zero_output_init
+    assert configs['delta_only'].observer_training == 'residual'
     assert configs['rnn_only'].rnn.eta_delta == 0.0 and configs['rnn_only'].rnn.eta_v > 0
+    # The default learns from the residual with integral action on x, y; the paper-structured
+    # observer (the previous default and the paper's rates) from e2 without either.
+    assert configs['rnn'].observer_training == 'residual'
+    assert configs['rnn'].gains.ki == (1.0, 1.0, 0.0)
+    for name in ('rnn_error', 'rnn_delta'):
+        assert configs[name].observer_training == 'error'
+        assert configs[name].gains.ki == (0.0, 0.0, 0.0)
+    assert configs['rnn_error'].rnn.eta_v == 0.3
+    for name in ('classical', 'classical_thrust_estimate'):
+        assert configs[name].gains.ki == (0.0, 0.0, 0.0)
     assert configs['pid'].controller == 'pid'
     # Classical is the paper's law; the shipped supervisor's thrust estimate is a row apart.
     assert configs['classical'].thrust_estimate_time_constant == 0.0
@@ -247,24 +259,26 @@ def test_controller_table_builds_every_variant():
     assert configs['classical_thrust_estimate'].thrust_estimate_time_constant > 0.0
     assert configs['rnn'].thrust_estimate_time_constant > 0.0
     # The paper's rates as first shipped differ from the default; identical sets fly once.
-    assert configs['rnn_delta'].rnn.eta_v == 5.0 and configs['rnn'].rnn.eta_v == 0.3
+    assert configs['rnn_delta'].rnn.eta_v == 5.0 and configs['rnn'].rnn.eta_v == 6.0
     assert index[(0, 'rnn')] != index[(0, 'rnn_delta')] and len(tasks) == 12
-    # The attitude-lag schedule is on in the default, off in its own ablation row.
+    # The attitude-lag schedule is on in the default, off in the paper's rates.
     assert configs['rnn'].adaptation_lag_reference > 0.0
-    assert configs['no_lag_schedule'].adaptation_lag_reference == 0.0
     assert configs['rnn_delta'].adaptation_lag_reference == 0.0
     # The phase lead on the feedback is in the default (x, y), not in the paper's laws.
     assert configs['rnn'].gains.lead_time == (0.4, 0.4, 0.0)
     for name in ('classical', 'no_lead', 'rnn_delta'):
         assert configs[name].gains.lead_time == (0.0, 0.0, 0.0)
     assert configs['classical_thrust_estimate'].gains.lead_time == configs['rnn'].gains.lead_time
-    # The adaptive lead on the reference jerk is in the default, not in the paper's laws nor in
-    # its own ablation row; the ablations of the phase lead keep it.
+    # The lead on the reference jerk is in the default, not in the paper's laws nor in its own
+    # ablation row; the ablations of the phase lead keep it.
     assert configs['rnn'].reference_lead_rate > 0.0
     for name in ('classical', 'rnn_delta', 'no_reference_lead'):
         assert configs[name].reference_lead_rate == 0.0
     assert configs['no_lead'].reference_lead_rate == configs['rnn'].reference_lead_rate
-    assert len(robustness.grid_a()) == 72 and len(robustness.grid_b()) == 12
+    assert len(robustness.grid_a()) == 75 and len(robustness.grid_b()) == 12
+    eth = [cell for cell in robustness.grid_a() if cell['natural_frequency'] == 7.07]
+    assert [cell['wind'] for cell in eth] == list(robustness.WINDS)
+    assert all(cell['delay'] == 0.04 and cell['rotor_drag'] for cell in eth)
     worst = {'natural_frequency': 5.0, 'delay': 0.04, 'motor_time_constant': 0.05,
              'rotor_drag': True, 'wind': 5.0}
     assert any(worst.items() <= cell.items() for cell in robustness.quick_cells())

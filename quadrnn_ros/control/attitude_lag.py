@@ -68,6 +68,18 @@ def adaptation_scale(lag, reference, minimum=MIN_SCALE):
     return max(minimum, (reference / lag) ** EXPONENT)
 
 
+def gain_scale(lag, reference, maximum):
+    """Return the factor [-] on the horizontal K1, K2 for a measured attitude lag [s].
+
+    ``reference / lag`` within [1, ``maximum``]: a loop faster than the reference carries
+    stiffer position gains in proportion (the crossover scales with the loop's speed), a
+    slower one keeps the validated gains (docs/method.md).
+    """
+    if not (math.isfinite(lag) and lag > 0.0):
+        return 1.0
+    return min(float(maximum), max(1.0, float(reference) / float(lag)))
+
+
 class _Filter:
     """The filter of :class:`~quadrnn_ros.control.backstepping.CommandFilter` for tilt signals.
 

@@ -45,6 +45,11 @@ from quadrnn_ros.control.contract import (AttitudeCommand, check_finite_inputs, 
 from quadrnn_ros.control.lead_filter import check_ratio, LeadFilter
 from quadrnn_ros.control.rnn import RNNObserver
 
+#: What the position observer learns from (:class:`PositionBackstepping`).
+TRAINING_ERROR = 'error'
+TRAINING_RESIDUAL = 'residual'
+TRAININGS = (TRAINING_ERROR, TRAINING_RESIDUAL)
+
 
 @dataclass(frozen=True)
 class PositionGains:
@@ -126,7 +131,8 @@ class AttitudeGains:
 class PositionBackstepping:
     """Position law of section IV-A, adaptive (with an observer) or classical (without)."""
 
-    def __init__(self, nominal, gains=None, limits=None, observer=None, robust=True):
+    def __init__(self, nominal, gains=None, limits=None, observer=None, robust=True,
+                 training=TRAINING_ERROR):
         """Build the law.
 
         Args:
@@ -135,7 +141,14 @@ class PositionBackstepping:
             limits: :class:`Limits`.
             observer: an :class:`~quadrnn_ros.control.rnn.RNNObserver`, or None (classical).
             robust: apply the robust term -m (Delta_hat + chi e2) (needs an observer).
+            training: what the observer learns from (:data:`TRAININGS`): ``'error'`` (the
+                paper: input e2, update laws on e2) or ``'residual'`` (input the velocity
+                [m/s] ENU, the network trained on its prediction error against the measured
+                residual acceleration of :meth:`update`, Delta on e2; docs/method.md).
         """
+        if training not in TRAININGS:
+            raise ValueError(f'training must be one of {TRAININGS}, got {training!r}')
+        self.training = training
         self.nominal = nominal
         self.gains = gains if gains is not None else PositionGains()
         self.limits = limits if limits is not None else Limits()
@@ -157,6 +170,10 @@ class PositionBackstepping:
         #: Factor per axis [-] on gamma, set by the caller each tick (the supervisor's
         #: attitude-lag schedule); 1 = the gains' own rates.
         self.adaptation_scale = np.ones(3)
+        #: ``'residual'`` training: how far ahead [s] the observer reads the velocity (the
+        #: caller sets the measured attitude lag); 0 = the velocity as measured.
+        self.horizon = 0.0
+        self._ref_acceleration = np.zeros(3)
 
     def reset(self):
         """Reset the observer to its initial weights, the integrator to zero, the lead's past."""
@@ -165,8 +182,27 @@ class PositionBackstepping:
         self.integral = np.zeros(3)
         self.lead.reset()
 
+    def observer_input(self, e2, velocity):
+        """Return the observer's input (3,) for this tick.
+
+        ``'error'`` training: e2 [m/s] (the paper's). ``'residual'``: the velocity [m/s] ENU
+        one :attr:`horizon` ahead on the reference acceleration, ``v + horizon a_ref``: the
+        air the vehicle meets when a command sent now has passed the attitude loop.
+        """
+        if self.training == TRAINING_RESIDUAL:
+            return velocity + self.horizon * self._ref_acceleration
+        return e2
+
+    def set_horizontal_gain_scale(self, scale):
+        """Scale K1 and K2 on x and y by ``scale`` [-] (>= 1 stiffens; z keeps its gains)."""
+        scale = float(scale)
+        if not (math.isfinite(scale) and scale > 0.0):
+            raise ValueError(f'gain scale must be finite and > 0, got {scale}')
+        self._k1[:2] = np.array(self.gains.k1[:2]) * scale
+        self._k2[:2] = np.array(self.gains.k2[:2]) * scale
+
     def update(self, dt, position, velocity, ref_position, ref_velocity, ref_acceleration,
-               yaw):
+               yaw, residual=None):
         """Compute one tick of the law; ``dt`` [s] integrates the update laws.
 
         Args:
@@ -175,11 +211,15 @@ class PositionBackstepping:
             ref_position, ref_velocity, ref_acceleration: x1d [m], x1d_dot [m/s],
                 x1d_ddot [m/s^2], ENU.
             yaw: desired yaw psi_d [rad].
+            residual: ``'residual'`` training only: the measured acceleration the model does
+                not explain [m/s^2], ENU, NaN on an axis not to learn (None: no sample this
+                tick, the network does not learn; Delta still does).
 
         Returns:
             :class:`PositionCommand`.
         """
         m = self.nominal.mass
+        self._ref_acceleration = np.asarray(ref_acceleration, dtype=float)
         e1 = position - ref_position
         e1_dot = velocity - ref_velocity
         e2 = e1_dot + self._k1 * e1
@@ -187,7 +227,7 @@ class PositionBackstepping:
             e2 = e2 + self.integral
         f = -self._rho * velocity / m + self._gravity
         if self.observer is not None:
-            d_hat = self.observer.estimate(e2)
+            d_hat = self.observer.estimate(self.observer_input(e2, velocity))
         else:
             d_hat = np.zeros(3)
         feedback = -self._k2 * e2 - e1 - self._k1 * e1_dot
@@ -202,12 +242,24 @@ class PositionBackstepping:
                                                                     self.limits)
         delta = np.zeros(3)
         if self.observer is not None:
-            delta = self.observer.update(self._gamma * self.adaptation_scale * e2, dt,
-                                         adapt=self.adapt and not saturated).copy()
+            delta = self._adapt(dt, e2, d_hat, residual, self.adapt and not saturated)
         if self._integral_on and dt > 0.0 and not saturated:
             limit = self._integral_limit
             self.integral = np.clip(self.integral + self._ki * e1 * dt, -limit, limit)
         return PositionCommand(u1, roll, pitch, yaw, u_p, e1, e2, d_hat, delta, saturated)
+
+    def _adapt(self, dt, e2, d_hat, residual, adapt):
+        """Run the observer's update laws; return Delta (3,) after them (a copy)."""
+        scaled = self._gamma * self.adaptation_scale * e2
+        if self.training == TRAINING_ERROR:
+            return self.observer.update(scaled, dt, adapt=adapt).copy()
+        # The network's prediction error (zero, so no learning, on an axis or tick without a
+        # residual); Delta integrates the tracking error on every tick.
+        error = np.zeros(3)
+        if residual is not None:
+            error = np.asarray(residual, dtype=float) - d_hat
+            error[~np.isfinite(error)] = 0.0
+        return self.observer.update(error, dt, adapt=adapt, delta_error=scaled).copy()
 
 
 def critically_damped_step(wn, dt):

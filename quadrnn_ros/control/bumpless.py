@@ -81,7 +81,7 @@ class TiltSlew:
         return slewed_roll, slewed_pitch
 
 
-def warm_start(law, gravity, velocity, euler, last_e2):
+def warm_start(law, gravity, velocity, euler, last_input):
     """Start Delta's horizontal part at the disturbance a still hover leans against.
 
     Hovering still (zero acceleration), the thrust balances gravity plus the horizontal
@@ -97,7 +97,7 @@ def warm_start(law, gravity, velocity, euler, last_e2):
         gravity: the nominal gravity [m/s^2].
         velocity: measured velocity (3,) [m/s] ENU.
         euler: measured (roll, pitch, yaw) [rad].
-        last_e2: the law's e2 [m/s] of its last call (what d_hat is estimated on).
+        last_input: the observer's input of the law's last call (what d_hat is estimated on).
     """
     observer = law.observer
     if observer is None or not getattr(law, 'robust', False):
@@ -108,7 +108,7 @@ def warm_start(law, gravity, velocity, euler, last_e2):
     b3 = np.asarray(thrust_direction(float(euler[0]), float(euler[1]), float(euler[2])))
     if not (np.isfinite(b3).all() and b3[2] > 0.0):
         return
-    held = -gravity * b3[:2] / b3[2] - observer.estimate(last_e2)[:2]
+    held = -gravity * b3[:2] / b3[2] - observer.estimate(last_input)[:2]
     bound = min(observer.config.delta_bound, observer.config.weight_bound)
     delta = observer.delta.copy()
     delta[:2] = np.clip(held, -bound, bound)

@@ -34,6 +34,7 @@ VALIDATED = {
     'lead_time': (0.0, 0.6),
     'lead_ratio': (0.25, 1.0),
     'reference_lead_rate': (0.0, 0.2),
+    'gain_schedule_max': (1.0, 1.0),
     'rnn.neurons': (1, 10),
     'rnn.eta_v': (0.0, 20.0),
     'rnn.eta_delta': (0.0, 20.0),
@@ -78,7 +79,7 @@ def unvalidated(values, controller='rnn'):
             continue
         if name in ('k1', 'k2', 'chi', 'lead_time', 'lead_ratio') and controller == 'pid':
             continue
-        if name in ('chi', 'reference_lead_rate') and controller != 'rnn':
+        if name in ('chi', 'reference_lead_rate', 'gain_schedule_max') and controller != 'rnn':
             continue
         value = values[name]
         entries = [float(v) for v in value] if hasattr(value, '__iter__') else [float(value)]

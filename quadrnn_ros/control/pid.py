@@ -325,11 +325,11 @@ class PIDPositionLaw:
         self.pid.reset()
 
     def update(self, dt, position, velocity, ref_position, ref_velocity, ref_acceleration,
-               yaw):
+               yaw, residual=None):
         """Return a PositionCommand (thrust N, roll, pitch rad; e1 [m], e2 = velocity error).
 
         Arguments as :meth:`PositionBackstepping.update`: dt [s], position and velocity and
-        their references (ENU [m], [m/s], [m/s^2]), yaw [rad].
+        their references (ENU [m], [m/s], [m/s^2]), yaw [rad]; ``residual`` is ignored.
         """
         self._t += max(0.0, float(dt))
         position = np.asarray(position, dtype=float)

@@ -259,33 +259,52 @@ class RNNObserver:
         return h @ self._v
 
     # -- adaptation ---------------------------------------------------------------------
-    def update(self, error, dt, adapt=True):
+    def update(self, error, dt, adapt=True, delta_error=None):
         """Integrate the update laws over ``dt`` [s] with the subsystem error ``error`` (3,).
 
         Must follow :meth:`estimate` on the same tick. With ``adapt=False`` (anti-windup
         while an actuator saturates) the weights and Delta are frozen; the recurrent state
-        still advances. Returns the robust bound Delta (3,) after the update (a view: copy
-        it to keep it).
+        still advances. ``delta_error`` (3,), when given, drives Delta instead of ``error``
+        (the residual-trained observer: the network learns from its prediction error, Delta
+        from the tracking error). Returns the robust bound Delta (3,) after the update (a
+        view: copy it to keep it).
         """
         if not self._pending:
             raise RuntimeError('RNNObserver.update() must follow estimate() on the same tick')
         self._pending = False
+        cfg = self.config
+        eta_delta = cfg.eta_delta if delta_error is None else 0.0
         if self._kernel is not None:
-            cfg = self.config
             e0, e1, e2 = error
             self._kernel.update(self._ws, cfg.neurons, e0, e1, e2, dt, cfg.eta_v, cfg.eta_b,
-                                cfg.eta_c, cfg.eta_w, cfg.eta_delta, cfg.sigma,
+                                cfg.eta_c, cfg.eta_w, eta_delta, cfg.sigma,
                                 cfg.weight_bound, min(cfg.delta_bound, cfg.weight_bound),
                                 cfg.b_min, bool(adapt))
         else:
-            self._update_numpy(np.asarray(error, dtype=float), float(dt), adapt)
+            self._update_numpy(np.asarray(error, dtype=float), float(dt), adapt, eta_delta)
+        if delta_error is not None and adapt:
+            self.update_delta(delta_error, dt)
         return self._delta
 
-    def _update_numpy(self, e, dt, adapt):
+    def update_delta(self, error, dt):
+        """Integrate Delta alone over ``dt`` [s] on ``error`` (3,), leak and bounds as usual."""
+        if not dt > 0.0:
+            return
+        cfg = self.config
+        e, dt = np.asarray(error, dtype=float), float(dt)
+        delta = self._delta
+        step = (dt * cfg.eta_delta) * e
+        if cfg.sigma > 0.0:
+            step -= dt * cfg.sigma * cfg.eta_delta * delta
+        bound = min(cfg.delta_bound, cfg.weight_bound)
+        delta[...] = np.clip(delta + step, -bound, bound)
+
+    def _update_numpy(self, e, dt, adapt, eta_delta=None):
         """Integrate the laws in numpy: the reference the compiled kernel is tested against."""
         v, b, c, w, delta, h = self._v, self._b, self._c, self._w, self._delta, self._h
         if adapt and dt > 0.0:
             cfg = self.config
+            eta_delta = cfg.eta_delta if eta_delta is None else eta_delta
             z, exh = self._z, self._exh
             ve = v @ e
             # g_ij = dt * dh_i/dc_ij * (v e)_i = 2 dt h_i (v e)_i z_ij / b_ij^2 (all laws use it)
@@ -294,7 +313,7 @@ class RNNObserver:
             dc = cfg.eta_c * g
             dw = -cfg.eta_w * (exh @ g)
             dv = ((dt * cfg.eta_v) * h)[:, None] * e
-            dd = (dt * cfg.eta_delta) * e
+            dd = (dt * eta_delta) * e
             if cfg.sigma > 0.0:
                 views = self._views
                 leak = dt * cfg.sigma
@@ -302,7 +321,7 @@ class RNNObserver:
                 db -= leak * cfg.eta_b * (b - views['b0'])
                 dc -= leak * cfg.eta_c * (c - views['c0'])
                 dw -= leak * cfg.eta_w * (w - views['w0'])
-                dd -= leak * cfg.eta_delta * delta
+                dd -= leak * eta_delta * delta
             v += dv
             b += db
             c += dc

@@ -63,9 +63,10 @@ What it does, in order, on each tick:
    :class:`~quadrnn_ros.control.pid.PIDPositionLaw`)
    gives thrust [N], roll and pitch [rad] for the measured yaw, within the tilt limit and the
    thrust range that the thrust map can express; the core freezes the observer (and the PID
-   its integrator) while thrust or tilt saturates. With ``reference_lead_rate`` > 0 (the
-   default) the rnn law's reference acceleration gets a learnt lead on the reference jerk
-   (:mod:`quadrnn_ros.control.reference_lead`); the classical law and the PID have none.
+   its integrator) while thrust or tilt saturates. The rnn law's observer learns from the
+   measured residual acceleration (:mod:`quadrnn_ros.control.residual`, ``observer_training``)
+   and its reference acceleration gets a lead on the reference jerk of the measured attitude
+   lag (:mod:`quadrnn_ros.control.reference_lead`); the classical law and the PID have none.
 6. Setpoint. Thrust [N], divided by the thrust-effectiveness estimate from the IMU's specific
    force (:mod:`quadrnn_ros.control.thrust_estimate`, ``thrust_estimate_time_constant``; it
    stays at 1 without IMU samples), -> percent through
@@ -82,7 +83,7 @@ import numpy as np
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.rotations import wrap_angle
 from quadrnn_ros.control import envelope
-from quadrnn_ros.control.attitude_lag import AttitudeLag
+from quadrnn_ros.control.attitude_lag import AttitudeLag, gain_scale
 from quadrnn_ros.control.backstepping import PositionBackstepping
 from quadrnn_ros.control.bumpless import (  # noqa: F401 - WARM_START_MAX_SPEED, re-exported
     TiltSlew, warm_start, WARM_START_MAX_SPEED)
@@ -90,6 +91,7 @@ from quadrnn_ros.control.contract import Limits
 from quadrnn_ros.control.pid import PIDPositionLaw
 from quadrnn_ros.control.reference_lead import ReferenceLead
 from quadrnn_ros.control.reference_shaper import ReferenceShaper
+from quadrnn_ros.control.residual import ResidualAcceleration
 from quadrnn_ros.control.rnn import RNNObserver
 from quadrnn_ros.control.state_monitor import (FLOAT32_TOLERANCE, MAX_ESTIMATED_ACCELERATION,
                                                StateMonitor)
@@ -120,6 +122,11 @@ def _float32_inward(angle):
     if abs(float(single)) > abs(angle):
         single = np.nextafter(single, np.float32(0.0))
     return float(single)
+
+
+def observer_trained_on_residual(law):
+    """Return True for a law whose observer learns from the measured residual acceleration."""
+    return getattr(law, 'observer', None) is not None and law.training == 'residual'
 
 
 def _too_soon(t, last, interval, what):
@@ -153,7 +160,8 @@ class OffboardSupervisor:
             self.law = PIDPositionLaw(nominal, self.limits)
         else:
             observer = RNNObserver(self.config.rnn) if self.config.controller == 'rnn' else None
-            self.law = PositionBackstepping(nominal, self.config.gains, self.limits, observer)
+            self.law = PositionBackstepping(nominal, self.config.gains, self.limits, observer,
+                                            training=self.config.observer_training)
         modes = dji.decode_flag(self.config.flag)
         self._yaw_angle_mode = modes.yaw == 'angle'
         self._ground_frame = modes.frame == 'ground'
@@ -173,7 +181,7 @@ class OffboardSupervisor:
         self._hand_over = False         # publish one brake on the next disabled tick
         self._trim = np.zeros(3)        # compensation [m/s^2] kept across observer resets
         self._compensation = np.zeros(3)  # the observer's d_hat + Delta of the last law call
-        self._last_e2 = np.zeros(3)     # the law's e2 [m/s] of the last call
+        self._last_input = np.zeros(3)  # the observer's input of the last law call
         self._tilt_slew = TiltSlew(self.config)
         # The robust term starts from the measured hover tilt on the first engagement only.
         self._warm_start_pending = bool(self.config.warm_start)
@@ -181,16 +189,25 @@ class OffboardSupervisor:
         self.thrust_estimate = ThrustEffectiveness(tau) if tau > 0.0 else None
         self._thrust_sent = None        # thrust [N] of the last setpoint (None: not ours)
         rnn = self.config.controller == 'rnn'
-        lead = self.config.reference_lead_rate
+        # The residual-trained design leads the reference jerk by the measured attitude lag;
+        # the paper-structured observer ('error') learns the lead from e2 instead.
+        self._residual_trained = observer_trained_on_residual(self.law)
+        self._lead_from_lag = self._residual_trained and self.config.reference_lead_rate > 0.0
+        lead = 0.0 if self._residual_trained or not rnn else self.config.reference_lead_rate
         self.reference_lead = (ReferenceLead(lead, self.config.gains.k1, self.config.gains.k2)
-                               if lead > 0.0 and rnn else None)
-        # The attitude lag measured in flight: the schedule of the adaptation rate reads it, and
-        # so does the reference lead's model of the loop (which keeps it with the schedule off).
+                               if lead > 0.0 or self._lead_from_lag else None)
+        # The attitude lag measured in flight: the schedules of the adaptation rate and of the
+        # gains read it, and so do the reference lead and the residual observer's horizon.
         lag = self.config.adaptation_lag_reference
         self.lag_schedule = lag > 0.0 and rnn
-        self.attitude_lag = (AttitudeLag(lag if self.lag_schedule else ADAPTATION_LAG_REFERENCE)
-                             if self.lag_schedule or self.reference_lead is not None else None)
+        self.gain_schedule = rnn and self.config.gain_schedule_max > 1.0
+        needed = (self.lag_schedule or self.gain_schedule or self._residual_trained
+                  or self.reference_lead is not None)
+        self.attitude_lag = (AttitudeLag(lag if lag > 0.0 else ADAPTATION_LAG_REFERENCE)
+                             if needed else None)
         self._tilt_sent = None          # body (roll, pitch) [rad] of the last setpoint
+        self.residual = (ResidualAcceleration(nominal.mass, nominal.damping_translational)
+                         if self._residual_trained else None)
 
     @staticmethod
     def _limits(nominal, config):
@@ -282,7 +299,7 @@ class OffboardSupervisor:
         if observer is not None:
             # What the reset observer will output on the same error (its initial weights need
             # not be zero): the trim makes up the difference.
-            fresh = observer.estimate(self._last_e2) + observer.delta
+            fresh = observer.estimate(self._last_input) + observer.delta
             if np.isfinite(fresh).all() and np.isfinite(self._compensation).all():
                 self._trim = np.clip(self._trim + self._compensation - fresh,
                                      -MAX_ESTIMATED_ACCELERATION, MAX_ESTIMATED_ACCELERATION)
@@ -388,7 +405,9 @@ class OffboardSupervisor:
         self.shaper.engage(t, position, euler[2], reference)
         if self._warm_start_pending:
             self._warm_start_pending = False
-            warm_start(self.law, self.nominal.gravity, velocity, euler, self._last_e2)
+            # The residual observer reads the lean from the IMU itself (docs/method.md).
+            if not self._residual_trained:
+                warm_start(self.law, self.nominal.gravity, velocity, euler, self._last_input)
         self._last_law_t = None
         self._thrust_sent = self._tilt_sent = None  # the next samples answer the autopilot
         self._tilt_slew.engage(t, euler)
@@ -411,19 +430,21 @@ class OffboardSupervisor:
             acceleration = acceleration - self._trim
         lag = self.attitude_lag
         if lag is not None:
-            scale = lag.fold(dt, self._tilt_sent, euler)
-            if self.lag_schedule:
-                self.law.adaptation_scale[:2] = scale
+            self._follow_attitude_lag(lag.fold(dt, self._tilt_sent, euler), lag.lag)
         lead = self.reference_lead
         if lead is not None:
             acceleration = acceleration + lead.feed_forward(dt, ref.acceleration)
+        residual = None
+        if self.residual is not None:
+            residual = self.residual.measure(t, specific_force, euler, velocity,
+                                             cfg.state_timeout)
         cmd = self.law.update(dt, position, velocity, ref.position, ref.velocity,
-                              acceleration, float(euler[2]))
-        if lead is not None:
+                              acceleration, float(euler[2]), residual=residual)
+        if lead is not None and not self._lead_from_lag:
             lead.adapt(dt, cmd.e2, None if lag is None else lag.lag, bool(cmd.saturated))
         if self.law.observer is not None:
             self._compensation = cmd.d_hat + cmd.delta
-            self._last_e2 = np.array(cmd.e2, dtype=float)
+            self._last_input = np.array(self.law.observer_input(cmd.e2, velocity), dtype=float)
         roll, pitch = self._tilt_slew.limit(t, float(cmd.roll), float(cmd.pitch))
         effectiveness = 1.0
         if self.thrust_estimate is not None:
@@ -478,6 +499,22 @@ class OffboardSupervisor:
         self._tilt_slew.flown(t, body_tilt[0], body_tilt[1])
         self._thrust_sent, self._tilt_sent = thrust, body_tilt
         return StepResult(setpoint, diag)
+
+    def _follow_attitude_lag(self, scale, lag):
+        """Set what the measured attitude lag [s] decides for the law on this tick.
+
+        The adaptation rate's schedule (``scale`` [-]), the gains' schedule, the residual
+        observer's horizon and the lead on the reference jerk (docs/method.md).
+        """
+        if self.lag_schedule:
+            self.law.adaptation_scale[:2] = scale
+        if self.gain_schedule:
+            self.law.set_horizontal_gain_scale(
+                gain_scale(lag, ADAPTATION_LAG_REFERENCE, self.config.gain_schedule_max))
+        if self._residual_trained:
+            self.law.horizon = lag
+        if self._lead_from_lag:
+            self.reference_lead.theta = (lag, lag, 0.0)
 
     @property
     def gps_health(self):

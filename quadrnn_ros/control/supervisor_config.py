@@ -10,7 +10,7 @@ from typing import Optional
 
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.checks import number_in_range
-from quadrnn_ros.control.backstepping import PositionGains
+from quadrnn_ros.control.backstepping import PositionGains, TRAININGS
 from quadrnn_ros.control.rnn import RNNConfig
 
 #: Position-law kinds the supervisor can run.
@@ -24,11 +24,15 @@ def _positive(name, value):
     return value
 
 
-#: The observer of the real-drone design (the controller node's defaults): the paper's
-#: structure with slow adaptation (eta_v = eta_delta = 0.3 instead of 5 and 10), Delta_hat
-#: projected to a physical bound and v starting at zero; docs/method.md gives the evidence.
-REAL_DRONE_RNN = RNNConfig(eta_v=0.3, eta_delta=0.3, weight_bound=50.0, delta_bound=3.0,
+#: The observer of the real-drone design (the controller node's defaults): the network
+#: trained on the measured residual (eta_v 6 on its prediction error), the robust term on e2
+#: slowly (eta_delta 0.3), Delta_hat projected to a physical bound and v starting at zero;
+#: docs/method.md gives the evidence.
+REAL_DRONE_RNN = RNNConfig(eta_v=6.0, eta_delta=0.3, weight_bound=50.0, delta_bound=3.0,
                            zero_output_init=True)
+#: The position gains of the real-drone design: PositionGains' defaults with integral action
+#: on x and y (z has the robust term's fast vertical adaptation).
+REAL_DRONE_GAINS = PositionGains(ki=(1.0, 1.0, 0.0))
 
 #: Time constant [s] of the real-drone design's thrust-effectiveness estimate: several times
 #: the M100's telemetry latency plus motor lag (about 0.06 s), short against the 1-2 s a hover
@@ -42,6 +46,11 @@ ADAPTATION_LAG_REFERENCE = 0.36
 #: (:mod:`quadrnn_ros.control.reference_lead`; docs/method.md, point 10 of the design): 0.05
 #: and 0.2 fly 17 of the matrix's hardest cells within about 1 cm of it.
 REFERENCE_LEAD_RATE = 0.1
+#: Largest factor [-] a schedule may put on the horizontal K1, K2 for an attitude loop measured
+#: faster than ADAPTATION_LAG_REFERENCE. The real-drone design keeps it off (1): the measured
+#: lag does not tell a fast loop with delay from a slow one, and 1.25 already limit-cycled
+#: behind a 20 rad/s loop with 40 ms of delay (docs/method.md).
+GAIN_SCHEDULE_MAX = 1.0
 #: The smallest reference lag [s] the estimate takes (one millisecond; 0 switches it off).
 MIN_LAG_REFERENCE = 1e-3
 
@@ -90,6 +99,14 @@ class SupervisorConfig:
             the lead learns from e2, which only the observer's law keeps free of the wind and
             drag (on the classical law it learnt those instead and made the robustness
             matrix's fast paths worse).
+        observer_training: ``'rnn'`` only: what the position observer learns from:
+            ``'residual'`` (the default: input the velocity one measured attitude lag ahead,
+            trained on the acceleration the IMU measures beyond the model,
+            :mod:`quadrnn_ros.control.residual`; the lead on the reference jerk is then the
+            measured lag and there is no warm start) or ``'error'`` (the paper's: e2).
+        gain_schedule_max: ``'rnn'`` only: largest factor [-] on the horizontal K1, K2 for
+            an attitude loop measured faster than ``adaptation_lag_reference``, in [1, 2.5];
+            1 = off (the default and the only validated value, docs/method.md).
         flag: setpoint flag; must be HORIZONTAL_ANGLE and VERTICAL_THRUST (the law commands
             angles and thrust), yaw angle or rate, stable on or off, either frame: with
             HORIZONTAL_BODY the law's body ZYX roll and pitch are sent, with HORIZONTAL_GROUND
@@ -127,7 +144,7 @@ class SupervisorConfig:
 
     control_rate: float = dji.RATE_SETPOINT_HZ
     controller: str = 'rnn'
-    gains: PositionGains = field(default_factory=PositionGains)
+    gains: PositionGains = field(default_factory=lambda: REAL_DRONE_GAINS)
     rnn: RNNConfig = field(default_factory=lambda: REAL_DRONE_RNN)
     thrust_map: dji.ThrustMap = field(default_factory=dji.ThrustMap)
     tilt_max: float = math.radians(30.0)
@@ -143,6 +160,8 @@ class SupervisorConfig:
     thrust_estimate_time_constant: float = THRUST_ESTIMATE_TIME_CONSTANT
     adaptation_lag_reference: float = ADAPTATION_LAG_REFERENCE
     reference_lead_rate: float = REFERENCE_LEAD_RATE
+    observer_training: str = 'residual'
+    gain_schedule_max: float = GAIN_SCHEDULE_MAX
     flag: int = dji.DEFAULT_FLAG
     max_dt: float = 0.1
     max_position: float = 1.0e4
@@ -164,6 +183,9 @@ class SupervisorConfig:
         if rate > 1000.0:
             raise ValueError(f'control_rate must be <= 1000 Hz, got {rate}')
         object.__setattr__(self, 'control_rate', rate)
+        if self.observer_training not in TRAININGS:
+            raise ValueError(f'observer_training must be one of {TRAININGS}, '
+                             f'got {self.observer_training!r}')
         if self.controller not in CONTROLLER_KINDS:
             raise ValueError(f'controller must be one of {CONTROLLER_KINDS}, '
                              f'got {self.controller!r}')
@@ -192,6 +214,8 @@ class SupervisorConfig:
             raise ValueError(f'adaptation_lag_reference must be 0 (off) or at least '
                              f'{MIN_LAG_REFERENCE} s, got {lag}')
         object.__setattr__(self, 'adaptation_lag_reference', lag)
+        object.__setattr__(self, 'gain_schedule_max', number_in_range(
+            'gain_schedule_max', self.gain_schedule_max, 1, 2.5))
         object.__setattr__(self, 'reference_lead_rate', number_in_range(
             'reference_lead_rate', self.reference_lead_rate, 0, 1, ' 1/s'))
         object.__setattr__(self, 'acceleration_filter_gain', number_in_range(

@@ -382,8 +382,12 @@ class ControllerNode(Node):
         lag = self.supervisor.attitude_lag
         if lag is not None:
             values['attitude_lag_s'] = f'{lag.lag:.3f}'
+            values['attitude_gain'] = f'{lag.gain:.3f}'
             if self.supervisor.lag_schedule:
                 values['adaptation_scale'] = f'{lag.scale:.3f}'
+        residual = self.supervisor.residual
+        if residual is not None:
+            values['residual_samples_used'] = str(residual.samples_used)
         lead = self.supervisor.reference_lead
         if lead is not None:
             values['reference_lead_s'] = f'{lead.theta[0]:.3f} {lead.theta[1]:.3f}'

@@ -178,6 +178,16 @@ PARAMETERS = {
         'rnn: learning rate [1/s] of the adaptive lead on the reference jerk for a lagging '
         'attitude loop (docs/method.md); 0 = off (as in the paper); classical and pid ignore it',
         (0.0, 1.0), False),
+    'observer_training': (
+        _D.observer_training,
+        "rnn: what the position observer learns from: 'residual' (input the velocity, trained "
+        'on the acceleration the IMU measures beyond the model; docs/method.md) or '
+        "'error' (the paper's: input and training signal e2)", None, False),
+    'gain_schedule_max': (
+        _D.gain_schedule_max,
+        'rnn: largest factor [-] on the horizontal k1, k2 for an attitude loop measured faster '
+        'than adaptation_lag_reference (the factor is that lag over the measured one); 1 = off',
+        (1.0, 2.5), False),
     'auto_enable': (False,
                     'enable at start (for sim-in-the-loop); else call ~/enable', None, True),
     'use_odometry': (False,
@@ -239,6 +249,8 @@ def build_supervisor_config(values):
         thrust_estimate_time_constant=values['thrust_estimate_time_constant'],
         adaptation_lag_reference=values['adaptation_lag_reference'],
         reference_lead_rate=values['reference_lead_rate'],
+        observer_training=values['observer_training'],
+        gain_schedule_max=values['gain_schedule_max'],
         flag=values['setpoint_flag'],
         max_position=values['max_position'], max_speed=values['max_speed'],
         measurement_delay=values['measurement_delay'],

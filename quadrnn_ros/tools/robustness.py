@@ -11,9 +11,10 @@ meet the same noise and turbulence. The plants start from the realistic M100 pre
 lag, drag, link latency, sensor noise, thrust-map mismatch) and the controller's nominal model
 is 20 % below the vehicle (``model_error -0.2``):
 
-* grid A (72 cells, the 20 s lemniscate of the SIL): inner-loop natural frequency
+* grid A (75 cells, the 20 s lemniscate of the SIL): inner-loop natural frequency
   :data:`NATURAL_FREQUENCIES` x attitude transport delay :data:`DELAYS` x motor time constant
-  :data:`MOTOR_TIME_CONSTANTS` x rotor drag off / the preset's x wind :data:`WINDS`;
+  :data:`MOTOR_TIME_CONSTANTS` x rotor drag off / the preset's x wind :data:`WINDS`, then
+  ETH's M100 identification (:data:`ETH_M100`, with drag) in every wind;
 * grid B (12 cells): the preset plant x wind x the trajectories of :data:`TRAJECTORIES`.
 
 Per controller and cell (errors: true position minus reference, from :data:`START_S` on, m per
@@ -58,40 +59,50 @@ BASE_FILE = 'controller_m100.yaml'
 MODEL_ERROR = -0.2
 #: Integral gain [1/s^2] of ``classical_integral``.
 CLASSICAL_KI = 1.0
-_RNN_RATES_OFF = {'rnn.eta_v': 0.0, 'rnn.eta_b': 0.0, 'rnn.eta_c': 0.0, 'rnn.eta_w': 0.0}
 #: The default without the phase lead on the feedback (lead_time 0 on every axis).
 _NO_LEAD = {'lead_time': [0.0] * 3}
 #: The paper's law has neither lead: not the phase lead, not the one on the reference jerk.
 _NO_LEADS = {**_NO_LEAD, 'reference_lead_rate': 0.0}
 
+#: The paper's observer structure: input and training signal e2, no integrator, no schedule.
+_ERROR_TRAINED = {'observer_training': 'error', 'ki': [0.0] * 3, 'gain_schedule_max': 1.0}
+#: The network's update laws off (it never learns; v starts at zero).
+_NETWORK_OFF = {'rnn.zero_output_init': True, 'rnn.eta_v': 0.0, 'rnn.eta_b': 0.0,
+                'rnn.eta_c': 0.0, 'rnn.eta_w': 0.0}
+
 #: name -> controller-node parameter overrides over :data:`BASE_FILE` (add a variant here).
 CONTROLLERS = {
     'rnn': {},
     # The paper's classical law: no observer, no robust term, no thrust estimate, no lead.
-    'classical': {'controller': 'classical', 'thrust_estimate_time_constant': 0.0, **_NO_LEADS},
+    'classical': {'controller': 'classical', 'thrust_estimate_time_constant': 0.0,
+                  'ki': [0.0] * 3, **_NO_LEADS},
     'pid': {'controller': 'pid'},
+    # Plain integral action with everything else the shipped file flies (thrust estimate,
+    # phase lead): the strongest simple baseline.
     'classical_integral': {'controller': 'classical', 'ki': [CLASSICAL_KI] * 3},
-    # RNN output frozen at zero (v starts at zero and never learns), Delta_hat adapting.
-    'delta_only': {'controller': 'rnn', 'rnn.zero_output_init': True, **_RNN_RATES_OFF},
-    # RNN adapting, the robust bound Delta_hat held at zero (chi e2 stays; no warm start, which
-    # would hold Delta_hat at the engagement's wind instead).
-    'rnn_only': {'controller': 'rnn', 'rnn.eta_delta': 0.0, 'warm_start': False},
+    # The default with its network off: the same structure (integrator, Delta_hat, lead on
+    # the measured lag, gain schedule) without the learnt residual.
+    'delta_only': {'controller': 'rnn', **_NETWORK_OFF},
+    # The network learning, the robust bound Delta_hat held at zero (chi e2 stays).
+    'rnn_only': {'controller': 'rnn', 'rnn.eta_delta': 0.0},
+    # The previous default: the paper's error-driven observer at slow rates (eta 0.3), the warm
+    # start, and the lead on the reference jerk learnt from e2.
+    'rnn_error': {'controller': 'rnn', **_ERROR_TRAINED, 'rnn.eta_v': 0.3},
     # The default without the thrust-effectiveness estimate (the law trusts its nominal mass),
-    # and the classical law with it (the shipped file's supervisor).
+    # and the classical law with it (the shipped file's supervisor, no integrator).
     'no_thrust_estimate': {'controller': 'rnn', 'thrust_estimate_time_constant': 0.0},
-    'classical_thrust_estimate': {'controller': 'classical'},
-    # The default with its adaptation rate fixed (no schedule on the measured attitude lag).
-    'no_lag_schedule': {'controller': 'rnn', 'adaptation_lag_reference': 0.0},
+    'classical_thrust_estimate': {'controller': 'classical', 'ki': [0.0] * 3},
     # The default without the phase lead on the feedback (the paper's law there).
     'no_lead': {'controller': 'rnn', **_NO_LEAD},
-    # The default without the adaptive lead on the reference jerk (the paper's feed-forward).
+    # The default without the lead on the reference jerk (the paper's feed-forward).
     'no_reference_lead': {'controller': 'rnn', 'reference_lead_rate': 0.0},
     # The paper's structure and rates as first shipped: K1 = 2, K2 = 3, chi = 1 on every axis,
     # eta_v = 5, eta_delta = 10, no per-axis scaling, no physical bound on Delta_hat, no
     # schedule of the rate, neither lead.
-    'rnn_delta': {'controller': 'rnn', 'k1': [2.0] * 3, 'k2': [3.0] * 3, 'chi': [1.0] * 3,
-                  'gamma': [1.0] * 3, 'rnn.eta_v': 5.0, 'rnn.eta_delta': 10.0,
-                  'rnn.delta_bound': 1.0e6, 'adaptation_lag_reference': 0.0, **_NO_LEADS},
+    'rnn_delta': {'controller': 'rnn', **_ERROR_TRAINED, 'k1': [2.0] * 3, 'k2': [3.0] * 3,
+                  'chi': [1.0] * 3, 'gamma': [1.0] * 3, 'rnn.eta_v': 5.0,
+                  'rnn.eta_delta': 10.0, 'rnn.delta_bound': 1.0e6,
+                  'adaptation_lag_reference': 0.0, **_NO_LEADS},
 }
 
 #: Simulated seconds of a flight; errors count from START_S on.
@@ -107,6 +118,9 @@ DELAYS = (0.0, 0.04)
 MOTOR_TIME_CONSTANTS = (0.0, 0.05)
 ROTOR_DRAG = (False, True)
 WINDS = (0.0, 2.85, 5.0)
+#: ETH's identification of an M100's attitude loop (natural frequency 7.07 rad/s, damping 1.0)
+#: with 40 ms of delay and the preset's 30 ms motor lag: grid A's last cells, in every wind.
+ETH_M100 = (7.07, 0.04, 0.03)
 #: name -> trajectory-node parameters over config/trajectory.yaml (the 20 s lemniscate).
 TRAJECTORIES = {
     'lemniscate_20s': {},
@@ -128,10 +142,12 @@ ACCEPTANCE_READINGS = {'acceptance': 'as the bars read',
 # -- cells -----------------------------------------------------------------------------------
 def grid_a():
     """Return the settings of grid A's cells (see the module docstring)."""
+    product = itertools.product(NATURAL_FREQUENCIES, DELAYS, MOTOR_TIME_CONSTANTS, ROTOR_DRAG,
+                                WINDS)
+    eth = [(ETH_M100[0], ETH_M100[1], ETH_M100[2], True, wind) for wind in WINDS]
     return [{'grid': 'A', 'trajectory': 'lemniscate_20s', 'natural_frequency': wn,
              'delay': delay, 'motor_time_constant': motor, 'rotor_drag': drag, 'wind': wind}
-            for wn, delay, motor, drag, wind in itertools.product(
-                NATURAL_FREQUENCIES, DELAYS, MOTOR_TIME_CONSTANTS, ROTOR_DRAG, WINDS)]
+            for wn, delay, motor, drag, wind in [*product, *eth]]
 
 
 def grid_b():

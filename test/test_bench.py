@@ -9,13 +9,16 @@ only on their labelled row, and a section that was not measured says so.
 import copy
 import json
 import math
+import os
 import pathlib
 import re
+import subprocess
 
 import pytest
 
 from quadrnn_ros.tools import bench, report
 from quadrnn_ros.tools.bench import common, runner
+from quadrnn_ros.tools.bench import machine as bench_machine
 from quadrnn_ros.tools.bench import matrix as bench_matrix
 
 # A number as the report prints it: not part of a word, a version string or a hash.
@@ -95,11 +98,27 @@ def test_report_names_machine_commit_and_date(quick_run):
     assert paths['out'].is_file() and paths['json'].is_file()
     machine = data['machine']
     assert machine['cpu_model'] and machine['cpu_model'] in markdown
-    assert re.fullmatch(r'[0-9a-f]{40}', machine['commit'])
-    assert machine['commit'] in markdown
+    # The commit: $QUADRNN_COMMIT, else git's HEAD of the package folder, else 'unknown' (a
+    # colcon build of a copy without git metadata); asked of git independently here.
+    expected = os.environ.get(bench_machine.COMMIT_VARIABLE, '').strip()
+    if not expected:
+        done = subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=common.PACKAGE_DIR,
+                              capture_output=True, text=True, check=False)
+        expected = done.stdout.strip() if done.returncode == 0 else 'unknown'
+    assert machine['commit'] == expected
+    assert expected == 'unknown' or re.fullmatch(r'[0-9a-f]{40}', expected)
+    assert f'`{machine["commit"]}`' in markdown
     assert machine['date'] in markdown
     assert 'quick' in markdown
     assert data['config']['quick'] is True
+
+
+def test_commit_comes_from_the_environment_without_git(monkeypatch, tmp_path):
+    monkeypatch.setattr(bench_machine, 'PACKAGE_DIR', str(tmp_path))  # not a git checkout
+    monkeypatch.delenv(bench_machine.COMMIT_VARIABLE, raising=False)
+    assert bench_machine.commit() == 'unknown'
+    monkeypatch.setenv(bench_machine.COMMIT_VARIABLE, 'f' * 40)
+    assert bench_machine.commit() == 'f' * 40
 
 
 def test_every_table_number_comes_from_the_json(quick_run):

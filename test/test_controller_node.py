@@ -542,11 +542,24 @@ def test_configurations_outside_the_flight_envelope_are_refused_with_the_reason(
         assert not result.successful, name
         assert result.reason.startswith(name) and 'validated' in result.reason, result.reason
     assert controller.supervisor.config.rnn.eta_v == 0.3   # the shipped default, unchanged
-    # Explicitly allowed: accepted (with a warning naming what is not validated).
+    # The switch that would let them through is read-only: it cannot be turned on after start.
     result = set_atomically([Parameter('allow_unvalidated_gains', value=True),
                              Parameter('rnn.eta_v', value=30.0)])
-    assert result.successful
-    assert controller.supervisor.config.rnn.eta_v == 30.0
+    assert not result.successful and 'read-only' in result.reason, result.reason
+    result, = set_parameters([Parameter('allow_unvalidated_gains', value=True)])
+    assert not result.successful and 'read-only' in result.reason, result.reason
+    assert controller.get_parameter('allow_unvalidated_gains').value is False
+    assert controller.supervisor.config.rnn.eta_v == 0.3
+
+
+def test_unvalidated_gains_only_with_the_switch_given_at_start(rig):
+    # Explicitly allowed at launch: accepted (with a warning naming what is not validated).
+    rig = rig([Parameter('allow_unvalidated_gains', value=True),
+               Parameter('auto_enable', value=False)])
+    set_parameters, _ = _parameter_client(rig)
+    result, = set_parameters([Parameter('rnn.eta_v', value=30.0)])
+    assert result.successful, result.reason
+    assert rig.controller.supervisor.config.rnn.eta_v == 30.0
 
 
 def test_a_thrust_floor_above_hover_refuses_to_start(ros_context):

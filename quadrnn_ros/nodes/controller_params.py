@@ -152,8 +152,8 @@ PARAMETERS = {
                            'calls; 0 = no limit', (0.0, 60.0), False),
     'allow_unvalidated_gains': (False,
                                 'accept gains and learning rates outside the validated region '
-                                '(docs/safety.md) with a warning instead of refusing',
-                                None, False),
+                                '(docs/safety.md) with a warning instead of refusing; launch '
+                                'time only (read-only)', None, True),
     'setpoint_flag': (_D.flag,
                       'dji_sdk flag; must be HORIZONTAL_ANGLE | VERTICAL_THRUST (0x22 default: + '
                       'YAW_ANGLE | HORIZONTAL_BODY)', (0, 255), False),

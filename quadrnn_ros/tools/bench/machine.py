@@ -1,4 +1,9 @@
-"""The ``machine`` section: the CPU, the versions, the date and the git commit of a run."""
+"""The ``machine`` section: the CPU, the versions, the date and the git commit of a run.
+
+The commit is ``$QUADRNN_COMMIT`` when set (a build without git metadata, e.g. a colcon
+workspace made from an archive), else ``git rev-parse HEAD`` of the package's folder, else
+``'unknown'``.
+"""
 
 import datetime
 import importlib.metadata
@@ -18,6 +23,16 @@ def _git(*args):
     except (OSError, subprocess.SubprocessError):
         return None
     return done.stdout.rstrip('\n')  # keep the leading blanks of `git status --porcelain`
+
+
+#: Environment variable naming the commit of a copy that is not a git checkout.
+COMMIT_VARIABLE = 'QUADRNN_COMMIT'
+
+
+def commit():
+    """Return the commit of the code that runs: $QUADRNN_COMMIT, git's HEAD or 'unknown'."""
+    given = os.environ.get(COMMIT_VARIABLE, '').strip()
+    return given or _git('rev-parse', 'HEAD') or 'unknown'
 
 
 def _version(*distributions):
@@ -60,7 +75,7 @@ def measure_machine(own_outputs=()):
         'matplotlib': _version('matplotlib'),
         'platform': platform.platform(),
         'date': datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'),
-        'commit': _git('rev-parse', 'HEAD') or 'unknown',
+        'commit': commit(),
         'load_average_1min_at_start': os.getloadavg()[0],
         'commit_dirty': bool(dirty),
         'dirty_files': dirty,

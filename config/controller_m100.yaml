@@ -70,3 +70,16 @@ controller:
     odometry_topic: /quadrnn/odometry
     vehicle: m100
     model_error: 0.0
+    # Geofence around the local reference (our first-flight choice, docs/safety.md) and guards.
+    geofence:
+      enabled: true
+      ceiling: 10.0               # m, highest reference ENU z
+      floor: 1.0                  # m, lowest reference z while we fly (DJI's take-off: ~1.2 m)
+      radius: 15.0                # m, horizontal, around the local reference
+      hold_margin: 1.0            # m outside: hold at the nearest point inside
+      runaway_margin: 3.0         # m outside: runaway, DJI's brake (latched until re-armed)
+    guards:
+      frame_jump: 0.5             # m of position step the velocity does not explain
+      max_position_error: 3.0     # m, runaway after runaway_time
+      max_climb_error: 1.5        # m/s vertical velocity error, runaway after runaway_time
+      runaway_time: 0.3           # s

@@ -20,3 +20,8 @@ trajectory:
     frame_id: world
     path_points: 200
     min_altitude: 0.5         # m above the ground the whole path must keep
+    wait_for_start: false     # true: nothing is published until /trajectory/start (m100 launch)
+    join_speed: 0.5           # m/s, peak speed of the join to the path on start and resume
+    resume_ramp: 5.0          # s, the path speeds up from rest after a resume
+    position_topic: /dji_sdk/local_position  # the vehicle position the commands act from
+    position_timeout: 1.0     # s, largest age of that position

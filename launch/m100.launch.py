@@ -4,10 +4,11 @@ Runs on the Jazzy machine, on wall time (no simulator, no /clock). The bridge re
 share/quadrnn_ros/config/bridge.yaml (set ``host`` to the Manifold's address), the controller
 config/controller_m100.yaml (auto_enable false: enable it with /controller/enable once in the
 air) with ``state_timeout`` raised for the link, and the optional trajectory generator
-config/trajectory.yaml counted from its own start (``relative_start``). Bring-up order and checks:
-docs/deployment.md.
+config/trajectory.yaml, which publishes nothing until /trajectory/start (``wait_for_start``).
+Bring-up order, preflight and checks: docs/deployment.md.
 
-    ros2 launch quadrnn_ros m100.launch.py [state_timeout:=0.1] [trajectory:=false]
+    ros2 launch quadrnn_ros m100.launch.py host:=192.168.1.10 [port:=9090] \
+        [state_timeout:=0.1] [trajectory:=false]
 """
 
 import os
@@ -32,15 +33,23 @@ def generate_launch_description():
             description='controller state_timeout [s]: link latency + 2 position periods + '
                         'margin (docs/deployment.md)'),
         DeclareLaunchArgument(
+            'host', default_value='127.0.0.1',
+            description="rosbridge_server's host: the Manifold's address (bridge host)"),
+        DeclareLaunchArgument(
+            'port', default_value='9090', description="rosbridge_server's websocket port"),
+        DeclareLaunchArgument(
             'trajectory', default_value='true',
-            description='start the trajectory generator (config/trajectory.yaml)'),
+            description='start the trajectory generator (config/trajectory.yaml; it flies '
+                        'nothing until /trajectory/start)'),
         Node(package=PACKAGE, executable='bridge', name='bridge', output='screen',
-             parameters=[os.path.join(config_dir, 'bridge.yaml'), wall_time]),
+             parameters=[os.path.join(config_dir, 'bridge.yaml'), wall_time,
+                         {'host': LaunchConfiguration('host'),
+                          'port': LaunchConfiguration('port')}]),
         Node(package=PACKAGE, executable='controller', name='controller', output='screen',
              parameters=[os.path.join(config_dir, 'controller_m100.yaml'), wall_time,
                          {'state_timeout': LaunchConfiguration('state_timeout')}]),
         Node(package=PACKAGE, executable='trajectory', name='trajectory', output='screen',
              condition=IfCondition(LaunchConfiguration('trajectory')),
              parameters=[os.path.join(config_dir, 'trajectory.yaml'), wall_time,
-                         {'relative_start': True}]),
+                         {'relative_start': True, 'wait_for_start': True}]),
     ])

@@ -662,7 +662,7 @@ def test_m100_launch_file_starts_bridge_controller_and_trajectory(monkeypatch):
     actions = namespace['generate_launch_description']()
     arguments = {a.args[0]: a.kwargs for a in actions if 'executable' not in a.kwargs}
     nodes = {a.kwargs['executable']: a.kwargs for a in actions if 'executable' in a.kwargs}
-    assert set(arguments) == {'state_timeout', 'trajectory'}
+    assert set(arguments) == {'state_timeout', 'trajectory', 'host', 'port'}
     assert float(arguments['state_timeout']['default_value']) == 0.1
     assert set(nodes) == {'bridge', 'controller', 'trajectory'}
     setup = (repo / 'setup.py').read_text(encoding='utf-8')
@@ -677,7 +677,11 @@ def test_m100_launch_file_starts_bridge_controller_and_trajectory(monkeypatch):
     state_timeout = nodes['controller']['parameters'][2]['state_timeout']
     assert state_timeout.args == ('state_timeout',)
     assert 'state_timeout' in controller_node.PARAMETERS
-    assert nodes['trajectory']['parameters'][2] == {'relative_start': True}
+    # No path flies by itself on the drone: the trajectory waits for /trajectory/start.
+    assert nodes['trajectory']['parameters'][2] == {'relative_start': True,
+                                                    'wait_for_start': True}
+    link = nodes['bridge']['parameters'][2]
+    assert link['host'].args == ('host',) and link['port'].args == ('port',)
     assert nodes['trajectory']['condition'].args[0].args == ('trajectory',)
     # Every key of config/bridge.yaml is a bridge parameter.
     import yaml

@@ -74,6 +74,15 @@ class ReferenceShaper:
         self._last_command = None       # (t, position, velocity) of the last commanded ref
         self._hover = None              # (position, yaw) held without any reference
         self._plausible_cache = (None, False)   # (last Reference seen, its verdict)
+        # Safety hooks (quadrnn_ros.control.geofence, guards): the fence every command is
+        # clamped into (None: none), a point held instead of any reference, the last clamp.
+        self.fence = config.fence if config.fence.enabled else None
+        self.hold_point = None
+        self.clamped = False
+
+    def last_command(self):
+        """Return (position, velocity) [m], [m/s] ENU of the last command, or None."""
+        return None if self._last_command is None else self._last_command[1:]
 
     def engage(self, t, position, yaw, reference):
         """Start (or resume) at the measured ``position`` [m] and ``yaw`` [rad]: ramp from it."""
@@ -85,6 +94,8 @@ class ReferenceShaper:
     def target(self, t, reference):
         """Return (_Target at t, source, age) from the latest reference sample."""
         cfg = self.config
+        if self.hold_point is not None:
+            return Target(self.hold_point, _ZERO3, _ZERO3, self._hover[1], 0.0), 'hold', math.nan
         if reference is not None and self.plausible(reference.value):
             stamp = finite_stamp(reference)
             if stamp is not None:
@@ -148,7 +159,12 @@ class ReferenceShaper:
         ramping = bool(np.any(self._offset != 0.0))
         position = target.position + self._offset
         velocity = target.velocity + (ramp_velocity if ramping else 0.0)
+        acceleration = target.acceleration
+        self.clamped = False
+        if self.fence is not None:
+            position, self.clamped = self.fence.clamp(position)
+            if self.clamped:    # at the fence: hold the point (no velocity out of it)
+                velocity, acceleration = _ZERO3, _ZERO3
         self._last_command = (t, position, velocity)
-        commanded = Target(position, velocity, target.acceleration, target.yaw,
-                           target.yaw_rate)
+        commanded = Target(position, velocity, acceleration, target.yaw, target.yaw_rate)
         return commanded, source, age, ramping

@@ -87,6 +87,7 @@ from quadrnn_ros.control.backstepping import PositionBackstepping
 from quadrnn_ros.control.bumpless import (  # noqa: F401 - WARM_START_MAX_SPEED, re-exported
     TiltSlew, warm_start, WARM_START_MAX_SPEED)
 from quadrnn_ros.control.contract import Limits
+from quadrnn_ros.control.guards import Guards
 from quadrnn_ros.control.pid import PIDPositionLaw
 from quadrnn_ros.control.reference_lead import ReferenceLead
 from quadrnn_ros.control.reference_shaper import ReferenceShaper
@@ -191,6 +192,8 @@ class OffboardSupervisor:
         self.attitude_lag = (AttitudeLag(lag if self.lag_schedule else ADAPTATION_LAG_REFERENCE)
                              if self.lag_schedule or self.reference_lead is not None else None)
         self._tilt_sent = None          # body (roll, pitch) [rad] of the last setpoint
+        self.guards = Guards(self.config.fence, self.config.guards)
+        self.frame_jumps = 0
 
     @staticmethod
     def _limits(nominal, config):
@@ -215,6 +218,7 @@ class OffboardSupervisor:
         enabled = bool(enabled)
         if enabled and not self.enabled:
             self._active = False
+            self.guards.reset()         # re-armed: latches cleared, the fence applies again
         self.enabled = enabled
         if not enabled:
             self._active = False
@@ -379,10 +383,32 @@ class OffboardSupervisor:
                 'or the acceleration and yaw-rate bounds): holding the hover point'
         if not self._active or self._failsafe:
             self._engage(t, position, velocity, euler, reference)
+        if self._guard(t, measurements, position, velocity, euler, diag):
+            return self._brake(diag, diag.guard)
         return self._fly(t, position, velocity, euler, reference, diag,
                          measurements.specific_force)
 
     # -- internals -------------------------------------------------------------------------
+    def _guard(self, t, measurements, position, velocity, euler, diag):
+        """Run the guards (:mod:`quadrnn_ros.control.guards`); return True for a runaway.
+
+        A frame jump holds at the measured position, ramp-free, with the fence suspended; a
+        vehicle outside the fence holds at the nearest point inside; both until cleared.
+        """
+        guards = self.guards
+        jump = guards.frame_jump(np.asarray(measurements.position.value, dtype=float),
+                                 np.asarray(measurements.velocity.value, dtype=float),
+                                 float(measurements.position.stamp))
+        if jump is not None and guards.frame_hold is None:
+            guards.frame_hold = position.copy()
+            self.frame_jumps += 1
+            self.shaper.hold_point = guards.frame_hold
+            self.shaper.engage(t, position, euler[2], None)
+        kind, diag.guard, point = guards.check(t, position, velocity, self.shaper.last_command())
+        self.shaper.hold_point = point
+        self.shaper.fence = self.config.fence if guards.fence_active else None
+        return kind == 'runaway'
+
     def _engage(self, t, position, velocity, euler, reference):
         """Start (or resume) flying: ramp from the measured position, law dt = 0."""
         self.shaper.engage(t, position, euler[2], reference)
@@ -448,6 +474,8 @@ class OffboardSupervisor:
         diag.uncertainty_estimate, diag.robust_term = cmd.d_hat, cmd.delta
         diag.thrust_vector, diag.reference_position = cmd.u_p, ref.position
         diag.reference_age = ref_age
+        if self.shaper.clamped:
+            diag.geofence = 'reference clamped to the geofence'
         observer = self.law.observer
         if observer is not None:
             max_abs = observer.max_abs_weight()

@@ -11,6 +11,8 @@ from typing import Optional
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.checks import number_in_range
 from quadrnn_ros.control.backstepping import PositionGains
+from quadrnn_ros.control.geofence import FenceConfig
+from quadrnn_ros.control.guards import GuardConfig
 from quadrnn_ros.control.rnn import RNNConfig
 
 #: Position-law kinds the supervisor can run.
@@ -122,6 +124,9 @@ class SupervisorConfig:
             (:meth:`OffboardSupervisor.request_reset`); 0 = no limit.
         tilt_slew_rate: largest rate [rad/s] of the roll and pitch commands after engagement
             or an observer reset, until they meet the law's (bumpless transfer).
+        fence: the geofence (:class:`~quadrnn_ros.control.geofence.FenceConfig`).
+        guards: the frame-jump and runaway thresholds
+            (:class:`~quadrnn_ros.control.guards.GuardConfig`).
 
     """
 
@@ -157,6 +162,8 @@ class SupervisorConfig:
     min_toggle_interval: float = 0.5
     min_reset_interval: float = 1.0
     tilt_slew_rate: float = 2.0
+    fence: FenceConfig = field(default_factory=FenceConfig)
+    guards: GuardConfig = field(default_factory=GuardConfig)
 
     def __post_init__(self):
         """Validate every field; raise ValueError naming the offending one."""

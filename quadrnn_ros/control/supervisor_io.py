@@ -83,6 +83,8 @@ class Diagnostics:
         nonfinite_rejected: number of ticks whose setpoint was non-finite and braked instead.
         observer_resets: number of times non-finite observer weights forced a reset.
         reference_rejected: why the latest reference was not used ('' when it was, or none).
+        geofence: '' or why the commanded reference was clamped to the geofence.
+        guard: '' or what a guard decided (hold outside the fence, frame jump, runaway).
 
     """
 
@@ -107,6 +109,8 @@ class Diagnostics:
     nonfinite_rejected: int = 0
     observer_resets: int = 0
     reference_rejected: str = ''
+    geofence: str = ''
+    guard: str = ''
 
 
 class StepResult(NamedTuple):

@@ -13,6 +13,8 @@ from quadrnn_ros.common import dji
 from quadrnn_ros.common.params import load_vehicle
 from quadrnn_ros.control import envelope
 from quadrnn_ros.control.backstepping import PositionGains
+from quadrnn_ros.control.geofence import FenceConfig
+from quadrnn_ros.control.guards import GuardConfig
 from quadrnn_ros.control.rnn import RNNConfig
 from quadrnn_ros.control.supervisor import OffboardSupervisor
 from quadrnn_ros.control.supervisor_config import CONTROLLER_KINDS, SupervisorConfig
@@ -189,6 +191,30 @@ PARAMETERS = {
     'model_error': (0.0,
                     "relative error of the controller's m, J, damping against the vehicle (-0.2: "
                     'nominal 20 % below it)', (-0.9, 1.0), True),
+    # The geofence and the guards (docs/safety.md): launch time only, like every safety switch.
+    'geofence.enabled': (_D.fence.enabled, 'clamp references into the geofence and hold or '
+                         'brake a vehicle outside it', None, True),
+    'geofence.ceiling': (_D.fence.ceiling, 'highest reference ENU z [m] (our first-flight '
+                         'default)', (0.5, 500.0), True),
+    'geofence.floor': (_D.fence.floor, 'lowest reference ENU z [m] while the controller flies '
+                       "(DJI's take-off and landing are not ours)", (-10.0, 100.0), True),
+    'geofence.radius': (_D.fence.radius, 'largest horizontal reference distance [m] from the '
+                        'local reference', (0.5, 5000.0), True),
+    'geofence.hold_margin': (_D.fence.hold_margin, 'a vehicle this far [m] outside the fence '
+                             'holds at the nearest point inside', (0.05, 100.0), True),
+    'geofence.runaway_margin': (_D.fence.runaway_margin, "a vehicle this far [m] outside the "
+                                "fence is a runaway (DJI's brake, latched)", (0.1, 200.0), True),
+    'guards.frame_jump': (_D.guards.frame_jump, 'position step [m] beyond the measured velocity '
+                          'that is a local-frame reset (hold in the new frame); 0 = off',
+                          (0.0, 100.0), True),
+    'guards.max_position_error': (_D.guards.max_position_error, 'position error [m] that is a '
+                                  'runaway after guards.runaway_time; 0 = off', (0.0, 100.0),
+                                  True),
+    'guards.max_climb_error': (_D.guards.max_climb_error, 'vertical velocity error [m/s] that '
+                               'is a runaway after guards.runaway_time; 0 = off', (0.0, 50.0),
+                               True),
+    'guards.runaway_time': (_D.guards.runaway_time, 'how long [s] an error must exceed its '
+                            'bound to be a runaway', (0.0, 5.0), True),
 }
 
 
@@ -247,7 +273,11 @@ def build_supervisor_config(values):
         status_timeout=values['status_timeout'] if values['status_timeout'] > 0.0 else None,
         max_state_tilt=math.radians(values['max_state_tilt_deg']),
         min_toggle_interval=values['min_toggle_interval'],
-        min_reset_interval=values['min_reset_interval'])
+        min_reset_interval=values['min_reset_interval'],
+        fence=FenceConfig(**{key: values['geofence.' + key] for key in (
+            'enabled', 'ceiling', 'floor', 'radius', 'hold_margin', 'runaway_margin')}),
+        guards=GuardConfig(**{key: values['guards.' + key] for key in (
+            'frame_jump', 'max_position_error', 'max_climb_error', 'runaway_time')}))
 
 
 def build_supervisor(values, nominal):

@@ -7,6 +7,14 @@ point stamped t on ``/quadrnn/reference`` (layout in
 is published once, and again after every accepted parameter change, as a latched
 (transient_local) ``nav_msgs/Path`` on ``/quadrnn/path``. See docs/interfaces.md.
 
+Mission commands (std_srvs/Trigger, each answered with its reason): ``~/start`` joins the path
+from the vehicle's position (``position_topic``) at up to ``join_speed``, ``~/hold`` freezes the
+reference at the vehicle's position, ``~/resume`` rejoins the path where hold left it,
+``~/stop`` hovers at the vehicle's position (start flies the path anew). With
+``wait_for_start`` (the real drone's launch) nothing is published until start; without it the
+path plays on the clock from the start (simulation), and the commands act on it all the same.
+Core: :class:`quadrnn_ros.common.mission.Mission`.
+
 Time base: the trajectory's time is the node clock in seconds, so ``start_time`` is a clock
 time (under use_sim_time, seconds of simulated time). With ``relative_start`` true it is counted
 from the node's first tick instead (for wall-clock use, where the clock reads ~1.7e9 s).
@@ -17,9 +25,11 @@ from the node's first tick instead (for wall-clock use, where the clock reads ~1
 import math
 
 from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path
 import numpy as np
 from quadrnn_ros.common import dji
+from quadrnn_ros.common.mission import Mission
 from quadrnn_ros.common.trajectory import make_trajectory
 from quadrnn_ros.control import envelope
 from quadrnn_ros.nodes import (apply_changes, conversions, declare_parameters, run_node,
@@ -27,7 +37,8 @@ from quadrnn_ros.nodes import (apply_changes, conversions, declare_parameters, r
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data, ReliabilityPolicy
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 NODE_NAME = 'trajectory'
@@ -66,6 +77,17 @@ PARAMETERS = {
     'min_altitude': (0.5, 'floor [m] above the ground (ENU z = 0) the whole path must keep: '
                      'altitude minus the vertical extent of the path (lemniscate) or the hover '
                      'z must be >= it', (-1000.0, 1000.0), False),
+    'wait_for_start': (False, 'publish nothing until ~/start (the real drone); false: the path '
+                       'plays on the clock from the start (simulation)', None, True),
+    'join_speed': (0.5, 'peak speed [m/s] of the join from the vehicle to the path on start and '
+                   'resume (the controller ramp_speed)', (0.05, 5.0), False),
+    'resume_ramp': (5.0, 'time [s] over which the path speeds up from rest after a resume',
+                    (0.0, 600.0), False),
+    'position_topic': (dji.TOPIC_LOCAL_POSITION, 'the vehicle position (geometry_msgs/'
+                       'PointStamped, ENU [m]) start, hold, resume and stop act from', None,
+                       True),
+    'position_timeout': (1.0, 'largest age [s] of the vehicle position a command acts from',
+                         (0.01, 60.0), False),
 }
 #: Poses sampled to find the lowest point of a path.
 _ALTITUDE_SAMPLES = 400
@@ -110,6 +132,11 @@ def lowest_altitude(trajectory):
     return float(trajectory.position[2])
 
 
+def _path_start(trajectory):
+    """Return the time [s] of a trajectory's start point (its start_time; 0 for a hover)."""
+    return float(getattr(trajectory, 'start_time', 0.0))
+
+
 class TrajectoryNode(Node):
     """The 'trajectory' node (see the module docstring and docs/interfaces.md)."""
 
@@ -136,6 +163,14 @@ class TrajectoryNode(Node):
             QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL),
             event_callbacks=no_events)
+        self.mission = Mission(self.trajectory, self._values['join_speed'],
+                               self._values['resume_ramp'], _path_start(self.trajectory),
+                               started=not self._values['wait_for_start'])
+        self._vehicle = None  # (position (3,) [m] ENU, node-clock time [s] of reception)
+        self.create_subscription(PointStamped, self._values['position_topic'],
+                                 self._on_position, qos_profile_sensor_data)
+        for command in ('start', 'hold', 'resume', 'stop'):
+            self.create_service(Trigger, f'~/{command}', self._command_handler(command))
         self.timer = self.create_timer(1.0 / self._values['rate'], self._on_tick)
         self.publish_path()
         self.get_logger().info(f'{self.trajectory!r} at {self._values["rate"]:g} Hz in frame '
@@ -164,8 +199,44 @@ class TrajectoryNode(Node):
         if not changed:
             return
         self.trajectory = build_trajectory(self._values)
+        self.mission.trajectory = self.trajectory
+        self.mission.path_start = _path_start(self.trajectory)
+        self.mission.join_speed = self._values['join_speed']
+        self.mission.resume_ramp = self._values['resume_ramp']
         self.publish_path()
         self.get_logger().info(f'trajectory changed: {self.trajectory!r}')
+
+    # -- mission commands -------------------------------------------------------------------
+    def _on_position(self, msg):
+        position = np.array([msg.point.x, msg.point.y, msg.point.z], dtype=float)
+        if np.isfinite(position).all():
+            self._vehicle = (position, self.get_clock().now().nanoseconds * 1e-9)
+
+    def vehicle_position(self, t):
+        """Return (position (3,) [m] ENU, None) of the vehicle at ``t`` [s], or (None, why)."""
+        if self._vehicle is None:
+            return None, f'no vehicle position on {self._values["position_topic"]} yet'
+        position, received = self._vehicle
+        age = t - received
+        if age > self._values['position_timeout']:
+            return None, f'vehicle position {age:.2f} s old'
+        return position, None
+
+    def _command_handler(self, command):
+        def handle(request, response):
+            t = self.get_clock().now().nanoseconds * 1e-9
+            position, problem = self.vehicle_position(t)
+            if problem is not None:
+                response.success, response.message = False, f'{command} refused: {problem}'
+            else:
+                response.success, response.message = getattr(self.mission, command)(
+                    self.trajectory_time(t), position)
+            if response.success:
+                self.get_logger().info(f'{command}: {response.message}')
+            else:
+                self.get_logger().warning(f'{command}: {response.message}')
+            return response
+        return handle
 
     # -- publication ------------------------------------------------------------------------
     @property
@@ -209,7 +280,9 @@ class TrajectoryNode(Node):
             return  # shutting down: publishers are no longer valid
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
-        reference = self.trajectory.sample(self.trajectory_time(t))
+        reference = self.mission.sample(self.trajectory_time(t))
+        if reference is None:
+            return  # waiting for ~/start: nothing moves
         msg = conversions.reference_to_msg(reference, 0.0, self.frame_id)
         msg.header.stamp = now.to_msg()
         self.reference_pub.publish(msg)

@@ -21,8 +21,9 @@ With ``--bring-up`` (``bring_up=True``) the vehicle starts on the ground (``star
 false, flight status 1) and the runner flies the M100 bring-up through the sim's services, as a
 user would on the drone: ``/dji_sdk/sdk_control_authority`` (true), ``/dji_sdk/set_local_pos_ref``,
 ``/dji_sdk/drone_task_control/takeoff`` (status 1 -> 2 -> 3 at ~1.2 m); the controller engages on
-status 3 by its own rules and ramps onto the reference; the flight phase starts when it is active
-and its ramp is over and lasts ``duration``; then ``/dji_sdk/drone_task_control/land`` (3 -> 4 ->
+status 3 by its own rules and holds where it is; once it is active and its ramp is over the runner
+calls ``/trajectory/start`` (the trajectory waits for it), the flight phase starts when the
+reference has joined the path and lasts ``duration``; then ``/dji_sdk/drone_task_control/land`` (3 -> 4 ->
 5 -> 1). Tracking metrics and plots cover the flight phase only; ``bring_up`` in the metrics gives
 the phase times and the flight statuses seen.
 
@@ -113,6 +114,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         overrides['sim']['start_in_air'] = False
         position = list(overrides['sim'].get('initial_position', [0.0, 0.0, 0.0]))
         overrides['sim']['initial_position'] = [float(position[0]), float(position[1]), 0.0]
+        overrides['trajectory']['wait_for_start'] = True   # the path flies on /trajectory/start
     files_of = {name: package_params_files(name, plant) for name in NODE_NAMES}
     use_local_ros()
     context = Context()
@@ -172,7 +174,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
             weights.sample(nodes['controller'], sim)
             if bring is not None:
                 now_s = sim.autopilot.time
-                bring.poll(now_s, sim, nodes['controller'])
+                bring.poll(now_s, sim, nodes['controller'], nodes['trajectory'])
                 limit = bring.times.get('flight_end_s', bring.times.get(
                     'takeoff_call_s', 0.0) + duration) + BRING_UP_LIMIT_S
                 if now_s > limit:

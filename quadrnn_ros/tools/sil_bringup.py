@@ -10,8 +10,9 @@ class BringUp:
 
     :meth:`poll` is called once per executor turn; ``phase`` goes 'calls' (authority, local
     reference, take-off, one after the other), 'climbing' (until flight status 3), 'engaging'
-    (until the controller is active and its ramp is over), 'flying' (``duration``), 'landing'
-    (until status 1), 'done'. Times are simulated seconds.
+    (until the controller is active and its ramp is over), 'starting' (``/trajectory/start``,
+    then until the trajectory has joined its path), 'flying' (``duration``), 'landing' (until
+    status 1), 'done'. Times are simulated seconds.
     """
 
     CALLS = ('authority', 'local_pos_ref', 'takeoff')
@@ -24,7 +25,8 @@ class BringUp:
             'authority': node.create_client(SetBool, dji.SERVICE_AUTHORITY),
             'local_pos_ref': node.create_client(Trigger, dji.SERVICE_LOCAL_POS_REF),
             'takeoff': node.create_client(Trigger, dji.SERVICE_TAKEOFF),
-            'land': node.create_client(Trigger, dji.SERVICE_LAND)}
+            'land': node.create_client(Trigger, dji.SERVICE_LAND),
+            'start': node.create_client(Trigger, '/trajectory/start')}
         self.duration = float(duration)
         self.phase = 'calls'
         self.times = {}
@@ -56,7 +58,7 @@ class BringUp:
         self._pending = None
         return response
 
-    def poll(self, t, sim, controller):
+    def poll(self, t, sim, controller, trajectory):
         """Advance the bring-up at simulated time ``t`` [s]; return the phase."""
         status = sim.tasks.status
         if not self.statuses or self.statuses[-1] != status:
@@ -77,6 +79,13 @@ class BringUp:
             result = controller.last_result
             if result is not None and result.diagnostics.mode == 'active' \
                     and not result.diagnostics.ramping:
+                self.times['engaged_s'] = t
+                self._call('start')
+                self.phase = 'starting'
+        elif self.phase == 'starting':
+            if self._pending is not None:
+                self._answered()
+            elif trajectory.mission.state == 'flying':
                 self.times['flight_start_s'] = t
                 self.phase = 'flying'
         elif self.phase == 'flying':

@@ -1,0 +1,123 @@
+"""Loss-of-control and frame-jump guards of the offboard supervisor, ROS-free and clock-free.
+
+:class:`Guards` looks at each tick's measured state (ENU [m], [m/s]) against the last
+commanded reference and the geofence (:mod:`quadrnn_ros.control.geofence`):
+
+* Frame jump: the measured position moves between two samples by more than ``frame_jump`` [m]
+  beyond what the measured velocity explains (a ``set_local_pos_ref`` in flight moves the local
+  origin; dji_sdk's velocity does not jump). The supervisor then holds where the vehicle is in
+  the new frame, with the fence (whose frame is gone) suspended, until re-armed (disable,
+  enable): it never flies the old reference offset.
+* Outside the fence by more than ``hold_margin``: hold at the nearest point inside.
+* Runaway (latched, DJI's brake until re-armed): outside the fence by more than
+  ``runaway_margin``, or a position error above ``max_position_error`` [m] or a vertical
+  velocity error above ``max_climb_error`` [m/s] for ``runaway_time`` [s] (e.g. a thrust map
+  far from the airframe's: the law's thrust no longer is what it asked for).
+"""
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+#: Longest gap [s] between two position samples over which a frame jump is looked for.
+MAX_SAMPLE_GAP = 0.5
+
+
+@dataclass(frozen=True)
+class GuardConfig:
+    """Thresholds of :class:`Guards` (0 turns a check off)."""
+
+    frame_jump: float = 0.5
+    max_position_error: float = 3.0
+    max_climb_error: float = 1.5
+    runaway_time: float = 0.3
+
+    def __post_init__(self):
+        """Validate: every threshold finite and >= 0."""
+        for name in ('frame_jump', 'max_position_error', 'max_climb_error', 'runaway_time'):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f'{name} must be a finite number >= 0, got {value}')
+            object.__setattr__(self, name, value)
+
+
+class Guards:
+    """The guards' state: the last position sample, the latches (see the module docstring).
+
+    Args:
+        fence: :class:`~quadrnn_ros.control.geofence.FenceConfig`.
+        config: :class:`GuardConfig`.
+
+    """
+
+    def __init__(self, fence, config):
+        """Start with nothing latched."""
+        self.fence = fence
+        self.config = config
+        self.reset()
+
+    def reset(self):
+        """Clear the latches and the history (re-arm: the supervisor's enable)."""
+        self.runaway = ''           # why DJI's brake is latched ('' none)
+        self.frame_hold = None      # the hold point [m] after a frame jump (new frame)
+        self._last = None           # (position, velocity, stamp) of the last position sample
+        self._excess_since = None   # tick time [s] the error first exceeded its bound
+
+    @property
+    def fence_active(self):
+        """True while the fence applies (enabled, and no frame jump since the re-arm)."""
+        return self.fence.enabled and self.frame_hold is None
+
+    def frame_jump(self, position, velocity, stamp):
+        """Return the unexplained step [m] of a new position sample (None: none, or no check)."""
+        last = self._last
+        self._last = (position, velocity, stamp)
+        if last is None or self.config.frame_jump <= 0.0 or not stamp > last[2]:
+            if last is not None and stamp == last[2]:
+                self._last = last
+            return None
+        dt = stamp - last[2]
+        if dt > MAX_SAMPLE_GAP:
+            return None     # too long ago to tell a jump from a flight
+        step = position - last[0] - 0.5 * (velocity + last[1]) * dt
+        size = float(np.linalg.norm(step))
+        return size if size > self.config.frame_jump else None
+
+    def check(self, t, position, velocity, command):
+        """Return (kind, reason, hold point): kind '', 'hold' or 'runaway'.
+
+        ``command``: (position, velocity) [m], [m/s] ENU of the last commanded reference, or
+        None. A runaway latches (:attr:`runaway`) until :meth:`reset`.
+        """
+        if self.runaway:
+            return 'runaway', self.runaway, None
+        if self.frame_hold is not None:
+            return 'hold', 'frame jump: holding in the new frame (fence suspended)', \
+                self.frame_hold
+        cfg = self.config
+        outside = self.fence.outside(position) if self.fence_active else 0.0
+        if outside > self.fence.runaway_margin:
+            self.runaway = f'runaway: {outside:.1f} m outside the geofence'
+            return 'runaway', self.runaway, None
+        excess = ''
+        if command is not None:
+            error = float(np.linalg.norm(position - command[0]))
+            climb = abs(float(velocity[2] - command[1][2]))
+            if cfg.max_position_error > 0.0 and error > cfg.max_position_error:
+                excess = f'position error {error:.1f} m > {cfg.max_position_error:g} m'
+            elif cfg.max_climb_error > 0.0 and climb > cfg.max_climb_error:
+                excess = (f'vertical velocity error {climb:.1f} m/s > '
+                          f'{cfg.max_climb_error:g} m/s')
+        if excess:
+            if self._excess_since is None:
+                self._excess_since = t
+            if t - self._excess_since >= cfg.runaway_time - 1e-9:
+                self.runaway = f'runaway: {excess} for {t - self._excess_since:.2f} s'
+                return 'runaway', self.runaway, None
+        else:
+            self._excess_since = None
+        if outside > self.fence.hold_margin:
+            point, _ = self.fence.clamp(position)
+            return 'hold', f'vehicle {outside:.1f} m outside the geofence: holding inside', point
+        return '', '', None

@@ -589,6 +589,9 @@ def test_bring_up_sequence_through_the_services(bridged):
     assert b.call(Trigger, dji.SERVICE_TAKEOFF, Trigger.Request()).success
     b.wait_for(lambda: status[-1] == dji.STATUS_IN_AIR, 20, 'in air')
     assert dji.STATUS_TAKING_OFF in status and positions[-1] > 1.0
+    # In the air the bridge does not pass set_local_pos_ref on (dji_sdk would move the origin).
+    moved = b.call(Trigger, dji.SERVICE_LOCAL_POS_REF, Trigger.Request())
+    assert not moved.success and 'only on the ground' in moved.message
     assert b.call(Trigger, '/bridge/land', Trigger.Request()).success
     b.wait_for(lambda: status[-1] == dji.STATUS_ON_GROUND, 20, 'landed')
     assert dji.STATUS_LANDING in status and dji.STATUS_FINISHING_LANDING in status

@@ -440,6 +440,11 @@ def test_bring_up_through_the_services_and_topics_from_the_ground(ros_context):
     spin_until(executor, lambda: ground.statuses[-1] == dji.STATUS_IN_AIR, timeout=30.0)
     assert ground.statuses == [1, 2, 3]
     assert ground.positions[-1].point.z == pytest.approx(1.15, abs=0.1)
+    # In the air the local origin stays where it is: refused, with the reason.
+    origin = sim.tasks.local_ref.copy()
+    moved = call(executor, ground, Trigger, dji.SERVICE_LOCAL_POS_REF, Trigger.Request())
+    assert not moved.success and 'only on the ground' in moved.message
+    assert (sim.tasks.local_ref == origin).all()
     flown = sim.tasks.counts['setpoints_flown']
     spin_until(executor, lambda: sim.tasks.counts['setpoints_flown'] > flown + 10, timeout=10.0)
     assert call(executor, ground, Trigger, dji.SERVICE_LAND, Trigger.Request()).success

@@ -10,9 +10,10 @@ commanded reference and the geofence (:mod:`quadrnn_ros.control.geofence`):
   enable): it never flies the old reference offset.
 * Outside the fence by more than ``hold_margin``: hold at the nearest point inside.
 * Runaway (latched, DJI's brake until re-armed): outside the fence by more than
-  ``runaway_margin``, or a position error above ``max_position_error`` [m] or a vertical
-  velocity error above ``max_climb_error`` [m/s] for ``runaway_time`` [s] (e.g. a thrust map
-  far from the airframe's: the law's thrust no longer is what it asked for).
+  ``runaway_margin``, or a position error above ``max_position_error`` [m] growing (the
+  vehicle moving away from the command at over :data:`AWAY_SPEED`), or a vertical speed
+  above the commanded one by ``max_climb_error`` [m/s], for ``runaway_time`` [s] (e.g. a
+  thrust map far from the airframe's: the law's thrust no longer is what it asked for).
 """
 
 from dataclasses import dataclass
@@ -20,6 +21,8 @@ import math
 
 import numpy as np
 
+#: Speed [m/s] away from the commanded point above which a large position error is a runaway.
+AWAY_SPEED = 0.5
 #: Longest gap [s] between two position samples over which a frame jump is looked for.
 MAX_SAMPLE_GAP = 0.5
 
@@ -103,11 +106,15 @@ class Guards:
         excess = ''
         if command is not None:
             error = float(np.linalg.norm(position - command[0]))
-            climb = abs(float(velocity[2] - command[1][2]))
-            if cfg.max_position_error > 0.0 and error > cfg.max_position_error:
+            # Faster up or down than commanded (lagging behind a command is not a runaway).
+            climb = abs(float(velocity[2])) - abs(float(command[1][2]))
+            # Moving away from the command (a vehicle chasing a fast reference is not).
+            away = float(velocity @ (position - command[0])) / error if error > 0.0 else 0.0
+            if cfg.max_position_error > 0.0 and error > cfg.max_position_error \
+                    and away > AWAY_SPEED:
                 excess = f'position error {error:.1f} m > {cfg.max_position_error:g} m'
             elif cfg.max_climb_error > 0.0 and climb > cfg.max_climb_error:
-                excess = (f'vertical velocity error {climb:.1f} m/s > '
+                excess = (f'vertical speed {climb:.1f} m/s beyond the command > '
                           f'{cfg.max_climb_error:g} m/s')
         if excess:
             if self._excess_since is None:

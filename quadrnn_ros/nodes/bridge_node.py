@@ -263,6 +263,8 @@ class BridgeNode(Node):
         self._pubs[entry.topic].publish(fill_message(entry.ros_type, fields))
         with self._lock:
             self.received[entry.key] += 1
+        if entry.key == 'flight_status':
+            self.flight_status = fields['data']   # set_local_pos_ref is refused unless 1
 
     # -- clock ------------------------------------------------------------------------------------
     def _on_time_sync(self):
@@ -376,6 +378,16 @@ class BridgeNode(Node):
         return response
 
     def _on_local_pos_ref(self, request, response):
+        status = getattr(self, 'flight_status', None)
+        if status != dji.STATUS_ON_GROUND:
+            # dji_sdk moves the local origin in flight too: the controller would fly its
+            # reference offset by the move (a climb of the height flown).
+            name = dji.FLIGHT_STATUS_NAMES.get(status, 'unknown')
+            response.success = False
+            response.message = (f'refused: flight status {status} ({name}); set_local_pos_ref '
+                                'moves the local origin, only on the ground (status 1)')
+            self.get_logger().warning(response.message)
+            return response
         ok, text = self.call_dji(rosbridge.SERVICE_LOCAL_POS_REF, {},
                                  'set the local position reference')
         if not ok:

@@ -135,3 +135,57 @@ def test_sil_a_thrust_map_fault_that_climbs_is_braked_below_the_ceiling():
     assert flight.position[:, 2].max() < FENCE.ceiling
     after = flight.time > seen['runaway'] + 3.0
     assert np.abs(flight.velocity[after, 2]).max() < 0.3   # DJI's brake holds it
+
+
+def test_a_vehicle_outside_the_fence_holds_at_the_nearest_point_inside():
+    supervisor = make(require_in_air=False, fence=FENCE, guards=GuardConfig())
+    supervisor.enable()
+    plant = Plant(position=(0.0, 0.0, 12.0))     # 2 m above the ceiling (a gust, a climb)
+    hover = Hover((0.0, 0.0, 2.0)).sample(0.0)
+    diags = fly(supervisor, plant, lambda t: Sample(hover, t), 6.0)
+    assert 'outside the geofence: holding inside' in diags[0].guard
+    # Ramped in from where it is (no 2 m step), towards the ceiling.
+    assert diags[0].reference_position[2] == pytest.approx(12.0, abs=0.05)
+    holding = [d.reference_position[2] for d in diags if 'holding inside' in d.guard]
+    assert min(holding) >= FENCE.ceiling - 1e-9 and np.all(np.diff(holding) <= 1e-9)
+    assert all(d.mode != MODE_FAILSAFE for d in diags)
+    # Back inside the margin the hold ends and the (clamped) reference is flown again.
+    assert diags[-1].guard == '' and plant.state.position[2] < FENCE.ceiling + FENCE.hold_margin
+
+
+@pytest.mark.ros
+def test_sil_a_reference_above_the_ceiling_is_flown_to_the_ceiling_only():
+    seen = {'geofence': 0}
+
+    def hook(nodes):
+        result = nodes['controller'].last_result
+        if result is not None and result.diagnostics.geofence:
+            seen['geofence'] += 1
+
+    # 11.5 m up (the runner stops a flight more than 10 m from its reference).
+    flight = sil.fly({'trajectory': {'shape': 'hover', 'position': [0.0, 0.0, 11.5]},
+                      'controller': {'ramp_speed': 2.0}}, 10.0, 1, hook=hook)
+    assert seen['geofence'] > 100
+    assert flight.position[:, 2].max() < FENCE.ceiling + 0.3
+    assert flight.position[-1, 2] > FENCE.ceiling - 0.3
+
+
+@pytest.mark.ros
+def test_sil_a_local_origin_reset_in_flight_holds_within_30_cm_without_a_climb():
+    seen = {}
+
+    def hook(nodes):
+        sim = nodes['sim']
+        if 'reset' not in seen and sim.autopilot.time >= 4.0:
+            # What dji_sdk does on set_local_pos_ref in flight (the sim's service refuses it):
+            # the local origin moves to the vehicle, 2 m up and 1.4 m aside of the reference.
+            assert sim.tasks.set_local_pos_ref().success
+            seen['reset'] = sim.autopilot.time
+
+    flight = sil.fly({'trajectory': {'shape': 'hover', 'position': [1.0, -1.0, 2.0]},
+                      'sim': {'initial_position': [1.0, -1.0, 2.0]}}, 10.0, 1, hook=hook)
+    at_reset = flight.position[np.searchsorted(flight.time, seen['reset'])]
+    after = flight.time >= seen['reset']
+    distance = np.linalg.norm(flight.position[after] - at_reset, axis=1)
+    assert distance.max() < 0.3
+    assert flight.position[after, 2].max() - at_reset[2] < 0.3     # no climb

@@ -80,6 +80,20 @@ class ReferenceShaper:
         self.hold_point = None
         self.clamped = False
 
+    def _fenced(self, target):
+        """Return ``target`` clamped into the fence (zero velocity there); set ``clamped``.
+
+        Clamped before the ramp: from inside the (convex) fence the ramp's straight line stays
+        inside; from outside it ramps in to the nearest point, at ramp_speed.
+        """
+        self.clamped = False
+        if self.fence is None:
+            return target
+        position, self.clamped = self.fence.clamp(target.position)
+        if not self.clamped:
+            return target
+        return Target(position, _ZERO3, _ZERO3, target.yaw, target.yaw_rate)
+
     def last_command(self):
         """Return (position, velocity) [m], [m/s] ENU of the last command, or None."""
         return None if self._last_command is None else self._last_command[1:]
@@ -87,7 +101,7 @@ class ReferenceShaper:
     def engage(self, t, position, yaw, reference):
         """Start (or resume) at the measured ``position`` [m] and ``yaw`` [rad]: ramp from it."""
         self._hover = (position.copy(), float(yaw))
-        target, _, _ = self.target(t, reference)
+        target = self._fenced(self.target(t, reference)[0])
         self._offset = position - target.position
         self._last_command = None
 
@@ -136,6 +150,7 @@ class ReferenceShaper:
         """Apply the jump detector and the ramp offset to the target reference."""
         cfg = self.config
         target, source, age = self.target(t, reference)
+        target = self._fenced(target)
         if self._last_command is not None:
             last_t, last_position, last_velocity = self._last_command
             dt = max(0.0, t - last_t)
@@ -159,12 +174,7 @@ class ReferenceShaper:
         ramping = bool(np.any(self._offset != 0.0))
         position = target.position + self._offset
         velocity = target.velocity + (ramp_velocity if ramping else 0.0)
-        acceleration = target.acceleration
-        self.clamped = False
-        if self.fence is not None:
-            position, self.clamped = self.fence.clamp(position)
-            if self.clamped:    # at the fence: hold the point (no velocity out of it)
-                velocity, acceleration = _ZERO3, _ZERO3
         self._last_command = (t, position, velocity)
-        commanded = Target(position, velocity, acceleration, target.yaw, target.yaw_rate)
+        commanded = Target(position, velocity, target.acceleration, target.yaw,
+                           target.yaw_rate)
         return commanded, source, age, ramping

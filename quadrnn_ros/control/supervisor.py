@@ -403,9 +403,14 @@ class OffboardSupervisor:
             guards.frame_hold = position.copy()
             self.frame_jumps += 1
             self.shaper.hold_point = guards.frame_hold
+            self.shaper.fence = None        # the fence's frame is gone
             self.shaper.engage(t, position, euler[2], None)
         kind, diag.guard, point = guards.check(t, position, velocity, self.shaper.last_command())
-        self.shaper.hold_point = point
+        if point is None:
+            self.shaper.hold_point = None
+        elif self.shaper.hold_point is None:    # a new hold: ramp to it from here
+            self.shaper.hold_point = point
+            self.shaper.engage(t, position, euler[2], None)
         self.shaper.fence = self.config.fence if guards.fence_active else None
         return kind == 'runaway'
 

@@ -301,6 +301,10 @@ class ControllerNode(Node):
         if diag.reference_rejected:
             self.get_logger().warning(f'reference dropped: {diag.reference_rejected}',
                                       throttle_duration_sec=1.0)
+        if diag.geofence:
+            self.get_logger().warning(f'geofence: {diag.geofence}', throttle_duration_sec=1.0)
+        if diag.guard:
+            self.get_logger().warning(f'guard: {diag.guard}', throttle_duration_sec=1.0)
 
     def _check_clock(self, t):
         """Warn once when the state stamps and the node clock disagree by > CLOCK_MISMATCH."""
@@ -370,6 +374,9 @@ class ControllerNode(Node):
             'compute_max_ms': f'{1e3 * self._compute_max:.3f}',
             'rc_mode': self.rc_mode,
             'gps_health': str(self.supervisor.gps_health),
+            'geofence': ('' if result is None else result.diagnostics.geofence) or 'inside',
+            'guard': ('' if result is None else result.diagnostics.guard) or 'none',
+            'frame_jumps': str(self.supervisor.frame_jumps),
         }
         observer = self.supervisor.observer
         if observer is not None:

@@ -202,7 +202,7 @@ PARAMETERS = {
                         'local reference', (0.5, 5000.0), True),
     'geofence.hold_margin': (_D.fence.hold_margin, 'a vehicle this far [m] outside the fence '
                              'holds at the nearest point inside', (0.05, 100.0), True),
-    'geofence.runaway_margin': (_D.fence.runaway_margin, "a vehicle this far [m] outside the "
+    'geofence.runaway_margin': (_D.fence.runaway_margin, 'a vehicle this far [m] outside the '
                                 "fence is a runaway (DJI's brake, latched)", (0.1, 200.0), True),
     'guards.frame_jump': (_D.guards.frame_jump, 'position step [m] beyond the measured velocity '
                           'that is a local-frame reset (hold in the new frame); 0 = off',

@@ -24,8 +24,7 @@ from the node's first tick instead (for wall-clock use, where the clock reads ~1
 
 import math
 
-from geometry_msgs.msg import PoseStamped
-from geometry_msgs.msg import PointStamped
+from geometry_msgs.msg import PointStamped, PoseStamped
 from nav_msgs.msg import Path
 import numpy as np
 from quadrnn_ros.common import dji
@@ -37,7 +36,7 @@ from quadrnn_ros.nodes import (apply_changes, conversions, declare_parameters, r
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 

@@ -21,10 +21,10 @@ With ``--bring-up`` (``bring_up=True``) the vehicle starts on the ground (``star
 false, flight status 1) and the runner flies the M100 bring-up through the sim's services, as a
 user would on the drone: ``/dji_sdk/sdk_control_authority`` (true), ``/dji_sdk/set_local_pos_ref``,
 ``/dji_sdk/drone_task_control/takeoff`` (status 1 -> 2 -> 3 at ~1.2 m); the controller engages on
-status 3 by its own rules and holds where it is; once it is active and its ramp is over the runner
-calls ``/trajectory/start`` (the trajectory waits for it), the flight phase starts when the
-reference has joined the path and lasts ``duration``; then ``/dji_sdk/drone_task_control/land`` (3 -> 4 ->
-5 -> 1). Tracking metrics and plots cover the flight phase only; ``bring_up`` in the metrics gives
+status 3 by its own rules and holds where it is; once it is active and its ramp is over the
+runner calls ``/trajectory/start`` (the trajectory waits for it), the flight phase starts when
+the reference has joined the path and lasts ``duration``; then
+``/dji_sdk/drone_task_control/land`` (3 -> 4 -> 5 -> 1). Tracking metrics and plots cover the flight phase only; ``bring_up`` in the metrics gives
 the phase times and the flight statuses seen.
 
 The metrics pair the ground truth with the reference of the same stamp (every 20 ms) and are the

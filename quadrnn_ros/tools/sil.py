@@ -24,8 +24,9 @@ user would on the drone: ``/dji_sdk/sdk_control_authority`` (true), ``/dji_sdk/s
 status 3 by its own rules and holds where it is; once it is active and its ramp is over the
 runner calls ``/trajectory/start`` (the trajectory waits for it), the flight phase starts when
 the reference has joined the path and lasts ``duration``; then
-``/dji_sdk/drone_task_control/land`` (3 -> 4 -> 5 -> 1). Tracking metrics and plots cover the flight phase only; ``bring_up`` in the metrics gives
-the phase times and the flight statuses seen.
+``/dji_sdk/drone_task_control/land`` (3 -> 4 -> 5 -> 1). Tracking metrics and plots cover the
+flight phase only; ``bring_up`` in the metrics gives the phase times and the flight statuses
+seen.
 
 The metrics pair the ground truth with the reference of the same stamp (every 20 ms) and are the
 keys of ``evaluate`` (:func:`quadrnn_ros.tools.metrics.tracking_metrics`) plus ``wall_s`` and

@@ -5,7 +5,7 @@ import pytest
 from quadrnn_ros.common import dji
 from quadrnn_ros.common.trajectory import Hover, Reference
 from quadrnn_ros.control.geofence import FenceConfig
-from quadrnn_ros.control.guards import GuardConfig
+from quadrnn_ros.control.guards import GuardConfig, Guards
 from quadrnn_ros.control.supervisor import MODE_FAILSAFE, Sample
 from quadrnn_ros.tools import sil
 from rclpy.parameter import Parameter
@@ -189,3 +189,15 @@ def test_sil_a_local_origin_reset_in_flight_holds_within_30_cm_without_a_climb()
     distance = np.linalg.norm(flight.position[after] - at_reset, axis=1)
     assert distance.max() < 0.3
     assert flight.position[after, 2].max() - at_reset[2] < 0.3     # no climb
+
+
+def test_a_stuck_position_that_moves_again_is_not_a_frame_jump():
+    guards = Guards(FENCE, GuardConfig())
+    velocity = np.array([1.0, 0.0, 0.0])
+    assert guards.frame_jump(np.array([0.0, 0.0, 2.0]), velocity, 0.0) is None
+    for k in range(1, 20):      # stuck for 0.38 s while the vehicle flies at 1 m/s
+        assert guards.frame_jump(np.array([0.0, 0.0, 2.0]), velocity, 0.02 * k) is None
+    assert guards.frame_jump(np.array([0.4, 0.0, 2.0]), velocity, 0.4) is None
+    # A real jump: 2 m down in one sample, the velocity level.
+    jump = guards.frame_jump(np.array([0.42, 0.0, 0.0]), velocity, 0.42)
+    assert jump == pytest.approx(2.0, abs=1e-9)

@@ -75,10 +75,12 @@ class Guards:
     def frame_jump(self, position, velocity, stamp):
         """Return the unexplained step [m] of a new position sample (None: none, or no check)."""
         last = self._last
+        if last is not None and (not stamp > last[2] or np.array_equal(position, last[0])):
+            # The same sample again, or a repeated value (a stuck sensor): compare the next
+            # change with the last change, over the whole time it took.
+            return None
         self._last = (position, velocity, stamp)
-        if last is None or self.config.frame_jump <= 0.0 or not stamp > last[2]:
-            if last is not None and stamp == last[2]:
-                self._last = last
+        if last is None or self.config.frame_jump <= 0.0:
             return None
         dt = stamp - last[2]
         if dt > MAX_SAMPLE_GAP:

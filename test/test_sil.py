@@ -147,15 +147,17 @@ def test_bring_up_from_the_ground_takes_off_flies_and_lands_through_the_services
         < bring['flight_end_s'] < bring['landed_s']
     assert bring['in_air_s'] < 3.0  # DJI's take-off to ~1.2 m
     assert bring['landed_s'] - bring['flight_end_s'] < 8.0
-    # Metrics cover the flight phase only: after the take-off and the engagement ramp.
+    # Metrics cover the flight phase only: after the take-off, the engagement and the join.
     assert metrics['duration_s'] == pytest.approx(6.0, abs=0.03)
     assert flight.time[0] == pytest.approx(bring['flight_start_s'], abs=0.03)
     assert flight.time[-1] == pytest.approx(bring['flight_end_s'], abs=0.03)
-    # Realistic plant: the flight phase starts just after the engagement. Measured: these 6 s
-    # 7.7 / 4.6 / 2.8 cm; the demo's 40 s flight phase, seed 0, 8.3 / 5.1 / 6.1 cm, 5 seeds
-    # 8.3 / 7.5 / 6.6 cm; bound 1.2 x the latter.
+    # Realistic plant: the flight phase starts where /trajectory/start has joined the path, at
+    # its start point, so it holds the path's speed ramp from rest. Measured: these 6 s
+    # 9.0 / 9.2 / 2.9 cm; the demo's 40 s flight phase, seed 0, 9.0 / 9.2 / 5.8 cm (before the
+    # start command, scored from the engagement onto the moving path: 7.5 / 4.9 / 6.4 cm, 5 seeds
+    # 8.3 / 7.5 / 6.6 cm); bound 1.2 x the worst of these per axis.
     assert not metrics['diverged']
-    assert np.all(np.array(metrics['max_error_m']) <= 1.2 * np.array([0.083, 0.075, 0.066]))
+    assert np.all(np.array(metrics['max_error_m']) <= 1.2 * np.array([0.090, 0.092, 0.066]))
     assert metrics['failsafe_activations'] == 0 and metrics['setpoints_rejected'] == 0
     assert metrics['lockstep_timeouts'] == 0
     # The flight phase starts on the reference (2 m up), not on the take-off height.

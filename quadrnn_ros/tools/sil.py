@@ -203,7 +203,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         if bring is not None:
             since_ns = int(round(bring.times['flight_start_s'] * _NANO))
             end_ns = int(round(bring.times['flight_end_s'] * _NANO))
-        for _ in range(20):  # until the reference of the last instant reaches the recorder
+        for _ in range(50):  # until the reference of the last instant reaches the recorder
             if end_ns in recorder.reference or diverged_early:
                 break
             turn(executor)

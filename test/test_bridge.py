@@ -589,6 +589,9 @@ def test_bring_up_sequence_through_the_services(bridged):
     assert b.call(Trigger, dji.SERVICE_TAKEOFF, Trigger.Request()).success
     b.wait_for(lambda: status[-1] == dji.STATUS_IN_AIR, 20, 'in air')
     assert dji.STATUS_TAKING_OFF in status and positions[-1] > 1.0
+    # In the air the bridge does not pass set_local_pos_ref on (dji_sdk would move the origin).
+    moved = b.call(Trigger, dji.SERVICE_LOCAL_POS_REF, Trigger.Request())
+    assert not moved.success and 'only on the ground' in moved.message
     assert b.call(Trigger, '/bridge/land', Trigger.Request()).success
     b.wait_for(lambda: status[-1] == dji.STATUS_ON_GROUND, 20, 'landed')
     assert dji.STATUS_LANDING in status and dji.STATUS_FINISHING_LANDING in status
@@ -662,7 +665,7 @@ def test_m100_launch_file_starts_bridge_controller_and_trajectory(monkeypatch):
     actions = namespace['generate_launch_description']()
     arguments = {a.args[0]: a.kwargs for a in actions if 'executable' not in a.kwargs}
     nodes = {a.kwargs['executable']: a.kwargs for a in actions if 'executable' in a.kwargs}
-    assert set(arguments) == {'state_timeout', 'trajectory'}
+    assert set(arguments) == {'state_timeout', 'trajectory', 'host', 'port'}
     assert float(arguments['state_timeout']['default_value']) == 0.1
     assert set(nodes) == {'bridge', 'controller', 'trajectory'}
     setup = (repo / 'setup.py').read_text(encoding='utf-8')
@@ -677,7 +680,11 @@ def test_m100_launch_file_starts_bridge_controller_and_trajectory(monkeypatch):
     state_timeout = nodes['controller']['parameters'][2]['state_timeout']
     assert state_timeout.args == ('state_timeout',)
     assert 'state_timeout' in controller_node.PARAMETERS
-    assert nodes['trajectory']['parameters'][2] == {'relative_start': True}
+    # No path flies by itself on the drone: the trajectory waits for /trajectory/start.
+    assert nodes['trajectory']['parameters'][2] == {'relative_start': True,
+                                                    'wait_for_start': True}
+    link = nodes['bridge']['parameters'][2]
+    assert link['host'].args == ('host',) and link['port'].args == ('port',)
     assert nodes['trajectory']['condition'].args[0].args == ('trajectory',)
     # Every key of config/bridge.yaml is a bridge parameter.
     import yaml

@@ -74,17 +74,42 @@ class ReferenceShaper:
         self._last_command = None       # (t, position, velocity) of the last commanded ref
         self._hover = None              # (position, yaw) held without any reference
         self._plausible_cache = (None, False)   # (last Reference seen, its verdict)
+        # Safety hooks (quadrnn_ros.control.geofence, guards): the fence every command is
+        # clamped into (None: none), a point held instead of any reference, the last clamp.
+        self.fence = config.fence if config.fence.enabled else None
+        self.hold_point = None
+        self.clamped = False
+
+    def _fenced(self, target):
+        """Return ``target`` clamped into the fence (zero velocity there); set ``clamped``.
+
+        Clamped before the ramp: from inside the (convex) fence the ramp's straight line stays
+        inside; from outside it ramps in to the nearest point, at ramp_speed.
+        """
+        self.clamped = False
+        if self.fence is None:
+            return target
+        position, self.clamped = self.fence.clamp(target.position)
+        if not self.clamped:
+            return target
+        return Target(position, _ZERO3, _ZERO3, target.yaw, target.yaw_rate)
+
+    def last_command(self):
+        """Return (position, velocity) [m], [m/s] ENU of the last command, or None."""
+        return None if self._last_command is None else self._last_command[1:]
 
     def engage(self, t, position, yaw, reference):
         """Start (or resume) at the measured ``position`` [m] and ``yaw`` [rad]: ramp from it."""
         self._hover = (position.copy(), float(yaw))
-        target, _, _ = self.target(t, reference)
+        target = self._fenced(self.target(t, reference)[0])
         self._offset = position - target.position
         self._last_command = None
 
     def target(self, t, reference):
         """Return (_Target at t, source, age) from the latest reference sample."""
         cfg = self.config
+        if self.hold_point is not None:
+            return Target(self.hold_point, _ZERO3, _ZERO3, self._hover[1], 0.0), 'hold', math.nan
         if reference is not None and self.plausible(reference.value):
             stamp = finite_stamp(reference)
             if stamp is not None:
@@ -125,6 +150,7 @@ class ReferenceShaper:
         """Apply the jump detector and the ramp offset to the target reference."""
         cfg = self.config
         target, source, age = self.target(t, reference)
+        target = self._fenced(target)
         if self._last_command is not None:
             last_t, last_position, last_velocity = self._last_command
             dt = max(0.0, t - last_t)

@@ -12,9 +12,9 @@ bridge:
     time_sync_period: 1.0         # s between /rosapi/get_time clock samples
     time_sync_window: 8           # samples kept; the shortest round trip is used
     stamp_source: manifold        # manifold (ROS 1 stamp + clock offset) | arrival
-    link_timeout: 0.5             # s of silence before the link is dropped and reconnected
+    link_timeout: 0.5             # s without telemetry: link down, dropped and reconnected
     reconnect_initial_delay: 0.1  # s, doubles per attempt
-    reconnect_max_delay: 2.0      # s
+    reconnect_max_delay: 0.5      # s
     max_message_bytes: 1000000    # larger rosbridge messages are dropped
     diagnostics_period: 1.0       # s
     log_period: 5.0               # s between two logs of one kind of dropped message

@@ -22,6 +22,10 @@ probe node. Measured, after a warm-up:
   offset error taken out the same way.
 * **direct ROS 2** (for comparison, no bridge): a publisher process sends a stamped
   ``PointStamped`` at 50 Hz to the same probe: the floor that rclpy and DDS set.
+* **stale state**: at each 50 Hz setpoint tick the age of the newest ``local_position`` (now
+  minus its stamp, offset error out) is what the controller checks: the ticks at which it is
+  over :data:`STALE_LIMITS_S` (the controller's default of 3 control periods, and the m100
+  launch's ``state_timeout``) are the brakes a controller would have made.
 
 Every row gives median, p99 and max [ms] and the number of messages. With no injected latency
 this is what the bridge adds on this machine (JSON, the websocket, the bridge's conversion and
@@ -44,6 +48,8 @@ SETPOINT_RATE = 50.0
 WARMUP_S = 2.0
 #: The server's Manifold clock offset [s] (rosbridge_server.M100's default).
 SERVER_CLOCK_OFFSET_S = -1234.5
+#: State ages [s] counted as stale: the controller's default (3 control periods), the m100's.
+STALE_LIMITS_S = (0.06, 0.1)
 
 DIRECT_PUBLISHER = """
 import rclpy
@@ -102,6 +108,8 @@ def measure(duration=20.0, progress=None):
     lock = threading.Lock()
     arrivals = {'telemetry': [], 'local_position': [], 'direct': []}  # (arrival, age) [ns]
     offsets = []  # (time [ns], estimated offset [ns]) from /diagnostics
+    newest = [None]  # stamp [ns] of the newest local_position
+    ticks = []  # (time [ns], stamp of the newest local_position [ns]) at each setpoint tick
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
     def record(keys):
@@ -111,6 +119,8 @@ def measure(duration=20.0, progress=None):
             with lock:
                 for key in keys:
                     arrivals[key].append((now, now - stamp))
+                if 'local_position' in keys:
+                    newest[0] = stamp if newest[0] is None else max(newest[0], stamp)
         return callback
 
     for msg_type, topic, keys in (
@@ -138,6 +148,8 @@ def measure(duration=20.0, progress=None):
         msg.header.stamp.sec, msg.header.stamp.nanosec = now // 1_000_000_000, now % 1_000_000_000
         setpoints.publish(msg)
         sent[0] += 1
+        if newest[0] is not None:
+            ticks.append((now, newest[0]))
 
     node.create_timer(1.0 / SETPOINT_RATE, send_setpoint)
     executor = SingleThreadedExecutor(context=context)
@@ -179,6 +191,8 @@ def measure(duration=20.0, progress=None):
         telemetry = {key: [age + error if key != 'direct' else age
                            for t, age in values if t >= start_ns]
                      for key, values in arrivals.items()}
+    ages = np.array([now - stamp + error for now, stamp in ticks if now >= start_ns]) * 1e-9
+    stale = {f'{limit:g}': int(np.sum(ages >= limit)) for limit in STALE_LIMITS_S}
     # Setpoints: drop those the server read before the warm-up ended.
     setpoint_ages = [age - error for age in snapshot['setpoint_ages_ns'][skipped:]]
     rows = [
@@ -202,6 +216,7 @@ def measure(duration=20.0, progress=None):
                  f'{WARMUP_S:g} s of warm-up discarded. On the drone add the network latency.'),
         'duration_s': float(duration), 'rows': rows,
         'clock_offset_error_ms': error * 1e-6,
+        'stale_state_ticks': stale, 'state_ticks': int(ages.size),
         'setpoints_sent': sent[0], 'load_average_1min_at_end': load,
         'script': 'test/bench_bridge.py',
     }
@@ -241,6 +256,9 @@ def main(argv=None):
         else:
             print(f"{row['label']}: {row['reason']}")
     print(f"clock offset error {section['clock_offset_error_ms']:.3f} ms")
+    stale = ', '.join(f'{count} over {limit} s' for limit, count in
+                      section['stale_state_ticks'].items())
+    print(f"stale state at {section['state_ticks']} controller ticks: {stale}")
     if args.json:
         merge(section, args.json, args.out)
         print(f'added the bridge section to {args.json} and rewrote {args.out}')

@@ -438,28 +438,48 @@ def test_telemetry_is_republished_restamped_into_the_local_clock(bridged):
     assert 0.0 < rates[-1] < 1000.0, rates
 
 
-@pytest.mark.ros
-def test_a_connection_that_opens_before_the_node_listens_is_still_taken(bridged, monkeypatch):
-    import roslibpy
+def _children(pid):
+    """Return the process ids whose parent is ``pid`` (Linux /proc)."""
+    from pathlib import Path
 
-    # roslibpy.Ros starts connecting in its constructor. Under load the link can open before
-    # the node has attached its handlers; hold the node's thread there until it has.
-    original = roslibpy.Ros.__init__
-    opened = []
+    children = []
+    for stat in Path('/proc').glob('[0-9]*/stat'):
+        try:
+            fields = stat.read_text().rsplit(')', 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            children.append(int(stat.parent.name))
+    return children
 
-    def slow_init(self, *args, **kwargs):
-        original(self, *args, **kwargs)
-        self.factory.manager.run()  # the reactor runs (a no-op when an earlier test started it)
-        opened.append(self.factory)
+
+def test_the_link_process_ends_with_its_node_however_the_node_ends():
+    """SIGKILL of the node: its link process sees the socket close and ends (no orphan)."""
+    import os
+    import signal
+
+    bridge = subprocess.Popen([sys.executable, '-m', 'quadrnn_ros', 'bridge', '--ros-args',
+                               '-p', 'port:=1'], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30.0
+        while not (links := _children(bridge.pid)):
+            assert time.monotonic() < deadline and bridge.poll() is None, 'no link process'
+            time.sleep(0.1)
+        time.sleep(1.0)  # the link process is up (its reactor reads the socket)
+        bridge.send_signal(signal.SIGKILL)
+        bridge.wait(10)
         deadline = time.monotonic() + 10.0
-        while not self.factory.is_connected and time.monotonic() < deadline:
-            time.sleep(0.01)
-        time.sleep(0.2)  # the websocket handshake is done too
-
-    monkeypatch.setattr(roslibpy.Ros, '__init__', slow_init)
-    b = bridged()
-    b.wait_for(lambda: b.node.link_up and b.node.clock_offset_ns is not None, 20, 'the link')
-    assert opened and opened[0].is_connected and b.node.connects == 1
+        while os.path.exists(f'/proc/{links[0]}'):
+            state = open(f'/proc/{links[0]}/stat').read().rsplit(')', 1)[1].split()[0]
+            if state == 'Z':
+                break  # ended, waiting for init to reap it
+            assert time.monotonic() < deadline, 'the link process outlived its node'
+            time.sleep(0.1)
+    finally:
+        if bridge.poll() is None:
+            bridge.kill()
+            bridge.wait()
 
 
 @pytest.mark.ros
@@ -611,15 +631,69 @@ def test_services_answer_false_when_the_link_is_down(ros_context):
         node.destroy_node()
 
 
+def _link_fault(b, mode, window):
+    """Take the server's link down for ``window`` s; return the probe's attitude arrivals.
+
+    While it lasts (past the link timeout) the bridge must say 'link down'; returns the
+    monotonic times of the attitude messages the probe got, and the window's end.
+    """
+    from geometry_msgs.msg import QuaternionStamped
+
+    arrivals = []
+    b.probe.create_subscription(QuaternionStamped, dji.TOPIC_ATTITUDE,
+                                lambda m: arrivals.append(time.monotonic()), 10)
+    b.wait_for(lambda: b.node.link_up and b.node.clock_offset_ns is not None and arrivals, 20,
+               'the link')
+    losses = b.node.link_losses
+    began = time.monotonic()
+    b.server.link_down(window, mode=mode)
+    end = began + window
+    for at in (0.3 * window, 0.6 * window, 0.9 * window):
+        time.sleep(max(0.0, began + at - time.monotonic()))
+        status = b.node.diagnostic_status()
+        assert status.message.startswith('link down') and not b.node.link_up, status.message
+        assert status.level == status.ERROR
+    b.wait_for(lambda: arrivals and arrivals[-1] > end, 5, 'telemetry after the window')
+    assert b.node.link_losses > losses
+    return arrivals, end
+
+
 @pytest.mark.ros
-def test_a_silent_link_is_dropped_and_reconnected(bridged):
+@pytest.mark.parametrize('mode', ['silent', 'disconnect'])
+def test_after_a_silent_or_cut_link_telemetry_flows_within_a_second(bridged, capfd, mode):
+    """'link down' while no telemetry comes; back within 1 s of the server answering again.
+
+    Silent: the server accepts connections and drops every frame both ways, so a connection
+    made inside the window loses its subscriptions and advertisement (the link subscribes
+    again while telemetry is missing, and drops a connection that carries none). Disconnect:
+    connections aborted and refused. No traceback in the log either way.
+    """
+    from sensor_msgs.msg import Joy
+
     b = bridged(params={'link_timeout': 0.3})
-    b.wait_for(lambda: b.node.link_up and b.node.received['attitude'] > 5)
-    b.server.link_down(1.0, mode='silent')
-    b.wait_for(lambda: b.node.link_losses >= 1, 5, 'the silent link to be dropped')
-    b.wait_for(lambda: b.node.connects >= 2 and b.node.link_up, 10, 'reconnection')
-    count = b.node.received['attitude']
-    b.wait_for(lambda: b.node.received['attitude'] > count + 20, 10, 'telemetry again')
+    arrivals, end = _link_fault(b, mode, 3.0)
+    first = min(t for t in arrivals if t > end)
+    assert first - end < 1.0, f'telemetry back {first - end:.2f} s after the window'
+    b.wait_for(lambda: b.node.link_up, 1.0, "'link up' again")
+    assert b.node.connects >= 2
+    # The setpoint advertisement is back too: a setpoint reaches the vehicle.
+    pub = b.probe.create_publisher(Joy, dji.TOPIC_SETPOINT, 10)
+    b.wait_for(lambda: pub.get_subscription_count() > 0, 10, 'the bridge to subscribe')
+    counts = b.server.m100.counts
+
+    def at_vehicle():  # flown, refused or ignored there: it was published to an advertised topic
+        return sum(counts[f'setpoints_{k}'] for k in ('accepted', 'rejected', 'ignored'))
+
+    before = at_vehicle()
+
+    def reached():  # (the first ones may go before DDS matched both ends)
+        pub.publish(Joy(axes=[0.0, 0.0, 0.0, 0.0, float(dji.DEFAULT_FLAG)]))
+        time.sleep(0.05)
+        return at_vehicle() > before
+
+    b.wait_for(reached, 5, 'a setpoint at the vehicle')
+    out, err = capfd.readouterr()
+    assert 'Traceback' not in out + err and 'closed protocol' not in out + err, out + err
 
 
 # --- launch/m100.launch.py -----------------------------------------------------------------------
@@ -765,11 +839,13 @@ def test_the_bridge_publishes_what_the_sim_publishes(ros_context):
                 else:
                     infos = probe.get_publishers_info_by_topic(topic)
                 by_node = {info.node_name: info for info in infos}
-                if {'sim', 'bridge'} <= set(by_node):
+                # Telemetry comes from the bridge's link process (node bridge_link).
+                ours = 'bridge' if topic == dji.TOPIC_SETPOINT else 'bridge_link'
+                if {'sim', ours} <= set(by_node):
                     break
                 assert time.monotonic() < deadline, f'{topic}: {sorted(by_node)}'
                 time.sleep(0.05)
-            sim_info, bridge_info = by_node['sim'], by_node['bridge']
+            sim_info, bridge_info = by_node['sim'], by_node[ours]
             assert bridge_info.topic_type == sim_info.topic_type, topic
             for field in ('reliability', 'durability', 'history', 'depth'):
                 assert getattr(bridge_info.qos_profile, field) == \

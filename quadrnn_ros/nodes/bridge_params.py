@@ -35,11 +35,11 @@ PARAMETERS = {
     'stamp_source': ('manifold', "telemetry stamps: 'manifold' (the ROS 1 stamp moved into "
                      "this machine's clock by the estimated offset) or 'arrival' (the time the "
                      'bridge received it)', None, True),
-    'link_timeout': (0.5, 'seconds without any message from rosbridge before the link is '
-                     'dropped and reconnected', (0.05, 30.0), True),
+    'link_timeout': (0.5, 'seconds without telemetry from rosbridge before the link counts '
+                     'as down and is dropped and reconnected', (0.05, 30.0), True),
     'reconnect_initial_delay': (0.1, 'first reconnection delay [s] (doubles per attempt)',
                                 (0.01, 10.0), True),
-    'reconnect_max_delay': (2.0, 'longest reconnection delay [s]', (0.05, 600.0), True),
+    'reconnect_max_delay': (0.5, 'longest reconnection delay [s]', (0.05, 600.0), True),
     'max_message_bytes': (1_000_000, 'largest rosbridge message accepted [bytes]',
                           (1024, 100_000_000), True),
     'diagnostics_period': (1.0, '/diagnostics period [s]', (0.1, 60.0), True),
@@ -64,6 +64,11 @@ def check_values(values):
                          f"{values['stamp_source']!r}")
     if values['reconnect_max_delay'] < values['reconnect_initial_delay']:
         raise ValueError('reconnect_max_delay must be >= reconnect_initial_delay')
+    for entry in rosbridge.TELEMETRY:
+        if values['throttle_rate.' + entry.key] * 1e-3 >= values['link_timeout']:
+            raise ValueError(f"throttle_rate.{entry.key} ({values['throttle_rate.' + entry.key]}"
+                             f" ms) must be shorter than link_timeout ({values['link_timeout']}"
+                             ' s): the link is up only while telemetry arrives')
     for name, (_, _, value_range, _) in PARAMETERS.items():
         if value_range is not None and not value_range[0] <= values[name] <= value_range[1]:
             raise ValueError(f'{name} must be in [{value_range[0]}, {value_range[1]}], got '

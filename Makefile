@@ -8,11 +8,12 @@ STAMP := $(VENV)/.installed
 
 # Every ROS process started from here stays on this machine (DDS discovery on loopback only)
 # and on a domain of its own. ROS_DOMAIN_ID may be given by the caller; otherwise it is derived
-# once from the PID of make's shell, in 10..99 (valid ids are 0-101 and 215-232).
+# once from the PID of make's shell: 10, 20, ..., 90. The tests use it and the 9 ids after it
+# (modulo 102), so two suites on one machine need ROS_DOMAIN_IDs 10 or more apart.
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 unexport ROS_LOCALHOST_ONLY
 ifeq ($(strip $(ROS_DOMAIN_ID)),)
-ROS_DOMAIN_ID := $(shell echo $$(( $$$$ % 90 + 10 )))
+ROS_DOMAIN_ID := $(shell echo $$(( ($$$$ % 9 + 1) * 10 )))
 endif
 export ROS_DOMAIN_ID
 

@@ -71,6 +71,22 @@ except KeyboardInterrupt:
 """
 
 
+def cpu_seconds(pid):
+    """Return the CPU time [s] (user + system) of process ``pid`` and of its children now."""
+    from pathlib import Path
+
+    tick = os.sysconf('SC_CLK_TCK')
+    total = 0.0
+    for stat in Path('/proc').glob('[0-9]*/stat'):
+        try:
+            fields = stat.read_text().rsplit(')', 1)[1].split()
+        except OSError:
+            continue
+        if int(stat.parent.name) == pid or int(fields[1]) == pid:
+            total += (int(fields[11]) + int(fields[12])) / tick
+    return total
+
+
 def latency_row(label, samples_ns):
     """Return {'label', 'median_ms', 'p99_ms', 'max_ms', 'messages'} of latencies [ns]."""
     a = np.asarray(samples_ns, dtype=float) * 1e-6
@@ -171,8 +187,10 @@ def measure(duration=20.0, progress=None):
             executor.spin_once(timeout_sec=0.05)
         # Setpoints the server read during the warm-up (however many a loaded machine sent).
         skipped = len(server.snapshot()['setpoint_ages_ns'])
+        cpu_start, wall_start = cpu_seconds(bridge.pid), time.monotonic()
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
+        cpu = (cpu_seconds(bridge.pid) - cpu_start) / (time.monotonic() - wall_start)
         snapshot = server.snapshot()
         load = os.getloadavg()[0]
     finally:
@@ -217,6 +235,7 @@ def measure(duration=20.0, progress=None):
         'duration_s': float(duration), 'rows': rows,
         'clock_offset_error_ms': error * 1e-6,
         'stale_state_ticks': stale, 'state_ticks': int(ages.size),
+        'bridge_cpu_percent': 100.0 * cpu,
         'setpoints_sent': sent[0], 'load_average_1min_at_end': load,
         'script': 'test/bench_bridge.py',
     }
@@ -259,6 +278,7 @@ def main(argv=None):
     stale = ', '.join(f'{count} over {limit} s' for limit, count in
                       section['stale_state_ticks'].items())
     print(f"stale state at {section['state_ticks']} controller ticks: {stale}")
+    print(f"bridge CPU (its processes): {section['bridge_cpu_percent']:.1f} % of a core")
     if args.json:
         merge(section, args.json, args.out)
         print(f'added the bridge section to {args.json} and rewrote {args.out}')

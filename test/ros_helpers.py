@@ -1,7 +1,32 @@
 """Helpers the node tests share (test infrastructure, not part of the package)."""
 
+import os
 import threading
 import time
+
+#: ROS domains one suite uses: its ROS_DOMAIN_ID N and the ones after it, N..N+DOMAIN_BLOCK-1
+#: (modulo 102: only the ids 0-101 that every DDS port layout allows). Two suites on one
+#: machine stay apart when their ROS_DOMAIN_IDs are DOMAIN_BLOCK or more apart (the
+#: Makefile and conftest derive 10, 20, ..., 90 when none is given).
+DOMAIN_BLOCK = 10
+
+
+def own_domain(index, environ=None):
+    """Return the ``index``-th (1..DOMAIN_BLOCK-1) ROS domain of this suite, not ROS_DOMAIN_ID.
+
+    For a test's processes that must not meet the suite's own participants (its in-process
+    nodes, or one a failed test left behind): ``(ROS_DOMAIN_ID + index) % 102``.
+
+    Raises:
+        ValueError: ``index`` outside 1..DOMAIN_BLOCK-1, or ROS_DOMAIN_ID unset or not in 0-101.
+    """
+    environ = os.environ if environ is None else environ
+    if not 1 <= int(index) < DOMAIN_BLOCK:
+        raise ValueError(f'index must be in 1..{DOMAIN_BLOCK - 1}, got {index}')
+    base = int(environ['ROS_DOMAIN_ID'])
+    if not 0 <= base <= 101:
+        raise ValueError(f'ROS_DOMAIN_ID must be in 0..101, got {base}')
+    return (base + int(index)) % 102
 
 
 def spin_until(executor, condition, timeout=5.0):

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from quadrnn_ros.plant import autopilot
 from quadrnn_ros.tools import campaign, campaign_cases, campaign_run, sil
+from ros_helpers import own_domain
 
 pytestmark = pytest.mark.ros
 
@@ -139,9 +140,9 @@ def test_summary_judges_each_run_against_its_bound():
 
 def test_run_case_returns_every_key_and_is_a_function_of_its_case():
     case = next(c for c in campaign.cases(7, seed=2, duration=3.0) if c['fault'] == 'nan_burst')
-    # Each run on a domain of its own (ids the suite's PID-derived domains never take), so
-    # that no participant left by an earlier test can talk into the lockstep.
-    result = campaign_run.run_case(case, domain_id=231)
+    # Each run on a domain of its own (not the suite's ROS_DOMAIN_ID), so that no participant
+    # left by an earlier test can talk into the lockstep.
+    result = campaign_run.run_case(case, domain_id=own_domain(8))
     for key in campaign_run.RESULT_KEYS + ('passed', 'reasons', 'error'):
         assert key in result, key
     assert result['error'] is None
@@ -154,7 +155,7 @@ def test_run_case_returns_every_key_and_is_a_function_of_its_case():
     assert result['failsafe_activations'] >= 1 and result['brake_setpoints'] >= 1  # the burst
     assert result['nonfinite_setpoints'] == 0 and not result['diverged']
     assert isinstance(result['passed'], bool)
-    again = campaign_run.run_case(case, domain_id=232)
+    again = campaign_run.run_case(case, domain_id=own_domain(9))
     # Machine-dependent: the wall time, and whether the last setpoint (answering the final
     # instant) reaches the sim before the run stops.
     machine = ('wall_s', 'real_time_factor', 'setpoints_received')

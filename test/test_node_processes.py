@@ -12,6 +12,7 @@ import sys
 import time
 
 import pytest
+from ros_helpers import own_domain
 
 NODES = ('controller', 'sim', 'trajectory', 'bridge')
 #: A parameter each node's --help must list.
@@ -68,9 +69,8 @@ def test_a_directory_as_params_file_is_refused_in_one_line(tmp_path):
 #: over the node's construction to a spinning node.
 RUNS_PER_NODE = 20
 PARALLEL = 4
-#: Domains of their own: valid ids (215-232) that the suite's ROS_DOMAIN_ID (the Makefile's
-#: 10-99, and the id after it for a second campaign worker) never takes.
-DOMAINS = (215, 216, 217, 218)
+#: Domains of their own, not the suite's ROS_DOMAIN_ID (ros_helpers.own_domain).
+DOMAINS = tuple(own_domain(k) for k in range(1, PARALLEL + 1))
 
 
 def _handlers_installed(process, timeout=10.0):
@@ -144,7 +144,7 @@ def test_sigint_and_sigterm_at_random_moments_end_cleanly(node):
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
 def test_the_one_process_sil_stops_on_sigint_and_sigterm_without_results(signum):
     """Ctrl-C or SIGTERM stops ``sil`` mid-flight: status 130, no traceback, no metrics."""
-    env = dict(os.environ, ROS_DOMAIN_ID='219')
+    env = dict(os.environ, ROS_DOMAIN_ID=str(own_domain(PARALLEL + 1)))
     process = subprocess.Popen(node_command('sil', '--duration', '600', '--quiet'), env=env,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(4.0)

@@ -377,7 +377,7 @@ def test_ros_environment_is_local_and_has_a_domain():
     assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert 'ROS_LOCALHOST_ONLY' not in os.environ
     domain_id = int(os.environ['ROS_DOMAIN_ID'])
-    assert 0 <= domain_id <= 101 or 215 <= domain_id <= 232
+    assert 0 <= domain_id <= 101
 
 
 @pytest.mark.ros

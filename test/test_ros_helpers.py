@@ -47,3 +47,37 @@ def test_release_context_frees_the_participant_of_nodes_still_referenced():
     finally:
         release_context(probe_context)
         release_context(leaky_context)
+
+
+def test_own_domains_follow_ros_domain_id_and_stay_in_0_to_101():
+    from ros_helpers import DOMAIN_BLOCK, own_domain
+
+    assert [own_domain(k, {'ROS_DOMAIN_ID': '40'}) for k in range(1, DOMAIN_BLOCK)] == list(
+        range(41, 50))
+    # Near the top the block wraps inside 0-101, never onto the suite's own id.
+    wrapped = [own_domain(k, {'ROS_DOMAIN_ID': '97'}) for k in range(1, DOMAIN_BLOCK)]
+    assert wrapped == [98, 99, 100, 101, 0, 1, 2, 3, 4]
+    # Two suites 10 apart share none.
+    first, second = ({base} | {own_domain(k, {'ROS_DOMAIN_ID': str(base)})
+                               for k in range(1, DOMAIN_BLOCK)} for base in (20, 30))
+    assert len(first) == len(second) == DOMAIN_BLOCK and not first & second
+    for index, base in ((0, '40'), (DOMAIN_BLOCK, '40'), (1, '215'), (1, '-1')):
+        with pytest.raises(ValueError):
+            own_domain(index, {'ROS_DOMAIN_ID': base})
+
+
+def test_no_test_sets_a_fixed_ros_domain():
+    """Every domain a test uses comes from ROS_DOMAIN_ID (own_domain), none is written in."""
+    import re
+    from pathlib import Path
+
+    pattern = re.compile(r"(ROS_DOMAIN_ID\s*=\s*['\"]?\d|domain_id\s*=\s*\d"
+                         r'|domains?\s*=\s*\(?\d)', re.I)
+    hits = []
+    for path in sorted(Path(__file__).parent.glob('*.py')):
+        if path.name == Path(__file__).name:
+            continue
+        for number, line in enumerate(path.read_text(encoding='utf-8').splitlines(), 1):
+            if pattern.search(line) and 'environ=' not in line:
+                hits.append(f'{path.name}:{number}: {line.strip()}')
+    assert not hits, '\n'.join(hits)

@@ -14,6 +14,7 @@ import time
 
 import pytest
 from quadrnn_ros.common import dji
+from ros_helpers import own_domain
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -25,8 +26,7 @@ CONTROLLER_M100 = str(REPO / 'config' / 'controller_m100.yaml')
 def processes(domain, *commands):
     """Start ``python -m quadrnn_ros`` commands on ``domain``; yield their Popen objects.
 
-    Each test has a domain of its own in 215-232, which the suite's ROS_DOMAIN_ID (the
-    Makefile's 10-99) never takes.
+    Each test has a domain of its own (ros_helpers.own_domain), not the suite's ROS_DOMAIN_ID.
     """
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     started = [subprocess.Popen([sys.executable, '-m', 'quadrnn_ros', *command], env=env,
@@ -133,7 +133,7 @@ def probe_on(request):
 
 
 def test_lockstep_sim_without_controller_runs_at_real_time_and_warns_once(probe_on):
-    domain = 220
+    domain = own_domain(6)
     probe = probe_on(domain)
     with processes(domain, ('sim', '--ros-args', '-p', 'wait_for_controller:=0.5')) as (sim,):
         assert probe.spin(30.0, lambda: len(probe.clock) > 0), 'no /clock from the sim'
@@ -181,7 +181,7 @@ def window_paces(samples, width=1.0):
 
 def test_separate_sim_trajectory_and_controller_fly_after_enable(probe_on):
     """README: sim, trajectory and controller with -p use_sim_time:=true, then ~/enable."""
-    domain = 221
+    domain = own_domain(7)
     probe = probe_on(domain)
     with processes(domain, ('sim',),
                    ('trajectory', '--ros-args', '-p', 'use_sim_time:=true'),
@@ -207,7 +207,7 @@ def test_separate_sim_trajectory_and_controller_fly_after_enable(probe_on):
 
 
 def test_controller_without_use_sim_time_beside_the_sim_warns_once(probe_on):
-    domain = 222
+    domain = own_domain(8)
     probe = probe_on(domain)
     with processes(domain, ('sim', '--ros-args', '-p', 'wait_for_controller:=0.5'),
                    ('controller', '--ros-args', '--params-file', CONTROLLER_M100)) \

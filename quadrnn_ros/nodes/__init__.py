@@ -23,8 +23,9 @@ def use_local_ros(domain=None):
 
     Sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and removes the deprecated
     ``ROS_LOCALHOST_ONLY`` (it conflicts with the range). ``ROS_DOMAIN_ID`` becomes ``domain``
-    if given, else stays as the caller set it, else is derived from the process id in 10..99
-    (valid ids are 0-101 and 215-232), so that parallel runs do not cross-talk.
+    if given, else stays as the caller set it, else is derived from the process id: one of 10,
+    20, ..., 90, so that parallel runs do not cross-talk, each with the ids after its own free
+    for its helpers (the test suite uses N..N+9; valid ids are 0-101 and 215-232).
 
     Returns:
         The domain id in use (int).
@@ -34,7 +35,7 @@ def use_local_ros(domain=None):
     if domain is not None:
         os.environ['ROS_DOMAIN_ID'] = str(int(domain))
     elif not os.environ.get('ROS_DOMAIN_ID', '').strip():
-        os.environ['ROS_DOMAIN_ID'] = str(os.getpid() % 90 + 10)
+        os.environ['ROS_DOMAIN_ID'] = str((os.getpid() % 9 + 1) * 10)
     return int(os.environ['ROS_DOMAIN_ID'])
 
 

@@ -489,7 +489,9 @@ def test_malformed_oversized_and_fragmented_messages_are_counted_not_fatal(bridg
     b = bridged(params={'max_message_bytes': 4096})
     heights = []
     b.probe.create_subscription(Float32, dji.TOPIC_HEIGHT, lambda m: heights.append(m.data), 10)
-    b.wait_for(lambda: b.node.received['attitude'] > 10 and b.node.clock_offset_ns is not None)
+    # The probe hears the link process's heights (DDS matched them) before the one that counts.
+    b.wait_for(lambda: b.node.received['attitude'] > 10 and b.node.clock_offset_ns is not None
+               and heights, 20, 'telemetry')
     bad = [
         '{"op": "publish", "topic": ',                                    # json
         '[1, 2, 3]',                                                      # op
@@ -839,8 +841,8 @@ def test_the_bridge_publishes_what_the_sim_publishes(ros_context):
                 else:
                     infos = probe.get_publishers_info_by_topic(topic)
                 by_node = {info.node_name: info for info in infos}
-                # Telemetry comes from the bridge's link process (node bridge_link).
-                ours = 'bridge' if topic == dji.TOPIC_SETPOINT else 'bridge_link'
+                # The bridge's data path is its link process (node bridge_link).
+                ours = 'bridge_link'
                 if {'sim', ours} <= set(by_node):
                     break
                 assert time.monotonic() < deadline, f'{topic}: {sorted(by_node)}'

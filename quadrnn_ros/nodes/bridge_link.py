@@ -2,15 +2,16 @@
 
 ``python -m quadrnn_ros.nodes.bridge_link FD SETTINGS`` is started by the bridge node
 (:class:`quadrnn_ros.nodes.bridge_process.LinkProcess`); ``FD`` is its end of a local socket
-pair, ``SETTINGS`` JSON (the bridge's parameter values, node name, namespace). One thread runs
-everything here: roslibpy's Twisted reactor in the main thread, no rclpy executor (publishers
-need none). So telemetry is read, converted and republished without waiting for the GIL of an
-executor's threads. On the reactor: the telemetry publishers (node ``<bridge name>_link``),
-subscriptions and the setpoint advertisement on every connection, the clock samples
-(``/rosapi/get_time``), the setpoint watchdog (a timer armed at each setpoint, braking only
-while authority is held and the controller went silent), service calls for the node, and the
-link's health: it is up only while telemetry arrives; a connection with no telemetry for
-``link_timeout`` is dropped and reconnected, and a topic that went quiet is subscribed again.
+pair, ``SETTINGS`` JSON (the bridge's parameter values, node name, namespace). roslibpy's
+Twisted reactor runs in the main thread; a SingleThreadedExecutor on a second thread serves
+only the setpoint subscription (validated there, handed to the reactor); the publishers need
+no executor. So nothing here waits for the GIL of a busy executor. On the reactor: the
+telemetry publishers (node ``<bridge name>_link``), subscriptions and the setpoint
+advertisement on every connection, the clock samples (``/rosapi/get_time``), the setpoint
+watchdog (a timer armed at each setpoint, braking only while authority is held and the
+controller went silent), service calls for the node, and the link's health: it is up only
+while telemetry arrives; a connection with no telemetry for ``link_timeout`` is dropped and
+reconnected, and a topic that went quiet is subscribed again.
 Counters go to the node as ``stats`` lines (JSON, one per line) at 10 Hz and after each event.
 The process ends on ``close``, or when the node's end of the socket closes.
 """
@@ -20,6 +21,7 @@ import logging
 import signal
 import socket
 import sys
+import threading
 import time
 
 from quadrnn_ros.common import dji, rosbridge
@@ -64,13 +66,16 @@ class Link:
         self._pubs = {entry.topic: node.create_publisher(MSG_CLASSES[entry.ros_type],
                                                          entry.topic, qos)
                       for entry in rosbridge.TELEMETRY}
+        from sensor_msgs.msg import Joy
+
+        node.create_subscription(Joy, dji.TOPIC_SETPOINT, self._on_setpoint_msg, qos)
         self._sync = rosbridge.ClockSync(values['time_sync_window'])
         self._drops = rosbridge.DropLog(values['log_period'])
         self._reassembler = rosbridge.Reassembler(values['max_message_bytes'])
         self.received = {entry.key: 0 for entry in rosbridge.TELEMETRY}
         self.status_messages = {}
         self.connects = self.losses = 0
-        self.setpoints_forwarded = self.brakes_sent = 0
+        self.setpoints_forwarded = self.setpoints_rejected = self.brakes_sent = 0
         self.brake_silence_s = None
         self.authority_held = self._controller_active = self._braking = False
         self._last_valid = -float('inf')
@@ -317,6 +322,23 @@ class Link:
         self._seq += 1
         return True
 
+    def _on_setpoint_msg(self, msg):
+        """Executor thread: validate a controller setpoint; the reactor forwards a valid one."""
+        from twisted.internet import reactor
+
+        stamp_ns = msg.header.stamp.sec * rosbridge.NANO + msg.header.stamp.nanosec
+        try:
+            axes = dji.Setpoint.from_axes(list(msg.axes)).to_axes()
+        except ValueError as error:
+            reactor.callFromThread(self._rejected, str(error))
+            return
+        reactor.callFromThread(self.setpoint, axes, stamp_ns)
+
+    def _rejected(self, text):
+        self.setpoints_rejected += 1
+        self._logger.warning(f'setpoint not forwarded: {text}',
+                             throttle_duration_sec=self._values['log_period'])
+
     def setpoint(self, axes, stamp_ns):
         """Forward a valid setpoint of the controller and re-arm the watchdog."""
         self._last_valid = time.monotonic()
@@ -359,9 +381,7 @@ class Link:
     def command(self, message):
         """Run one command of the node (:class:`~quadrnn_ros.nodes.bridge_process.LinkProcess`)."""
         op = message.get('op')
-        if op == 'setpoint':
-            self.setpoint(message['axes'], message['stamp_ns'])
-        elif op == 'call':
+        if op == 'call':
             self._call(message['id'], message['kind'], message['service'], message['args'])
         elif op == 'close':
             self.close()
@@ -376,7 +396,8 @@ class Link:
             'telemetry_age_s': self.telemetry_age(), 'connects': self.connects,
             'losses': self.losses, 'received': self.received,
             'drops': self._drops.counts, 'status_messages': self.status_messages,
-            'setpoints_forwarded': self.setpoints_forwarded, 'brakes_sent': self.brakes_sent,
+            'setpoints_forwarded': self.setpoints_forwarded,
+            'setpoints_rejected': self.setpoints_rejected, 'brakes_sent': self.brakes_sent,
             'brake_silence_s': self.brake_silence_s, 'authority_held': self.authority_held,
             'offset_ns': self._sync.offset_ns, 'rtt_ns': self._sync.rtt_ns,
             'latest_rtt_ns': self._sync.latest_rtt_ns, 'samples': self._sync.count})
@@ -396,6 +417,28 @@ class Link:
         if proto is not None and proto.state == proto.STATE_OPEN:
             proto.sendClose()
         reactor.callLater(0.3, reactor.stop)
+
+
+class _Spinner:
+    """The setpoint subscription's executor, on a thread of its own (one subscription only)."""
+
+    def __init__(self, node, context):
+        from rclpy.executors import SingleThreadedExecutor
+
+        self._executor = SingleThreadedExecutor(context=context)
+        self._executor.add_node(node)
+        self._running = True
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while self._running:
+            self._executor.spin_once(timeout_sec=0.1)
+
+    def stop(self):
+        self._running = False
+        self._thread.join(2.0)
+        self._executor.shutdown(timeout_sec=1.0)
 
 
 def _channel_factory(box):
@@ -451,6 +494,8 @@ def main(argv=None):
         logging.getLogger(name).addHandler(handler)
         logging.getLogger(name).propagate = False
     box['link'] = Link(settings['values'], node, box['channel'].transport)
+    spinner = _Spinner(node, context)
+    reactor.addSystemEventTrigger('before', 'shutdown', spinner.stop)
     gc.collect()
     gc.freeze()
     try:

@@ -46,12 +46,13 @@ like the sim node (same topic names, types and QoS: reliable, depth 10):
 
     ros2 run quadrnn_ros bridge --ros-args -p host:=192.168.1.10 -p port:=9090
 
-The websocket runs in a child process (:mod:`quadrnn_ros.nodes.bridge_link`: roslibpy's
-reactor, the telemetry publishers of node ``<name>_link``, the watchdog) with no executor and
-no GIL shared with this one; this node validates setpoints, answers the services (on a
-MultiThreadedExecutor: a call waiting for dji_sdk blocks nothing else) and publishes the
-diagnostics from the counters the link process sends (:mod:`quadrnn_ros.nodes.bridge_process`).
-The parameter table and its checks are :mod:`quadrnn_ros.nodes.bridge_params`.
+The data path runs in a child process (:mod:`quadrnn_ros.nodes.bridge_link`: roslibpy's
+reactor, the telemetry publishers and the setpoint subscription of node ``<name>_link``, the
+watchdog), whose one executor serves that one subscription; this node answers the services
+(on a MultiThreadedExecutor: a call waiting for dji_sdk blocks nothing else) and publishes the
+diagnostics from the counters the link process sends (:mod:`quadrnn_ros.nodes.bridge_process`),
+so its executor wakes about once a second and takes no GIL from the data path. The parameter
+table and its checks are :mod:`quadrnn_ros.nodes.bridge_params`.
 """
 
 import functools
@@ -67,8 +68,6 @@ from quadrnn_ros.nodes.bridge_params import (  # noqa: F401 - the schema, re-exp
 from quadrnn_ros.nodes.bridge_process import LinkProcess
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Joy
 from std_srvs.srv import SetBool, Trigger
 
 NODE_NAME = 'bridge'
@@ -90,11 +89,8 @@ class BridgeNode(Node):
                              'use_sim_time must be false')
         check_values(values)
         self._values = values
-        self.setpoints_rejected = 0
         self._received_at_diag = {}
         self._diag_time = time.monotonic()
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(Joy, dji.TOPIC_SETPOINT, self._on_setpoint, qos)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         services = MutuallyExclusiveCallbackGroup()
         for name in ('~/obtain_authority', dji.SERVICE_AUTHORITY):
@@ -134,25 +130,14 @@ class BridgeNode(Node):
                                doc='rosbridge status messages received per level.')
     setpoints_forwarded = property(lambda self: self._stat('setpoints_forwarded'),
                                    doc='Valid setpoints sent to rosbridge.')
+    setpoints_rejected = property(lambda self: self._stat('setpoints_rejected'),
+                                  doc='Setpoints refused (not 5 finite axes, a bad flag).')
     brakes_sent = property(lambda self: self._stat('brakes_sent'),
                            doc='Watchdog brake setpoints sent.')
     brake_silence_s = property(lambda self: self._stat('brake_silence_s'),
                                doc='s without a valid setpoint when the latest braking began.')
     authority_held = property(lambda self: self._stat('authority_held'),
                               doc='True while control authority obtained here is held.')
-
-    # -- setpoints --------------------------------------------------------------------------------
-    def _on_setpoint(self, msg):
-        """Validate a controller setpoint and forward it (never a non-finite one)."""
-        stamp_ns = msg.header.stamp.sec * rosbridge.NANO + msg.header.stamp.nanosec
-        try:
-            axes = dji.Setpoint.from_axes(list(msg.axes)).to_axes()
-        except ValueError as error:
-            self.setpoints_rejected += 1
-            self.get_logger().warning(f'setpoint not forwarded: {error}',
-                                      throttle_duration_sec=self._values['log_period'])
-            return
-        self._link.setpoint(axes, stamp_ns)
 
     # -- services ---------------------------------------------------------------------------------
     def call_dji(self, service, args, what, kind='plain'):
@@ -234,7 +219,7 @@ class BridgeNode(Node):
             'one_way_latency_s': 'unknown' if rtt is None else f'{rtt * 0.5e-9:.6f}',
             'clock_samples': str(stats['samples']),
             'setpoints_forwarded': str(stats['setpoints_forwarded']),
-            'setpoints_rejected': str(self.setpoints_rejected),
+            'setpoints_rejected': str(stats['setpoints_rejected']),
             'watchdog_brakes': str(stats['brakes_sent']),
             'brake_after_silence_s': ('none' if stats['brake_silence_s'] is None
                                       else f"{stats['brake_silence_s']:.3f}"),

@@ -1,7 +1,7 @@
 """The bridge node's handle on its link process (:mod:`quadrnn_ros.nodes.bridge_link`).
 
 :class:`LinkProcess` starts ``python -m quadrnn_ros.nodes.bridge_link`` with one end of a local
-socket pair, on the node's ROS domain; it sends commands (a setpoint, a service call, close) as
+socket pair, on the node's ROS domain; it sends commands (a service call, close) as
 JSON lines and keeps the latest ``stats`` the link process sends back (counters, link state,
 clock estimate), read by a thread of its own. Closing the node's end of the socket (or the
 node's process ending, however it ends) ends the link process.
@@ -41,7 +41,8 @@ class LinkProcess:
         self.stats = {'state': 'connecting', 'connected': False, 'telemetry_age_s': 0.0,
                       'connects': 0, 'losses': 0,
                       'received': {entry.key: 0 for entry in rosbridge.TELEMETRY}, 'drops': {},
-                      'status_messages': {}, 'setpoints_forwarded': 0, 'brakes_sent': 0,
+                      'status_messages': {}, 'setpoints_forwarded': 0,
+                      'setpoints_rejected': 0, 'brakes_sent': 0,
                       'brake_silence_s': None, 'authority_held': False, 'offset_ns': None,
                       'rtt_ns': None, 'latest_rtt_ns': None, 'samples': 0}
         self._stats_time = time.monotonic()
@@ -91,10 +92,6 @@ class LinkProcess:
         except OSError:
             return False
         return True
-
-    def setpoint(self, axes, stamp_ns):
-        """Forward a validated setpoint ``[x, y, z, yaw, flag]`` stamped in the local clock."""
-        return self.send({'op': 'setpoint', 'axes': list(axes), 'stamp_ns': int(stamp_ns)})
 
     def call(self, service, args, kind, timeout):
         """Call a ROS 1 service through the link; return (values, error), error None on success.

@@ -498,8 +498,12 @@ def main(argv=None):
     reactor.addSystemEventTrigger('before', 'shutdown', spinner.stop)
     gc.collect()
     gc.freeze()
+    # SIGTERM (a launch system ending the group): close as on the node's request. Twisted's
+    # own handlers are not installed: SIGINT stays ignored, the node answers it.
+    signal.signal(signal.SIGTERM,
+                  lambda signum, frame: reactor.callFromThread(box['link'].close))
     try:
-        reactor.run()
+        reactor.run(installSignalHandlers=False)
     finally:
         node.destroy_node()
         context.try_shutdown()

@@ -64,9 +64,16 @@ class LinkProcess:
         with self._lock:
             return self.stats, time.monotonic() - self._stats_time
 
-    def _read(self):
+    def _lines(self):
+        """Yield the link process's lines until its end of the socket closes (or resets)."""
         stream = self._sock.makefile('rb')
-        for line in stream:
+        try:
+            yield from stream
+        except OSError:  # reset: the link process ended with a command of ours unread
+            pass
+
+    def _read(self):
+        for line in self._lines():
             try:
                 message = json.loads(line)
             except ValueError:

@@ -3,7 +3,8 @@
 As deployed, each in a process of its own: the test server (the simulated M100 behind a
 rosbridge v2 websocket, :class:`rosbridge_server.RemoteServer`), the controller and the
 trajectory generator (``python -m quadrnn_ros ...``); the bridge node runs in the test process on
-a MultiThreadedExecutor (so its counters can be read), with a probe node that records the
+a MultiThreadedExecutor (so its counters can be read; its link process is its child, as
+deployed), with a probe node on an executor of its own that records the
 reference and the setpoints. All on wall time, as on the drone (no /clock); or, with
 ``lockstep``, on the server's paced clock (see :mod:`rosbridge_server`): the controller and the
 trajectory generator then run with use_sim_time on the /clock the server publishes, so that a
@@ -25,7 +26,7 @@ from quadrnn_ros.common.params import config_dir
 from quadrnn_ros.nodes import conversions
 from quadrnn_ros.tools.cli import stop_process
 import rclpy
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from ros_helpers import call_service, Spinner, wait_for
 from rosbridge_server import DELIVERED_PATH, RemoteServer
@@ -108,10 +109,14 @@ class Flight:
             self._delivered = connect(f'ws://127.0.0.1:{port}{DELIVERED_PATH}').__enter__()
             self.probe.create_subscription(PointStamped, dji.TOPIC_LOCAL_POSITION,
                                            self._on_position, 10)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=context)
-        for node in self.nodes:
-            self.executor.add_node(node)
-        self._spinner = Spinner(self.executor)
+        # Two executors: the bridge's services may block a thread while dji_sdk answers; the
+        # probe, which paces the lockstep with its delivery reports, waits on its own small
+        # wait set instead of the bridge node's (its services and parameter services).
+        self.executor = MultiThreadedExecutor(num_threads=2, context=context)
+        self.executor.add_node(self.bridge)
+        self.probe_executor = SingleThreadedExecutor(context=context)
+        self.probe_executor.add_node(self.probe)
+        self._spinners = [Spinner(self.executor), Spinner(self.probe_executor)]
 
     def _on_reference(self, msg):
         reference, stamp = conversions.msg_to_reference(msg)
@@ -177,9 +182,11 @@ class Flight:
         """Stop the executor, destroy the nodes, stop the processes and the server."""
         for process in self.processes:
             stop_process(process)
-        self._spinner.stop()
+        for spinner in self._spinners:
+            spinner.stop()
         time.sleep(0.2)  # nor one still running on the executor's worker threads
         self.executor.shutdown(timeout_sec=5.0)
+        self.probe_executor.shutdown(timeout_sec=5.0)
         for node in self.nodes:
             node.destroy_node()
         if self._delivered is not None:

@@ -135,10 +135,10 @@ def fly(latency, jitter, state_timeout, cut=False):
             flight.server.link_down(CUT, mode='disconnect', clock=True)
             flight.wait_clock(end + AFTER_CUT, 30 + WALL_PER_FLIGHT_S * AFTER_CUT, 'recovery')
             # How long the controller braked depends on the reconnection back-off (attempts
-            # 0.1, 0.3, 0.7, 1.5 s after the cut; a full suite once saw it fly again 2.3 s after
-            # it): the vehicle stood while the path went on, and the controller rejoins it at
-            # its ramp speed. Score from the end of that rejoin and the catch-up with the path's
-            # speed, for RECOVERED seconds.
+            # 0.1, 0.3, 0.7, 1.2 s after the cut; with a 2 s longest delay a full suite once saw
+            # it fly again 2.3 s after it): the vehicle stood while the path went on, and the
+            # controller rejoins it at its ramp speed. Score from the end of that rejoin and the
+            # catch-up with the path's speed, for RECOVERED seconds.
             down = flight.server.snapshot()['link_down_at'][0]
             with flight._lock:
                 _, resumed = resumption(list(flight.setpoints), down)

@@ -42,8 +42,11 @@ def test_loop_flies_like_the_lockstep_sil():
     extrapolates the previous one over 20 ms without its jerk), and the executor's order of
     callbacks can change from run to run. Each such event moves the command by micro-units; the
     closed loop carries them along as millimetre-size differences over these 6 s (the largest
-    seen: 0.2 mm with the paper's rates, 1.8 mm with the real-drone design, whose slower loop
-    keeps them longer). 5 mm is about three times that, and a tenth of the errors themselves.
+    seen: 0.2 mm with the paper's rates, 1.8 mm with the error-trained observer at its slow
+    rates). The residual-trained observer learns from every IMU sample at 6 1/s, so which of
+    the two 100 Hz samples is the latest at a tick, which the executor's order decides, moves
+    its weights each tick: 7 and 16 mm in two runs. 3 cm is about twice that, and less than
+    the errors themselves.
     """
     from quadrnn_ros.tools import sil
     config = {'sim': {'telemetry.latency': 0.03, 'local_position.noise': 0.02,
@@ -56,7 +59,7 @@ def test_loop_flies_like_the_lockstep_sil():
     common = sorted(set(sil_error) & set(loop_error))
     assert len(common) >= 295 and common[-1] == pytest.approx(6.0)
     difference = np.array([sil_error[k] - loop_error[k] for k in common])
-    assert np.abs(difference).max() < 5e-3
+    assert np.abs(difference).max() < 3e-2
     # The case is not trivial: the errors are centimetres (z: 10 cm at engagement).
     assert np.abs(np.array([loop_error[k] for k in common])).max() > 0.05
 

@@ -20,7 +20,8 @@ export ROS_DOMAIN_ID
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt setup.py quadrnn_ros/control/_rnn_kernel.c
+$(STAMP): requirements.txt setup.py quadrnn_ros/control/_rnn_kernel.c \
+		quadrnn_ros/plant/_plant_kernel.c
 	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
 	$(VPY) -m pip install --quiet --upgrade pip==26.3
 	$(VPY) -m pip install --quiet -r requirements.txt

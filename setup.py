@@ -18,8 +18,13 @@ setup(
     ],
     # The RNN observer's compiled kernel: optional, so a machine without a C compiler still
     # installs the package and the observer runs its numpy implementation instead.
+    # The plant's compiled physics tick, optional likewise (the Python physics runs instead);
+    # no fused multiply-adds, so its RK4 is the Python integrator's arithmetic to the bit.
     ext_modules=[Extension(PACKAGE_NAME + '.control._rnn_kernel',
-                           ['quadrnn_ros/control/_rnn_kernel.c'], optional=True)],
+                           ['quadrnn_ros/control/_rnn_kernel.c'], optional=True),
+                 Extension(PACKAGE_NAME + '.plant._plant_kernel',
+                           ['quadrnn_ros/plant/_plant_kernel.c'], optional=True,
+                           extra_compile_args=['-ffp-contract=off'])],
     install_requires=['setuptools'],
     # colcon picks its pytest step (instead of unittest) from these; see README "colcon test".
     tests_require=['pytest'],

@@ -97,16 +97,41 @@ from quadrnn_ros.plant.setpoints import (  # noqa: F401 - CommandResult, re-expo
 from quadrnn_ros.plant.telemetry import measurements, Telemetry
 from quadrnn_ros.plant.velocity_loops import VelocityLoops
 
+try:  # the compiled physics tick (setup.py builds it where a C compiler exists)
+    from quadrnn_ros.plant import _plant_kernel as _KERNEL
+except ImportError:  # pragma: no cover - a build without the extension
+    _KERNEL = None
+
+#: Implementations of the physics tick: ``'c'`` (``_plant_kernel.c``: the mixer, the RK4 step,
+#: the attitude response, the ground plane in one call; built by setup.py when a C compiler is
+#: there) and ``'python'`` (the reference: :class:`~quadrnn_ros.plant.model.QuadrotorModel`
+#: and :class:`~quadrnn_ros.plant.attitude_response.AttitudeResponse`). Both fly the same
+#: numbers but for the last bits of the mixer's matrix products (see the C file); the tests
+#: compare them over whole flights.
+PHYSICS_BACKENDS = ('c', 'python') if _KERNEL is not None else ('python',)
+#: What an :class:`Autopilot` uses when none is asked for: the fastest one available.
+DEFAULT_PHYSICS = PHYSICS_BACKENDS[0]
+
 
 class Autopilot:
     """A simulated M100: plant + environment + emulated onboard autopilot + telemetry."""
 
-    def __init__(self, config=None):
-        """Build the vehicle at rest at ``config.initial_position`` (in the air, hovering)."""
+    def __init__(self, config=None, physics=None):
+        """Build the vehicle at rest at ``config.initial_position`` (in the air, hovering).
+
+        ``physics``: a :data:`PHYSICS_BACKENDS` entry, None for :data:`DEFAULT_PHYSICS` (read
+        when the vehicle is built).
+        """
         self.config = config if config is not None else AutopilotConfig()
         cfg = self.config
         if cfg.attitude_emulation not in ATTITUDE_EMULATIONS:
             raise ValueError(f'attitude_emulation must be one of {list(ATTITUDE_EMULATIONS)}')
+        physics = DEFAULT_PHYSICS if physics is None else physics
+        if physics not in PHYSICS_BACKENDS:
+            raise ValueError(f'physics must be one of {", ".join(PHYSICS_BACKENDS)} on this '
+                             f'installation, got {physics!r}')
+        #: The implementation of the physics tick in use (:data:`PHYSICS_BACKENDS`).
+        self.physics = physics
         self.plant = load_vehicle(cfg.vehicle)
         self.model = QuadrotorModel(self.plant, rotor_limits=cfg.rotor_limits,
                                     rotor_drag=cfg.rotor_drag,
@@ -156,6 +181,12 @@ class Autopilot:
                 self.plant.hover_thrust if self._emulated else hover_speeds)
         if cfg.start_in_air:
             self._start_trimmed()
+        self._kernel_params = None
+        if physics == 'c':
+            self._kernel_params = self._build_kernel_params()
+            if self._motor_lag is not None and not self._emulated:
+                # The motor lag on the four rotor speeds (backstepping) is not compiled.
+                self._kernel_params = None
         self.telemetry.sample(0, self._measurements)
 
     def _start_trimmed(self):
@@ -238,6 +269,8 @@ class Autopilot:
         self.loops.config = config
         self.loops.limits = self._loop_limits(config)
         self.model.set_drag(config.rotor_drag, config.quadratic_drag)
+        if self._kernel_params is not None:
+            self._kernel_params = self._build_kernel_params()
 
     # -- state ---------------------------------------------------------------------------------
     @property
@@ -388,7 +421,83 @@ class Autopilot:
         return (mixer.allocation @ squares, mixer.gyro_speed(speeds),
                 float(np.sum(np.sqrt(squares))))
 
+    def _build_kernel_params(self):
+        """Return the parameter block of ``_plant_kernel.step`` (layout: the C file)."""
+        model, mixer, response = self.model, self.model.mixer, self._response
+        params = np.zeros(_KERNEL.N_PARAMS)
+        params[0] = model._g
+        params[1:4] = model._jx, model._jy, model._jz
+        params[4] = model._jr
+        params[5:8] = model._rho_t
+        params[8:11] = model._rho_r
+        params[11] = model._k_rd
+        params[12:15] = model._c_quad
+        params[15] = float(model._extra_drag)
+        params[16] = float(model.rotor_limits)
+        params[17] = mixer.speed_min ** 2
+        params[18] = mixer.speed_max ** 2
+        params[19:35] = mixer.inverse.ravel()
+        params[35:51] = mixer.allocation.ravel()
+        params[51] = self.dt
+        params[52] = 0.0 if not self._emulated else (1.0 if response.first_order else 2.0)
+        params[53:56] = response._first_order_decay
+        params[56:59] = response.gain
+        transition = response._second_order_transition
+        params[59:71] = np.stack([transition[:, 0, 0], transition[:, 0, 1], transition[:, 1, 0],
+                                  transition[:, 1, 1]], axis=1).ravel()
+        return params
+
+    def _physics_step_compiled(self):
+        """:meth:`_physics_step` with the mixer, RK4, response and ground in ``_plant_kernel``."""
+        x = self._x
+        t = self.tick * self.dt
+        self._update_mass(t)
+        active = self._resolve()
+        thrust_cmd, desired = self.loops.targets(active, x)
+        dt = self.dt
+        inner = desired
+        if self._command_delay is not None:
+            inner = self._command_delay.push(desired)
+        if self._emulated:
+            thrust = thrust_cmd
+            if self._motor_lag is not None:
+                thrust = float(self._motor_lag.step(thrust_cmd))
+            u_cmd = (thrust, 0.0, 0.0, 0.0)
+        else:
+            torques = self.attitude_law.update(dt, x[ATT], x[RATE], inner).torque
+            u_cmd = (thrust_cmd, torques[0], torques[1], torques[2])
+        faults = self.config.faults
+        failed = faults.motor_index if faults.motor_index and t >= faults.motor_start else 0
+        wind = self.wind.step(dt, x[POS], x[VEL])
+        if self.gust is not None:
+            wind = wind + self.gust.velocity(t)
+        disturbance = self.disturbance
+        if disturbance is not None:
+            sample = getattr(disturbance, 'at', None)
+            if sample is None:
+                def sample(ts):
+                    return (tuple(disturbance.translational(ts)),
+                            tuple(disturbance.rotational(ts)))
+            disturbance = tuple(float(v) for ts in (t, t + 0.5 * dt, t + dt)
+                                for part in sample(ts) for v in part)
+        if x.dtype != np.float64 or not x.flags.c_contiguous:
+            x = np.ascontiguousarray(x, dtype=np.float64)
+        x_new, u, w_bar, speed_sum = _KERNEL.step(
+            self._kernel_params, self.model.mass, x, u_cmd, inner, wind, disturbance,
+            self._speed_sum, int(failed), float(faults.motor_fraction))
+        self._x = np.array(x_new)
+        self._u = np.array(u)
+        self._w_bar = w_bar
+        self._wind_now = wind
+        self._speed_sum = speed_sum
+        self._thrust_cmd = thrust_cmd
+        self._desired = desired
+        self.tick += 1
+
     def _physics_step(self):
+        if self._kernel_params is not None:
+            self._physics_step_compiled()
+            return
         x = self._x
         t = self.tick * self.dt
         self._update_mass(t)

@@ -95,13 +95,13 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
     """
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
     from quadrnn_ros.nodes.controller_node import ControllerNode
     from quadrnn_ros.nodes.sim_node import SimNode
     from quadrnn_ros.nodes.trajectory_node import TrajectoryNode
     from quadrnn_ros.tools.metrics import tracking_metrics
+    from quadrnn_ros.tools.sil_lockstep import LockstepExecutor
 
     duration = float(duration)
     if not math.isfinite(duration) or duration <= 0.0:
@@ -144,7 +144,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         sim = nodes['sim']
         for name, node in nodes.items():
             detached[name] = detach_event_handlers(node)
-        executor = SingleThreadedExecutor(context=context)
+        executor = LockstepExecutor(context=context)
         for name in NODE_NAMES + ('recorder',):
             executor.add_node(nodes[name])
         wait_for_graph(executor, sim, nodes)

@@ -1,8 +1,9 @@
 """The executor side of a SIL run: discovery, crosstalk check and one executor turn at a time.
 
-All nodes of a :mod:`quadrnn_ros.tools.sil` run share one ``SingleThreadedExecutor``; the
-runner turns it one callback at a time (:func:`turn`) and advances the lockstep sim when it is
-idle.
+All nodes of a :mod:`quadrnn_ros.tools.sil` run share one
+:class:`~quadrnn_ros.tools.sil_lockstep.LockstepExecutor` (an rclpy ``SingleThreadedExecutor``
+with a lighter wait); the runner turns it one callback at a time
+(:func:`turn`) and advances the lockstep sim when it is idle.
 """
 
 import os
@@ -86,8 +87,15 @@ def _run_one(executor, timeout):
 def turn(executor):
     """Run one ready callback; return False only if the executor is really idle.
 
+    A :class:`~quadrnn_ros.tools.sil_lockstep.LockstepExecutor` waits up to :data:`IDLE_S`
+    once, then polls once more; any other rclpy executor goes through its
+    ``wait_for_ready_callbacks``:
+
     rclpy reports a timeout also after it has yielded work (when its timeout timer expired
     while the wait set was built or the callbacks ran), so a timeout is confirmed by polls
     without timeout: the second one is a fresh wait that must find nothing ready.
     """
+    lockstep_turn = getattr(executor, 'turn', None)
+    if lockstep_turn is not None:
+        return lockstep_turn(IDLE_S)
     return _run_one(executor, IDLE_S) or _run_one(executor, 0.0) or _run_one(executor, 0.0)

@@ -96,26 +96,42 @@ class ControllerNode(Node):
         sub_events = {'event_callbacks': SubscriptionEventCallbacks(use_default_callbacks=False)}
         pub_events = {'event_callbacks': PublisherEventCallbacks(use_default_callbacks=False)}
         sensor_qos = qos_profile_sensor_data
+
+        def raw(msg_type, topic, decode, callback):
+            # The dji_sdk telemetry is taken serialized and decoded by conversions.decode_*
+            # (a few struct reads; the middleware's conversion into a Python message cost
+            # more than the callback, and builds three numpy covariances per Imu). The
+            # callbacks read the same fields of the decoded view; a malformed message is
+            # dropped and reported under this node's name.
+            def on_raw(data):
+                try:
+                    msg = decode(data)
+                except ValueError as error:
+                    self.get_logger().warning(f'malformed {topic} message dropped: {error}',
+                                              throttle_duration_sec=1.0)
+                    return
+                callback(msg)
+            self.create_subscription(msg_type, topic, on_raw, sensor_qos, raw=True,
+                                     **sub_events)
+
         if self._values['use_odometry']:
             self.create_subscription(Odometry, self._values['odometry_topic'],
                                      self._on_odometry, sensor_qos, **sub_events)
         else:
-            self.create_subscription(PointStamped, dji.TOPIC_LOCAL_POSITION,
-                                     self._on_position, sensor_qos, **sub_events)
-            self.create_subscription(Vector3Stamped, dji.TOPIC_VELOCITY, self._on_velocity,
-                                     sensor_qos, **sub_events)
-            self.create_subscription(QuaternionStamped, dji.TOPIC_ATTITUDE, self._on_attitude,
-                                     sensor_qos, **sub_events)
-            self.create_subscription(Imu, dji.TOPIC_IMU, self._on_imu, sensor_qos, **sub_events)
+            raw(PointStamped, dji.TOPIC_LOCAL_POSITION, conversions.decode_point_stamped,
+                self._on_position)
+            raw(Vector3Stamped, dji.TOPIC_VELOCITY, conversions.decode_vector3_stamped,
+                self._on_velocity)
+            raw(QuaternionStamped, dji.TOPIC_ATTITUDE, conversions.decode_quaternion_stamped,
+                self._on_attitude)
+            raw(Imu, dji.TOPIC_IMU, conversions.decode_imu, self._on_imu)
         # flight_status has no header: it is stamped with the node clock on arrival.
-        self.create_subscription(UInt8, dji.TOPIC_FLIGHT_STATUS, self._on_flight_status,
-                                 sensor_qos, **sub_events)
+        raw(UInt8, dji.TOPIC_FLIGHT_STATUS, conversions.decode_uint8, self._on_flight_status)
         # GPS health (failsafe: DJI's brake needs >= 3) and the remote (its mode switch is
         # reported in /diagnostics: API control needs F).
         self.rc_mode = 'unknown'
-        self.create_subscription(UInt8, dji.TOPIC_GPS_HEALTH, self._on_gps_health,
-                                 sensor_qos, **sub_events)
-        self.create_subscription(Joy, dji.TOPIC_RC, self._on_rc, sensor_qos, **sub_events)
+        raw(UInt8, dji.TOPIC_GPS_HEALTH, conversions.decode_uint8, self._on_gps_health)
+        raw(Joy, dji.TOPIC_RC, conversions.decode_joy_view, self._on_rc)
         self.create_subscription(MultiDOFJointTrajectory, dji.TOPIC_REFERENCE,
                                  self._on_reference,
                                  QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
@@ -320,11 +336,15 @@ class ControllerNode(Node):
             'synchronised? Every state counts as stale and the controller only brakes.')
 
     def _publish_tuning(self, diag, stamp):
-        self.error_pub.publish(_vector3_stamped(diag.position_error, stamp))
-        self.estimate_pub.publish(_vector3_stamped(diag.uncertainty_estimate, stamp))
-        self.robust_pub.publish(_vector3_stamped(diag.robust_term, stamp))
-        self.thrust_pub.publish(_vector3_stamped(diag.thrust_vector, stamp))
-        if diag.weight_norms:
+        # A tuning message nobody subscribes to is neither built nor serialized (four of the
+        # six messages of a tick in a SIL run; a late subscriber gets the next tick's).
+        for publisher, values in ((self.error_pub, diag.position_error),
+                                  (self.estimate_pub, diag.uncertainty_estimate),
+                                  (self.robust_pub, diag.robust_term),
+                                  (self.thrust_pub, diag.thrust_vector)):
+            if publisher.get_subscription_count() > 0:
+                publisher.publish(_vector3_stamped(values, stamp))
+        if diag.weight_norms and self.weights_pub.get_subscription_count() > 0:
             msg = Float64MultiArray(data=[float(diag.weight_norms[key])
                                           for key in dji.WEIGHT_NORMS_LAYOUT])
             msg.layout.dim = [MultiArrayDimension(label=','.join(dji.WEIGHT_NORMS_LAYOUT),

@@ -10,6 +10,7 @@ Every function that builds a message takes the stamp as float seconds and never 
 
 import math
 import struct
+from typing import NamedTuple
 
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, Quaternion, Transform, Twist, Vector3
@@ -267,6 +268,156 @@ def joy_to_setpoint(msg):
 
 
 # --- serialized messages -------------------------------------------------------------------------
+class StampView(NamedTuple):
+    """builtin_interfaces/Time as decoded by the ``decode_*`` functions."""
+
+    sec: int
+    nanosec: int
+
+
+class HeaderView(NamedTuple):
+    """std_msgs/Header (its stamp and frame_id) as decoded by the ``decode_*`` functions."""
+
+    stamp: StampView
+    frame_id: str
+
+
+class XYZ(NamedTuple):
+    """geometry_msgs/Point or Vector3 as decoded by the ``decode_*`` functions."""
+
+    x: float
+    y: float
+    z: float
+
+
+class XYZW(NamedTuple):
+    """geometry_msgs/Quaternion as decoded by the ``decode_*`` functions."""
+
+    x: float
+    y: float
+    z: float
+    w: float
+
+
+class PointStampedView(NamedTuple):
+    """geometry_msgs/PointStamped: ``header``, ``point``."""
+
+    header: HeaderView
+    point: XYZ
+
+
+class Vector3StampedView(NamedTuple):
+    """geometry_msgs/Vector3Stamped: ``header``, ``vector``."""
+
+    header: HeaderView
+    vector: XYZ
+
+
+class QuaternionStampedView(NamedTuple):
+    """geometry_msgs/QuaternionStamped: ``header``, ``quaternion``."""
+
+    header: HeaderView
+    quaternion: XYZW
+
+
+class ImuView(NamedTuple):
+    """sensor_msgs/Imu without its covariances (header, orientation, velocity, acceleration)."""
+
+    header: HeaderView
+    orientation: XYZW
+    angular_velocity: XYZ
+    linear_acceleration: XYZ
+
+
+class UInt8View(NamedTuple):
+    """std_msgs/UInt8: ``data``."""
+
+    data: int
+
+
+class JoyView(NamedTuple):
+    """sensor_msgs/Joy without its buttons: ``header``, ``axes``."""
+
+    header: HeaderView
+    axes: tuple
+
+
+def _cdr_body(data):
+    """Return (struct byte-order character, body after the encapsulation) of plain CDR bytes."""
+    data = bytes(data)
+    if len(data) < 4 or data[0] != 0 or data[1] not in (0, 1):
+        raise ValueError(f'not a plain CDR message (encapsulation {data[:2].hex() or "none"})')
+    return ('<' if data[1] == 1 else '>'), memoryview(data)[4:]
+
+
+def _stamped_doubles(data, count):
+    """Return (HeaderView, ``count`` float64 after it) of a CDR message Header + float64s."""
+    endian, body = _cdr_body(data)
+    size = len(body)
+    if size < 12:
+        raise ValueError(f'truncated header ({size} bytes)')
+    sec, nanosec, length = struct.unpack_from(endian + 'iII', body, 0)
+    if length < 1 or 12 + length > size:
+        raise ValueError(f'frame_id length {length} does not fit the {size}-byte message')
+    frame_id = bytes(body[12:11 + length]).decode('utf-8', errors='replace')
+    offset = (12 + length + 7) & ~7
+    if offset + 8 * count > size:
+        raise ValueError(f'truncated: {count} float64 need {offset + 8 * count} bytes, '
+                         f'got {size}')
+    values = struct.unpack_from(f'{endian}{count}d', body, offset)
+    return HeaderView(StampView(sec, nanosec), frame_id), values
+
+
+def decode_point_stamped(data):
+    """Return the :class:`PointStampedView` of a CDR-serialized geometry_msgs/PointStamped.
+
+    The ``decode_*`` functions are for raw subscriptions: a few struct reads instead of the
+    middleware's conversion into a Python message (for sensor_msgs/Imu that builds three numpy
+    covariance arrays no callback reads). They read plain CDR (XCDR1, either byte order).
+
+    Raises:
+        ValueError: with the reason, for a truncated or inconsistent message.
+    """
+    header, values = _stamped_doubles(data, 3)
+    return PointStampedView(header, XYZ(*values))
+
+
+def decode_vector3_stamped(data):
+    """Return the :class:`Vector3StampedView` of a CDR geometry_msgs/Vector3Stamped."""
+    header, values = _stamped_doubles(data, 3)
+    return Vector3StampedView(header, XYZ(*values))
+
+
+def decode_quaternion_stamped(data):
+    """Return the :class:`QuaternionStampedView` of a CDR geometry_msgs/QuaternionStamped."""
+    header, values = _stamped_doubles(data, 4)
+    return QuaternionStampedView(header, XYZW(*values))
+
+
+def decode_imu(data):
+    """Return the :class:`ImuView` of a CDR sensor_msgs/Imu (the covariances are skipped).
+
+    Layout after the header: orientation (4), its covariance (9), angular velocity (3), its
+    covariance (9), linear acceleration (3), its covariance (9) float64.
+    """
+    header, v = _stamped_doubles(data, 37)
+    return ImuView(header, XYZW(*v[0:4]), XYZ(*v[13:16]), XYZ(*v[25:28]))
+
+
+def decode_uint8(data):
+    """Return the :class:`UInt8View` of a CDR std_msgs/UInt8."""
+    _, body = _cdr_body(data)
+    if len(body) < 1:
+        raise ValueError('truncated: no data byte')
+    return UInt8View(body[0])
+
+
+def decode_joy_view(data):
+    """Return the :class:`JoyView` of a CDR sensor_msgs/Joy (see :func:`decode_joy`)."""
+    sec, nanosec, axes = decode_joy(data)
+    return JoyView(HeaderView(StampView(sec, nanosec), ''), axes)
+
+
 def decode_joy(data):
     """Return (stamp sec, stamp nanosec, axes tuple) of a CDR-serialized sensor_msgs/Joy.
 

@@ -6,7 +6,9 @@ the dji_sdk messages (frames as dji_sdk 3.8 writes them), reusing one message pe
 ground truth goes out as nav_msgs/Odometry (REP-105: ENU pose, FLU twist), the applied wind as
 Vector3Stamped (ENU) and the rotor inputs as WrenchStamped (body FLU: force.z = u1 [N], torque =
 (u2, u3, u4) [N m]); ``/dji_sdk/gps_health`` and ``/dji_sdk/rc`` go out with ``/clock`` every
-:data:`AUX_PERIOD` of simulated time. :func:`diagnostic_array` is the sim's /diagnostics entry.
+:data:`AUX_PERIOD` of simulated time. A message that no subscriber is matched to is not published
+(not serialized; ``published`` still counts the samples offered): in a lockstep SIL run the
+wind and the height. :func:`diagnostic_array` is the sim's /diagnostics entry.
 """
 
 import math
@@ -203,21 +205,26 @@ class SimPublishers:
             else:
                 msg.data = int(data['status'][0])
             self.published[topic] += 1
-            self.telemetry[topic].publish(msg)
+            publisher = self.telemetry[topic]
+            if publisher.get_subscription_count() > 0:
+                publisher.publish(msg)
 
     def _publish_truth(self, stamp, data):
         euler = data['euler']
         if not all(math.isfinite(v) for v in data['position'] + euler):
             return
-        self._truth_pub.publish(conversions.state_to_odometry(
-            data['position'], data['velocity'], euler, data['euler_rate'], stamp,
-            frame_id=FRAME_GROUND, child_frame_id=FRAME_BODY))
-        set_stamp(self._wind_msg.header.stamp, stamp)
-        _vector(self._wind_msg.vector, data['wind'])
-        self._wind_pub.publish(self._wind_msg)
-        set_stamp(self._inputs_msg.header.stamp, stamp)
-        u1, u2, u3, u4 = data['inputs']
-        wrench = self._inputs_msg.wrench
-        wrench.force.x, wrench.force.y, wrench.force.z = 0.0, 0.0, float(u1)
-        _vector(wrench.torque, (u2, u3, u4))
-        self._inputs_pub.publish(self._inputs_msg)
+        if self._truth_pub.get_subscription_count() > 0:
+            self._truth_pub.publish(conversions.state_to_odometry(
+                data['position'], data['velocity'], euler, data['euler_rate'], stamp,
+                frame_id=FRAME_GROUND, child_frame_id=FRAME_BODY))
+        if self._wind_pub.get_subscription_count() > 0:
+            set_stamp(self._wind_msg.header.stamp, stamp)
+            _vector(self._wind_msg.vector, data['wind'])
+            self._wind_pub.publish(self._wind_msg)
+        if self._inputs_pub.get_subscription_count() > 0:
+            set_stamp(self._inputs_msg.header.stamp, stamp)
+            u1, u2, u3, u4 = data['inputs']
+            wrench = self._inputs_msg.wrench
+            wrench.force.x, wrench.force.y, wrench.force.z = 0.0, 0.0, float(u1)
+            _vector(wrench.torque, (u2, u3, u4))
+            self._inputs_pub.publish(self._inputs_msg)

@@ -178,7 +178,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
                 if now_s > limit:
                     raise RuntimeError(f'SIL bring-up stuck in phase {bring.phase} at '
                                        f'{now_s:.2f} s (flight statuses {bring.statuses})')
-            if not turn(executor) and sim.waiting:
+            if not turn(executor, 0.0) and sim.waiting:
                 # Every node is in this executor and delivery is synchronous: an idle executor
                 # means the controller decided not to answer (disabled, waiting for in-air
                 # status, ...). Advance at once instead of after the wall-clock timeout.

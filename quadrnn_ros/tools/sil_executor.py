@@ -84,11 +84,17 @@ def _run_one(executor, timeout):
     return True
 
 
-def turn(executor):
+def turn(executor, timeout=IDLE_S):
     """Run one ready callback; return False only if the executor is really idle.
 
-    A :class:`~quadrnn_ros.tools.sil_lockstep.LockstepExecutor` waits up to :data:`IDLE_S`
-    once, then polls once more; any other rclpy executor goes through its
+    ``timeout``: wall seconds to wait for a callback to become ready. The flight loop of
+    :func:`quadrnn_ros.tools.sil.fly` passes 0: every node is in its process and DDS delivers
+    in-process messages, service requests and responses within the publishing call, so a
+    poll that finds nothing means nothing will come (measured: the same numbers and the same
+    unanswered chunks as with 5 ms, which cost 1.6 s of the demo's 320 unanswered chunks);
+    discovery, which happens in the middleware's threads, is awaited with :data:`IDLE_S`.
+    A :class:`~quadrnn_ros.tools.sil_lockstep.LockstepExecutor` waits up to ``timeout`` once,
+    then polls once more; any other rclpy executor goes through its
     ``wait_for_ready_callbacks``:
 
     rclpy reports a timeout also after it has yielded work (when its timeout timer expired
@@ -97,5 +103,5 @@ def turn(executor):
     """
     lockstep_turn = getattr(executor, 'turn', None)
     if lockstep_turn is not None:
-        return lockstep_turn(IDLE_S)
-    return _run_one(executor, IDLE_S) or _run_one(executor, 0.0) or _run_one(executor, 0.0)
+        return lockstep_turn(timeout)
+    return _run_one(executor, timeout) or _run_one(executor, 0.0) or _run_one(executor, 0.0)

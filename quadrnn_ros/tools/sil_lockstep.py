@@ -44,6 +44,7 @@ class LockstepExecutor(SingleThreadedExecutor):
         self._ready = collections.deque()
         self._graph = None      # the entity lists of the cached wait set
         self._wait_set = None
+        self._handles = self._lookup = self._guards = None
 
     def _gather(self):
         """Return [(node, timers, subscriptions, guards, clients, services)] of every node."""
@@ -68,21 +69,28 @@ class LockstepExecutor(SingleThreadedExecutor):
                 counts[_SUBSCRIPTION], counts[_GUARD] + 2, counts[_TIMER], counts[_CLIENT],
                 counts[_SERVICE], 0, self._context.handle)
             self._graph = graph
+            # Handles to add per kind, and per node and kind the (pointer, entity) to look up.
+            self._handles = [[entity.handle for entry in graph for entity in entry[kind + 1]]
+                             for kind in range(5)]
+            self._lookup = [[[(entity.handle.pointer, entity) for entity in entry[kind + 1]]
+                             for kind in range(5)] for entry in graph]
+            self._guards = [entity for entry in graph for entity in entry[_GUARD + 1]]
         wait_set = self._wait_set
         wait_set.clear_entities()
-        for _, timers, subscriptions, guards, clients, services in graph:
-            for entity in subscriptions:
-                wait_set.add_subscription(entity.handle)
-            for entity in clients:
-                wait_set.add_client(entity.handle)
-            for entity in services:
-                wait_set.add_service(entity.handle)
-            for entity in timers:
-                wait_set.add_timer(entity.handle)
-            for entity in guards:
-                if entity._executor_triggered:
-                    entity.trigger()  # triggered but not handled yet (as rclpy does)
-                wait_set.add_guard_condition(entity.handle)
+        handles = self._handles
+        for handle in handles[_SUBSCRIPTION]:
+            wait_set.add_subscription(handle)
+        for handle in handles[_CLIENT]:
+            wait_set.add_client(handle)
+        for handle in handles[_SERVICE]:
+            wait_set.add_service(handle)
+        for handle in handles[_TIMER]:
+            wait_set.add_timer(handle)
+        for entity in self._guards:
+            if entity._executor_triggered:
+                entity.trigger()  # triggered but not handled yet (as rclpy does)
+        for handle in handles[_GUARD]:
+            wait_set.add_guard_condition(handle)
         wait_set.add_guard_condition(self._guard.handle)
         wait_set.add_guard_condition(self._sigint_gc.handle)
         wait_set.wait(timeout_ns)
@@ -90,16 +98,19 @@ class LockstepExecutor(SingleThreadedExecutor):
             raise ShutdownException()
         if not self._context.ok():
             raise ExternalShutdownException()
-        ready = [set(wait_set.get_ready_entities(kind)) for kind in
+        ready = [wait_set.get_ready_entities(kind) for kind in
                  ('timer', 'subscription', 'guard_condition', 'client', 'service')]
+        if not any(ready):
+            return
+        ready = [set(pointers) for pointers in ready]
         queue = self._ready
-        for entry in graph:
+        for node_lookup in self._lookup:
             for kind in range(5):
                 ready_kind = ready[kind]
                 if not ready_kind:
                     continue
-                for entity in entry[kind + 1]:
-                    if entity.handle.pointer in ready_kind:
+                for pointer, entity in node_lookup[kind]:
+                    if pointer in ready_kind:
                         if kind == _GUARD:
                             entity._executor_triggered = True
                         queue.append((kind, entity))
@@ -119,7 +130,7 @@ class LockstepExecutor(SingleThreadedExecutor):
 
     def _run(self, kind, entity):
         """Run the callback of one ready entity; return False if there was nothing to run."""
-        if inspect.iscoroutinefunction(entity.callback):
+        if kind != _CLIENT and inspect.iscoroutinefunction(entity.callback):
             take = (self._take_timer, self._take_subscription, self._take_guard_condition,
                     self._take_client, self._take_service)[kind]
             if kind == _TIMER and not entity.handle.is_timer_ready():

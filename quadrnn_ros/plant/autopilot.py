@@ -461,14 +461,15 @@ class Autopilot:
         if self._emulated:
             thrust = thrust_cmd
             if self._motor_lag is not None:
-                thrust = float(self._motor_lag.step(thrust_cmd))
+                thrust = self._motor_lag.step_float(thrust_cmd)
             u_cmd = (thrust, 0.0, 0.0, 0.0)
         else:
             torques = self.attitude_law.update(dt, x[ATT], x[RATE], inner).torque
             u_cmd = (thrust_cmd, torques[0], torques[1], torques[2])
         faults = self.config.faults
         failed = faults.motor_index if faults.motor_index and t >= faults.motor_start else 0
-        wind = self.wind.step(dt, x[POS], x[VEL])
+        x0, x1, x2, v0, v1, v2 = x[:6].tolist()
+        wind = np.array(self.wind.step_floats(dt, x0, x1, x2, v0, v1, v2))
         if self.gust is not None:
             wind = wind + self.gust.velocity(t)
         disturbance = self.disturbance

@@ -435,6 +435,25 @@ class Wind:
         c, s = self._cos, self._sin
         return np.array((self._mx + c * u - s * v, self._my + s * u + c * v, self._mz + w))
 
+    def step_floats(self, dt, x, y, z, vx, vy, vz):
+        """:meth:`step` for the hot path: ``dt`` already checked, position and velocity floats.
+
+        The same arithmetic as :meth:`step` (same numbers); returns a tuple (3,) [m/s] ENU.
+
+        Raises:
+            ValueError: if the position or the velocity is not finite (as :meth:`step`).
+        """
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            raise ValueError(f'position must be 3 finite numbers, got {[x, y, z]!r}')
+        if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(vz)):
+            raise ValueError(f'velocity must be 3 finite numbers, got {[vx, vy, vz]!r}')
+        if self._turbulence is None:
+            return (self._mx, self._my, self._mz)
+        rx, ry, rz = vx - self._mx, vy - self._my, vz - self._mz
+        u, v, w = self._turbulence._advance(dt, math.sqrt(rx * rx + ry * ry + rz * rz))
+        c, s = self._cos, self._sin
+        return (self._mx + c * u - s * v, self._my + s * u + c * v, self._mz + w)
+
 
 class GustStep:
     """A step change of wind velocity: ``delta`` from ``start_time`` on (fault injection).

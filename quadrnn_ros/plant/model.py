@@ -113,6 +113,19 @@ class FirstOrderLag:
             self.value = target + (self.value - target) * self.decay
         return self.value.copy()
 
+    def step_float(self, target):
+        """:meth:`step` of a scalar lag with a float target (hot path); return a float.
+
+        The same arithmetic as :meth:`step` (same numbers), without numpy's per-call cost.
+        """
+        target = float(target)
+        if self.decay == 0.0:
+            value = target
+        else:
+            value = target + (float(self.value) - target) * self.decay
+        self.value = np.float64(value)
+        return value
+
 
 class QuadrotorModel:
     """The plant: paper eq. 1 with wind-relative drag and additive disturbances.

@@ -26,7 +26,8 @@ class LockstepExecutor(SingleThreadedExecutor):
     entities run one per turn, node by node in the order the nodes were added, within a node
     timers (if still ready when their turn comes), subscriptions, guard conditions, clients and
     services, each in creation order; tasks (future callbacks, coroutines) run before the next
-    wait. The wait set is reused while the graph of entities is unchanged; callbacks run
+    wait. The wait set is reused until a node creates or destroys an entity (rclpy wakes the
+    executor then) or a node is added or removed; callbacks run
     directly (a coroutine callback goes through rclpy's own handler). Node waitables (action
     servers and clients, QoS event handlers that :func:`detach_event_handlers` did not take
     out) are not supported: :meth:`turn` raises RuntimeError if a node has one.
@@ -45,6 +46,9 @@ class LockstepExecutor(SingleThreadedExecutor):
         self._graph = None      # the entity lists of the cached wait set
         self._wait_set = None
         self._handles = self._lookup = self._guards = None
+        self._coroutine = {}    # entity -> whether its callback is a coroutine function
+        self._graph_changed = True   # set by wake(): an entity was created or destroyed
+        self._nodes_waited = None
 
     def _gather(self):
         """Return [(node, timers, subscriptions, guards, clients, services)] of every node."""
@@ -57,10 +61,18 @@ class LockstepExecutor(SingleThreadedExecutor):
                           list(node.clients), list(node.services)))
         return graph
 
+    def wake(self):
+        """Wake a wait; rclpy's Node calls it whenever it creates or destroys an entity."""
+        self._graph_changed = True
+        super().wake()
+
     def _wait(self, timeout_ns):
         """Wait up to ``timeout_ns`` [ns] (0: poll) and queue what is ready."""
-        graph = self._gather()
-        if graph != self._graph or self._wait_set is None:
+        nodes = self.get_nodes()
+        if self._graph_changed or nodes != self._nodes_waited or self._wait_set is None:
+            self._graph_changed = False
+            self._nodes_waited = nodes
+            graph = self._gather()
             counts = [0, 0, 0, 0, 0]
             for entry in graph:
                 for kind in range(5):
@@ -130,7 +142,11 @@ class LockstepExecutor(SingleThreadedExecutor):
 
     def _run(self, kind, entity):
         """Run the callback of one ready entity; return False if there was nothing to run."""
-        if kind != _CLIENT and inspect.iscoroutinefunction(entity.callback):
+        coroutine = self._coroutine.get(entity)
+        if coroutine is None:
+            coroutine = kind != _CLIENT and inspect.iscoroutinefunction(entity.callback)
+            self._coroutine[entity] = coroutine
+        if coroutine:
             take = (self._take_timer, self._take_subscription, self._take_guard_condition,
                     self._take_client, self._take_service)[kind]
             if kind == _TIMER and not entity.handle.is_timer_ready():

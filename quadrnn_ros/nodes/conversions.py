@@ -418,6 +418,64 @@ def decode_joy_view(data):
     return JoyView(HeaderView(StampView(sec, nanosec), ''), axes)
 
 
+#: Encapsulation of the CDR the ``encode_*`` functions write: plain CDR, little endian.
+CDR_LE = b'\x00\x01\x00\x00'
+
+
+class StampedEncoder:
+    """CDR writer of a message made of a std_msgs/Header and fixed-size fields.
+
+    ``frame_id``: the header's frame (fixed per encoder); ``fields``: the struct format of what
+    follows the header (e.g. ``'4d'`` for a QuaternionStamped), aligned to ``align`` bytes
+    (8 for float64 fields, 4 for 32-bit ones). :meth:`encode` returns the serialized message,
+    which a publisher sends as it is (``publisher.publish(data)``): the sim's telemetry skips
+    building a Python message and the middleware's conversion of it (measured: 15 us a
+    PointStamped that way, 7 us packed and published raw). The tests compare every encoder
+    with rclpy's own serialization.
+    """
+
+    def __init__(self, frame_id, fields, align=8):
+        """Precompute the struct of the header (with ``frame_id``) and ``fields``."""
+        self._frame = frame_id.encode('utf-8') + b'\0'
+        offset = 12 + len(self._frame)
+        padding = (-offset) % align
+        self._struct = struct.Struct(f'<4siII{len(self._frame)}s{padding}x{fields}')
+
+    def encode(self, nanoseconds, *values):
+        """Return the CDR bytes of the message stamped ``nanoseconds`` (int, >= 0) [ns]."""
+        return self._struct.pack(CDR_LE, nanoseconds // _NANO, nanoseconds % _NANO,
+                                 len(self._frame), self._frame, *values)
+
+
+_CLOCK = struct.Struct('<4siI')
+_UINT8 = struct.Struct('<4sB3x')  # padded to 4 bytes, as Fast CDR writes it
+_FLOAT32 = struct.Struct('<4sf')
+
+
+def encode_clock(nanoseconds):
+    """Return the CDR bytes of a rosgraph_msgs/Clock at ``nanoseconds`` (int, >= 0) [ns]."""
+    return _CLOCK.pack(CDR_LE, nanoseconds // _NANO, nanoseconds % _NANO)
+
+
+def encode_uint8(value):
+    """Return the CDR bytes of a std_msgs/UInt8."""
+    return _UINT8.pack(CDR_LE, value)
+
+
+def encode_float32(value):
+    """Return the CDR bytes of a std_msgs/Float32 (``value`` rounded to float32)."""
+    return _FLOAT32.pack(CDR_LE, value)
+
+
+def encode_joy(nanoseconds, frame_id, axes):
+    """Return the CDR bytes of a sensor_msgs/Joy with ``axes`` (float32) and no buttons."""
+    frame = frame_id.encode('utf-8') + b'\0'
+    padding = (-(12 + len(frame))) % 4
+    return struct.pack(f'<4siII{len(frame)}s{padding}xI{len(axes)}fI', CDR_LE,
+                       nanoseconds // _NANO, nanoseconds % _NANO, len(frame), frame,
+                       len(axes), *axes, 0)
+
+
 def decode_joy(data):
     """Return (stamp sec, stamp nanosec, axes tuple) of a CDR-serialized sensor_msgs/Joy.
 

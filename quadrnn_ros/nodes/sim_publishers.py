@@ -37,15 +37,25 @@ AUX_PERIOD = 0.02
 _NANO = 1_000_000_000
 
 
+#: sensor_msgs/Imu's three covariances as the sim sends them (unknown: all zero).
+_ZERO_COVARIANCE = (0.0,) * 9
+
+
+def _nanoseconds(seconds):
+    """Return float seconds (>= 0) as whole nanoseconds, as :func:`set_stamp` rounds them."""
+    return int(round(seconds * _NANO))
+
+
+def _floats(values):
+    """Return the values of a sequence (list, tuple, numpy array) as Python floats."""
+    return [float(value) for value in values]
+
+
 def set_stamp(stamp, seconds):
     """Write float seconds (>= 0) into a builtin_interfaces/Time in place."""
     nanoseconds = int(round(seconds * _NANO))
     stamp.sec = nanoseconds // _NANO
     stamp.nanosec = nanoseconds % _NANO
-
-
-def _vector(vector, values):
-    vector.x, vector.y, vector.z = float(values[0]), float(values[1]), float(values[2])
 
 
 def diagnostic_array(sim, state, hardware_id):
@@ -125,25 +135,20 @@ class SimPublishers:
         self.clock = publisher(Clock, '/clock')
         self._gps_pub = publisher(UInt8, dji.TOPIC_GPS_HEALTH)
         self._rc_pub = publisher(Joy, dji.TOPIC_RC)
-        self._gps_msg = UInt8()
-        self._rc_msg = Joy()
-        self._rc_msg.header.frame_id = 'rc'
+        self._rc_frame = 'rc'
         self._aux_period_ticks = int(round(AUX_PERIOD / dt))
         self._next_aux_tick = 0
-        self._msg = {
-            'attitude': QuaternionStamped(), 'imu': Imu(), 'local_position': PointStamped(),
-            'velocity': Vector3Stamped(), 'height_above_takeoff': Float32(),
-            'flight_status': UInt8(),
+        # The telemetry, /clock, GPS health, the remote, the wind and the inputs are serialized
+        # here (CDR by struct)
+        # and published as bytes: conversions.StampedEncoder.
+        self._encoder = {
+            'attitude': conversions.StampedEncoder(FRAME_BODY, '4d'),
+            'imu': conversions.StampedEncoder(FRAME_BODY, '4d9d3d9d3d9d'),
+            'local_position': conversions.StampedEncoder(FRAME_GROUND, '3d'),
+            'velocity': conversions.StampedEncoder(FRAME_VELOCITY, '3d'),
+            'wind': conversions.StampedEncoder(FRAME_GROUND, '3d'),
+            'inputs': conversions.StampedEncoder(FRAME_BODY, '6d'),  # force, torque
         }
-        for topic in ('attitude', 'imu'):
-            self._msg[topic].header.frame_id = FRAME_BODY
-        self._msg['local_position'].header.frame_id = FRAME_GROUND
-        self._msg['velocity'].header.frame_id = FRAME_VELOCITY
-        self._wind_msg = Vector3Stamped()
-        self._wind_msg.header.frame_id = FRAME_GROUND
-        self._inputs_msg = WrenchStamped()
-        self._inputs_msg.header.frame_id = FRAME_BODY
-        self._clock_msg = Clock()
         self.published = dict.fromkeys(sensors.TELEMETRY_TOPICS + (sensors.GROUND_TRUTH,), 0)
         self.clock_ns = 0
 
@@ -151,17 +156,14 @@ class SimPublishers:
         """Publish /clock at the autopilot's time, with GPS health and the remote when due."""
         if not self._node.context.ok():
             return  # shutting down: publishers are no longer valid
+        nanoseconds = _nanoseconds(autopilot.time)
         if autopilot.tick >= self._next_aux_tick:
             self._next_aux_tick = autopilot.tick + self._aux_period_ticks
-            self._gps_msg.data = int(tasks.gps_health)
-            self._gps_pub.publish(self._gps_msg)
-            set_stamp(self._rc_msg.header.stamp, autopilot.time)
-            self._rc_msg.axes = tasks.rc_axes()
-            self._rc_pub.publish(self._rc_msg)
-        set_stamp(self._clock_msg.clock, autopilot.time)
-        clock = self._clock_msg.clock
-        self.clock_ns = clock.sec * _NANO + clock.nanosec
-        self.clock.publish(self._clock_msg)
+            self._gps_pub.publish(conversions.encode_uint8(int(tasks.gps_health)))
+            self._rc_pub.publish(conversions.encode_joy(nanoseconds, self._rc_frame,
+                                                        tasks.rc_axes()))
+        self.clock_ns = nanoseconds
+        self.clock.publish(conversions.encode_clock(nanoseconds))
 
     def publish(self, samples, use_arrival, tasks):
         """Turn telemetry samples into dji_sdk messages and publish them.
@@ -178,36 +180,32 @@ class SimPublishers:
                 self.published[topic] += 1
                 self._publish_truth(sample.sample_time, data)
                 continue
-            msg = self._msg[topic]
-            if topic == 'attitude':
-                set_stamp(msg.header.stamp, stamp)
-                q = data['quaternion']
-                o = msg.quaternion
-                o.x, o.y, o.z, o.w = q
-            elif topic == 'imu':
-                set_stamp(msg.header.stamp, stamp)
-                q = data['quaternion']
-                o = msg.orientation
-                o.x, o.y, o.z, o.w = q
-                _vector(msg.angular_velocity, data['angular_velocity'])
-                _vector(msg.linear_acceleration, data['linear_acceleration'])
-            elif topic == 'local_position':
+            if topic == 'local_position':
                 local = tasks.local_position(data['position'])
                 if local is None:
                     continue  # dji_sdk publishes it only after set_local_pos_ref
-                set_stamp(msg.header.stamp, stamp)
-                _vector(msg.point, local)
-            elif topic == 'velocity':
-                set_stamp(msg.header.stamp, stamp)
-                _vector(msg.vector, data['velocity'])
-            elif topic == 'height_above_takeoff':
-                msg.data = float(data['height'][0])
-            else:
-                msg.data = int(data['status'][0])
             self.published[topic] += 1
             publisher = self.telemetry[topic]
-            if publisher.get_subscription_count() > 0:
-                publisher.publish(msg)
+            if publisher.get_subscription_count() == 0:
+                continue
+            if topic == 'attitude':
+                msg = self._encoder[topic].encode(_nanoseconds(stamp), *_floats(
+                    data['quaternion']))
+            elif topic == 'imu':
+                msg = self._encoder[topic].encode(
+                    _nanoseconds(stamp), *_floats(data['quaternion']), *_ZERO_COVARIANCE,
+                    *_floats(data['angular_velocity']), *_ZERO_COVARIANCE,
+                    *_floats(data['linear_acceleration']), *_ZERO_COVARIANCE)
+            elif topic == 'local_position':
+                msg = self._encoder[topic].encode(_nanoseconds(stamp), *_floats(local))
+            elif topic == 'velocity':
+                msg = self._encoder[topic].encode(_nanoseconds(stamp), *_floats(
+                    data['velocity']))
+            elif topic == 'height_above_takeoff':
+                msg = conversions.encode_float32(float(data['height'][0]))
+            else:
+                msg = conversions.encode_uint8(int(data['status'][0]))
+            publisher.publish(msg)
 
     def _publish_truth(self, stamp, data):
         euler = data['euler']
@@ -218,13 +216,9 @@ class SimPublishers:
                 data['position'], data['velocity'], euler, data['euler_rate'], stamp,
                 frame_id=FRAME_GROUND, child_frame_id=FRAME_BODY))
         if self._wind_pub.get_subscription_count() > 0:
-            set_stamp(self._wind_msg.header.stamp, stamp)
-            _vector(self._wind_msg.vector, data['wind'])
-            self._wind_pub.publish(self._wind_msg)
+            self._wind_pub.publish(self._encoder['wind'].encode(
+                _nanoseconds(stamp), *_floats(data['wind'])))
         if self._inputs_pub.get_subscription_count() > 0:
-            set_stamp(self._inputs_msg.header.stamp, stamp)
-            u1, u2, u3, u4 = data['inputs']
-            wrench = self._inputs_msg.wrench
-            wrench.force.x, wrench.force.y, wrench.force.z = 0.0, 0.0, float(u1)
-            _vector(wrench.torque, (u2, u3, u4))
-            self._inputs_pub.publish(self._inputs_msg)
+            u1, u2, u3, u4 = _floats(data['inputs'])
+            self._inputs_pub.publish(self._encoder['inputs'].encode(
+                _nanoseconds(stamp), 0.0, 0.0, u1, u2, u3, u4))

@@ -13,8 +13,8 @@ design the robustness matrix validates), its model 20 % light.
   suite flies seed 0. The real-time factor target (>= 3, measured by ``python -m quadrnn_ros
   sil``) is asserted here only as >= 1.5, because the test suite may share the two cores with
   other tests.
-* The same flight twice gives the same numbers to 1e-3 relative (lockstep; the executor's
-  callback order in the first ticks can differ by a tick, see the test).
+* The same flight twice gives the same numbers to the bit (lockstep, one executor that runs
+  the callbacks in rclpy's order whatever the machine's load).
 * Sim in a subprocess (``python -m quadrnn_ros sim`` with the same plant files), controller and
   trajectory in this process: the flight still closes (measured bounds over 10 s). Across
   processes the order in which the controller takes /clock and the telemetry is up to the
@@ -116,22 +116,18 @@ def test_a_run_keeps_the_sim_watchdog_as_a_stall_detector_only():
 
 
 def test_sil_is_deterministic():
-    # Same seed, same flight (to the tolerance below); another seed, another flight.
-    first = sil.run_sil(duration=2.0, seed=3)
-    again = sil.run_sil(duration=2.0, seed=3)
+    # Same seed, same flight to the bit; another seed, another flight. (Before the lockstep
+    # executor, rclpy's executor could re-order a batch of callbacks after a late wake-up on a
+    # loaded machine, and the same seed flew up to 2.8 mm apart: test_sil_reference.py.)
+    first = sil.fly(None, 2.0, 3)
+    again = sil.fly(None, 2.0, 3)
     other = sil.run_sil(duration=2.0, seed=4)
-    for key in EVALUATE_KEYS:
-        if isinstance(first[key], (float, list)):
-            # Measured: of three runs in one process two agreed bit for bit and one differed
-            # from 0.1 s on by 0.06 mm in position (2e-5 relative in the RMS): the executor may
-            # hand the controller a tick's reference or a telemetry sample one tick late in the
-            # first ticks (DDS delivers each topic on its own; see docs/robustness.md). With
-            # four CPU hogs on the two cores that was up to 0.2 mm in an RMS (2 % of y's 1 cm).
-            # 1e-2 relative or 1 mm is far below any tracking figure; a different seed changes
-            # these numbers by centimetres (seeds 3, 4, 5: y RMS 1.0, 7.5, 4.9 cm).
-            assert np.allclose(first[key], again[key], rtol=1e-2, atol=1e-3), key
-        else:
-            assert first[key] == again[key], key
+    for name in ('time', 'position', 'velocity', 'euler', 'inputs', 'setpoint_time',
+                 'setpoints', 'output_weights'):
+        assert np.array_equal(getattr(first, name), getattr(again, name)), name
+    for key in EVALUATE_KEYS + ('setpoints_received', 'unanswered_chunks'):
+        assert first.metrics[key] == again.metrics[key], key
+    first = first.metrics
     change = np.abs(np.subtract(other['rms_error_m'], first['rms_error_m'])) / np.abs(
         first['rms_error_m'])
     assert change.max() > 0.1

@@ -1,7 +1,7 @@
 """Soak: the lockstep sim-in-the-loop lemniscate for minutes, weights bounded, memory flat.
 
 The flight is the one of ``python -m quadrnn_ros sil`` (sim, trajectory and controller nodes of
-the package config files on one SingleThreadedExecutor, lockstep, the realistic M100 of
+the package config files on the SIL runner's one LockstepExecutor, lockstep, the realistic M100 of
 config/sil_realistic.yaml, the paper's section VI wind and -20 % model error), built here with
 a recorder that keeps running statistics only (the SIL runner keeps every sample for its plots,
 which grows by design), so the resident memory of the process measures the nodes. Resident set
@@ -25,9 +25,9 @@ from quadrnn_ros.nodes.controller_node import ControllerNode
 from quadrnn_ros.nodes.sim_node import SimNode
 from quadrnn_ros.nodes.trajectory_node import TrajectoryNode
 from quadrnn_ros.tools import sil, sil_config, sil_executor
+from quadrnn_ros.tools.sil_lockstep import LockstepExecutor
 import rclpy
 from rclpy.event_handler import EventHandler
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Joy
@@ -140,7 +140,7 @@ def soak(context, duration, warm_up):
                                           start_parameter_services=False)
     recorder = RunningRecorder(nodes['recorder'])
     recorder.late_after_ns = int((duration - 60.0) * _NANO)
-    executor = SingleThreadedExecutor(context=context)
+    executor = LockstepExecutor(context=context)
     for name, node in nodes.items():
         handlers[name] = _quiet(node)
         executor.add_node(node)
@@ -151,11 +151,12 @@ def soak(context, duration, warm_up):
                    and sim.count_subscribers('/clock') >= 2
                    and sim.count_subscribers(dji.TOPIC_SIM_GROUND_TRUTH) >= 1
                    and nodes['controller'].count_publishers(dji.TOPIC_REFERENCE) >= 1
-                   and sim.count_subscribers(dji.TOPIC_LOCAL_POSITION) >= 1):
+                   and sim.count_subscribers(dji.TOPIC_LOCAL_POSITION) >= 1
+                   and sil_executor.matched(nodes.values())):
             assert time.monotonic() < deadline, 'the nodes did not discover each other'
-            executor.spin_once(timeout_sec=0.01)
+            sil_executor.turn(executor)
         for _ in range(20):
-            executor.spin_once(timeout_sec=0.01)
+            sil_executor.turn(executor)
         process = psutil.Process()
         rss_warm = None
         sim.start()
@@ -163,7 +164,7 @@ def soak(context, duration, warm_up):
         warm_tick = int(round(warm_up / sim.autopilot.dt))
         end_tick = int(round(duration / sim.autopilot.dt))
         while sim.autopilot.tick < end_tick:
-            if not sil_executor.turn(executor) and sim.waiting:
+            if not sil_executor.turn(executor, 0.0) and sim.waiting:
                 # As the SIL runner: an idle executor with every node in it means the controller
                 # chose not to answer (the first chunk: its telemetry is still on the plant's
                 # 30 ms link); advance at once instead of after the wall-clock timeout.

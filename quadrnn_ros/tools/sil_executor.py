@@ -54,6 +54,26 @@ def check_alone(sim):
             'ROS_DOMAIN_ID (e.g. one per worker)')
 
 
+def matched(nodes):
+    """Return True once every publisher and subscription of ``nodes`` is matched both ways.
+
+    That is, each publisher to as many subscriptions and each subscription to as many
+    publishers as the graph knows of on its topic. Until then DDS may deliver a message later
+    than the publishing call (seen right after discovery: a subscription found nothing ready
+    after a publication), which the lockstep runner, polling for idleness, would take for an
+    unanswered chunk.
+    """
+    for node in nodes:
+        for publisher in node.publishers:
+            if publisher.get_subscription_count() < node.count_subscribers(publisher.topic_name):
+                return False
+        for subscription in node.subscriptions:
+            if subscription.handle.get_publisher_count() < node.count_publishers(
+                    subscription.topic_name):
+                return False
+    return True
+
+
 def wait_for_graph(executor, sim, nodes, timeout=10.0):
     """Spin until every publisher the flight needs is matched (in-process discovery)."""
     from quadrnn_ros.common import dji
@@ -63,7 +83,8 @@ def wait_for_graph(executor, sim, nodes, timeout=10.0):
         check_alone(sim)
         ready = (sim.connected()
                  and controller.count_publishers(dji.TOPIC_REFERENCE) > 0
-                 and nodes['trajectory'].reference_pub.get_subscription_count() > 0)
+                 and nodes['trajectory'].reference_pub.get_subscription_count() > 0
+                 and matched(nodes.values()))
         if ready:
             return
         turn(executor)

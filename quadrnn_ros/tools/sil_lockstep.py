@@ -23,10 +23,11 @@ class LockstepExecutor(SingleThreadedExecutor):
     its own guard condition twice per callback, which makes the next wait return at once: in a
     lockstep run that plumbing cost more than the three nodes' own work. :meth:`turn` keeps
     rclpy's semantics for what runs when: one wait collects what is ready, then the ready
-    entities run one per turn, node by node in the order the nodes were added, within a node
-    timers (if still ready when their turn comes), subscriptions, guard conditions, clients and
-    services, each in creation order; tasks (future callbacks, coroutines) run before the next
-    wait. The wait set is reused until a node creates or destroys an entity (rclpy wakes the
+    entities run one per turn, node by node, within a node timers (if still ready when their
+    turn comes), subscriptions, guard conditions, clients and services, each in creation
+    order; tasks (future callbacks, coroutines) run before the next wait. The nodes take turns
+    in the order they were added (rclpy's executor keeps them in a set, so its order follows
+    their memory addresses, which any change of the code may shuffle). The wait set is reused until a node creates or destroys an entity (rclpy wakes the
     executor then) or a node is added or removed; callbacks run
     directly (a coroutine callback goes through rclpy's own handler). Node waitables (action
     servers and clients, QoS event handlers that :func:`detach_event_handlers` did not take
@@ -48,6 +49,7 @@ class LockstepExecutor(SingleThreadedExecutor):
         self._handles = self._lookup = self._guards = None
         self._coroutine = {}    # entity -> whether its callback is a coroutine function
         self._graph_changed = True   # set by wake(): an entity was created or destroyed
+        self._order = []             # the nodes, in the order they were added
         self._nodes_waited = None
 
     def _gather(self):
@@ -60,6 +62,24 @@ class LockstepExecutor(SingleThreadedExecutor):
             graph.append((node, list(node.timers), list(node.subscriptions), list(node.guards),
                           list(node.clients), list(node.services)))
         return graph
+
+    def add_node(self, node):
+        """Add ``node``; its callbacks come after those of the nodes added before it."""
+        added = super().add_node(node)
+        if added:
+            self._order.append(node)
+        return added
+
+    def remove_node(self, node):
+        """Remove ``node`` from the executor."""
+        super().remove_node(node)
+        if node in self._order:
+            self._order.remove(node)
+
+    def get_nodes(self):
+        """Return the nodes in the order they were added."""
+        nodes = set(super().get_nodes())
+        return [node for node in self._order if node in nodes]
 
     def wake(self):
         """Wake a wait; rclpy's Node calls it whenever it creates or destroys an entity."""

@@ -15,7 +15,7 @@ import re
 import pytest
 
 from quadrnn_ros.tools import bench, report
-from quadrnn_ros.tools.bench import common, runner
+from quadrnn_ros.tools.bench import common, runner, sil_profile
 from quadrnn_ros.tools.bench import matrix as bench_matrix
 
 # A number as the report prints it: not part of a word, a version string or a hash.
@@ -280,3 +280,32 @@ def test_merge_keeps_the_sections_not_measured_and_says_from_which_commit():
     text = '\n'.join(report.merged_lines(again['merged']))
     assert (f"kept from earlier runs, of commit `{'b' * 40}` (None): headline; of commit "
             f"`{'a' * 40}` (then): compute.") in text
+
+
+def test_the_sil_profile_is_measured_and_the_profile_before_is_carried_over(quick_run, tmp_path):
+    markdown, data, _ = quick_run
+    profile = data['profile']
+    assert report.measured(profile) and report.measured(profile['after'])
+    after = profile['after']
+    assert len(after['rows']) == 20 and after['total_s'] > 0.0
+    own = [row['own_s'] for row in after['rows']]
+    assert own == sorted(own, reverse=True)
+    assert all(0.0 <= row['own_percent'] <= 100.0 for row in after['rows'])
+    assert '## Sim-in-the-loop profile' in markdown and '### After' in markdown
+    assert f"`{after['rows'][0]['function']}`" in markdown
+    # No earlier results: before says so. With an earlier run's before, it is kept (the code
+    # before issue 24 cannot be profiled again), even when this run's flight failed.
+    assert not report.measured(profile['before'])
+    before = dict(after, commit='c' * 40, flight='bring-up, 40 s lemniscate')
+    previous = {'profile': dict(profile, before=before)}
+    kept = sil_profile.carry_before(copy.deepcopy(profile), previous)
+    assert kept['before'] == before and kept['after'] == after
+    failed = dict(profile, after=common.not_measured('profile_flight failed: stuck'))
+    kept = sil_profile.carry_before(failed, previous)
+    assert kept['before'] == before
+    text = report.render(dict(data, profile=kept))
+    assert f"(commit `{'c' * 40}`)" in text and 'not measured: profile_flight failed' in text
+    assert stray_numbers(text, dict(data, profile=kept)) == []
+    # Not selected: nothing to carry.
+    skipped = common.not_measured('section not selected (--sections)')
+    assert sil_profile.carry_before(skipped, previous) == skipped

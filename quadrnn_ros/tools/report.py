@@ -219,6 +219,35 @@ def _compute(data):
     return lines
 
 
+def _profile_table(table):
+    rows = [(str(rank), f"`{row['function']}`", fmt(row['calls']), fmt(row['own_s']),
+             fmt(row['own_percent']), fmt(row['cumulative_s']))
+            for rank, row in enumerate(table['rows'], 1)]
+    return _table(['rank', 'function', 'calls', 'own [s]', 'own [%]', 'cumulative [s]'], rows)
+
+
+def _profile(data):
+    """Return the lines of the SIL profile section (before and after issue 24)."""
+    profile = data.get('profile')
+    lines = ['## Sim-in-the-loop profile', '']
+    if not measured(profile):
+        return lines + [not_measured_text(profile), '']
+    lines += [profile['what'], '']
+    for name, title in (('before', 'Before'), ('after', 'After')):
+        table = profile.get(name)
+        lines += [f'### {title}', '']
+        if not measured(table):
+            lines += [not_measured_text(table), '']
+            continue
+        origin = f" (commit `{table['commit']}`)" if table.get('commit') else ''
+        lines += [f"{profile['flight'] if name == 'after' else table.get('flight', '')}"
+                  f"{origin}: {fmt(table['simulated_s'])} s simulated, "
+                  f"{fmt(table['wall_s'])} s wall under the profiler (real-time factor "
+                  f"{fmt(table['real_time_factor'])}), {fmt(table['total_s'])} s profiled.", '']
+        lines += _profile_table(table) + ['']
+    return lines
+
+
 _QUALITY_HEADER = ['controller', 'RMS x [cm]', 'RMS y [cm]', 'RMS z [cm]', 'max x [cm]',
                    'max y [cm]', 'max z [cm]', 'steady RMS norm [cm]', 'u1 RMS [N]',
                    'u2 RMS [N m]', 'u3 RMS [N m]', 'u4 RMS [N m]', 'diverged']
@@ -470,6 +499,7 @@ def render(data):
     lines += _headline(data)
     lines += _matrix(data)
     lines += _compute(data)
+    lines += _profile(data)
     lines += _bridge(data)
     lines += _quality(data)
     lines += _robustness(data)

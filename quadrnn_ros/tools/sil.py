@@ -1,10 +1,12 @@
 """Sim in the loop: the sim, trajectory and controller nodes in one process, lockstep.
 
 ``python -m quadrnn_ros sil [--duration S] [--json FILE] [--plot DIR] [--record FILE.mcap]
-[--params-file FILE] [--controller rnn|classical] [--seed N] [--bring-up]``
+[--params-file FILE] [--controller rnn|classical] [--seed N] [--bring-up] [--profile N]``
 
-The three nodes run in ONE process on one rclpy ``SingleThreadedExecutor`` (measured faster
-than the ``MultiThreadedExecutor`` on two cores, see docs/interfaces.md), with the parameters of
+The three nodes run in ONE process on one single-threaded executor
+(:class:`~quadrnn_ros.tools.sil_lockstep.LockstepExecutor`: rclpy's ``SingleThreadedExecutor``
+order with a lighter wait; the single-threaded one was measured faster than the
+``MultiThreadedExecutor`` on two cores, see docs/interfaces.md), with the parameters of
 ``config/sim.yaml``, ``config/trajectory.yaml`` and ``config/controller.yaml`` (what
 ``launch/sil.launch.py`` uses), for the sim then the plant's file (``--plant realistic``, the
 default: ``config/sil_realistic.yaml``, a real M100 outdoors with DJI's lagging attitude loop,
@@ -355,7 +357,12 @@ def main(argv=None):
     parser.add_argument('--bring-up', action='store_true',
                         help='start on the ground: authority, local reference, take-off, '
                              'fly --duration s, land (metrics over the flight phase)')
+    parser.add_argument('--profile', type=int, metavar='N', default=0,
+                        help='fly under cProfile and print the N functions with the most own '
+                             'time (the flight is slower under the profiler)')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    if args.profile < 0:
+        parser.error('--profile must be >= 0')
     use_local_ros()
     signal.signal(signal.SIGTERM, _interrupt)
     signal.signal(signal.SIGINT, _interrupt)
@@ -365,6 +372,11 @@ def main(argv=None):
         print(f'\r  {sim_time:6.1f} / {duration:.1f} s simulated, {wall:6.1f} s wall, '
               f'x{rtf:.1f} real time', end='', file=sys.stderr, flush=True)
 
+    profiler = None
+    if args.profile:
+        import cProfile
+        profiler = cProfile.Profile()
+        profiler.enable()
     try:
         flight = fly(duration=args.duration, seed=args.seed, controller=args.controller,
                      params_file=args.params_file, record=args.record,
@@ -384,6 +396,13 @@ def main(argv=None):
         print(file=sys.stderr)
     metrics = flight.metrics
     print(_summary(metrics))
+    if profiler is not None:
+        import pstats
+        from quadrnn_ros.tools.sil_profile import format_table, profile_table
+        profiler.disable()
+        print("  (under cProfile: wall time and real-time factor above are the profiler's)")
+        for line in format_table(profile_table(pstats.Stats(profiler), args.profile)):
+            print('  ' + line)
     if args.record:
         print(f'  recorded {metrics.get("bag_messages", 0)} messages to {args.record}')
     if args.json:

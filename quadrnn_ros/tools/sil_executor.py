@@ -55,21 +55,29 @@ def check_alone(sim):
 
 
 def matched(nodes):
-    """Return True once every publisher and subscription of ``nodes`` is matched both ways.
+    """Return True once the publishers and subscriptions of ``nodes`` are matched both ways.
 
-    That is, each publisher to as many subscriptions and each subscription to as many
-    publishers as the graph knows of on its topic. Until then DDS may deliver a message later
-    than the publishing call (seen right after discovery: a subscription found nothing ready
-    after a publication), which the lockstep runner, polling for idleness, would take for an
-    unanswered chunk.
+    That is, each publisher to at least as many subscriptions and each subscription to at
+    least as many publishers as ``nodes`` hold on its topic (what other processes hold is not
+    waited for). Until then DDS may deliver a message later than the publishing call (seen
+    right after discovery: a subscription found nothing ready after a publication), which the
+    lockstep runner, polling for idleness, would take for an unanswered chunk.
     """
+    nodes = list(nodes)
+    subscriptions, publishers = {}, {}
+    for node in nodes:
+        for subscription in node.subscriptions:
+            topic = subscription.topic_name
+            subscriptions[topic] = subscriptions.get(topic, 0) + 1
+        for publisher in node.publishers:
+            publishers[publisher.topic_name] = publishers.get(publisher.topic_name, 0) + 1
     for node in nodes:
         for publisher in node.publishers:
-            if publisher.get_subscription_count() < node.count_subscribers(publisher.topic_name):
+            if publisher.get_subscription_count() < subscriptions.get(publisher.topic_name, 0):
                 return False
         for subscription in node.subscriptions:
-            if subscription.handle.get_publisher_count() < node.count_publishers(
-                    subscription.topic_name):
+            if subscription.handle.get_publisher_count() < publishers.get(
+                    subscription.topic_name, 0):
                 return False
     return True
 

@@ -27,9 +27,10 @@ class LockstepExecutor(SingleThreadedExecutor):
     turn comes), subscriptions, guard conditions, clients and services, each in creation
     order; tasks (future callbacks, coroutines) run before the next wait. The nodes take turns
     in the order they were added (rclpy's executor keeps them in a set, so its order follows
-    their memory addresses, which any change of the code may shuffle). The wait set is reused until a node creates or destroys an entity (rclpy wakes the
-    executor then) or a node is added or removed; callbacks run
-    directly (a coroutine callback goes through rclpy's own handler). Node waitables (action
+    their memory addresses, which any change of the code may shuffle). The wait set is reused
+    until a node creates or destroys an entity (rclpy wakes the executor then) or a node is
+    added or removed; callbacks run directly (a coroutine callback goes through rclpy's own
+    handler). Node waitables (action
     servers and clients, QoS event handlers that :func:`detach_event_handlers` did not take
     out) are not supported: :meth:`turn` raises RuntimeError if a node has one.
 

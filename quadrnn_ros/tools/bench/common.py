@@ -22,7 +22,8 @@ TARGETS = {
     'sil_real_time_factor': 3.0,
 }
 
-SECTIONS = ('machine', 'headline', 'matrix', 'compute', 'quality', 'robustness', 'figures')
+SECTIONS = ('machine', 'headline', 'matrix', 'compute', 'profile', 'quality', 'robustness',
+            'figures')
 
 
 @dataclass(frozen=True)
@@ -52,6 +53,8 @@ class BenchConfig:
         matrix_quick: fly only the first two cells of ``robustness.quick_cells`` with rnn and
             classical for ``matrix_duration`` s (the quick configuration's stand-in).
         matrix_duration: simulated time per matrix flight [s] (None: the matrix's 30 s).
+        profile_duration: flight phase of the profiled SIL flight [s].
+        profile_bring_up: the profiled flight takes off and lands (``make demo``'s flight).
     """
 
     quick: bool = False
@@ -76,6 +79,8 @@ class BenchConfig:
     matrix_reuse: bool = True
     matrix_quick: bool = False
     matrix_duration: float = None
+    profile_duration: float = 40.0
+    profile_bring_up: bool = True
 
 
 FULL = BenchConfig()
@@ -84,7 +89,8 @@ QUICK = BenchConfig(quick=True, tick_warmup=100, tick_samples=400, physics_sampl
                     wind_speeds=(0.0, 2.85), latency_samples=100, sil_duration=2.0,
                     campaign_runs=2, campaign_duration=2.0, headline_duration=2.0,
                     headline_seeds=(0, 1), headline_settle_s=1.0, matrix_reuse=False,
-                    matrix_quick=True, matrix_duration=3.0)
+                    matrix_quick=True, matrix_duration=3.0, profile_duration=1.0,
+                    profile_bring_up=False)
 
 
 def not_measured(reason):

@@ -28,6 +28,7 @@ from quadrnn_ros.tools.bench.headline import measure_headline
 from quadrnn_ros.tools.bench.machine import measure_machine
 from quadrnn_ros.tools.bench.matrix import draw_matrix_figures, measure_matrix
 from quadrnn_ros.tools.bench.quality import measure_quality
+from quadrnn_ros.tools.bench.sil_profile import carry_before, measure_profile
 from quadrnn_ros.tools.cli import json_safe
 
 
@@ -37,8 +38,11 @@ def merge_sections(data, previous, sections):
     For re-measuring some sections into an existing report: the kept sections are marked in
     ``data['merged']`` with the commit and date of the run that measured them.
     """
-    kept = [name for name in SECTIONS if name not in sections and name != 'machine'
-            and name in previous]
+    # The bridge latency is added after the bench by `make bench` (test/bench_bridge.py):
+    # a merged run keeps a measured one too.
+    kept = [name for name in SECTIONS + ('bridge',) if name not in sections
+            and name != 'machine' and name in previous
+            and (name != 'bridge' or report.measured(previous[name]))]
     merged = dict(data)
     origins = []
     for name in kept:
@@ -99,6 +103,10 @@ def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=N
         data['matrix']['figures'] = draw_matrix_figures(
             data['matrix'], figures_dir, os.path.dirname(os.path.abspath(out)), progress)
     data['compute'] = measure_compute(config, progress) if 'compute' in sections else skipped
+    data['profile'] = measure_profile(config, progress) if 'profile' in sections else skipped
+    if os.path.isfile(json_path):  # the profile before issue 24 is carried over, not measured
+        with open(json_path, encoding='utf-8') as stream:
+            data['profile'] = carry_before(data['profile'], json.load(stream))
     kept = {}
     if 'quality' in sections:
         data['quality'], kept = measure_quality(config, progress)

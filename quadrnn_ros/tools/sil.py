@@ -1,10 +1,12 @@
 """Sim in the loop: the sim, trajectory and controller nodes in one process, lockstep.
 
 ``python -m quadrnn_ros sil [--duration S] [--json FILE] [--plot DIR] [--record FILE.mcap]
-[--params-file FILE] [--controller rnn|classical] [--seed N] [--bring-up]``
+[--params-file FILE] [--controller rnn|classical] [--seed N] [--bring-up] [--profile N]``
 
-The three nodes run in ONE process on one rclpy ``SingleThreadedExecutor`` (measured faster
-than the ``MultiThreadedExecutor`` on two cores, see docs/interfaces.md), with the parameters of
+The three nodes run in ONE process on one single-threaded executor
+(:class:`~quadrnn_ros.tools.sil_lockstep.LockstepExecutor`: rclpy's ``SingleThreadedExecutor``
+order with a lighter wait; the single-threaded one was measured faster than the
+``MultiThreadedExecutor`` on two cores, see docs/interfaces.md), with the parameters of
 ``config/sim.yaml``, ``config/trajectory.yaml`` and ``config/controller.yaml`` (what
 ``launch/sil.launch.py`` uses), for the sim then the plant's file (``--plant realistic``, the
 default: ``config/sil_realistic.yaml``, a real M100 outdoors with DJI's lagging attitude loop,
@@ -97,13 +99,13 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
     """
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
     from quadrnn_ros.nodes.controller_node import ControllerNode
     from quadrnn_ros.nodes.sim_node import SimNode
     from quadrnn_ros.nodes.trajectory_node import TrajectoryNode
     from quadrnn_ros.tools.metrics import tracking_metrics
+    from quadrnn_ros.tools.sil_lockstep import LockstepExecutor
 
     duration = float(duration)
     if not math.isfinite(duration) or duration <= 0.0:
@@ -147,7 +149,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
         sim = nodes['sim']
         for name, node in nodes.items():
             detached[name] = detach_event_handlers(node)
-        executor = SingleThreadedExecutor(context=context)
+        executor = LockstepExecutor(context=context)
         for name in NODE_NAMES + ('recorder',):
             executor.add_node(nodes[name])
         wait_for_graph(executor, sim, nodes)
@@ -181,7 +183,7 @@ def fly(config=None, duration=DEFAULT_DURATION, seed=0, controller=None, params_
                 if now_s > limit:
                     raise RuntimeError(f'SIL bring-up stuck in phase {bring.phase} at '
                                        f'{now_s:.2f} s (flight statuses {bring.statuses})')
-            if not turn(executor) and sim.waiting:
+            if not turn(executor, 0.0) and sim.waiting:
                 # Every node is in this executor and delivery is synchronous: an idle executor
                 # means the controller decided not to answer (disabled, waiting for in-air
                 # status, ...). Advance at once instead of after the wall-clock timeout.
@@ -358,7 +360,12 @@ def main(argv=None):
     parser.add_argument('--bring-up', action='store_true',
                         help='start on the ground: authority, local reference, take-off, '
                              'fly --duration s, land (metrics over the flight phase)')
+    parser.add_argument('--profile', type=int, metavar='N', default=0,
+                        help='fly under cProfile and print the N functions with the most own '
+                             'time (the flight is slower under the profiler)')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    if args.profile < 0:
+        parser.error('--profile must be >= 0')
     use_local_ros()
     signal.signal(signal.SIGTERM, _interrupt)
     signal.signal(signal.SIGINT, _interrupt)
@@ -368,6 +375,11 @@ def main(argv=None):
         print(f'\r  {sim_time:6.1f} / {duration:.1f} s simulated, {wall:6.1f} s wall, '
               f'x{rtf:.1f} real time', end='', file=sys.stderr, flush=True)
 
+    profiler = None
+    if args.profile:
+        import cProfile
+        profiler = cProfile.Profile()
+        profiler.enable()
     try:
         flight = fly(duration=args.duration, seed=args.seed, controller=args.controller,
                      params_file=args.params_file, record=args.record,
@@ -387,6 +399,13 @@ def main(argv=None):
         print(file=sys.stderr)
     metrics = flight.metrics
     print(_summary(metrics))
+    if profiler is not None:
+        import pstats
+        from quadrnn_ros.tools.sil_profile import format_table, profile_table
+        profiler.disable()
+        print("  (under cProfile: wall time and real-time factor above are the profiler's)")
+        for line in format_table(profile_table(pstats.Stats(profiler), args.profile)):
+            print('  ' + line)
     if args.record:
         print(f'  recorded {metrics.get("bag_messages", 0)} messages to {args.record}')
     if args.json:

@@ -1,8 +1,9 @@
 """The executor side of a SIL run: discovery, crosstalk check and one executor turn at a time.
 
-All nodes of a :mod:`quadrnn_ros.tools.sil` run share one ``SingleThreadedExecutor``; the
-runner turns it one callback at a time (:func:`turn`) and advances the lockstep sim when it is
-idle.
+All nodes of a :mod:`quadrnn_ros.tools.sil` run share one
+:class:`~quadrnn_ros.tools.sil_lockstep.LockstepExecutor` (an rclpy ``SingleThreadedExecutor``
+with a lighter wait); the runner turns it one callback at a time
+(:func:`turn`) and advances the lockstep sim when it is idle.
 """
 
 import os
@@ -53,6 +54,34 @@ def check_alone(sim):
             'ROS_DOMAIN_ID (e.g. one per worker)')
 
 
+def matched(nodes):
+    """Return True once the publishers and subscriptions of ``nodes`` are matched both ways.
+
+    That is, each publisher to at least as many subscriptions and each subscription to at
+    least as many publishers as ``nodes`` hold on its topic (what other processes hold is not
+    waited for). Until then DDS may deliver a message later than the publishing call (seen
+    right after discovery: a subscription found nothing ready after a publication), which the
+    lockstep runner, polling for idleness, would take for an unanswered chunk.
+    """
+    nodes = list(nodes)
+    subscriptions, publishers = {}, {}
+    for node in nodes:
+        for subscription in node.subscriptions:
+            topic = subscription.topic_name
+            subscriptions[topic] = subscriptions.get(topic, 0) + 1
+        for publisher in node.publishers:
+            publishers[publisher.topic_name] = publishers.get(publisher.topic_name, 0) + 1
+    for node in nodes:
+        for publisher in node.publishers:
+            if publisher.get_subscription_count() < subscriptions.get(publisher.topic_name, 0):
+                return False
+        for subscription in node.subscriptions:
+            if subscription.handle.get_publisher_count() < publishers.get(
+                    subscription.topic_name, 0):
+                return False
+    return True
+
+
 def wait_for_graph(executor, sim, nodes, timeout=10.0):
     """Spin until every publisher the flight needs is matched (in-process discovery)."""
     from quadrnn_ros.common import dji
@@ -62,7 +91,8 @@ def wait_for_graph(executor, sim, nodes, timeout=10.0):
         check_alone(sim)
         ready = (sim.connected()
                  and controller.count_publishers(dji.TOPIC_REFERENCE) > 0
-                 and nodes['trajectory'].reference_pub.get_subscription_count() > 0)
+                 and nodes['trajectory'].reference_pub.get_subscription_count() > 0
+                 and matched(nodes.values()))
         if ready:
             return
         turn(executor)
@@ -83,11 +113,24 @@ def _run_one(executor, timeout):
     return True
 
 
-def turn(executor):
+def turn(executor, timeout=IDLE_S):
     """Run one ready callback; return False only if the executor is really idle.
+
+    ``timeout``: wall seconds to wait for a callback to become ready. The flight loop of
+    :func:`quadrnn_ros.tools.sil.fly` passes 0: every node is in its process and DDS delivers
+    in-process messages, service requests and responses within the publishing call, so a
+    poll that finds nothing means nothing will come (measured: the same numbers and the same
+    unanswered chunks as with 5 ms, which cost 1.6 s of the demo's 320 unanswered chunks);
+    discovery, which happens in the middleware's threads, is awaited with :data:`IDLE_S`.
+    A :class:`~quadrnn_ros.tools.sil_lockstep.LockstepExecutor` waits up to ``timeout`` once,
+    then polls once more; any other rclpy executor goes through its
+    ``wait_for_ready_callbacks``:
 
     rclpy reports a timeout also after it has yielded work (when its timeout timer expired
     while the wait set was built or the callbacks ran), so a timeout is confirmed by polls
     without timeout: the second one is a fresh wait that must find nothing ready.
     """
-    return _run_one(executor, IDLE_S) or _run_one(executor, 0.0) or _run_one(executor, 0.0)
+    lockstep_turn = getattr(executor, 'turn', None)
+    if lockstep_turn is not None:
+        return lockstep_turn(timeout)
+    return _run_one(executor, timeout) or _run_one(executor, 0.0) or _run_one(executor, 0.0)

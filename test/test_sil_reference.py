@@ -1,20 +1,21 @@
-"""A short SIL flight flies the numbers the SIL flew before it was made faster (issue 24).
+"""A short SIL flight flies the numbers recorded for it, to 1e-9.
 
-``data/sil_reference_seed0.json`` holds a 6 s flight (in the air, realistic plant, seed 0)
-flown by the code of commit 3897bdd, before the lockstep executor, the compiled physics tick,
-the struct-coded telemetry and the skipped unsubscribed messages: its ground truth, applied
-inputs, setpoints and tracking metrics (two runs on a lightly loaded machine, identical to the
-bit). Today's SIL must fly the same numbers within 1e-9: the physics is the same RK4 in C
-(``quadrnn_ros/plant/_plant_kernel.c``; only the mixer's 4 x 4 products may differ in the last
-bit from numpy's OpenBLAS) and the executor runs the callbacks in rclpy's order. The Python
-physics is checked the same way, and both against each other on a bring-up flight (take-off,
-flight, landing).
+``data/sil_reference_seed0.json`` holds a 6 s flight (in the air, realistic plant, seed 0): its
+ground truth, applied inputs, setpoints and tracking metrics. It was first recorded by the code
+before the lockstep executor, the compiled physics tick, the struct-coded telemetry and the
+skipped unsubscribed messages, and today's SIL flew it to 1e-9 (two runs on a lightly loaded
+machine); it was recorded again with the residual-trained controller, on the lockstep executor.
+The physics is the same RK4 in C (``quadrnn_ros/plant/_plant_kernel.c``; only the mixer's 4 x 4
+products may differ in the last bit from numpy's OpenBLAS) and the executor runs the callbacks
+in rclpy's order. The Python physics is checked the same way, and both against each other on a
+bring-up flight (take-off, flight, landing).
 
-That code itself flew other numbers on a loaded machine (three runs with the two cores shared
-by some ten busy processes: up to 2.8 mm apart in position after 0.5 s): rclpy's executor
-dropped the rest of a batch of ready callbacks when the SIL's turn changed its wait timeout
-after a late wake-up, which re-ordered the next batch. :mod:`quadrnn_ros.tools.sil_lockstep`
-has no such path, and :func:`test_sil.test_sil_is_deterministic` asks for the same bits.
+The code before the lockstep executor flew other numbers on a loaded machine (three runs with
+the two cores shared by some ten busy processes: up to 2.8 mm apart in position after 0.5 s):
+rclpy's executor dropped the rest of a batch of ready callbacks when the SIL's turn changed its
+wait timeout after a late wake-up, which re-ordered the next batch.
+:mod:`quadrnn_ros.tools.sil_lockstep` has no such path, and
+:func:`test_sil.test_sil_is_deterministic` asks for the same bits.
 
 To record the reference again (with the code to compare against on the path)::
 

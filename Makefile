@@ -16,7 +16,7 @@ ROS_DOMAIN_ID := $(shell echo $$(( $$$$ % 90 + 10 )))
 endif
 export ROS_DOMAIN_ID
 
-.PHONY: venv demo test bench lint clean
+.PHONY: venv demo test bench validate lint clean
 
 venv: $(STAMP)
 
@@ -41,6 +41,15 @@ bench: venv
 	$(VPY) -m quadrnn_ros bench
 	$(VPY) test/bench_bridge.py --json docs/results.json --out docs/results.md
 	$(VPY) -m pytest -q -m long test
+
+# The real M100 logs (../shared/data/m100-sysid by default; cited, never copied into the
+# package): identify each one, replay its commands into the sim, and add the section
+# "Real M100 against the simulated M100" to docs/results.json / docs/results.md (figures in
+# docs/figures, per-log tables and parameter files in out/validate). `make test` never needs them.
+M100_LOGS ?= ../shared/data/m100-sysid
+validate: venv
+	$(VPY) -m quadrnn_ros.tools.identify.validate $(M100_LOGS) --json docs/results.json \
+		--out docs/results.md --figures docs/figures --work out/validate
 
 lint: venv
 	$(VPY) -m flake8 setup.py quadrnn_ros launch test

@@ -32,8 +32,9 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- process statistics in the benchmarks and the campaign -->
   <exec_depend>python3-psutil</exec_depend>
-  <!-- rosbags (the SIL runner's MCAP recording) has no rosdep key: it is pip-installed
-       (requirements.txt), and the SIL runner works without it unless a recording is asked for -->
+  <!-- rosbags (the SIL runner's MCAP recording, and `identify` reading flight logs) has no
+       rosdep key: it is pip-installed (requirements.txt); the SIL runner works without it
+       unless a recording is asked for, and `identify` says so in one line when it is missing -->
   <!-- The bridge node needs roslibpy 2.x (rosbridge client): rosdep has no key for it (no
        python3-roslibpy, no pip key in rosdistro's python.yaml) and Ubuntu/Debian ship no
        package, so it is pip-installed (requirements.txt pins it and its Twisted/Autobahn). -->

@@ -18,6 +18,7 @@ COMMANDS = {
     'campaign': 'quadrnn_ros.tools.campaign:main',
     'bench': 'quadrnn_ros.tools.bench:main',
     'robustness': 'quadrnn_ros.tools.robustness:main',
+    'identify': 'quadrnn_ros.tools.identify:main',
 }
 
 

@@ -330,6 +330,13 @@ def _bridge(data):
     return lines
 
 
+def _real_m100(data):
+    """Return the lines of the real-M100 section (``make validate``: tools.identify.validate)."""
+    from quadrnn_ros.tools.identify.validate import section_lines
+    return section_lines(data.get('real_m100', {'status': NOT_MEASURED, 'reason': (
+        'run `make validate M100_LOGS=DIR` with the real M100 logs')}))
+
+
 def _figures(data):
     figures = data.get('figures', {})
     lines = ['## Figures', '']
@@ -471,6 +478,7 @@ def render(data):
     lines += _matrix(data)
     lines += _compute(data)
     lines += _bridge(data)
+    lines += _real_m100(data)
     lines += _quality(data)
     lines += _robustness(data)
     lines += _figures(data)

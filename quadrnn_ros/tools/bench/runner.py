@@ -30,6 +30,9 @@ from quadrnn_ros.tools.bench.matrix import draw_matrix_figures, measure_matrix
 from quadrnn_ros.tools.bench.quality import measure_quality
 from quadrnn_ros.tools.cli import json_safe
 
+#: Added by `make validate` (quadrnn_ros.tools.identify.validate), kept across bench runs.
+KEPT_SECTION = 'real_m100'
+
 
 def merge_sections(data, previous, sections):
     """Return ``data`` with the sections not in ``sections`` taken from ``previous``.
@@ -67,6 +70,18 @@ def _origin(previous, name):
             return origin.get('commit'), origin.get('date')
     machine = previous.get('machine', {})
     return machine.get('commit'), machine.get('date')
+
+
+def keep_validated(data, previous):
+    """Return ``data`` with the real-M100 section of ``previous`` (None: no earlier results).
+
+    That section needs the real logs: `make validate` adds it, and a bench run keeps the one
+    it finds.
+    """
+    if previous is not None and KEPT_SECTION in previous:
+        data = dict(data)
+        data[KEPT_SECTION] = previous[KEPT_SECTION]
+    return data
 
 
 def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=None,
@@ -118,9 +133,16 @@ def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=N
     data['machine']['load_average_1min_at_end'] = os.getloadavg()[0]
     data['wall_s'] = time.perf_counter() - started
     data = json_safe(data)
-    if merge and os.path.isfile(json_path):
-        with open(json_path, encoding='utf-8') as stream:
-            data = merge_sections(data, json.load(stream), sections)
+    previous = None
+    if os.path.isfile(json_path):
+        try:
+            with open(json_path, encoding='utf-8') as stream:
+                previous = json.load(stream)
+        except (OSError, ValueError):
+            previous = None
+    if merge and previous is not None:
+        data = merge_sections(data, previous, sections)
+    data = keep_validated(data, previous)
     os.makedirs(os.path.dirname(os.path.abspath(json_path)), exist_ok=True)
     with open(json_path, 'w', encoding='utf-8') as stream:
         json.dump(data, stream, indent=1, allow_nan=False)

@@ -245,8 +245,16 @@ def test_too_little_excitation(tmp_path):
         identify_file(path)
 
 
-def test_sim_models_replay_into_the_log(bags):
+def _fast_replay(monkeypatch):
+    """Replay at 200 Hz physics (the sim's emulations are exact per tick at any rate)."""
     from quadrnn_ros.tools.identify import replay
+    monkeypatch.setattr(replay, 'REPLAY_OVERRIDES',
+                        dict(replay.REPLAY_OVERRIDES, physics_rate_hz=200.0))
+    return replay
+
+
+def test_sim_models_replay_into_the_log(bags, monkeypatch):
+    replay = _fast_replay(monkeypatch)
     result = identify_file(bags['second'], options=Options(mass=MASS))
     truth = dict(SECOND_ORDER)
     fitted = replay.replay(result['_log'], result['_grid'], truth)
@@ -258,7 +266,8 @@ def test_sim_models_replay_into_the_log(bags):
 def test_the_validation_section_renders_and_bench_keeps_it(bags, monkeypatch, tmp_path):
     from quadrnn_ros.tools import report
     from quadrnn_ros.tools.bench import runner
-    from quadrnn_ros.tools.identify import replay, validate
+    from quadrnn_ros.tools.identify import validate
+    replay = _fast_replay(monkeypatch)
     monkeypatch.setattr(replay, 'SIM_MODELS', {'first order': {
         'attitude_emulation': 'first_order'}})
     summary, data = validate.validate_log(str(bags['first']), str(tmp_path), lambda m: None)

@@ -49,6 +49,7 @@ setup(
             'bench = quadrnn_ros.tools.bench:main',
             'robustness = quadrnn_ros.tools.robustness:main',
             'preflight = quadrnn_ros.tools.preflight:main',
+            'identify = quadrnn_ros.tools.identify:main',
         ],
     },
 )

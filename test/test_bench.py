@@ -313,7 +313,7 @@ def test_the_sil_profile_is_measured_and_the_profile_before_is_carried_over(quic
     assert '## Sim-in-the-loop profile' in markdown and '### After' in markdown
     assert f"`{after['rows'][0]['function']}`" in markdown
     # No earlier results: before says so. With an earlier run's before, it is kept (the code
-    # before issue 24 cannot be profiled again), even when this run's flight failed.
+    # before the SIL speed-up cannot be profiled again), even when this run's flight failed.
     assert not report.measured(profile['before'])
     before = dict(after, commit='c' * 40, flight='bring-up, 40 s lemniscate')
     previous = {'profile': dict(profile, before=before)}

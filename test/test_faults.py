@@ -15,7 +15,7 @@ rounded up to the centimetre. The start of each flight (until about 4 s: the eng
 hover, the thrust estimate converging, the lemniscate ramping up) carries errors up to 8 cm with
 no fault at all; bounds on whole flights include it.
 
-Also here: the property-based tests of issue 4 through the real topics (arbitrary Joy messages
+Also here: the property-based tests through the real topics (arbitrary Joy messages
 at the sim, arbitrary state messages at the controller), and the refusal of invalid parameters
 on the way into a SIL run.
 """

@@ -1,4 +1,4 @@
-"""The paper's claims on the full-length offline studies (issue 2, "What will be checked").
+"""The paper's claims on the full-length offline studies.
 
 Each scenario is flown once per module by every controller (rnn, classical, pid) with the
 default seed; the tests then only read the metrics. The pid figures are reported (printed,

@@ -38,7 +38,7 @@ pytestmark = pytest.mark.ros
 
 WEIGHT_BOUND = 50.0       # config/controller.yaml rnn.weight_bound
 TILT_LIMIT_DEG = 30.0     # config/controller.yaml tilt_max_deg
-RSS_GROWTH_LIMIT = 10e6   # bytes (issue 4)
+RSS_GROWTH_LIMIT = 10e6   # bytes
 _NANO = 1_000_000_000
 
 

@@ -227,7 +227,7 @@ def _profile_table(table):
 
 
 def _profile(data):
-    """Return the lines of the SIL profile section (before and after issue 24)."""
+    """Return the lines of the SIL profile section (before and after the speed-up)."""
     profile = data.get('profile')
     lines = ['## Sim-in-the-loop profile', '']
     if not measured(profile):

@@ -21,7 +21,7 @@ never a number:
   real-time factor, state-in to setpoint-out latency of the controller node (one process, two
   processes), and the sim-in-the-loop real-time factor.
 * ``profile`` (:mod:`.sil_profile`): the sim-in-the-loop under cProfile, the top 20 functions
-  by own time of ``make demo``'s flight, today and (carried over) before issue 24.
+  by own time of ``make demo``'s flight, today and (carried over) before the SIL speed-up.
 * ``quality`` (:mod:`.quality`): rnn, classical and pid on the regulation study and on the
   lemniscate at several mean wind speeds; per-axis RMS and max error, RMS effort, ratios.
 * ``robustness`` (:mod:`.campaign`): the Monte Carlo fault campaign's summary.

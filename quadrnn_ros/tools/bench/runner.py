@@ -119,7 +119,7 @@ def run_bench(config, out, figures_dir, json_path, sections=SECTIONS, progress=N
             data['matrix'], figures_dir, os.path.dirname(os.path.abspath(out)), progress)
     data['compute'] = measure_compute(config, progress) if 'compute' in sections else skipped
     data['profile'] = measure_profile(config, progress) if 'profile' in sections else skipped
-    if os.path.isfile(json_path):  # the profile before issue 24 is carried over, not measured
+    if os.path.isfile(json_path):  # the profile before the speed-up is carried over
         with open(json_path, encoding='utf-8') as stream:
             data['profile'] = carry_before(data['profile'], json.load(stream))
     kept = {}

@@ -1,9 +1,9 @@
-"""The ``profile`` section: where the sim-in-the-loop's time goes, today and before issue 24.
+"""The ``profile`` section: where the SIL's time goes, today and before its speed-up.
 
 ``after`` is measured here: :func:`quadrnn_ros.tools.sil_profile.profile_flight` of
 ``make demo``'s flight (bring-up, the 40 s lemniscate, seed 0) under cProfile, its top 20
 functions by own time. ``before`` is the same table of the code before the SIL was made
-faster (issue 24): it cannot be measured again on a later commit, so the runner carries it over
+faster: it cannot be measured again on a later commit, so the runner carries it over
 from the results JSON it rewrites (:func:`quadrnn_ros.tools.bench.runner.run_bench`); it says
 which commit it profiled.
 """
@@ -33,7 +33,7 @@ def measure_profile(config, progress):
                      'their own under cProfile, which slows pure Python several times more than '
                      'the C it calls: the shares show where the time goes, the wall time and '
                      'real-time factor are those under the profiler. Before: the code before '
-                     'issue 24 (kept from the run that profiled it); after: this commit.'),
+                     'the speed-up (kept from the run that profiled it); after: this commit.'),
             'flight': flight, 'after': guarded(profiled, config, progress),
             'before': not_measured('no earlier profile in the results JSON')}
 

@@ -26,7 +26,7 @@ from quadrnn_ros.tools.identify.log import LogError
 
 SECTION = 'real_m100'
 TITLE = 'Real M100 against the simulated M100'
-#: The acceptance band of issue 27 for the first-order time constant [s] and the least fit.
+#: The acceptance band we set for the first-order time constant [s] and the least fit.
 TIME_CONSTANT_BAND = (0.15, 0.35)
 MIN_FIT = 70.0
 #: The sim's attitude.gain range: a log whose gain is outside it is replayed scaled.
@@ -118,7 +118,7 @@ def _consistent(summary):
 
 
 def acceptance(logs):
-    """Return the acceptance readings of issue 27 on the logs replayed unscaled."""
+    """Return the acceptance readings of the identification on the logs replayed unscaled."""
     checks = []
     for item in logs:
         if not _consistent(item):
@@ -343,7 +343,7 @@ def section_lines(section):
                      'for mass [kg]', 'lag [s]', 'delay [ms]', 'fit [%]'], rows)
     checks = section.get('acceptance') or []
     if checks:
-        lines += ['', '### Acceptance of issue 27 on the logs taken unscaled', '',
+        lines += ['', '### Acceptance of the identification on the logs taken unscaled', '',
                   'Wanted: the first-order time constant in 0.15-0.35 s with a fit above 70 %.',
                   '']
         for c in checks:

@@ -327,7 +327,7 @@ def test_committed_exact_position_matrix_is_todays():
     with open(root / 'docs' / 'robustness_exact_position.json', encoding='utf-8') as stream:
         committed = json.load(stream)
     assert bench_matrix._matrix_is_current(committed, robustness,
-                                          ['rnn', 'classical_integral', 'pid'])
+                                           ['rnn', 'classical_integral', 'pid'])
     assert committed['summary']['exact_position'] is True
     assert all(max(c['controllers']['rnn']['position_noise_max_m']) == 0.0
                for c in committed['cells'])

@@ -220,6 +220,8 @@ def test_ramp_time_is_how_long_the_ramp_takes(offset):
 
 
 def _engage_leaning(roll, pitch, velocity=(0.0, 0.0, 0.0), **overrides):
+    # The warm start is the error-trained observer's (the residual one reads the lean itself).
+    overrides.setdefault('observer_training', 'error')
     supervisor = make(require_in_air=False, **overrides)
     supervisor.enable()
     result = supervisor.step(0.0, measurements(0.0, velocity=velocity, euler=(roll, pitch, 0.3)),
@@ -252,10 +254,12 @@ def test_engaging_a_leaning_hover_starts_delta_at_the_disturbance_it_holds_again
     assert supervisor.observer.delta[:2] == pytest.approx([0.1, 0.2], abs=0.05)
 
 
-@pytest.mark.parametrize('case', ['switched off', 'moving', 'classical'])
+@pytest.mark.parametrize('case', ['switched off', 'moving', 'classical', 'residual'])
 def test_no_warm_start_when_off_moving_or_without_a_robust_term(case):
     roll, pitch = math.radians(3.0), math.radians(-4.0)
-    if case == 'switched off':
+    if case == 'residual':
+        supervisor, result = _engage_leaning(roll, pitch, observer_training='residual')
+    elif case == 'switched off':
         supervisor, result = _engage_leaning(roll, pitch, warm_start=False)
     elif case == 'moving':
         supervisor, result = _engage_leaning(roll, pitch, velocity=(0.6, 0.0, 0.0))
@@ -427,7 +431,8 @@ def test_saturation_freezes_adaptation():
 
 
 def test_reset_observer_restores_initial_weights():
-    supervisor = make(require_in_air=False)
+    # The error-trained observer learns from e2 alone (the residual one needs IMU samples).
+    supervisor = make(require_in_air=False, observer_training='error')
     initial = supervisor.observer.v.copy()
     supervisor.enable()
     for k in range(10):
@@ -850,7 +855,8 @@ def test_a_touch_down_latches_until_disable_then_enable():
 
 def test_an_observer_reset_keeps_the_learned_hover_thrust():
     plant = Plant()
-    supervisor = make(require_in_air=False)
+    # The paper's rates on e2 (SETTINGS): the observer learns the mass error within 5 s.
+    supervisor = make(require_in_air=False, observer_training='error')
     supervisor.enable(True)
     reference = Sample(hover_reference(), 0.0)
     t = 0.0

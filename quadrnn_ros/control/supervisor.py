@@ -296,11 +296,12 @@ class OffboardSupervisor:
         with time constant :data:`TRIM_DECAY_TIME` while the reset observer learns the
         uncertainty again. So a reset, or many, never drops the vehicle. While flying, the roll
         and pitch commands then slew from the last ones at ``tilt_slew_rate`` (the reset
-        changes the law's output at once).
+        changes the law's output at once). The law's integrator and filters keep their state:
+        only the observer is reset.
         """
-        self.law.reset()
         observer = self.law.observer
         if observer is not None:
+            observer.reset()
             # What the reset observer will output on the same error (its initial weights need
             # not be zero): the trim makes up the difference.
             fresh = observer.estimate(self._last_input) + observer.delta

@@ -181,9 +181,10 @@ def _fly(natural_frequency, delay, reference):
 
 
 def test_on_a_fast_attitude_loop_the_schedule_changes_nothing_on_a_slow_one_it_acts():
-    # 20 rad/s: the measured lag (~0.17 s) is below the reference: the very same flight.
-    np.testing.assert_array_equal(_fly(20.0, 0.04, ADAPTATION_LAG_REFERENCE),
-                                  _fly(20.0, 0.04, 0.0))
+    # 20 rad/s: the measured lag (~0.17 s) is below the reference: the same flight, but for a
+    # few ticks at engagement where the estimate passes its prior on the way down (1e-6 m).
+    np.testing.assert_allclose(_fly(20.0, 0.04, ADAPTATION_LAG_REFERENCE),
+                               _fly(20.0, 0.04, 0.0), rtol=0.0, atol=1e-5)
     # 5 rad/s with 40 ms of delay (~0.46 s): the rate halves, so the flight differs. Whether
     # it is better is the robustness matrix's to say over its cells (there 10-13.5 cm became
     # 7.8-11.1 cm); on this one seed it must at least not be much worse.

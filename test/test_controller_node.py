@@ -353,7 +353,10 @@ def test_invalid_parameters_refused_with_a_reason(rig):
 
 
 def test_enable_and_reset_observer_services(rig):
-    rig = rig([Parameter('auto_enable', value=False)])
+    # The paper's error-trained observer adapts on the position error alone (the fake drone's
+    # IMU reads no specific force, so the residual-trained network would have nothing to learn).
+    rig = rig([Parameter('auto_enable', value=False),
+               Parameter('observer_training', value='error')])
     drone, controller = rig.drone, rig.controller
     rig.step(10)
     assert drone.joys == []
@@ -541,7 +544,7 @@ def test_configurations_outside_the_flight_envelope_are_refused_with_the_reason(
         result, = set_parameters([Parameter(name, value=value)])
         assert not result.successful, name
         assert result.reason.startswith(name) and 'validated' in result.reason, result.reason
-    assert controller.supervisor.config.rnn.eta_v == 0.3   # the shipped default, unchanged
+    assert controller.supervisor.config.rnn.eta_v == 6.0   # the shipped default, unchanged
     # The switch that would let them through is read-only: it cannot be turned on after start.
     result = set_atomically([Parameter('allow_unvalidated_gains', value=True),
                              Parameter('rnn.eta_v', value=30.0)])

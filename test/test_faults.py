@@ -178,10 +178,11 @@ def test_nan_burst_on_the_rates_needs_no_brake():
 
 # -- stuck sensor ---------------------------------------------------------------------------------
 # bound, recovered: measured from the freeze 14.1 / 18.4 / 96.9 cm (x, the worst axis) and
-# 2.5 s after it 5.0 / 4.7 / 5.3 cm (the 1.5 s freeze: the last instant of the flight only).
+# 2.5 s after it 5.0 / 4.7 / 5.3 cm (the 1.5 s freeze: the last instant of the flight only;
+# with the residual design's integrator, which holds through the brake, 17.9 cm there).
 @pytest.mark.parametrize('topic, stuck, bound, recovered', [
     ('local_position', 0.5, 0.28, 0.07), ('velocity', 0.5, 0.30, 0.07),
-    ('local_position', 1.5, 1.47, 0.17)])
+    ('local_position', 1.5, 1.47, 0.27)])
 def test_stuck_sensor_is_detected_and_braked_until_it_moves_again(topic, stuck, bound,
                                                                   recovered):
     # A sensor that repeats its last value with fresh stamps passes the age checks; the
@@ -244,9 +245,10 @@ def test_payload_step_rnn_adapts_where_the_classical_law_does_not():
     payload = {'faults.payload.start': FAULT_TIME, 'faults.payload.mass': 0.2 * 2.355}  # +20 %
     rnn = fly(payload)
     assert_setpoints_safe(rnn)
-    # Measured from the step: 3.8, 3.1, 2.5 cm; height in the last 2 s: 1.3 cm (the thrust
-    # estimate reads the added mass from the IMU).
-    assert (window_max(rnn, FAULT_TIME) < 0.06).all()
+    # Measured from the step: 6.4, 5.5, 2.7 cm (the error-trained observer: 3.8, 3.1, 2.5 cm;
+    # the residual observer takes part of the step's vertical residual for a horizontal one
+    # through the tilt until the thrust estimate has read it, docs/method.md); bound 1.5 x.
+    assert (window_max(rnn, FAULT_TIME) < 0.097).all()
     late_rnn = window_max(rnn, DURATION - 2.0)
     assert late_rnn[2] < 0.03  # adapted: the height error is back to centimetres
     # The paper's classical law (without the supervisor's thrust estimate, which would learn

@@ -21,7 +21,7 @@ from ros_helpers import call_service
 from std_srvs.srv import SetBool
 
 pytestmark = pytest.mark.ros
-DURATION = '1.5'
+DURATION = '3.0'   # s: discovery across processes takes up to a second on a loaded machine
 
 
 @pytest.fixture

@@ -128,12 +128,14 @@ def test_the_supervisor_runs_the_lead_in_the_backstepping_laws_unless_switched_o
     from quadrnn_ros.common.params import load_vehicle
     from quadrnn_ros.control.supervisor_config import REFERENCE_LEAD_RATE
     nominal = load_vehicle('m100')
-    default = OffboardSupervisor(nominal).reference_lead  # the default design has it
-    assert default is not None and default.rate == REFERENCE_LEAD_RATE > 0.0
+    # The default design has it, set from the measured attitude lag (not learnt: rate 0).
+    default = OffboardSupervisor(nominal).reference_lead
+    assert default is not None and default.rate == 0.0 and REFERENCE_LEAD_RATE > 0.0
     assert OffboardSupervisor(nominal, SupervisorConfig(reference_lead_rate=0.0)).reference_lead \
         is None
-    assert OffboardSupervisor(nominal, SupervisorConfig(reference_lead_rate=0.2)) \
-        .reference_lead.rate == 0.2
+    # With the paper's error-trained observer it is learnt at the rate given.
+    paper = SupervisorConfig(reference_lead_rate=0.2, observer_training='error')
+    assert OffboardSupervisor(nominal, paper).reference_lead.rate == 0.2
     # The laws without the observer ignore the rate (so one file serves every law): the pid has
     # no e2, and on the classical law e2 carries the wind and drag the lead would learn.
     for law in ('classical', 'pid'):

@@ -85,11 +85,13 @@ def test_enable_and_reset_churn_at_100_hz_keeps_the_hover_height():
 @pytest.mark.slow
 def test_enable_and_reset_churn_on_the_lemniscate_never_walks_the_vehicle_down():
     # Measured (seed 0): horizontal 66.8 cm (braked while the reference moves on), height
-    # 6.4 cm, mean height error 0.7 cm, lowest 1.94 m; bounds 1.5 times the errors.
+    # 6.4 cm (the residual design: 12.7 cm), mean height error 0.7 cm (the residual design:
+    # 3.6 cm, above the path: each reset's vertical trim and the relearnt Delta_hat overlap),
+    # lowest 1.94 m; bounds 1.5 times the errors.
     error, height = churn_flight({'shape': 'lemniscate'})
     assert np.abs(error[:, :2]).max() <= 1.01
-    assert np.abs(error[:, 2]).max() <= 0.10
-    assert abs(np.mean(error[:, 2])) < 0.02
+    assert np.abs(error[:, 2]).max() <= 0.19
+    assert abs(np.mean(error[:, 2])) < 0.055
     assert height.min() > 1.9
 
 

@@ -110,6 +110,9 @@ MODE_FAILSAFE = 'failsafe'
 #: learned, handed over to a trim on reset_observer, decays while the reset observer learns it
 #: again (bumpless reset). The vertical part, the hover thrust, is kept.
 TRIM_DECAY_TIME = 5.0
+#: The same for the residual-trained observer, which learns the horizontal residual again from
+#: the IMU within a fraction of a second: a 5 s trim would compensate it twice.
+RESIDUAL_TRIM_DECAY_TIME = 0.5
 _TRIM_DECAYS = np.array([1.0, 1.0, 0.0])
 
 
@@ -293,7 +296,8 @@ class OffboardSupervisor:
         Bumpless: the compensation the observer applied on the last tick (d_hat + Delta
         [m/s^2] ENU) is added to a trim the law keeps applying. Its vertical part (the hover
         thrust the observer had learned, e.g. a mass error) is kept; its horizontal part decays
-        with time constant :data:`TRIM_DECAY_TIME` while the reset observer learns the
+        with time constant :data:`TRIM_DECAY_TIME` (:data:`RESIDUAL_TRIM_DECAY_TIME` for the
+        residual-trained observer) while the reset observer learns the
         uncertainty again. So a reset, or many, never drops the vehicle. While flying, the roll
         and pitch commands then slew from the last ones at ``tilt_slew_rate`` (the reset
         changes the law's output at once). The law's integrator and filters keep their state:
@@ -456,8 +460,8 @@ class OffboardSupervisor:
         acceleration = ref.acceleration
         if self.law.observer is not None:
             if dt > 0.0 and self._trim.any():
-                self._trim = self._trim * (1.0 - _TRIM_DECAYS
-                                           * (1.0 - math.exp(-dt / TRIM_DECAY_TIME)))
+                decay = RESIDUAL_TRIM_DECAY_TIME if self._residual_trained else TRIM_DECAY_TIME
+                self._trim = self._trim * (1.0 - _TRIM_DECAYS * (1.0 - math.exp(-dt / decay)))
             # The trim enters like d_hat: subtracted from the commanded acceleration.
             acceleration = acceleration - self._trim
         lag = self.attitude_lag

@@ -552,7 +552,7 @@ def test_configurations_outside_the_flight_envelope_are_refused_with_the_reason(
     result, = set_parameters([Parameter('allow_unvalidated_gains', value=True)])
     assert not result.successful and 'read-only' in result.reason, result.reason
     assert controller.get_parameter('allow_unvalidated_gains').value is False
-    assert controller.supervisor.config.rnn.eta_v == 0.3
+    assert controller.supervisor.config.rnn.eta_v == 6.0
 
 
 def test_unvalidated_gains_only_with_the_switch_given_at_start(rig):

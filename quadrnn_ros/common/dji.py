@@ -134,6 +134,20 @@ FLIGHT_STATUS_NAMES = {
     STATUS_FINISHING_LANDING: 'finishing landing',
 }
 
+
+def local_pos_ref_refusal(status):
+    """Return why ``set_local_pos_ref`` is refused at flight status ``status``, or None.
+
+    dji_sdk moves the local origin in flight too: a flying controller would then fly its
+    reference offset by the move (a climb of the height flown). Only on the ground (status 1).
+    """
+    if status == STATUS_ON_GROUND:
+        return None
+    name = FLIGHT_STATUS_NAMES.get(status, 'unknown')
+    return (f'refused: flight status {status} ({name}); set_local_pos_ref moves the local '
+            'origin, only on the ground (status 1)')
+
+
 # --- setpoint flag bits (DJI Control::HorizontalLogic etc.) --------------------------------------
 HORIZONTAL_ANGLE = 0x00
 HORIZONTAL_VELOCITY = 0x40

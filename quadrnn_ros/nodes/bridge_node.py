@@ -173,15 +173,10 @@ class BridgeNode(Node):
         self.flight_status = int(msg.data)
 
     def _on_local_pos_ref(self, request, response):
-        status = self.flight_status
-        if status != dji.STATUS_ON_GROUND:
-            # dji_sdk moves the local origin in flight too: the controller would fly its
-            # reference offset by the move (a climb of the height flown).
-            name = dji.FLIGHT_STATUS_NAMES.get(status, 'unknown')
-            response.success = False
-            response.message = (f'refused: flight status {status} ({name}); set_local_pos_ref '
-                                'moves the local origin, only on the ground (status 1)')
-            self.get_logger().warning(response.message)
+        refusal = dji.local_pos_ref_refusal(self.flight_status)
+        if refusal is not None:
+            response.success, response.message = False, refusal
+            self.get_logger().warning(refusal)
             return response
         ok, text = self.call_dji(rosbridge.SERVICE_LOCAL_POS_REF, {},
                                  'set the local position reference')

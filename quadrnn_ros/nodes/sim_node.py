@@ -251,15 +251,10 @@ class SimNode(Node):
         return response
 
     def _on_local_pos_ref(self, request, response):
-        status = self.tasks.status
-        if status != dji.STATUS_ON_GROUND:
-            # As the bridge does towards dji_sdk: moving the local origin under a flying
-            # controller would fly its reference offset by the move.
-            name = dji.FLIGHT_STATUS_NAMES.get(status, 'unknown')
-            response.success = False
-            response.message = (f'refused: flight status {status} ({name}); set_local_pos_ref '
-                                'moves the local origin, only on the ground (status 1)')
-            self.get_logger().warning(response.message)
+        refusal = dji.local_pos_ref_refusal(self.tasks.status)
+        if refusal is not None:
+            response.success, response.message = False, refusal
+            self.get_logger().warning(refusal)
             return response
         result = self.tasks.set_local_pos_ref()
         response.success, response.message = result.success, result.message

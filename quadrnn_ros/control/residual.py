@@ -33,10 +33,6 @@ class ResidualAcceleration:
         self._stamp = None
         self.samples_used = 0
 
-    def reset(self):
-        """Forget the last sample's stamp (the next fresh sample is used)."""
-        self._stamp = None
-
     def measure(self, t, sample, euler, velocity, timeout):
         """Return the residual (3,) [m/s^2] ENU with z NaN (not learnt), or None.
 

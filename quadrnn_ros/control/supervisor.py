@@ -84,7 +84,7 @@ from quadrnn_ros.common import dji
 from quadrnn_ros.common.rotations import wrap_angle
 from quadrnn_ros.control import envelope
 from quadrnn_ros.control.attitude_lag import AttitudeLag, gain_scale
-from quadrnn_ros.control.backstepping import PositionBackstepping
+from quadrnn_ros.control.backstepping import PositionBackstepping, TRAINING_RESIDUAL
 from quadrnn_ros.control.bumpless import (  # noqa: F401 - WARM_START_MAX_SPEED, re-exported
     TiltSlew, warm_start, WARM_START_MAX_SPEED)
 from quadrnn_ros.control.contract import Limits
@@ -126,11 +126,6 @@ def _float32_inward(angle):
     if abs(float(single)) > abs(angle):
         single = np.nextafter(single, np.float32(0.0))
     return float(single)
-
-
-def observer_trained_on_residual(law):
-    """Return True for a law whose observer learns from the measured residual acceleration."""
-    return getattr(law, 'observer', None) is not None and law.training == 'residual'
 
 
 def _too_soon(t, last, interval, what):
@@ -195,7 +190,8 @@ class OffboardSupervisor:
         rnn = self.config.controller == 'rnn'
         # The residual-trained design leads the reference jerk by the measured attitude lag;
         # the paper-structured observer ('error') learns the lead from e2 instead.
-        self._residual_trained = observer_trained_on_residual(self.law)
+        self._residual_trained = (self.law.observer is not None
+                                  and self.law.training == TRAINING_RESIDUAL)
         self._lead_from_lag = self._residual_trained and self.config.reference_lead_rate > 0.0
         lead = 0.0 if self._residual_trained or not rnn else self.config.reference_lead_rate
         self.reference_lead = (ReferenceLead(lead, self.config.gains.k1, self.config.gains.k2)

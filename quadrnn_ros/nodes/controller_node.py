@@ -246,7 +246,7 @@ class ControllerNode(Node):
 
     def _on_imu(self, msg):
         stamp = conversions.stamp_to_seconds(msg.header.stamp)
-        self.measurements.specific_force = Sample(
+        self.measurements.add_specific_force(
             conversions.vector3_to_array(msg.linear_acceleration), stamp)
         attitude = self.measurements.euler
         if attitude is None:

@@ -92,3 +92,12 @@ def test_the_checks_of_a_slow_link_and_missing_parts():
     assert any(line.startswith('link:') and 'max 510 ms' in line for line in failed)
     assert any('GPS health None' in line for line in failed)
     assert any('/controller not answering' in line for line in failed)
+
+
+def test_the_hover_thrust_is_the_controller_vehicle_files():
+    from quadrnn_ros.common.params import load_vehicle
+    m100, literature = (load_vehicle(name).hover_thrust for name in ('m100', 'literature'))
+    assert m100 != pytest.approx(literature)
+    assert preflight._hover_newtons({'vehicle': 'literature'}) == pytest.approx(literature)
+    assert preflight._hover_newtons({'vehicle': '/no/such/vehicle.yaml'}) == pytest.approx(m100)
+    assert preflight._hover_newtons(None) == pytest.approx(m100)

@@ -120,14 +120,25 @@ def _collect(node, executor, duration, hover_percent):
     _measure_link(node, executor, obs, duration)
     obs['controller'] = _parameters(node, executor, 'controller', CONTROLLER_NAMES)
     sim = _parameters(node, executor, 'sim', SIM_NAMES, wait=1.0)
+    hover = _hover_newtons(obs['controller'])
     if sim:
         airframe = dji.ThrustMap(offset_percent=sim['thrust_map.offset_percent'],
                                  slope=sim['thrust_map.slope'], min_percent=0.0)
-        obs['hover_newtons'] = HOVER_NEWTONS
-        obs['hover_percent'] = airframe.to_percent(HOVER_NEWTONS)
+        obs['hover_newtons'] = hover
+        obs['hover_percent'] = airframe.to_percent(hover)
     elif hover_percent is not None:
-        obs['hover_newtons'] = HOVER_NEWTONS
+        obs['hover_newtons'] = hover
     return obs
+
+
+def _hover_newtons(controller):
+    """Return the hover thrust m g [N] of the controller's vehicle file (the M100's if unread)."""
+    from quadrnn_ros.common.params import load_vehicle
+    name = (controller or {}).get('vehicle') or DEFAULT_VEHICLE
+    try:
+        return load_vehicle(name).hover_thrust
+    except (TypeError, ValueError):
+        return load_vehicle(DEFAULT_VEHICLE).hover_thrust
 
 
 def _subscribe(node, obs):
@@ -192,8 +203,8 @@ def _spin_until(executor, condition, timeout):
     return condition()
 
 
-#: The M100's hover thrust [N] (config/vehicle_m100.yaml: 2.355 kg x 9.81).
-HOVER_NEWTONS = 2.355 * 9.81
+#: The vehicle file whose hover thrust the checks use when the controller's is not readable.
+DEFAULT_VEHICLE = 'm100'
 CONTROLLER_NAMES = ['allow_unvalidated_gains', 'geofence.enabled', 'geofence.ceiling',
                     'geofence.floor', 'geofence.radius', 'vehicle', 'measurement_delay',
                     'state_timeout', 'tilt_max_deg', 'expert.require_in_air', 'auto_enable']

@@ -339,6 +339,23 @@ def test_cli_refuses_an_unknown_controller(capsys):
     assert stop.value.code == 2 and 'lqr' in capsys.readouterr().err
 
 
+def test_sim_settings_apply_in_every_cell_and_are_recorded(capsys):
+    cell = robustness.grid_a()[5]
+    quiet = robustness.plant_parameters(cell, sim_set={'imu.accel_noise': 0.0})
+    assert quiet['imu.accel_noise'] == 0.0
+    assert robustness.plant_parameters(cell)['imu.accel_noise'] > 0.0
+    run = robustness.execute([cell], ['classical_integral'], duration=2.0,
+                             sim_set={'imu.accel_noise': 0.0})
+    assert run['summary']['sim_set'] == {'imu.accel_noise': 0.0}
+    assert 'imu.accel_noise = 0.0 (--sim)' in robustness.table(run)
+    for bad, reason in (['--sim', 'imu.accel_noise'], 'NAME=VALUE'), \
+            (['--sim', 'imu.no_such=1'], 'imu.no_such'), \
+            (['--sim', 'imu.accel_noise=-1'], 'imu.accel_noise'):
+        with pytest.raises(SystemExit) as stop:
+            robustness.main(bad)
+        assert stop.value.code == 2 and reason in capsys.readouterr().err, bad
+
+
 # -- the integral option of the classical law --------------------------------------------------
 def _hover_sag(ki, thrust_estimate=0.0):
     record = flight.fly(sim={'attitude_emulation': 'first_order', 'wind.speed': 0.0,

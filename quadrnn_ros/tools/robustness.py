@@ -1,7 +1,7 @@
 """Robustness matrix: the deployed controller flown across a family of realistic plants.
 
 ``python -m quadrnn_ros robustness [--jobs N] [--json FILE] [--quick] [--grid A|B|all]
-[--controllers a,b,...] [--seed S] [--exact-position]``
+[--controllers a,b,...] [--seed S] [--exact-position] [--sim NAME=VALUE ...]``
 
 Every cell is one plant (and trajectory) derived from the realistic M100 preset; every
 controller of :data:`CONTROLLERS` flies it with the same seed in the ROS-free loop of
@@ -151,11 +151,13 @@ def quick_cells():
     return cells
 
 
-def plant_parameters(settings, exact_position=False):
+def plant_parameters(settings, exact_position=False, sim_set=None):
     """Return the flat sim parameters of a cell: the realistic preset with the cell's changes.
 
     ``exact_position`` turns the wandering GNSS error of ``/dji_sdk/local_position`` off (its
     noise 0); everything else (velocity and attitude noise, latency, the plant) stays.
+    ``sim_set``: flat sim parameters set last, in every cell (e.g. ``{'imu.accel_noise': 0.0}``).
+    Raises ValueError for an unknown name or an invalid value.
     """
     from quadrnn_ros.plant import presets
     base = presets.REALISTIC_M100
@@ -171,6 +173,7 @@ def plant_parameters(settings, exact_position=False):
             'motor.time_constant': float(settings['motor_time_constant']),
             'drag.rotor_coefficient': (float(base.get('drag.rotor_coefficient', 0.0))
                                        if settings['rotor_drag'] else 0.0)})
+    changes.update(sim_set or {})
     return presets.realistic_params(changes)
 
 
@@ -183,11 +186,11 @@ def designs(controllers=None):
 
 
 def flight_tasks(cells, controllers, duration=DURATION_S, seed=0, sim_overrides=None,
-                 exact_position=False):
+                 exact_position=False, sim_set=None):
     """Return (tasks, index): the distinct flights of the cells x controllers.
 
-    The plant of a cell is :func:`plant_parameters` (with ``exact_position``), or
-    ``sim_overrides(settings)`` when given.
+    The plant of a cell is :func:`plant_parameters` (with ``exact_position`` and ``sim_set``),
+    or ``sim_overrides(settings)`` when given.
 
     Controllers whose parameters coincide (e.g. ``rnn`` and ``rnn_delta`` while the shipped
     file is the paper's structure) fly once per cell; ``index[(cell, name)]`` is the task.
@@ -198,7 +201,7 @@ def flight_tasks(cells, controllers, duration=DURATION_S, seed=0, sim_overrides=
         merged[name] = (overrides, json.dumps(values, sort_keys=True))
     tasks, index, seen = [], {}, {}
     for c, settings in enumerate(cells):
-        sim = (plant_parameters(settings, exact_position) if sim_overrides is None
+        sim = (plant_parameters(settings, exact_position, sim_set) if sim_overrides is None
                else dict(sim_overrides(settings)))
         trajectory = dict(TRAJECTORIES[settings['trajectory']])
         for name in controllers:
@@ -357,7 +360,7 @@ class ProgressBar:
 
 
 def execute(cells, controllers=None, jobs=1, duration=DURATION_S, seed=0, progress=False,
-            sim_overrides=None, exact_position=False):
+            sim_overrides=None, exact_position=False, sim_set=None):
     """Fly every cell with every controller; return ``{'cells', 'wall_s', 'summary', 'design'}``.
 
     ``design`` holds, per controller, every controller-node parameter it flew.
@@ -372,13 +375,15 @@ def execute(cells, controllers=None, jobs=1, duration=DURATION_S, seed=0, progre
             :func:`plant_parameters` (tests, other plant families).
         exact_position: fly without the GNSS position error (:func:`plant_parameters`), to
             tell what the sensor costs from what the controllers do; the summary records it.
+        sim_set: flat sim parameters set in every cell (:func:`plant_parameters`), recorded in
+            the summary.
     """
     controllers = list(CONTROLLERS) if controllers is None else list(controllers)
     unknown = [name for name in controllers if name not in CONTROLLERS]
     if unknown:
         raise ValueError(f'unknown controller(s) {unknown}; known: {list(CONTROLLERS)}')
     tasks, index = flight_tasks(cells, controllers, duration, seed, sim_overrides,
-                                exact_position)
+                                exact_position, sim_set)
     bar = ProgressBar(len(tasks)) if progress and tasks else None
     started = time.monotonic()
     results = [None] * len(tasks)
@@ -403,7 +408,8 @@ def execute(cells, controllers=None, jobs=1, duration=DURATION_S, seed=0, progre
     summary = summarise(out)
     summary.update({'flights': len(tasks), 'jobs': int(jobs), 'seed': int(seed),
                     'duration_s': float(duration), 'physics_rate_hz': PHYSICS_RATE_HZ,
-                    'exact_position': bool(exact_position and sim_overrides is None)})
+                    'exact_position': bool(exact_position and sim_overrides is None),
+                    'sim_set': dict(sim_set or {}) if sim_overrides is None else {}})
     return {'cells': out, 'wall_s': wall, 'summary': summary,
             'design': json_safe(designs(controllers))}
 
@@ -445,9 +451,26 @@ def table(result):
                      f"failing cells, {len(check['excludable_cells'])} excludable)")
     if summary.get('exact_position'):
         lines.append('  flown with the GNSS position error off (--exact-position)')
+    for name, value in summary.get('sim_set', {}).items():
+        lines.append(f'  flown with the sim parameter {name} = {value} (--sim)')
     lines.append(f"  {summary['flights']} flights, wall {result['wall_s']:.1f} s with "
                  f"{summary['jobs']} job(s)")
     return '\n'.join(lines)
+
+
+def _sim_settings(pairs):
+    """Return {name: value} of ``--sim NAME=VALUE`` pairs (values parsed as YAML)."""
+    import yaml
+    settings = {}
+    for pair in pairs:
+        name, sep, text = pair.partition('=')
+        if not sep or not name.strip():
+            raise ValueError(f'expected NAME=VALUE, got {pair!r}')
+        try:
+            settings[name.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError as error:
+            raise ValueError(f'{name.strip()}: cannot read the value {text!r}') from error
+    return settings
 
 
 def main(argv=None):
@@ -467,7 +490,15 @@ def main(argv=None):
     parser.add_argument('--exact-position', action='store_true',
                         help='fly without the GNSS position error (local_position noise 0; '
                         'everything else stays): what the controllers do without the sensor')
+    parser.add_argument('--sim', action='append', default=[], metavar='NAME=VALUE',
+                        help='set a sim parameter in every cell, value in YAML (repeatable; e.g. '
+                        'imu.accel_noise=0 for a noise-free accelerometer)')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        sim_set = _sim_settings(args.sim)
+        plant_parameters(grid_a()[0], args.exact_position, sim_set)
+    except ValueError as error:
+        parser.error(f'--sim: {error}')
     controllers = [name.strip() for name in args.controllers.split(',') if name.strip()]
     unknown = [name for name in controllers if name not in CONTROLLERS]
     if unknown or not controllers:
@@ -479,7 +510,8 @@ def main(argv=None):
             (grid_b() if args.grid in ('B', 'all') else [])
     try:
         result = execute(cells, controllers, args.jobs, seed=args.seed,
-                         progress=not args.quiet, exact_position=args.exact_position)
+                         progress=not args.quiet, exact_position=args.exact_position,
+                         sim_set=sim_set)
     except KeyboardInterrupt:
         return 130
     print(table(result))

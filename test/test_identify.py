@@ -285,6 +285,10 @@ def test_the_validation_section_renders_and_bench_keeps_it(bags, monkeypatch, tm
     text = '\n'.join(validate.section_lines(section))
     first = summary['axes']['roll']['first_order']['params']['time_constant']
     assert validate.TITLE in text and report.fmt(first) in text
+    # The fit held to the data notes' short delay is read beside the free one.
+    short = summary['short_delay']['roll']
+    assert short['time_constant'] > 0.0 and 0.0 < short['fit_percent'] <= 100.0
+    assert 'searched only up to 60 ms' in text
     assert [row['model'] for row in section['tables']['sim']] == [
         'first order', 'identified from this log (through the sim)']
     with open(os.path.join(REPO, 'docs', 'results.json'), encoding='utf-8') as stream:

@@ -29,6 +29,8 @@ TITLE = 'Real M100 against the simulated M100'
 #: The acceptance band we set for the first-order time constant [s] and the least fit.
 TIME_CONSTANT_BAND = (0.15, 0.35)
 MIN_FIT = 70.0
+#: The delay [s] the data's own notes fit with: the acceptance reads the fit held to it as well.
+NOTES_DELAY = 0.06
 #: The sim's attitude.gain range: a log whose gain is outside it is replayed scaled.
 GAIN_RANGE = (0.5, 1.5)
 SOURCE = ('four flights of a DJI M100 under DJI Onboard-SDK-ROS 3.8 from the public repository '
@@ -101,6 +103,7 @@ def validate_log(path, work, progress):
         rows.append(row)
         series[name] = fitted['series']
     lag = replay.lag_estimate(result['_log'], grid)
+    short = _short_delay_fits(path)
     summary = {
         'log': stem, 'duration_s': result['duration_s'], 'airborne_s': result['airborne_s'],
         'command_limit_deg': math.degrees(limit) if limit is not None else None,
@@ -108,9 +111,19 @@ def validate_log(path, work, progress):
                                          ('roll', 'pitch', 'yaw')},
         'thrust': output.json_result(result['thrust']), 'notes': result['notes'],
         'sensors': result['sensors'], 'sim': rows, 'lag_estimator': lag,
-        'vehicle_file': flat, 'clipped': clipped,
+        'vehicle_file': flat, 'clipped': clipped, 'short_delay': short,
     }
     return summary, (result, series)
+
+
+def _short_delay_fits(path):
+    """Return {axis: first-order fit} with the delay searched only up to :data:`NOTES_DELAY`."""
+    from quadrnn_ros.tools.identify import identify_file
+    from quadrnn_ros.tools.identify.analysis import Options
+    axes = identify_file(path, options=Options(max_delay=NOTES_DELAY))['axes']
+    return {name: {'time_constant': axes[name]['first_order']['params']['time_constant'],
+                   'fit_percent': axes[name]['first_order']['fit_percent']}
+            for name in ('roll', 'pitch') if axes[name].get('identified')}
 
 
 def _consistent(summary):
@@ -130,9 +143,10 @@ def acceptance(logs):
             first = axis['first_order']
             t = first['params']['time_constant']
             lag = first['mean_lag']
+            short = item.get('short_delay', {}).get(name)
             checks.append({
                 'log': item['log'], 'axis': name, 'time_constant': t, 'mean_lag': lag,
-                'fit_percent': first['fit_percent'],
+                'fit_percent': first['fit_percent'], 'short_delay': short,
                 'time_constant_in_band': TIME_CONSTANT_BAND[0] <= t <= TIME_CONSTANT_BAND[1],
                 'mean_lag_in_band': TIME_CONSTANT_BAND[0] <= lag <= TIME_CONSTANT_BAND[1],
                 'fit_ok': first['fit_percent'] > MIN_FIT})
@@ -393,6 +407,18 @@ def _acceptance_lines(checks):
                      f'T + delay {fmt(c["mean_lag"])} s '
                      f'({"in" if c["mean_lag_in_band"] else "not in"} the band), fit '
                      f'{fmt(c["fit_percent"])} % ({"above" if c["fit_ok"] else "BELOW"} 70).')
+        short = c.get('short_delay')
+        if short:
+            t, fit = short['time_constant'], short['fit_percent']
+            band = TIME_CONSTANT_BAND[0] <= t <= TIME_CONSTANT_BAND[1]
+            lines[-1] += (f' With the delay searched only up to {fmt(_ms(NOTES_DELAY))} ms '
+                          f"(the data's own notes): T {fmt(t)} s "
+                          f'({"in" if band else "NOT in"} the band), fit {fmt(fit)} % '
+                          f'({"above" if fit > MIN_FIT else "BELOW"} 70).')
+    if any(c.get('short_delay') for c in checks):
+        lines += ['', 'Where the free fit finds a longer delay it puts part of the lag there '
+                  '(T + delay changes little); the fit held to the short delay is the reading '
+                  'the band was set from.']
     return lines
 
 

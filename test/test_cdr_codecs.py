@@ -125,3 +125,77 @@ def test_a_truncated_or_foreign_message_is_refused_with_a_reason():
         conversions.decode_point_stamped(data[:12] + b'\xff\xff\x00\x00' + data[16:])
     with pytest.raises(ValueError, match='no data byte'):
         conversions.decode_uint8(b'\x00\x01\x00\x00')
+
+
+@pytest.mark.parametrize('frame', FRAMES)
+def test_the_odometry_and_reference_codecs_agree_with_rclpy(frame):
+    from builtin_interfaces.msg import Time
+    from nav_msgs.msg import Odometry
+    import numpy as np
+    from quadrnn_ros.common.dji import Setpoint
+    from quadrnn_ros.common.trajectory import Reference
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import Joy
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+    rng = np.random.default_rng(len(frame))
+    for child in FRAMES[:5] + ('body_FLU',):
+        position, velocity, euler, rate = rng.normal(size=(4, 3))
+        msg = conversions.state_to_odometry(position, velocity, euler, rate, 12.345678901,
+                                            frame, child)
+        data = conversions.OdometryEncoder(frame, child).encode(
+            NANOSECONDS, conversions.odometry_values(position, velocity, euler, rate))
+        # The same bytes but for the padding (Fast CDR leaves it as it finds it).
+        assert len(data) == len(serialize_message(msg))
+        assert deserialize_message(data, Odometry) == msg
+        view = conversions.decode_odometry(serialize_message(msg))
+        assert (view.header.frame_id, view.child_frame_id) == (frame, child)
+        for ours, theirs in zip(conversions.odometry_to_state(view),
+                                conversions.odometry_to_state(msg)):
+            assert np.array_equal(ours, theirs)
+        reference = Reference(position=rng.normal(size=3), velocity=rng.normal(size=3),
+                              acceleration=rng.normal(size=3), jerk=np.zeros(3),
+                              yaw=float(rng.normal()), yaw_rate=float(rng.normal()),
+                              yaw_acceleration=float(rng.normal()))
+        msg = conversions.reference_to_msg(reference, 12.345678901, frame, child)
+        data = conversions.ReferenceEncoder(frame, child).encode(reference, NANOSECONDS)
+        assert len(data) == len(serialize_message(msg))
+        assert deserialize_message(data, MultiDOFJointTrajectory) == msg
+        ours = conversions.msg_to_reference(conversions.decode_reference(data))
+        theirs = conversions.msg_to_reference(msg)
+        assert ours[1] == theirs[1] and repr(ours[0]) == repr(theirs[0])
+    setpoint = Setpoint.from_axes([0.1, -0.2, 30.0, 0.5, 0x22])
+    stamp = Time(sec=12, nanosec=345678901)
+    assert deserialize_message(conversions.encode_setpoint_joy(NANOSECONDS, setpoint), Joy) \
+        == conversions.setpoint_to_joy(setpoint, stamp)
+
+
+def test_the_reference_decoder_reads_any_trajectory_and_refuses_a_truncated_one():
+    from geometry_msgs.msg import Transform, Twist, WrenchStamped
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+    msg = MultiDOFJointTrajectory(joint_names=['a', 'bcd'], points=[
+        MultiDOFJointTrajectoryPoint(transforms=[Transform(), Transform()],
+                                     accelerations=[Twist()]),
+        MultiDOFJointTrajectoryPoint()])
+    msg.points[0].transforms[1].translation.x = 3.0
+    msg.points[0].time_from_start.sec = 2
+    view = conversions.decode_reference(serialize_message(msg))
+    assert view.joint_names == ['a', 'bcd'] and len(view.points) == 2
+    point = view.points[0]
+    assert point.transforms[1].translation.x == 3.0 and point.velocities == []
+    assert len(point.accelerations) == 1 and point.time_from_start.sec == 2
+    assert conversions.decode_reference(serialize_message(MultiDOFJointTrajectory())).points == []
+    data = serialize_message(msg)
+    with pytest.raises(ValueError, match='truncated'):
+        conversions.decode_reference(data[:-3])
+    with pytest.raises(ValueError, match='truncated'):
+        conversions.decode_odometry(data)
+    array = Float64MultiArray(data=[1.0, 2.5, -3.0])
+    array.layout.dim = [MultiArrayDimension(label='v,b', size=3, stride=3)]
+    assert conversions.decode_float64_array(serialize_message(array)) == (1.0, 2.5, -3.0)
+    assert conversions.decode_float64_array(serialize_message(Float64MultiArray())) == ()
+    wrench = WrenchStamped()
+    wrench.wrench.force.z, wrench.wrench.torque.y = 2.0, -1.5
+    _, force, torque = conversions.decode_wrench_stamped(serialize_message(wrench))
+    assert force == (0.0, 0.0, 2.0) and torque == (0.0, -1.5, 0.0)

@@ -151,9 +151,12 @@ class ControllerNode(Node):
         self._subscribe_raw(UInt8, dji.TOPIC_GPS_HEALTH, conversions.decode_uint8,
                             self._on_gps_health)
         self._subscribe_raw(Joy, dji.TOPIC_RC, conversions.decode_joy_view, self._on_rc)
+        # Serialized too (a Python MultiDOFJointTrajectory is some 20 nested messages); it
+        # keeps rclpy's QoS event handlers (see _no_events).
         self.create_subscription(MultiDOFJointTrajectory, dji.TOPIC_REFERENCE,
-                                 self._on_reference,
-                                 QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
+                                 self._on_raw_reference,
+                                 QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE),
+                                 raw=True)
 
     def _advertise(self):
         """Create the setpoint, tuning and diagnostics publishers and the services."""
@@ -280,6 +283,15 @@ class ControllerNode(Node):
         axes = msg.axes
         self.rc_mode = (dji.rc_mode_name(axes[dji.RC_AXIS_MODE])
                         if len(axes) > dji.RC_AXIS_MODE else 'unknown')
+
+    def _on_raw_reference(self, data):
+        try:
+            msg = conversions.decode_reference(data)
+        except ValueError as error:
+            self.get_logger().warning(f'malformed {dji.TOPIC_REFERENCE} message dropped: '
+                                      f'{error}', throttle_duration_sec=1.0)
+            return
+        self._on_reference(msg)
 
     def _on_reference(self, msg):
         try:

@@ -235,14 +235,30 @@ def state_to_odometry(position, velocity, euler, euler_rate, stamp, frame_id='wo
         child_frame_id: body frame (twist frame).
 
     """
-    roll, pitch, yaw = (float(value) for value in euler)
+    values = odometry_values(position, velocity, euler, euler_rate)
     msg = Odometry(header=make_header(stamp, frame_id), child_frame_id=child_frame_id)
-    msg.pose.pose.position = array_to_point(position)
-    msg.pose.pose.orientation = euler_to_quaternion(roll, pitch, yaw)
-    rotation = rotations.euler_to_matrix(roll, pitch, yaw)
-    msg.twist.twist.linear = array_to_vector3(rotation.T @ np.asarray(velocity, dtype=float))
-    msg.twist.twist.angular = euler_rates_to_angular_velocity((roll, pitch, yaw), euler_rate)
+    pose, twist = msg.pose.pose, msg.twist.twist
+    pose.position = Point(x=values[0], y=values[1], z=values[2])
+    pose.orientation = Quaternion(x=values[3], y=values[4], z=values[5], w=values[6])
+    twist.linear = Vector3(x=values[7], y=values[8], z=values[9])
+    twist.angular = Vector3(x=values[10], y=values[11], z=values[12])
     return msg
+
+
+def odometry_values(position, velocity, euler, euler_rate):
+    """Return the 13 floats of :func:`state_to_odometry`'s pose and twist.
+
+    Position [m] (3), orientation quaternion (x, y, z, w), body FLU velocity [m/s] (3) and
+    body rates (p, q, r) [rad/s], computed as :func:`state_to_odometry` fills them.
+    """
+    roll, pitch, yaw = (float(value) for value in euler)
+    px, py, pz = position
+    qx, qy, qz, qw = rotations.euler_to_quaternion(roll, pitch, yaw)
+    rotation = rotations.euler_to_matrix(roll, pitch, yaw)
+    vx, vy, vz = rotation.T @ np.asarray(velocity, dtype=float)
+    wx, wy, wz = rotations.euler_rates_to_body_rates(roll, pitch, euler_rate)
+    return (float(px), float(py), float(pz), float(qx), float(qy), float(qz), float(qw),
+            float(vx), float(vy), float(vz), float(wx), float(wy), float(wz))
 
 
 # --- setpoint <-> Joy ----------------------------------------------------------------------------
@@ -516,3 +532,238 @@ def decode_joy(data):
     if offset + 4 + 4 * buttons > size:
         raise ValueError(f'buttons length {buttons} exceeds the {size}-byte message')
     return sec, nanosec, axes
+
+
+def _pad(offset, align):
+    """Return the padding [bytes] that aligns ``offset`` to ``align``."""
+    return (-offset) % align
+
+
+def _string_field(offset, text):
+    """Return (struct format, its bytes, the offset after) of a CDR string at ``offset``."""
+    data = text.encode('utf-8') + b'\0'
+    padding = _pad(offset, 4)
+    return f'{padding}xI{len(data)}s', data, offset + padding + 4 + len(data)
+
+
+class OdometryEncoder:
+    """CDR writer of a nav_msgs/Odometry with fixed frames and zero covariances.
+
+    :meth:`encode` takes the 13 floats of :func:`odometry_values`; the bytes are what rclpy
+    serializes from the :func:`state_to_odometry` message of the same state.
+    """
+
+    def __init__(self, frame_id, child_frame_id):
+        """Precompute the struct of the header, the child frame and the pose and twist."""
+        self._frame = frame_id.encode('utf-8') + b'\0'
+        child_format, self._child, offset = _string_field(12 + len(self._frame),
+                                                          child_frame_id)
+        self._struct = struct.Struct(f'<4siII{len(self._frame)}s{child_format}'
+                                     f'{_pad(offset, 8)}x7d288x6d288x')
+
+    def encode(self, nanoseconds, values):
+        """Return the CDR bytes stamped ``nanoseconds`` (int, >= 0) [ns] of the 13 values."""
+        return self._struct.pack(CDR_LE, nanoseconds // _NANO, nanoseconds % _NANO,
+                                 len(self._frame), self._frame, len(self._child), self._child,
+                                 *values)
+
+
+class ReferenceEncoder:
+    """CDR writer of the one-point MultiDOFJointTrajectory of :func:`reference_to_msg`."""
+
+    def __init__(self, frame_id, joint_name=REFERENCE_JOINT_NAME):
+        """Precompute the struct of the header, the joint name and the one point."""
+        self._frame = frame_id.encode('utf-8') + b'\0'
+        offset = 12 + len(self._frame)
+        padding = _pad(offset, 4)
+        joint_format, self._joint, offset = _string_field(offset + padding + 4, joint_name)
+        points = _pad(offset, 4)
+        offset += points + 8      # the point count, the transform count
+        transform = _pad(offset, 8)
+        # The transform (7 float64) ends 8-aligned; each twist follows a count and 4 bytes.
+        self._struct = struct.Struct(f'<4siII{len(self._frame)}s{padding}xI{joint_format}'
+                                     f'{points}xII{transform}x7dI4x6dI4x6diI')
+
+    def encode(self, reference, nanoseconds):
+        """Return the CDR bytes of ``reference`` stamped ``nanoseconds`` (int, >= 0) [ns]."""
+        px, py, pz = reference.position
+        vx, vy, vz = reference.velocity
+        ax, ay, az = reference.acceleration
+        half_yaw = 0.5 * reference.yaw
+        return self._struct.pack(
+            CDR_LE, nanoseconds // _NANO, nanoseconds % _NANO, len(self._frame), self._frame,
+            1, len(self._joint), self._joint, 1, 1,
+            float(px), float(py), float(pz), 0.0, 0.0, math.sin(half_yaw), math.cos(half_yaw),
+            1, float(vx), float(vy), float(vz), 0.0, 0.0, float(reference.yaw_rate),
+            1, float(ax), float(ay), float(az), 0.0, 0.0, float(reference.yaw_acceleration),
+            0, 0)
+
+
+def encode_setpoint_joy(nanoseconds, setpoint):
+    """Return the CDR bytes of :func:`setpoint_to_joy`'s Joy (frame '') stamped [ns]."""
+    return encode_joy(nanoseconds, '', setpoint.to_axes())
+
+
+class PoseView(NamedTuple):
+    """geometry_msgs/Pose: ``position``, ``orientation``."""
+
+    position: XYZ
+    orientation: XYZW
+
+
+class TwistView(NamedTuple):
+    """geometry_msgs/Twist: ``linear``, ``angular``."""
+
+    linear: XYZ
+    angular: XYZ
+
+
+class CovarianceView(NamedTuple):
+    """The pose or twist of a geometry_msgs/PoseWithCovariance or TwistWithCovariance."""
+
+    pose: PoseView = None
+    twist: TwistView = None
+
+
+class OdometryView(NamedTuple):
+    """nav_msgs/Odometry without its covariances: header, child_frame_id, pose, twist."""
+
+    header: HeaderView
+    child_frame_id: str
+    pose: CovarianceView
+    twist: CovarianceView
+
+
+class TransformView(NamedTuple):
+    """geometry_msgs/Transform: ``translation``, ``rotation``."""
+
+    translation: XYZ
+    rotation: XYZW
+
+
+class TrajectoryPointView(NamedTuple):
+    """trajectory_msgs/MultiDOFJointTrajectoryPoint as lists of views."""
+
+    transforms: list
+    velocities: list
+    accelerations: list
+    time_from_start: StampView
+
+
+class MultiDOFJointTrajectoryView(NamedTuple):
+    """trajectory_msgs/MultiDOFJointTrajectory: header, joint_names, points."""
+
+    header: HeaderView
+    joint_names: list
+    points: list
+
+
+class _Reader:
+    """Bounds-checked reads from the body of a plain CDR message (see :func:`_cdr_body`)."""
+
+    def __init__(self, data):
+        self.endian, self.body = _cdr_body(data)
+        self.size = len(self.body)
+        self.offset = 0
+
+    def take(self, fmt, size, align, what):
+        """Return the ``fmt`` values of ``size`` bytes at the next ``align``-ed offset."""
+        offset = self.offset + _pad(self.offset, align)
+        if offset + size > self.size:
+            raise ValueError(f'truncated before {what} ({self.size} bytes)')
+        self.offset = offset + size
+        return struct.unpack_from(self.endian + fmt, self.body, offset)
+
+    def count(self, item_size, what):
+        """Return a sequence length that fits in what is left (items of >= ``item_size``)."""
+        count, = self.take('I', 4, 4, what)
+        if count * item_size > self.size - self.offset:
+            raise ValueError(f'{what} length {count} exceeds the {self.size}-byte message')
+        return count
+
+    def string(self, what):
+        """Return a CDR string."""
+        length = self.count(1, what)
+        if length < 1:
+            raise ValueError(f'{what} length 0 (no terminating NUL)')
+        start = self.offset
+        self.offset += length
+        return bytes(self.body[start:start + length - 1]).decode('utf-8', errors='replace')
+
+    def header(self):
+        """Return the :class:`HeaderView` at the start of the body."""
+        sec, nanosec = self.take('iI', 8, 4, 'the stamp')
+        return HeaderView(StampView(sec, nanosec), self.string('frame_id'))
+
+
+def decode_odometry(data):
+    """Return the :class:`OdometryView` of a CDR nav_msgs/Odometry (covariances skipped).
+
+    ``odometry_to_state`` reads it as it reads the message.
+
+    Raises:
+        ValueError: with the reason, for a truncated or inconsistent message.
+    """
+    reader = _Reader(data)
+    header = reader.header()
+    child = reader.string('child_frame_id')
+    pose = reader.take('7d288x', 344, 8, 'the pose')
+    twist = reader.take('6d288x', 336, 8, 'the twist')
+    return OdometryView(header, child,
+                        CovarianceView(pose=PoseView(XYZ(*pose[:3]), XYZW(*pose[3:]))),
+                        CovarianceView(twist=TwistView(XYZ(*twist[:3]), XYZ(*twist[3:]))))
+
+
+def _twists(reader, what):
+    """Return the list of :class:`TwistView` of a CDR sequence of geometry_msgs/Twist."""
+    twists = []
+    for _ in range(reader.count(48, what)):
+        values = reader.take('6d', 48, 8, what)
+        twists.append(TwistView(XYZ(*values[:3]), XYZ(*values[3:])))
+    return twists
+
+
+def decode_reference(data):
+    """Return the :class:`MultiDOFJointTrajectoryView` of a CDR MultiDOFJointTrajectory.
+
+    ``msg_to_reference`` reads it as it reads the message.
+
+    Raises:
+        ValueError: with the reason, for a truncated or inconsistent message.
+    """
+    reader = _Reader(data)
+    header = reader.header()
+    joint_names = [reader.string('joint_names') for _ in range(reader.count(5, 'joint_names'))]
+    points = []
+    for _ in range(reader.count(20, 'points')):
+        transforms = []
+        for _ in range(reader.count(56, 'transforms')):
+            values = reader.take('7d', 56, 8, 'transforms')
+            transforms.append(TransformView(XYZ(*values[:3]), XYZW(*values[3:])))
+        velocities = _twists(reader, 'velocities')
+        accelerations = _twists(reader, 'accelerations')
+        time_from_start = StampView(*reader.take('iI', 8, 4, 'time_from_start'))
+        points.append(TrajectoryPointView(transforms, velocities, accelerations,
+                                          time_from_start))
+    return MultiDOFJointTrajectoryView(header, joint_names, points)
+
+
+def decode_wrench_stamped(data):
+    """Return (HeaderView, force (x, y, z), torque (x, y, z)) of a CDR WrenchStamped."""
+    header, values = _stamped_doubles(data, 6)
+    return header, values[:3], values[3:]
+
+
+def decode_float64_array(data):
+    """Return the ``data`` tuple of a CDR std_msgs/Float64MultiArray (layout skipped).
+
+    Raises:
+        ValueError: with the reason, for a truncated or inconsistent message.
+    """
+    reader = _Reader(data)
+    for _ in range(reader.count(13, 'layout.dim')):
+        reader.string('layout.dim label')
+        reader.take('II', 8, 4, 'layout.dim size')
+    reader.take('I', 4, 4, 'layout.data_offset')
+    count = reader.count(8, 'data')
+    return reader.take(f'{count}d', 8 * count, 8 if count else 1, 'data')

@@ -138,9 +138,9 @@ class SimPublishers:
         self._rc_frame = 'rc'
         self._aux_period_ticks = int(round(AUX_PERIOD / dt))
         self._next_aux_tick = 0
-        # The telemetry, /clock, GPS health, the remote, the wind and the inputs are serialized
-        # here (CDR by struct)
-        # and published as bytes: conversions.StampedEncoder.
+        # The telemetry, /clock, GPS health, the remote, the wind, the inputs and the ground
+        # truth are serialized here (CDR by struct) and published as bytes:
+        # conversions.StampedEncoder and friends.
         self._encoder = {
             'attitude': conversions.StampedEncoder(FRAME_BODY, '4d'),
             'imu': conversions.StampedEncoder(FRAME_BODY, '4d9d3d9d3d9d'),
@@ -149,6 +149,8 @@ class SimPublishers:
             'wind': conversions.StampedEncoder(FRAME_GROUND, '3d'),
             'inputs': conversions.StampedEncoder(FRAME_BODY, '6d'),  # force, torque
         }
+        # The ground truth: the bytes rclpy makes of conversions.state_to_odometry.
+        self._odometry = conversions.OdometryEncoder(FRAME_GROUND, FRAME_BODY)
         self.published = dict.fromkeys(sensors.TELEMETRY_TOPICS + (sensors.GROUND_TRUTH,), 0)
         self.clock_ns = 0
 
@@ -212,9 +214,9 @@ class SimPublishers:
         if not all(math.isfinite(v) for v in data['position'] + euler):
             return
         if self._truth_pub.get_subscription_count() > 0:
-            self._truth_pub.publish(conversions.state_to_odometry(
-                data['position'], data['velocity'], euler, data['euler_rate'], stamp,
-                frame_id=FRAME_GROUND, child_frame_id=FRAME_BODY))
+            self._truth_pub.publish(self._odometry.encode(
+                _nanoseconds(stamp), conversions.odometry_values(
+                    data['position'], data['velocity'], euler, data['euler_rate'])))
         if self._wind_pub.get_subscription_count() > 0:
             self._wind_pub.publish(self._encoder['wind'].encode(
                 _nanoseconds(stamp), *_floats(data['wind'])))

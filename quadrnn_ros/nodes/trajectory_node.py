@@ -156,8 +156,11 @@ class TrajectoryNode(Node):
                                self._values['resume_ramp'], _path_start(self.trajectory),
                                started=not self._values['wait_for_start'])
         self._vehicle = None  # (position (3,) [m] ENU, node-clock time [s] of reception)
+        # Serialized: the reference goes out as the bytes rclpy makes of reference_to_msg's
+        # message, and the position is decoded by a few struct reads (lockstep speed).
+        self._reference_encoder = conversions.ReferenceEncoder(self.frame_id)
         self.create_subscription(PointStamped, self._values['position_topic'],
-                                 self._on_position, qos_profile_sensor_data)
+                                 self._on_raw_position, qos_profile_sensor_data, raw=True)
         for command in ('start', 'hold', 'resume', 'stop'):
             self.create_service(Trigger, f'~/{command}', self._command_handler(command))
         self.timer = self.create_timer(1.0 / self._values['rate'], self._on_tick)
@@ -196,6 +199,16 @@ class TrajectoryNode(Node):
         self.get_logger().info(f'trajectory changed: {self.trajectory!r}')
 
     # -- mission commands -------------------------------------------------------------------
+    def _on_raw_position(self, data):
+        """Decode a serialized PointStamped; drop (and report, throttled) a malformed one."""
+        try:
+            msg = conversions.decode_point_stamped(data)
+        except ValueError as error:
+            self.get_logger().warning(f'malformed position message dropped: {error}',
+                                      throttle_duration_sec=1.0)
+            return
+        self._on_position(msg)
+
     def _on_position(self, msg):
         position = np.array([msg.point.x, msg.point.y, msg.point.z], dtype=float)
         if np.isfinite(position).all():
@@ -272,9 +285,7 @@ class TrajectoryNode(Node):
         reference = self.mission.sample(self.trajectory_time(t))
         if reference is None:
             return  # waiting for ~/start: nothing moves
-        msg = conversions.reference_to_msg(reference, 0.0, self.frame_id)
-        msg.header.stamp = now.to_msg()
-        self.reference_pub.publish(msg)
+        self.reference_pub.publish(self._reference_encoder.encode(reference, now.nanoseconds))
 
 
 def main(argv=None):

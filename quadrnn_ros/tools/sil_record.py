@@ -83,12 +83,17 @@ class WeightSampler:
 
 
 class Recorder:
-    """Subscriptions of a passive node that keep what the metrics and plots need."""
+    """Subscriptions of a passive node that keep what the metrics and plots need.
+
+    Every subscription takes the serialized message and decodes what it keeps
+    (``conversions.decode_*``: a few struct reads instead of a Python message per message).
+    """
 
     def __init__(self, node):
         from geometry_msgs.msg import WrenchStamped
         from nav_msgs.msg import Odometry
         from quadrnn_ros.common import dji
+        from quadrnn_ros.nodes import conversions
         from quadrnn_ros.nodes.sim_publishers import TOPIC_SIM_INPUTS
         from rclpy.event_handler import SubscriptionEventCallbacks
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -103,6 +108,7 @@ class Recorder:
         self.weights_max_abs = 0.0
         self.max_error = 0.0
         self._max_abs_index = dji.WEIGHT_NORMS_LAYOUT.index('max_abs')
+        self._codecs = conversions
         quiet = SubscriptionEventCallbacks(use_default_callbacks=False)
         for msg_type, topic, callback in (
                 (Odometry, dji.TOPIC_SIM_GROUND_TRUTH, self._on_truth),
@@ -111,14 +117,16 @@ class Recorder:
                 (Joy, dji.TOPIC_SETPOINT, self._on_setpoint),
                 (Float64MultiArray, dji.TOPIC_WEIGHT_NORMS, self._on_weights)):
             # A passive recorder: no QoS event handlers (each is a waitable in every turn).
-            node.create_subscription(msg_type, topic, callback, qos, event_callbacks=quiet)
+            node.create_subscription(msg_type, topic, callback, qos, raw=True,
+                                     event_callbacks=quiet)
 
     @staticmethod
     def _ns(stamp):
         return stamp.sec * _NANO + stamp.nanosec
 
-    def _on_truth(self, msg):
-        from quadrnn_ros.nodes import conversions
+    def _on_truth(self, data):
+        conversions = self._codecs
+        msg = conversions.decode_odometry(data)
         position, velocity, euler, _ = conversions.odometry_to_state(msg)
         key = self._ns(msg.header.stamp)
         self.truth[key] = (position, velocity, euler)
@@ -126,9 +134,9 @@ class Recorder:
         if ref is not None:
             self.max_error = max(self.max_error, float(np.linalg.norm(position - ref[0])))
 
-    def _on_reference(self, msg):
-        from quadrnn_ros.nodes import conversions
-        reference, stamp = conversions.msg_to_reference(msg)
+    def _on_reference(self, data):
+        conversions = self._codecs
+        reference, stamp = conversions.msg_to_reference(conversions.decode_reference(data))
         key = int(round(stamp * _NANO))
         self.reference[key] = (np.array(reference.position), reference.yaw)
         truth = self.truth.get(key)
@@ -136,19 +144,22 @@ class Recorder:
             self.max_error = max(self.max_error,
                                  float(np.linalg.norm(truth[0] - reference.position)))
 
-    def _on_inputs(self, msg):
-        w = msg.wrench
-        self.inputs[self._ns(msg.header.stamp)] = (w.force.z, w.torque.x, w.torque.y,
-                                                   w.torque.z)
+    def _on_inputs(self, data):
+        conversions = self._codecs
+        header, force, torque = conversions.decode_wrench_stamped(data)
+        self.inputs[self._ns(header.stamp)] = (force[2], torque[0], torque[1], torque[2])
 
-    def _on_setpoint(self, msg):
-        axes = list(msg.axes)
+    def _on_setpoint(self, data):
+        conversions = self._codecs
+        sec, nanosec, axes = conversions.decode_joy(data)
         if len(axes) == 5:
-            self.setpoints.append((self._ns(msg.header.stamp) / _NANO, axes))
+            self.setpoints.append(((sec * _NANO + nanosec) / _NANO, list(axes)))
 
-    def _on_weights(self, msg):
-        if len(msg.data) > self._max_abs_index:
-            value = float(msg.data[self._max_abs_index])
+    def _on_weights(self, data):
+        conversions = self._codecs
+        values = conversions.decode_float64_array(data)
+        if len(values) > self._max_abs_index:
+            value = float(values[self._max_abs_index])
             self.weights_max_abs = max(self.weights_max_abs, value) \
                 if math.isfinite(value) else math.inf
 

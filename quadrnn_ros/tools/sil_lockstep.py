@@ -47,7 +47,7 @@ class LockstepExecutor(SingleThreadedExecutor):
         self._ready = collections.deque()
         self._graph = None      # the entity lists of the cached wait set
         self._wait_set = None
-        self._handles = self._lookup = self._guards = None
+        self._adds = self._lookup = self._guards = None
         self._coroutine = {}    # entity -> whether its callback is a coroutine function
         self._graph_changed = True   # set by wake(): an entity was created or destroyed
         self._order = []             # the nodes, in the order they were added
@@ -69,6 +69,7 @@ class LockstepExecutor(SingleThreadedExecutor):
         added = super().add_node(node)
         if added:
             self._order.append(node)
+            self._graph_changed = True
         return added
 
     def remove_node(self, node):
@@ -76,6 +77,7 @@ class LockstepExecutor(SingleThreadedExecutor):
         super().remove_node(node)
         if node in self._order:
             self._order.remove(node)
+        self._graph_changed = True
 
     def get_nodes(self):
         """Return the nodes in the order they were added."""
@@ -89,64 +91,69 @@ class LockstepExecutor(SingleThreadedExecutor):
 
     def _wait(self, timeout_ns):
         """Wait up to ``timeout_ns`` [ns] (0: poll) and queue what is ready."""
-        nodes = self.get_nodes()
-        if self._graph_changed or nodes != self._nodes_waited or self._wait_set is None:
-            self._graph_changed = False
-            self._nodes_waited = nodes
-            graph = self._gather()
-            counts = [0, 0, 0, 0, 0]
-            for entry in graph:
-                for kind in range(5):
-                    counts[kind] += len(entry[kind + 1])
-            self._wait_set = _rclpy.WaitSet(
-                counts[_SUBSCRIPTION], counts[_GUARD] + 2, counts[_TIMER], counts[_CLIENT],
-                counts[_SERVICE], 0, self._context.handle)
-            self._graph = graph
-            # Handles to add per kind, and per node and kind the (pointer, entity) to look up.
-            self._handles = [[entity.handle for entry in graph for entity in entry[kind + 1]]
-                             for kind in range(5)]
-            self._lookup = [[[(entity.handle.pointer, entity) for entity in entry[kind + 1]]
-                             for kind in range(5)] for entry in graph]
-            self._guards = [entity for entry in graph for entity in entry[_GUARD + 1]]
+        nodes = self._nodes
+        if self._graph_changed or self._wait_set is None \
+                or self._nodes_waited != (id(nodes), len(nodes)):
+            self._build_wait_set()
         wait_set = self._wait_set
         wait_set.clear_entities()
-        handles = self._handles
-        for handle in handles[_SUBSCRIPTION]:
-            wait_set.add_subscription(handle)
-        for handle in handles[_CLIENT]:
-            wait_set.add_client(handle)
-        for handle in handles[_SERVICE]:
-            wait_set.add_service(handle)
-        for handle in handles[_TIMER]:
-            wait_set.add_timer(handle)
         for entity in self._guards:
             if entity._executor_triggered:
                 entity.trigger()  # triggered but not handled yet (as rclpy does)
-        for handle in handles[_GUARD]:
-            wait_set.add_guard_condition(handle)
-        wait_set.add_guard_condition(self._guard.handle)
-        wait_set.add_guard_condition(self._sigint_gc.handle)
+        for add, handles in self._adds:
+            for handle in handles:
+                add(handle)
         wait_set.wait(timeout_ns)
         if self._is_shutdown:
             raise ShutdownException()
         if not self._context.ok():
             raise ExternalShutdownException()
-        ready = [wait_set.get_ready_entities(kind) for kind in
-                 ('timer', 'subscription', 'guard_condition', 'client', 'service')]
-        if not any(ready):
+        get_ready = wait_set.get_ready_entities
+        found = []
+        for kind, name in enumerate(('timer', 'subscription', 'guard_condition', 'client',
+                                     'service')):
+            lookup = self._lookup[kind]
+            for pointer in get_ready(name):
+                entry = lookup.get(pointer)
+                if entry is not None:
+                    found.append(entry)
+        if not found:
             return
-        ready = [set(pointers) for pointers in ready]
+        found.sort()  # node by node, then kind, then creation order (as rclpy runs them)
         queue = self._ready
-        for node_lookup in self._lookup:
+        for _, kind, _, entity in found:
+            if kind == _GUARD:
+                entity._executor_triggered = True
+            queue.append((kind, entity))
+
+    def _build_wait_set(self):
+        """Rebuild the wait set, its handles and the lookup of ready pointers."""
+        self._graph_changed = False
+        self._nodes_waited = (id(self._nodes), len(self._nodes))
+        graph = self._gather()
+        counts = [0, 0, 0, 0, 0]
+        for entry in graph:
             for kind in range(5):
-                ready_kind = ready[kind]
-                if not ready_kind:
-                    continue
-                for pointer, entity in node_lookup[kind]:
-                    if pointer in ready_kind:
-                        if kind == _GUARD:
-                            entity._executor_triggered = True
-                        queue.append((kind, entity))
+                counts[kind] += len(entry[kind + 1])
+        wait_set = self._wait_set = _rclpy.WaitSet(
+            counts[_SUBSCRIPTION], counts[_GUARD] + 2, counts[_TIMER], counts[_CLIENT],
+            counts[_SERVICE], 0, self._context.handle)
+        self._graph = graph
+        handles = [[entity.handle for entry in graph for entity in entry[kind + 1]]
+                   for kind in range(5)]
+        handles[_GUARD] += [self._guard.handle, self._sigint_gc.handle]
+        # (bound add method, handles) in the order rclpy adds them.
+        self._adds = [(wait_set.add_subscription, handles[_SUBSCRIPTION]),
+                      (wait_set.add_client, handles[_CLIENT]),
+                      (wait_set.add_service, handles[_SERVICE]),
+                      (wait_set.add_timer, handles[_TIMER]),
+                      (wait_set.add_guard_condition, handles[_GUARD])]
+        # Per kind: pointer -> (node index, kind, creation index, entity), the run order.
+        self._lookup = [{entity.handle.pointer: (index, kind, position, entity)
+                         for index, entry in enumerate(graph)
+                         for position, entity in enumerate(entry[kind + 1])}
+                        for kind in range(5)]
+        self._guards = [entity for entry in graph for entity in entry[_GUARD + 1]]
 
     def _run_tasks(self):
         """Run one pending task (a future's callback, a coroutine); return True if one ran."""

@@ -199,3 +199,17 @@ def test_the_reference_decoder_reads_any_trajectory_and_refuses_a_truncated_one(
     wrench.wrench.force.z, wrench.wrench.torque.y = 2.0, -1.5
     _, force, torque = conversions.decode_wrench_stamped(serialize_message(wrench))
     assert force == (0.0, 0.0, 2.0) and torque == (0.0, -1.5, 0.0)
+
+
+def test_the_weight_norms_encoder_writes_what_rclpy_serializes():
+    from rclpy.serialization import deserialize_message, serialize_message
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    for label in ('', 'v', 'v,b', 'v,b,c,w,delta,max_abs'):
+        for values in ([], [1.5], [0.25, -2.0, 3.0, 1e300, 7.0, 8.0]):
+            msg = Float64MultiArray(data=values)
+            msg.layout.dim = [MultiArrayDimension(label=label, size=len(values),
+                                                  stride=len(values))]
+            data = conversions.encode_float64_array(values, label)
+            assert len(data) == len(serialize_message(msg))
+            assert deserialize_message(data, Float64MultiArray) == msg
+            assert conversions.decode_float64_array(data) == tuple(values)

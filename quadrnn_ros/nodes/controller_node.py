@@ -26,7 +26,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, Joy
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, UInt8
+from std_msgs.msg import Float64MultiArray, UInt8
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -331,9 +331,8 @@ class ControllerNode(Node):
             self._check_clock(t)
         start = time.perf_counter()
         result = self.supervisor.step(t, self.measurements, self.reference)
-        stamp = now.to_msg()
         if result.setpoint is not None:
-            self.setpoint_pub.publish(conversions.setpoint_to_joy(result.setpoint, stamp))
+            self.setpoint_pub.publish(self._setpoint_bytes(now, result.setpoint))
             self._published += 1
             if self._state_arrival_ns is not None:
                 self.last_state_to_setpoint_ns = time.perf_counter_ns() - self._state_arrival_ns
@@ -346,7 +345,7 @@ class ControllerNode(Node):
         diag = result.diagnostics
         if diag.mode == MODE_ACTIVE:
             self._saturated_ticks += int(diag.saturated)
-            self._publish_tuning(diag, stamp)
+            self._publish_tuning(diag, now)
         elif diag.mode == MODE_FAILSAFE:
             self._warn(f'failsafe (brake): {diag.reason}')
         if diag.reference_rejected:
@@ -374,22 +373,30 @@ class ControllerNode(Node):
             'use_sim_time set (true beside the sim, false on the drone), or are the clocks '
             'synchronised? Every state counts as stale and the controller only brakes.')
 
-    def _publish_tuning(self, diag, stamp):
+    @staticmethod
+    def _setpoint_bytes(now, setpoint):
+        """Return the setpoint Joy stamped ``now`` as CDR bytes (the message if not float32)."""
+        try:
+            return conversions.encode_setpoint_joy(now.nanoseconds, setpoint)
+        except OverflowError:
+            return conversions.setpoint_to_joy(setpoint, now.to_msg())  # rclpy's own refusal
+
+    def _publish_tuning(self, diag, now):
         # A tuning message nobody subscribes to is neither built nor serialized (four of the
         # six messages of a tick in a SIL run; a late subscriber gets the next tick's).
+        stamp = None
         for publisher, values in ((self.error_pub, diag.position_error),
                                   (self.estimate_pub, diag.uncertainty_estimate),
                                   (self.robust_pub, diag.robust_term),
                                   (self.thrust_pub, diag.thrust_vector)):
             if publisher.get_subscription_count() > 0:
+                stamp = now.to_msg() if stamp is None else stamp
                 publisher.publish(_vector3_stamped(values, stamp))
         if diag.weight_norms and self.weights_pub.get_subscription_count() > 0:
-            msg = Float64MultiArray(data=[float(diag.weight_norms[key])
-                                          for key in dji.WEIGHT_NORMS_LAYOUT])
-            msg.layout.dim = [MultiArrayDimension(label=','.join(dji.WEIGHT_NORMS_LAYOUT),
-                                                  size=len(dji.WEIGHT_NORMS_LAYOUT),
-                                                  stride=len(dji.WEIGHT_NORMS_LAYOUT))]
-            self.weights_pub.publish(msg)
+            # Serialized here: the bytes rclpy makes of the Float64MultiArray of the norms.
+            self.weights_pub.publish(conversions.encode_float64_array(
+                [float(diag.weight_norms[key]) for key in dji.WEIGHT_NORMS_LAYOUT],
+                ','.join(dji.WEIGHT_NORMS_LAYOUT)))
 
     def _warn(self, text):
         now = time.monotonic()

@@ -600,8 +600,26 @@ class ReferenceEncoder:
 
 
 def encode_setpoint_joy(nanoseconds, setpoint):
-    """Return the CDR bytes of :func:`setpoint_to_joy`'s Joy (frame '') stamped [ns]."""
+    """Return the CDR bytes of :func:`setpoint_to_joy`'s Joy (frame '') stamped [ns].
+
+    Raises:
+        OverflowError: for a finite axis beyond float32 (rclpy refuses that Joy too).
+    """
     return encode_joy(nanoseconds, '', setpoint.to_axes())
+
+
+def encode_float64_array(values, label):
+    """Return the CDR bytes of a std_msgs/Float64MultiArray: ``values``, one dimension.
+
+    The dimension is ``label`` with size and stride ``len(values)``, data_offset 0.
+    """
+    text = label.encode('utf-8') + b'\0'
+    count = len(values)
+    offset = 8 + len(text)
+    padding = _pad(offset, 4)
+    offset += padding + 16
+    return struct.pack(f'<4sII{len(text)}s{padding}xIIII{_pad(offset, 8)}x{count}d', CDR_LE,
+                       1, len(text), text, count, count, 0, count, *values)
 
 
 class PoseView(NamedTuple):

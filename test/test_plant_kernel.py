@@ -82,3 +82,41 @@ def test_one_tick_matches_and_a_reconfigured_drag_is_seen():
     after = [vehicle.state.to_vector() for vehicle in vehicles]
     assert np.max(np.abs(after[0] - after[1])) <= 1e-9
     assert np.max(np.abs(after[1] - states[1])) > 0.0
+
+
+def _one_tick_at_a_time(monkeypatch):
+    monkeypatch.setattr(autopilot.Autopilot, '_chunk_ticks', lambda self, n: 0)
+
+
+@pytest.mark.parametrize('extra', [{}, {'attitude_emulation': 'first_order'},
+                                   {'attitude.delay': 0.0, 'motor.time_constant': 0.0},
+                                   {'wind.turbulence': 0.0}])
+def test_a_chunk_of_ticks_flies_the_bits_of_one_tick_after_another(monkeypatch, extra):
+    config = config_from_params(default_params() | _realistic() | extra)
+    chunked = autopilot.Autopilot(config)
+    with monkeypatch.context() as patch:
+        _one_tick_at_a_time(patch)
+        single = autopilot.Autopilot(config)
+        single.command([0.1, -0.05, 45.0, 0.2, 0x22])
+        single.step_ticks(450)
+        single.command([-0.2, 0.1, 47.0, -0.1, 0x22])
+        for _ in range(30):
+            single.step_ticks(17)
+        expected = (single.state.to_vector(), single.applied_inputs, single.wind_velocity,
+                    single.pop_telemetry())
+    chunked.command([0.1, -0.05, 45.0, 0.2, 0x22])
+    chunked.step_ticks(450)
+    chunked.command([-0.2, 0.1, 47.0, -0.1, 0x22])  # 510 ticks: the setpoint times out
+    runs = []
+    original = autopilot.Autopilot._physics_chunk
+    monkeypatch.setattr(autopilot.Autopilot, '_physics_chunk',
+                        lambda self, n: runs.append(original(self, n)) or runs[-1])
+    for _ in range(30):
+        chunked.step_ticks(17)
+    assert sum(runs) > 300  # most ticks ran in chunks
+    got = (chunked.state.to_vector(), chunked.applied_inputs, chunked.wind_velocity,
+           chunked.pop_telemetry())
+    assert chunked.tick == single.tick
+    for ours, theirs in zip(got[:3], expected[:3]):
+        assert np.array_equal(ours, theirs)
+    assert repr(got[3]) == repr(expected[3])

@@ -10,7 +10,9 @@
  * matrix-vector products of the mixer, which numpy hands to OpenBLAS (its summation order and
  * fused multiply-adds depend on the CPU), here summed left to right: a last-bit difference,
  * which the tests bound over whole flights. Optional: when this module cannot be built the
- * Python code runs instead.
+ * Python code runs instead. `chunk` runs several ticks of a held thrust and attitude command
+ * in one call, with the motor lag and the wind of Wind.step_floats (the Dryden turbulence on
+ * the noise rows Python drew) in the same arithmetic: the bits of one `step` after another.
  *
  * Parameter block (doubles, built by Autopilot._kernel_params):
  *   0 g, 1 jx, 2 jy, 3 jz, 4 jr, 5-7 rho_t, 8-10 rho_r, 11 k_rd, 12-14 quadratic drag,
@@ -259,6 +261,111 @@ read_floats(PyObject *object, double *out, Py_ssize_t n, const char *name)
     return 0;
 }
 
+/* Autopilot._actuate and QuadrotorModel.actuate: the inputs u, w_bar, the speed sum */
+static void
+actuate(const double *p, const double u_cmd[4], int failed, double fraction, double u[4],
+        double *w_bar_out, double *speed_sum_io)
+{
+    double speed_sum = *speed_sum_io;
+    double speeds[4];
+    const double *alloc = p + P_ALLOC;
+    rotor_speeds(p, u_cmd, speeds);
+    if (failed >= 1 && failed <= 4) {
+        double squares[4];
+        for (int i = 0; i < 4; i++) {
+            squares[i] = speeds[i] * speeds[i];
+        }
+        squares[failed - 1] *= 1.0 - fraction;
+        for (int i = 0; i < 4; i++) {
+            u[i] = alloc[4 * i] * squares[0] + alloc[4 * i + 1] * squares[1]
+                   + alloc[4 * i + 2] * squares[2] + alloc[4 * i + 3] * squares[3];
+        }
+        speed_sum = 0.0 + sqrt(squares[0]) + sqrt(squares[1]) + sqrt(squares[2])
+                    + sqrt(squares[3]);
+    }
+    else {
+        if (p[P_LIMITS] != 0.0) {
+            for (int i = 0; i < 4; i++) {
+                u[i] = alloc[4 * i] * (speeds[0] * speeds[0])
+                       + alloc[4 * i + 1] * (speeds[1] * speeds[1])
+                       + alloc[4 * i + 2] * (speeds[2] * speeds[2])
+                       + alloc[4 * i + 3] * (speeds[3] * speeds[3]);
+            }
+        }
+        else {
+            memcpy(u, u_cmd, 4 * sizeof(double));
+        }
+        if (p[P_KRD] > 0.0) {
+            speed_sum = 0.0 + speeds[0] + speeds[1] + speeds[2] + speeds[3];
+        }
+    }
+    *w_bar_out = speeds[0] + speeds[2] - speeds[1] - speeds[3];
+    *speed_sum_io = speed_sum;
+}
+
+/* One tick from x0 (12 doubles): the mixer, RK4, the response, the ground, the yaw wrap */
+static void
+tick(const double *p, double mass, const double x0[12], const double u_cmd[4],
+     const double command[3], const double wind[3], const double dist[18],
+     double *speed_sum_io, int failed, double fraction, double x[12], double u[4],
+     double *w_bar_out)
+{
+    double w_bar;
+    actuate(p, u_cmd, failed, fraction, u, &w_bar, speed_sum_io);
+    double speed_sum = *speed_sum_io;
+
+    /* QuadrotorModel.step: classical RK4, inputs held over the step */
+    double dt = p[P_DT], half = 0.5 * dt, sixth = dt / 6.0;
+    double k1[12], k2[12], k3[12], k4[12], xs[12];
+    derivative(p, mass, x0, u, w_bar, wind, dist, dist + 3, speed_sum, k1);
+    for (int i = 0; i < 12; i++) {
+        xs[i] = x0[i] + half * k1[i];
+    }
+    derivative(p, mass, xs, u, w_bar, wind, dist + 6, dist + 9, speed_sum, k2);
+    for (int i = 0; i < 12; i++) {
+        xs[i] = x0[i] + half * k2[i];
+    }
+    derivative(p, mass, xs, u, w_bar, wind, dist + 6, dist + 9, speed_sum, k3);
+    for (int i = 0; i < 12; i++) {
+        xs[i] = x0[i] + dt * k3[i];
+    }
+    derivative(p, mass, xs, u, w_bar, wind, dist + 12, dist + 15, speed_sum, k4);
+    for (int i = 0; i < 12; i++) {
+        x[i] = x0[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+
+    /* AttitudeResponse.apply */
+    if (p[P_RESPONSE] == 1.0) {
+        for (int i = 0; i < 3; i++) {
+            double decay = p[P_DECAY + i];
+            double error = wrap_angle(x0[6 + i] - command[i]);
+            x[6 + i] = wrap_angle(command[i] + error * decay);
+            x[9 + i] = -error * (1.0 - decay) / dt;
+        }
+    }
+    else if (p[P_RESPONSE] == 2.0) {
+        for (int i = 0; i < 3; i++) {
+            const double *phi = p + P_PHI + 4 * i;
+            double target = p[P_GAIN + i] * command[i];
+            double error = wrap_angle(x0[6 + i] - target);
+            double rate = x0[9 + i];
+            x[6 + i] = wrap_angle(target + phi[0] * error + phi[1] * rate);
+            x[9 + i] = phi[2] * error + phi[3] * rate;
+        }
+    }
+
+    /* the ground plane and the yaw wrap of Autopilot._physics_step */
+    if (x[2] < 0.0) {
+        x[2] = 0.0;
+        x[5] = py_max(x[5], 0.0);
+    }
+    if (!(-PI <= x[8] && x[8] < PI)) {
+        x[8] = wrap_angle(x[8]);
+    }
+
+    *w_bar_out = w_bar;
+}
+
 PyDoc_STRVAR(step_doc,
 "step(params, mass, x, u_cmd, command, wind, disturbance, speed_sum, failed, fraction)\n"
 "    -> (x_new, u, w_bar, speed_sum)\n\n"
@@ -308,89 +415,8 @@ step(PyObject *self, PyObject *args)
         goto done;
     }
 
-    /* Autopilot._actuate and QuadrotorModel.actuate */
-    double speeds[4], u[4], w_bar;
-    const double *alloc = p + P_ALLOC;
-    rotor_speeds(p, u_cmd, speeds);
-    if (failed >= 1 && failed <= 4) {
-        double squares[4];
-        for (int i = 0; i < 4; i++) {
-            squares[i] = speeds[i] * speeds[i];
-        }
-        squares[failed - 1] *= 1.0 - fraction;
-        for (int i = 0; i < 4; i++) {
-            u[i] = alloc[4 * i] * squares[0] + alloc[4 * i + 1] * squares[1]
-                   + alloc[4 * i + 2] * squares[2] + alloc[4 * i + 3] * squares[3];
-        }
-        speed_sum = 0.0 + sqrt(squares[0]) + sqrt(squares[1]) + sqrt(squares[2])
-                    + sqrt(squares[3]);
-    }
-    else {
-        if (p[P_LIMITS] != 0.0) {
-            for (int i = 0; i < 4; i++) {
-                u[i] = alloc[4 * i] * (speeds[0] * speeds[0])
-                       + alloc[4 * i + 1] * (speeds[1] * speeds[1])
-                       + alloc[4 * i + 2] * (speeds[2] * speeds[2])
-                       + alloc[4 * i + 3] * (speeds[3] * speeds[3]);
-            }
-        }
-        else {
-            memcpy(u, u_cmd, sizeof u);
-        }
-        if (p[P_KRD] > 0.0) {
-            speed_sum = 0.0 + speeds[0] + speeds[1] + speeds[2] + speeds[3];
-        }
-    }
-    w_bar = speeds[0] + speeds[2] - speeds[1] - speeds[3];
-
-    /* QuadrotorModel.step: classical RK4, inputs held over the step */
-    double dt = p[P_DT], half = 0.5 * dt, sixth = dt / 6.0;
-    double k1[12], k2[12], k3[12], k4[12], xs[12], x[12];
-    derivative(p, mass, x0, u, w_bar, wind, dist, dist + 3, speed_sum, k1);
-    for (int i = 0; i < 12; i++) {
-        xs[i] = x0[i] + half * k1[i];
-    }
-    derivative(p, mass, xs, u, w_bar, wind, dist + 6, dist + 9, speed_sum, k2);
-    for (int i = 0; i < 12; i++) {
-        xs[i] = x0[i] + half * k2[i];
-    }
-    derivative(p, mass, xs, u, w_bar, wind, dist + 6, dist + 9, speed_sum, k3);
-    for (int i = 0; i < 12; i++) {
-        xs[i] = x0[i] + dt * k3[i];
-    }
-    derivative(p, mass, xs, u, w_bar, wind, dist + 12, dist + 15, speed_sum, k4);
-    for (int i = 0; i < 12; i++) {
-        x[i] = x0[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-    }
-
-    /* AttitudeResponse.apply */
-    if (p[P_RESPONSE] == 1.0) {
-        for (int i = 0; i < 3; i++) {
-            double decay = p[P_DECAY + i];
-            double error = wrap_angle(x0[6 + i] - command[i]);
-            x[6 + i] = wrap_angle(command[i] + error * decay);
-            x[9 + i] = -error * (1.0 - decay) / dt;
-        }
-    }
-    else if (p[P_RESPONSE] == 2.0) {
-        for (int i = 0; i < 3; i++) {
-            const double *phi = p + P_PHI + 4 * i;
-            double target = p[P_GAIN + i] * command[i];
-            double error = wrap_angle(x0[6 + i] - target);
-            double rate = x0[9 + i];
-            x[6 + i] = wrap_angle(target + phi[0] * error + phi[1] * rate);
-            x[9 + i] = phi[2] * error + phi[3] * rate;
-        }
-    }
-
-    /* the ground plane and the yaw wrap of Autopilot._physics_step */
-    if (x[2] < 0.0) {
-        x[2] = 0.0;
-        x[5] = py_max(x[5], 0.0);
-    }
-    if (!(-PI <= x[8] && x[8] < PI)) {
-        x[8] = wrap_angle(x[8]);
-    }
+    double x[12], u[4], w_bar;
+    tick(p, mass, x0, u_cmd, command, wind, dist, &speed_sum, failed, fraction, x, u, &w_bar);
 
     PyObject *x_tuple = PyTuple_New(12);
     PyObject *u_tuple = PyTuple_New(4);
@@ -412,8 +438,206 @@ done:
     return result;
 }
 
+
+/* DrydenTurbulence of Wind.step_floats: constants, state, noise rows (see chunk_doc) */
+#define T_PARAMS 20
+typedef struct {
+    double c[T_PARAMS];   /* su sv sw floor rtol cached_v phu gu ev lev v11 v21 v22 ew lew
+                             w11 w21 w22 c1 c2 */
+    double s[5];          /* the state xu, xv1, xv2, xw1, xw2 */
+    PyObject *noise;      /* list of rows of 5 floats */
+    Py_ssize_t index;
+} Turbulence;
+
+/* Wind.step_floats at the state x: 1 with the wind in out, 0 when Python must take the tick
+ * (a non-finite state, a refresh of the cached coefficients, the noise block used up), -1
+ * with an error set */
+static int
+wind_step(const double mean[5], Turbulence *turb, const double x[12], double out[3])
+{
+    for (int i = 0; i < 6; i++) {
+        if (!isfinite(x[i])) {
+            return 0;
+        }
+    }
+    if (turb == NULL) {
+        memcpy(out, mean, 3 * sizeof(double));
+        return 1;
+    }
+    const double *c = turb->c;
+    double rx = x[3] - mean[0], ry = x[4] - mean[1], rz = x[5] - mean[2];
+    double airspeed = sqrt(rx * rx + ry * ry + rz * rz);
+    if (airspeed < c[3]) {
+        airspeed = c[3];
+    }
+    if (fabs(airspeed - c[5]) > c[4] * c[5] || turb->index >= PyList_GET_SIZE(turb->noise)) {
+        return 0;
+    }
+    double n[5];
+    if (read_floats(PyList_GET_ITEM(turb->noise, turb->index), n, 5, "noise row") < 0) {
+        return -1;
+    }
+    turb->index += 1;
+    double *z = turb->s, xv1 = z[1], xw1 = z[3];  /* xu, xv1, xv2, xw1, xw2 */
+    z[0] = c[6] * z[0] + c[7] * n[0];
+    z[1] = c[8] * xv1 + c[10] * n[1];
+    z[2] = c[9] * xv1 + c[8] * z[2] + c[11] * n[1] + c[12] * n[2];
+    z[3] = c[13] * xw1 + c[15] * n[3];
+    z[4] = c[14] * xw1 + c[13] * z[4] + c[16] * n[3] + c[17] * n[4];
+    double u = c[0] * z[0];
+    double v = c[1] * (c[18] * z[1] + c[19] * z[2]);
+    double w = c[2] * (c[18] * z[3] + c[19] * z[4]);
+    out[0] = mean[0] + mean[3] * u - mean[4] * v;
+    out[1] = mean[1] + mean[4] * u + mean[3] * v;
+    out[2] = mean[2] + w;
+    return 1;
+}
+
+/* Read chunk's turbulence argument (None, or (constants, state, noise, index)) */
+static int
+read_turbulence(PyObject *object, Turbulence *turb)
+{
+    PyObject *params, *state;
+    if (!PyArg_ParseTuple(object, "OOO!n", &params, &state, &PyList_Type, &turb->noise,
+                          &turb->index)) {
+        return -1;
+    }
+    if (read_floats(params, turb->c, T_PARAMS, "turbulence constants") < 0
+            || read_floats(state, turb->s, 5, "turbulence state") < 0) {
+        return -1;
+    }
+    if (turb->index < 0) {
+        PyErr_SetString(PyExc_ValueError, "noise index must be >= 0");
+        return -1;
+    }
+    return 0;
+}
+
+/* A tuple of n doubles (a new reference, NULL with an error set) */
+static PyObject *
+float_tuple(const double *values, Py_ssize_t n)
+{
+    PyObject *tuple = PyTuple_New(n);
+    if (tuple == NULL) {
+        return NULL;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *value = PyFloat_FromDouble(values[i]);
+        if (value == NULL) {
+            Py_DECREF(tuple);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(tuple, i, value);
+    }
+    return tuple;
+}
+
+/* The ticks of chunk (x, u, w_bar, the speed sum, the lag, the wind updated in place):
+ * how many ran, -1 with an error set */
+static Py_ssize_t
+run_ticks(const double *p, double mass, double x[12], double thrust_cmd, double *lag,
+          PyObject *commands, const double mean[5], Turbulence *turb, double u[4],
+          double *w_bar, double *speed_sum, double wind[3])
+{
+    double dist[18], command[3] = {0.0, 0.0, 0.0};
+    memset(dist, 0, sizeof dist);
+    Py_ssize_t ticks = 0, n = PyList_GET_SIZE(commands);
+    for (; ticks < n; ticks++) {
+        int ready = wind_step(mean, turb, x, wind);
+        if (ready <= 0) {
+            return ready < 0 ? -1 : ticks;
+        }
+        /* FirstOrderLag.step_float */
+        double thrust = thrust_cmd;
+        if (lag != NULL) {
+            lag[0] = (lag[1] == 0.0) ? thrust_cmd : thrust_cmd + (lag[0] - thrust_cmd) * lag[1];
+            thrust = lag[0];
+        }
+        double u_cmd[4] = {thrust, 0.0, 0.0, 0.0}, x_new[12];
+        if (p[P_RESPONSE] != 0.0
+                && read_floats(PyList_GET_ITEM(commands, ticks), command, 3, "command") < 0) {
+            return -1;
+        }
+        tick(p, mass, x, u_cmd, command, wind, dist, speed_sum, 0, 0.0, x_new, u, w_bar);
+        memcpy(x, x_new, 12 * sizeof(double));
+    }
+    return ticks;
+}
+
+PyDoc_STRVAR(chunk_doc,
+"chunk(params, mass, x, thrust, lag, commands, mean, turbulence, speed_sum)\n"
+"    -> (ticks, x_new, u, w_bar, speed_sum, lag_value, wind, turbulence_state, index)\n\n"
+"Up to len(commands) ticks of Autopilot._physics_step_compiled with a held thrust command\n"
+"[N] and no torque (an emulated attitude loop), no rotor failure, no gust and no\n"
+"disturbance: per tick the motor lag (None, or (value [N], decay)), the wind of\n"
+"Wind.step_floats (mean: (mx, my, mz [m/s], cos, sin) of the mean wind; turbulence: None, or\n"
+"(the 20 constants su, sv, sw, floor, rtol, cached airspeed, the 12 coefficients, C1, C2;\n"
+"the state xu, xv1, xv2, xw1, xw2; the list of noise rows; the next row)), then step with\n"
+"the tick's attitude command (commands[i], 3 floats). Stops before a tick that Python must\n"
+"take (a non-finite state, a coefficient refresh, the noise rows used up); ticks may be 0.\n"
+"The same arithmetic in the same order as the Python of one tick after another.");
+
+static PyObject *
+chunk(PyObject *self, PyObject *args)
+{
+    Py_buffer params_view, x_view;
+    double mass, thrust_cmd, speed_sum, lag[2] = {0.0, 0.0}, mean[5];
+    PyObject *lag_obj, *commands, *mean_obj, *turbulence_obj;
+    if (!PyArg_ParseTuple(args, "y*dy*dOO!OOd", &params_view, &mass, &x_view, &thrust_cmd,
+                          &lag_obj, &PyList_Type, &commands, &mean_obj, &turbulence_obj,
+                          &speed_sum)) {
+        return NULL;
+    }
+    PyObject *result = NULL, *x_tuple = NULL, *u_tuple = NULL, *wind_tuple = NULL;
+    PyObject *state_tuple = NULL;
+    Turbulence turb_data, *turb = NULL;
+    if (params_view.len != (Py_ssize_t)sizeof(double) * N_PARAMS
+            || x_view.len != (Py_ssize_t)sizeof(double) * 12) {
+        PyErr_SetString(PyExc_ValueError, "params must hold N_PARAMS and x 12 doubles");
+        goto done;
+    }
+    if ((lag_obj != Py_None && read_floats(lag_obj, lag, 2, "lag") < 0)
+            || read_floats(mean_obj, mean, 5, "mean") < 0) {
+        goto done;
+    }
+    if (turbulence_obj != Py_None) {
+        if (read_turbulence(turbulence_obj, &turb_data) < 0) {
+            goto done;
+        }
+        turb = &turb_data;
+    }
+    double x[12], u[4] = {0.0, 0.0, 0.0, 0.0}, w_bar = 0.0, wind[3] = {0.0, 0.0, 0.0};
+    memcpy(x, x_view.buf, sizeof x);
+    Py_ssize_t ticks = run_ticks((const double *)params_view.buf, mass, x, thrust_cmd,
+                                 lag_obj != Py_None ? lag : NULL, commands, mean, turb, u,
+                                 &w_bar, &speed_sum, wind);
+    if (ticks < 0) {
+        goto done;
+    }
+    double none[5] = {0.0, 0.0, 0.0, 0.0, 0.0};
+    x_tuple = float_tuple(x, 12);
+    u_tuple = float_tuple(u, 4);
+    wind_tuple = float_tuple(wind, 3);
+    state_tuple = float_tuple(turb != NULL ? turb->s : none, 5);
+    if (x_tuple != NULL && u_tuple != NULL && wind_tuple != NULL && state_tuple != NULL) {
+        result = Py_BuildValue("(nNNdddNNn)", ticks, x_tuple, u_tuple, w_bar, speed_sum,
+                               lag[0], wind_tuple, state_tuple,
+                               turb != NULL ? turb->index : (Py_ssize_t)0);
+        x_tuple = u_tuple = wind_tuple = state_tuple = NULL;  /* stolen (or freed on failure) */
+    }
+done:
+    Py_XDECREF(x_tuple);
+    Py_XDECREF(u_tuple);
+    Py_XDECREF(wind_tuple);
+    Py_XDECREF(state_tuple);
+    PyBuffer_Release(&params_view);
+    PyBuffer_Release(&x_view);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"step", step, METH_VARARGS, step_doc},
+    {"chunk", chunk, METH_VARARGS, chunk_doc},
     {NULL, NULL, 0, NULL},
 };
 

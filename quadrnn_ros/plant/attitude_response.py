@@ -10,6 +10,7 @@ the attitude command by whole ticks before any of the three loops (``attitude.de
 """
 
 from collections import deque
+import itertools
 import math
 
 import numpy as np
@@ -117,3 +118,9 @@ class CommandDelay:
         """Enter this tick's command and return the one entered ``ticks`` ticks ago."""
         self._fifo.append(desired)
         return self._fifo.popleft()
+
+    def peek(self, n, desired):
+        """Return the ``n`` commands :meth:`push` would return for ``n`` pushes of ``desired``."""
+        fifo = self._fifo
+        out = list(itertools.islice(fifo, n))
+        return out + [desired] * (n - len(out))

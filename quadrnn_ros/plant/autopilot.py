@@ -501,12 +501,78 @@ class Autopilot:
         self.step_ticks(int(round(ticks)))
 
     def step_ticks(self, n):
-        """Advance by ``n`` physics ticks, taking the telemetry samples that fall due."""
+        """Advance by ``n`` physics ticks, taking the telemetry samples that fall due.
+
+        With the compiled physics, runs of ticks up to the next sample go through
+        :meth:`_physics_chunk` where it applies: the same numbers, one C call.
+        """
         telemetry = self.telemetry
-        for _ in range(int(n)):
-            self._physics_step()
+        n = int(n)
+        while n > 0:
+            ticks = self._chunk_ticks(min(n, telemetry.next_sample_tick - self.tick))
+            if ticks:
+                ticks = self._physics_chunk(ticks)
+            if not ticks:
+                self._physics_step()
+                ticks = 1
+            n -= ticks
             if self.tick >= telemetry.next_sample_tick:
                 telemetry.sample(self.tick, self._measurements)
+
+    def _chunk_ticks(self, n):
+        """Return how many of the next ``n`` ticks :meth:`_physics_chunk` may run (0: none).
+
+        Those of the compiled physics with an emulated attitude loop flying a held direct
+        (thrust, attitude) command: within its setpoint timeout, no rotor failure, no payload
+        step, no gust, no disturbance.
+        """
+        cmd = self._command
+        if n < 2 or self._kernel_params is None or not self._emulated or cmd is None \
+                or self._active is not cmd or cmd.direct is None or self.gust is not None \
+                or self.disturbance is not None:
+            return 0
+        faults = self.config.faults
+        if faults.motor_index or faults.payload_mass != 0.0 \
+                or self._mass_in_effect != self.plant.mass:
+            return 0
+        limit = self.config.setpoint_timeout / self.dt + 1e-9  # as _resolve compares it
+        if math.isfinite(limit):
+            n = min(n, math.floor(limit) - (self.tick - self._command_tick) + 1)
+        return max(n, 0)
+
+    def _physics_chunk(self, n):
+        """Run up to ``n`` ticks of :meth:`_physics_step_compiled` in one ``_KERNEL.chunk``.
+
+        For the ticks :meth:`_chunk_ticks` allows; returns the ticks run (0: the next one needs
+        Python: a turbulence coefficient refresh, new noise rows, a non-finite state).
+        """
+        wind = self.wind.chunk_args(self.dt)
+        if wind is None:
+            return 0
+        thrust_cmd, desired = self._command.direct
+        delay = self._command_delay
+        commands = delay.peek(n, desired) if delay is not None else [desired] * n
+        lag = self._motor_lag
+        x = self._x
+        if x.dtype != np.float64 or not x.flags.c_contiguous:
+            x = np.ascontiguousarray(x, dtype=np.float64)
+        ticks, x_new, u, w_bar, speed_sum, lag_value, wind_now, state, index = _KERNEL.chunk(
+            self._kernel_params, self.model.mass, x, float(thrust_cmd),
+            None if lag is None else (float(lag.value), lag.decay), commands, wind[0], wind[1],
+            self._speed_sum)
+        if ticks == 0:
+            return 0
+        if delay is not None:
+            for _ in range(ticks):
+                delay.push(desired)
+        if lag is not None:
+            lag.value = np.float64(lag_value)
+        if wind[1] is not None:
+            self.wind.turbulence.chunk_done(state, index)
+        self.tick += ticks - 1  # _end_tick counts the last one
+        self._end_tick(np.array(x_new), np.array(u), w_bar, np.array(wind_now), speed_sum,
+                       thrust_cmd, desired)
+        return ticks
 
     def next_event_tick(self):
         """Return the next tick at which telemetry arrives or a sample is taken.

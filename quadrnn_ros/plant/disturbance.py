@@ -311,6 +311,24 @@ class DrydenTurbulence:
                 self._sv * (C1 * self._xv1 + C2 * xv2),
                 self._sw * (C1 * self._xw1 + C2 * xw2))
 
+    def chunk_args(self, dt):
+        """Return the turbulence argument of ``_plant_kernel.chunk`` (None: not cached at dt).
+
+        (the 20 constants, the state, the noise rows, the next row); see
+        :meth:`chunk_done`.
+        """
+        if dt != self._cache_dt or self._cache_v is None:
+            return None
+        return ((self._su, self._sv, self._sw, self._airspeed_floor, self._airspeed_rtol,
+                 self._cache_v) + self._coef + (C1, C2),
+                (self._xu, self._xv1, self._xv2, self._xw1, self._xw2),
+                self._noise, self._noise_index)
+
+    def chunk_done(self, state, index):
+        """Take the state (5 floats) and the next noise row after ``_plant_kernel.chunk``."""
+        self._xu, self._xv1, self._xv2, self._xw1, self._xw2 = state
+        self._noise_index = index
+
     def step(self, dt: float, airspeed: float) -> np.ndarray:
         """Advance by ``dt`` [s] at ``airspeed`` [m/s]; return (3,) gust (u, v, w) [m/s].
 
@@ -427,6 +445,18 @@ class Wind:
         u, v, w = self._turbulence._advance(dt, math.sqrt(rx * rx + ry * ry + rz * rz))
         c, s = self._cos, self._sin
         return np.array((self._mx + c * u - s * v, self._my + s * u + c * v, self._mz + w))
+
+    def chunk_args(self, dt):
+        """Return (mean, turbulence) of ``_plant_kernel.chunk``, or None if it cannot run.
+
+        ``mean``: (mx, my, mz [m/s], cos, sin) of the mean wind; ``turbulence``: None or
+        :meth:`DrydenTurbulence.chunk_args` (None there: a Python tick first).
+        """
+        mean = (self._mx, self._my, self._mz, self._cos, self._sin)
+        if self._turbulence is None:
+            return mean, None
+        turbulence = self._turbulence.chunk_args(dt)
+        return None if turbulence is None else (mean, turbulence)
 
     def step_floats(self, dt, x, y, z, vx, vy, vz):
         """:meth:`step` for the hot path: ``dt`` already checked, position and velocity floats.

@@ -185,48 +185,47 @@ class _SilRun:
         Raises RuntimeError for a stuck bring-up or lockstep.
         """
         sim = self.nodes['sim']
-        end_tick = int(round(duration / sim.autopilot.dt))
-        total = duration + (2.0 * BRING_UP_LIMIT_S if self.bring is not None else 0.0)
+        autopilot, controller, recorder = sim.autopilot, self.nodes['controller'], self.recorder
+        sample_weights, bring = self.weights.sample, self.bring
+        lockstep_turn = self.executor.turn  # a LockstepExecutor: what turn() calls
+        end_tick = int(round(duration / autopilot.dt))
+        total = duration + (2.0 * BRING_UP_LIMIT_S if bring is not None else 0.0)
         wall_limit = WALL_LIMIT_PER_SIM_S * total + 30.0
         self.started = time.monotonic()
         next_report = 0.0
-        while self._flying(end_tick):
+        while (bring.phase != 'done') if bring is not None else autopilot.tick < end_tick:
             if hook is not None:
                 hook(self.nodes)
-            self.weights.sample(self.nodes['controller'], sim)
-            if self.bring is not None:
+            sample_weights(controller, sim)
+            if bring is not None:
                 self._poll_bring_up(duration)
-            if not turn(self.executor, 0.0) and sim.waiting:
+            if not lockstep_turn(0.0) and sim.waiting:
                 # Every node is in this executor and delivery is synchronous: an idle executor
                 # means the controller decided not to answer (disabled, waiting for in-air
                 # status, ...). Advance at once instead of after the wall-clock timeout.
                 sim.advance_unanswered()
             now = time.monotonic()
-            if progress is not None and sim.autopilot.time >= next_report:
-                progress(sim.autopilot.time, duration, now - self.started)
+            if progress is not None and autopilot.time >= next_report:
+                progress(autopilot.time, duration, now - self.started)
                 next_report += duration / 20.0
-            if self.recorder.max_error > STOP_ERROR_M:
+            if recorder.max_error > STOP_ERROR_M:
                 return True
-            if sim.autopilot.tick % ALONE_CHECK_TICKS == 0:
+            if autopilot.tick % ALONE_CHECK_TICKS == 0:
                 check_alone(sim)
             if now - self.started > wall_limit:
-                raise RuntimeError(f'SIL stuck: {sim.autopilot.time:.2f} s of {duration} s '
+                raise RuntimeError(f'SIL stuck: {autopilot.time:.2f} s of {duration} s '
                                    f'simulated after {now - self.started:.1f} s wall')
         return False
 
-    def _flying(self, end_tick):
-        """Return whether the loop goes on: the bring-up not done, or the end tick not reached."""
-        if self.bring is not None:
-            return self.bring.phase != 'done'
-        return self.nodes['sim'].autopilot.tick < end_tick
-
     def _poll_bring_up(self, duration):
         """Advance the bring-up; raise RuntimeError once a phase takes too long."""
-        bring = self.bring
-        now_s = self.nodes['sim'].autopilot.time
-        bring.poll(now_s, self.nodes['sim'], self.nodes['controller'], self.nodes['trajectory'])
-        limit = bring.times.get('flight_end_s', bring.times.get(
-            'takeoff_call_s', 0.0) + duration) + BRING_UP_LIMIT_S
+        bring, nodes = self.bring, self.nodes
+        sim = nodes['sim']
+        now_s = sim.autopilot.time
+        bring.poll(now_s, sim, nodes['controller'], nodes['trajectory'])
+        times = bring.times
+        limit = times.get('flight_end_s', times.get('takeoff_call_s', 0.0) + duration) \
+            + BRING_UP_LIMIT_S
         if now_s > limit:
             raise RuntimeError(f'SIL bring-up stuck in phase {bring.phase} at '
                                f'{now_s:.2f} s (flight statuses {bring.statuses})')

@@ -120,3 +120,21 @@ def test_a_chunk_of_ticks_flies_the_bits_of_one_tick_after_another(monkeypatch, 
     for ours, theirs in zip(got[:3], expected[:3]):
         assert np.array_equal(ours, theirs)
     assert repr(got[3]) == repr(expected[3])
+
+
+@pytest.mark.parametrize('extra', [
+    {}, {'drag.rotor_coefficient': 0.0, 'drag.quadratic': [0.0, 0.0, 0.0]},
+    {'drag.rotor_coefficient': 1e-4, 'drag.quadratic': [0.1, 0.2, 0.3]}])
+def test_the_compiled_derivative_is_the_python_one_to_the_bit(extra):
+    vehicle = autopilot.Autopilot(config_from_params(default_params() | _realistic() | extra))
+    model = vehicle.model
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        x = rng.normal(size=12)
+        u = np.array([20.0, 0.1, -0.1, 0.01]) + rng.normal(size=4)
+        wind, d_p, d_a = rng.normal(size=(3, 3))
+        w_bar, speed_sum = rng.normal(), 1000.0 + rng.normal()
+        ours = autopilot._KERNEL.derivative(vehicle._kernel_params, model.mass, x, u, w_bar,
+                                            wind, tuple(d_p), tuple(d_a), speed_sum)
+        theirs = model.derivative(x, u, w_bar, wind, d_p, d_a, speed_sum)
+        assert np.array_equal(np.array(ours), theirs)

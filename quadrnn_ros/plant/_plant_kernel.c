@@ -635,9 +635,45 @@ done:
     return result;
 }
 
+PyDoc_STRVAR(derivative_doc,
+"derivative(params, mass, x, u, w_bar, wind, d_p, d_a, speed_sum) -> dx/dt (12 floats)\n\n"
+"QuadrotorModel.derivative of the state x (a float64 buffer of 12) with the rotors' u (4),\n"
+"w_bar [rad/s], the wind (3) [m/s], the disturbances d_p [m/s^2] and d_a [rad/s^2] (3 each)\n"
+"and the rotor speed sum [rad/s], in the arithmetic of QuadrotorModel._derivative.");
+
+static PyObject *
+derivative_py(PyObject *self, PyObject *args)
+{
+    Py_buffer params_view, x_view;
+    double mass, w_bar, speed_sum, x[12], u[4], wind[3], dp[3], da[3], out[12];
+    PyObject *u_obj, *wind_obj, *dp_obj, *da_obj, *result = NULL;
+    if (!PyArg_ParseTuple(args, "y*dy*OdOOOd", &params_view, &mass, &x_view, &u_obj, &w_bar,
+                          &wind_obj, &dp_obj, &da_obj, &speed_sum)) {
+        return NULL;
+    }
+    if (params_view.len != (Py_ssize_t)sizeof(double) * N_PARAMS
+            || x_view.len != (Py_ssize_t)sizeof(double) * 12) {
+        PyErr_SetString(PyExc_ValueError, "params must hold N_PARAMS and x 12 doubles");
+        goto done;
+    }
+    memcpy(x, x_view.buf, sizeof x);
+    if (read_floats(u_obj, u, 4, "u") < 0 || read_floats(wind_obj, wind, 3, "wind") < 0
+            || read_floats(dp_obj, dp, 3, "d_p") < 0 || read_floats(da_obj, da, 3, "d_a") < 0) {
+        goto done;
+    }
+    derivative((const double *)params_view.buf, mass, x, u, w_bar, wind, dp, da, speed_sum,
+               out);
+    result = float_tuple(out, 12);
+done:
+    PyBuffer_Release(&params_view);
+    PyBuffer_Release(&x_view);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"step", step, METH_VARARGS, step_doc},
     {"chunk", chunk, METH_VARARGS, chunk_doc},
+    {"derivative", derivative_py, METH_VARARGS, derivative_doc},
     {NULL, NULL, 0, NULL},
 };
 

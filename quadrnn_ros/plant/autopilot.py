@@ -590,8 +590,14 @@ class Autopilot:
         d_p = d_a = (0.0, 0.0, 0.0)
         if self.disturbance is not None:
             d_p, d_a = self.disturbance.translational(t), self.disturbance.rotational(t)
-        accel = self.model.derivative(x, self._u, self._w_bar, self._wind_now, d_p, d_a,
-                                      self._speed_sum)[VEL]
+        if self._kernel_params is not None and x.dtype == np.float64 and x.flags.c_contiguous:
+            # The same arithmetic in C (QuadrotorModel._derivative's order): the same bits.
+            accel = _KERNEL.derivative(self._kernel_params, self.model.mass, x, self._u,
+                                       self._w_bar, self._wind_now, d_p, d_a,
+                                       self._speed_sum)[3:6]
+        else:
+            accel = self.model.derivative(x, self._u, self._w_bar, self._wind_now, d_p, d_a,
+                                          self._speed_sum)[VEL]
         on_ground = float(x[Z]) <= 0.0 \
             and self._u[0] < self._mass_in_effect * self.plant.gravity
         status = self.reported_status

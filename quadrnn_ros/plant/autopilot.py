@@ -528,8 +528,7 @@ class Autopilot:
         """
         cmd = self._command
         if n < 2 or self._kernel_params is None or not self._emulated or cmd is None \
-                or self._active is not cmd or cmd.direct is None or self.gust is not None \
-                or self.disturbance is not None:
+                or cmd.direct is None or self.gust is not None or self.disturbance is not None:
             return 0
         faults = self.config.faults
         if faults.motor_index or faults.payload_mass != 0.0 \
@@ -538,7 +537,11 @@ class Autopilot:
         limit = self.config.setpoint_timeout / self.dt + 1e-9  # as _resolve compares it
         if math.isfinite(limit):
             n = min(n, math.floor(limit) - (self.tick - self._command_tick) + 1)
-        return max(n, 0)
+        if n < 2:
+            return 0
+        if self._active is not cmd:
+            self._resolve()  # a new command: what the next tick's _begin_tick does first
+        return n
 
     def _physics_chunk(self, n):
         """Run up to ``n`` ticks of :meth:`_physics_step_compiled` in one ``_KERNEL.chunk``.

@@ -239,6 +239,11 @@ class Autopilot:
         return State.from_vector(self._x)
 
     @property
+    def height(self):
+        """True height [m] (float), ``state.position[2]`` without building the state."""
+        return float(self._x[Z])
+
+    @property
     def applied_inputs(self):
         """(u1 [N], u2, u3, u4 [N m]) the rotors produced over the last physics tick."""
         return self._u.copy()

@@ -188,7 +188,7 @@ class FlightTasks:
             self.authority = False
             self.counts['authority_revoked'] += 1
         tick = ap.tick
-        z = float(ap.state.position[2])
+        z = ap.height
         if self.task is None:
             if self.status == dji.STATUS_IN_AIR and z <= 0.0 and self._hold_height is None \
                     and ap.applied_inputs[0] < ap.plant.mass * ap.plant.gravity:

@@ -243,14 +243,12 @@ class TelemetryChannel:
 
     def next_arrival_tick(self):
         """Return the earliest tick at which a sample of this channel can arrive (int)."""
-        candidates = []
-        if self._queue:
-            candidates.append(self._queue[0][0])
-        if not self._next_dropped:
-            candidates.append(max(self.next_tick + self._next_delay, self._last_arrival))
+        if self._next_dropped:
+            tick = self.next_tick
         else:
-            candidates.append(self.next_tick)
-        return min(candidates)
+            tick = max(self.next_tick + self._next_delay, self._last_arrival)
+        queue = self._queue
+        return min(queue[0][0], tick) if queue else tick
 
     def sample(self, tick, data):
         """Take the sample due at ``tick`` (== :attr:`next_tick`) from clean ``data``."""

@@ -213,3 +213,19 @@ def test_the_weight_norms_encoder_writes_what_rclpy_serializes():
             assert len(data) == len(serialize_message(msg))
             assert deserialize_message(data, Float64MultiArray) == msg
             assert conversions.decode_float64_array(data) == tuple(values)
+
+
+@pytest.mark.parametrize('frame', FRAMES)
+def test_the_one_point_shortcut_reads_what_the_general_decoder_reads(monkeypatch, frame):
+    import numpy as np
+    from quadrnn_ros.common.trajectory import Reference
+    from rclpy.serialization import serialize_message
+    reference = Reference(position=np.array([1.0, -2.0, 3.0]), velocity=np.ones(3),
+                          acceleration=np.full(3, -0.5), jerk=np.zeros(3), yaw=0.3,
+                          yaw_rate=0.1, yaw_acceleration=0.2)
+    for joint in FRAMES:
+        data = serialize_message(conversions.reference_to_msg(reference, 1.5, frame, joint))
+        shortcut = conversions.decode_reference(data)
+        with monkeypatch.context() as patch:
+            patch.setattr(conversions, '_one_point', lambda reader: None)
+            assert conversions.decode_reference(data) == shortcut

@@ -751,6 +751,9 @@ def decode_reference(data):
     """
     reader = _Reader(data)
     header = reader.header()
+    one = _one_point(reader)
+    if one is not None:
+        return MultiDOFJointTrajectoryView(header, *one)
     joint_names = [reader.string('joint_names') for _ in range(reader.count(5, 'joint_names'))]
     points = []
     for _ in range(reader.count(20, 'points')):
@@ -764,6 +767,37 @@ def decode_reference(data):
         points.append(TrajectoryPointView(transforms, velocities, accelerations,
                                           time_from_start))
     return MultiDOFJointTrajectoryView(header, joint_names, points)
+
+
+#: (byte order, offset after the header modulo 8, joint name length) -> the struct of the rest
+#: of a one-joint, one-point MultiDOFJointTrajectory with one of each (ReferenceEncoder's).
+_ONE_POINT = {}
+
+
+def _one_point(reader):
+    """Return (joint_names, points) of the one-point layout read in one unpack, or None."""
+    start = reader.offset + _pad(reader.offset, 4)
+    if start + 8 > reader.size:
+        return None
+    joints, length = struct.unpack_from(reader.endian + 'II', reader.body, start)
+    key = (reader.endian, start % 8, length)
+    layout = _ONE_POINT.get(key)
+    if layout is None and joints == 1 and 0 < length <= reader.size:
+        offset = start + 8 + length
+        points = _pad(offset, 4)
+        transform = _pad(offset + points + 8, 8)
+        layout = _ONE_POINT[key] = struct.Struct(
+            f'{reader.endian}8x{length}s{points}xII{transform}x7dI4x6dI4x6diI')
+    if joints != 1 or layout is None or start + layout.size != reader.size:
+        return None
+    v = layout.unpack_from(reader.body, start)
+    if v[1:3] != (1, 1) or v[10] != 1 or v[17] != 1 or not v[0].endswith(b'\0'):
+        return None
+    name = v[0][:-1].decode('utf-8', errors='replace')
+    point = TrajectoryPointView(
+        [TransformView(XYZ(*v[3:6]), XYZW(*v[6:10]))], [TwistView(XYZ(*v[11:14]), XYZ(*v[14:17]))],
+        [TwistView(XYZ(*v[18:21]), XYZ(*v[21:24]))], StampView(v[24], v[25]))
+    return [name], [point]
 
 
 def decode_wrench_stamped(data):

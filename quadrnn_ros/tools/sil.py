@@ -193,6 +193,7 @@ class _SilRun:
         wall_limit = WALL_LIMIT_PER_SIM_S * total + 30.0
         self.started = time.monotonic()
         next_report = 0.0
+        checked_tick = None
         while (bring.phase != 'done') if bring is not None else autopilot.tick < end_tick:
             if hook is not None:
                 hook(self.nodes)
@@ -210,7 +211,8 @@ class _SilRun:
                 next_report += duration / 20.0
             if recorder.max_error > STOP_ERROR_M:
                 return True
-            if autopilot.tick % ALONE_CHECK_TICKS == 0:
+            if autopilot.tick % ALONE_CHECK_TICKS == 0 and autopilot.tick != checked_tick:
+                checked_tick = autopilot.tick  # once per tick, not on every turn at it
                 check_alone(sim)
             if now - self.started > wall_limit:
                 raise RuntimeError(f'SIL stuck: {autopilot.time:.2f} s of {duration} s '

@@ -199,7 +199,7 @@ class _SilRun:
                 hook(self.nodes)
             sample_weights(controller, sim)
             if bring is not None:
-                self._poll_bring_up(duration)
+                self._poll_bring_up(duration, autopilot.time)
             if not lockstep_turn(0.0) and sim.waiting:
                 # Every node is in this executor and delivery is synchronous: an idle executor
                 # means the controller decided not to answer (disabled, waiting for in-air
@@ -219,12 +219,10 @@ class _SilRun:
                                    f'simulated after {now - self.started:.1f} s wall')
         return False
 
-    def _poll_bring_up(self, duration):
-        """Advance the bring-up; raise RuntimeError once a phase takes too long."""
+    def _poll_bring_up(self, duration, now_s):
+        """Advance the bring-up at ``now_s`` [s]; raise RuntimeError if a phase takes too long."""
         bring, nodes = self.bring, self.nodes
-        sim = nodes['sim']
-        now_s = sim.autopilot.time
-        bring.poll(now_s, sim, nodes['controller'], nodes['trajectory'])
+        bring.poll(now_s, nodes['sim'], nodes['controller'], nodes['trajectory'])
         times = bring.times
         limit = times.get('flight_end_s', times.get('takeoff_call_s', 0.0) + duration) \
             + BRING_UP_LIMIT_S

@@ -49,6 +49,7 @@ class LockstepExecutor(SingleThreadedExecutor):
         self._wait_set = None
         self._adds = self._lookup = self._guards = None
         self._coroutine = {}    # entity -> whether its callback is a coroutine function
+        self._takes = {}        # subscription -> what _run takes its messages with
         self._graph_changed = True   # set by wake(): an entity was created or destroyed
         self._order = []             # the nodes, in the order they were added
         self._nodes_waited = None
@@ -130,6 +131,7 @@ class LockstepExecutor(SingleThreadedExecutor):
         """Rebuild the wait set, its handles and the lookup of ready pointers."""
         self._graph_changed = False
         self._nodes_waited = (id(self._nodes), len(self._nodes))
+        self._takes = {}
         graph = self._gather()
         counts = [0, 0, 0, 0, 0]
         for entry in graph:
@@ -185,9 +187,14 @@ class LockstepExecutor(SingleThreadedExecutor):
                 raise handler.exception()
             return True
         if kind == _SUBSCRIPTION:
-            taken = entity.handle.take_message(entity.msg_type, entity.raw)
+            take = self._takes.get(entity)
+            if take is None:  # (take_message, its arguments, whether the callback gets the msg)
+                take = self._takes[entity] = (
+                    entity.handle.take_message, entity.msg_type, entity.raw,
+                    entity._callback_type is Subscription.CallbackType.MessageOnly)
+            taken = take[0](take[1], take[2])
             if taken is not None:
-                if entity._callback_type is Subscription.CallbackType.MessageOnly:
+                if take[3]:
                     entity.callback(taken[0])
                 else:
                     entity.callback(*taken)

@@ -82,3 +82,59 @@ def test_one_tick_matches_and_a_reconfigured_drag_is_seen():
     after = [vehicle.state.to_vector() for vehicle in vehicles]
     assert np.max(np.abs(after[0] - after[1])) <= 1e-9
     assert np.max(np.abs(after[1] - states[1])) > 0.0
+
+
+def _one_tick_at_a_time(monkeypatch):
+    monkeypatch.setattr(autopilot.Autopilot, '_chunk_ticks', lambda self, n: 0)
+
+
+@pytest.mark.parametrize('extra', [{}, {'attitude_emulation': 'first_order'},
+                                   {'attitude.delay': 0.0, 'motor.time_constant': 0.0},
+                                   {'wind.turbulence': 0.0}])
+def test_a_chunk_of_ticks_flies_the_bits_of_one_tick_after_another(monkeypatch, extra):
+    config = config_from_params(default_params() | _realistic() | extra)
+    chunked = autopilot.Autopilot(config)
+    with monkeypatch.context() as patch:
+        _one_tick_at_a_time(patch)
+        single = autopilot.Autopilot(config)
+        single.command([0.1, -0.05, 45.0, 0.2, 0x22])
+        single.step_ticks(450)
+        single.command([-0.2, 0.1, 47.0, -0.1, 0x22])
+        for _ in range(30):
+            single.step_ticks(17)
+        expected = (single.state.to_vector(), single.applied_inputs, single.wind_velocity,
+                    single.pop_telemetry())
+    chunked.command([0.1, -0.05, 45.0, 0.2, 0x22])
+    chunked.step_ticks(450)
+    chunked.command([-0.2, 0.1, 47.0, -0.1, 0x22])  # 510 ticks: the setpoint times out
+    runs = []
+    original = autopilot.Autopilot._physics_chunk
+    monkeypatch.setattr(autopilot.Autopilot, '_physics_chunk',
+                        lambda self, n: runs.append(original(self, n)) or runs[-1])
+    for _ in range(30):
+        chunked.step_ticks(17)
+    assert sum(runs) > 300  # most ticks ran in chunks
+    got = (chunked.state.to_vector(), chunked.applied_inputs, chunked.wind_velocity,
+           chunked.pop_telemetry())
+    assert chunked.tick == single.tick
+    for ours, theirs in zip(got[:3], expected[:3]):
+        assert np.array_equal(ours, theirs)
+    assert repr(got[3]) == repr(expected[3])
+
+
+@pytest.mark.parametrize('extra', [
+    {}, {'drag.rotor_coefficient': 0.0, 'drag.quadratic': [0.0, 0.0, 0.0]},
+    {'drag.rotor_coefficient': 1e-4, 'drag.quadratic': [0.1, 0.2, 0.3]}])
+def test_the_compiled_derivative_is_the_python_one_to_the_bit(extra):
+    vehicle = autopilot.Autopilot(config_from_params(default_params() | _realistic() | extra))
+    model = vehicle.model
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        x = rng.normal(size=12)
+        u = np.array([20.0, 0.1, -0.1, 0.01]) + rng.normal(size=4)
+        wind, d_p, d_a = rng.normal(size=(3, 3))
+        w_bar, speed_sum = rng.normal(), 1000.0 + rng.normal()
+        ours = autopilot._KERNEL.derivative(vehicle._kernel_params, model.mass, x, u, w_bar,
+                                            wind, tuple(d_p), tuple(d_a), speed_sum)
+        theirs = model.derivative(x, u, w_bar, wind, d_p, d_a, speed_sum)
+        assert np.array_equal(np.array(ours), theirs)

@@ -70,8 +70,9 @@ def test_the_plants_are_the_cores_defaults_with_their_preset():
     assert realistic == validate_params(realistic)
     config_from_params(realistic)
     # Fresh copies: changing one leaves the preset as it was.
-    realistic['attitude.gain'][0] = 2.0
-    assert presets.REALISTIC_M100['attitude.gain'][0] == 1.1
+    gain = presets.REALISTIC_M100['attitude.gain'][0]
+    realistic['attitude.gain'][0] = 2.0 * gain
+    assert presets.REALISTIC_M100['attitude.gain'][0] == gain
     with pytest.raises(ValueError, match='plant must be one of'):
         presets.plant_params('kind')
 

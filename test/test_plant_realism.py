@@ -326,14 +326,17 @@ def test_the_preset_validates_and_is_not_shared():
     params = presets.realistic_params()
     config = config_from_params(params)
     assert config.attitude_emulation == 'second_order'
-    assert config.attitude_natural_frequency == (7.07, 7.07, 4.0)
+    assert config.attitude_natural_frequency == tuple(
+        presets.REALISTIC_M100['attitude.natural_frequency'])
     assert config.motor_time_constant == 0.03
     assert config.channel('local_position').latency == pytest.approx(0.03)
     assert config.thrust_map.slope == pytest.approx(0.7389 * 1.1, rel=1e-4)
-    params['attitude.gain'][0] = 0.5
-    params['attitude.delay'] = 0.1
-    assert presets.REALISTIC_M100['attitude.gain'][0] == 1.1
-    assert presets.realistic_params()['attitude.delay'] == 0.02
+    preset = presets.REALISTIC_M100
+    gain, delay = preset['attitude.gain'][0], preset['attitude.delay']
+    params['attitude.gain'][0] = 0.5 * gain
+    params['attitude.delay'] = 2.0 * delay
+    assert presets.REALISTIC_M100['attitude.gain'][0] == gain
+    assert presets.realistic_params()['attitude.delay'] == delay
     changed = presets.realistic_params({'seed': 3}, attitude__delay=0.05)
     assert (changed['attitude.delay'], changed['seed']) == (0.05, 3)
     with pytest.raises(ValueError, match='unknown'):

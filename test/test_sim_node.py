@@ -268,7 +268,7 @@ def test_real_time_mode_follows_the_wall_clock(ros_context):
 REALISTIC_READBACK = {
     'plant': 'realistic', 'attitude_emulation': 'second_order', 'attitude.noise': 0.003,
     'velocity.noise': 0.02, 'local_position.noise': 0.025, 'imu.accel_noise': 0.3,
-    'telemetry.latency': 0.03, 'attitude.delay': 0.02}
+    'telemetry.latency': 0.03, 'attitude.delay': presets.REALISTIC_M100['attitude.delay']}
 
 
 def get_parameters(executor, client_node, node_name, names):
@@ -365,7 +365,7 @@ def test_the_realistic_preset_is_accepted_as_node_parameters(ros_context):
     sim = make_sim(ros_context, Parameter('autostart', value=False), *overrides)
     config = sim.autopilot.config
     assert config.attitude_emulation == 'second_order'
-    assert config.attitude_gain == (1.1, 1.1, 1.0)
+    assert config.attitude_gain == tuple(presets.REALISTIC_M100['attitude.gain'])
     assert config.motor_time_constant == 0.03
     assert config.channel('local_position').noise_correlation_time == 1.5
     assert list(sim.get_parameter('attitude.natural_frequency').value) == [7.07, 7.07, 4.0]

@@ -94,9 +94,10 @@ DELAYS = (0.0, 0.04)
 MOTOR_TIME_CONSTANTS = (0.0, 0.05)
 ROTOR_DRAG = (False, True)
 WINDS = (0.0, 2.85, 5.0)
-#: ETH's identification of an M100's attitude loop (natural frequency 7.07 rad/s, damping 1.0)
-#: with 40 ms of delay and the preset's 30 ms motor lag: grid A's last cells, in every wind.
-ETH_M100 = (7.07, 0.04, 0.03)
+#: ETH's identification of an M100's attitude loop (natural frequency 7.07 rad/s, damping 1.0,
+#: gain 1.1) with 40 ms of delay and the preset's 30 ms motor lag: grid A's last cells, in every
+#: wind. (natural frequency, delay, motor time constant, damping, gain)
+ETH_M100 = (7.07, 0.04, 0.03, 1.0, 1.1)
 #: name -> trajectory-node parameters over config/trajectory.yaml (the 20 s lemniscate).
 TRAJECTORIES = {
     'lemniscate_20s': {},
@@ -120,10 +121,14 @@ def grid_a():
     """Return the settings of grid A's cells (see the module docstring)."""
     product = itertools.product(NATURAL_FREQUENCIES, DELAYS, MOTOR_TIME_CONSTANTS, ROTOR_DRAG,
                                 WINDS)
-    eth = [(ETH_M100[0], ETH_M100[1], ETH_M100[2], True, wind) for wind in WINDS]
-    return [{'grid': 'A', 'trajectory': 'lemniscate_20s', 'natural_frequency': wn,
-             'delay': delay, 'motor_time_constant': motor, 'rotor_drag': drag, 'wind': wind}
-            for wn, delay, motor, drag, wind in [*product, *eth]]
+    cells = [{'grid': 'A', 'trajectory': 'lemniscate_20s', 'natural_frequency': wn,
+              'delay': delay, 'motor_time_constant': motor, 'rotor_drag': drag, 'wind': wind}
+             for wn, delay, motor, drag, wind in product]
+    wn, delay, motor, damping, gain = ETH_M100
+    cells += [{'grid': 'A', 'trajectory': 'lemniscate_20s', 'natural_frequency': wn,
+               'delay': delay, 'motor_time_constant': motor, 'rotor_drag': True, 'wind': wind,
+               'damping': damping, 'gain': gain} for wind in WINDS]
+    return cells
 
 
 def grid_b():
@@ -173,6 +178,10 @@ def plant_parameters(settings, exact_position=False, sim_set=None):
             'motor.time_constant': float(settings['motor_time_constant']),
             'drag.rotor_coefficient': (float(base.get('drag.rotor_coefficient', 0.0))
                                        if settings['rotor_drag'] else 0.0)})
+        for key in ('damping', 'gain'):
+            if key in settings:
+                value = float(settings[key])
+                changes[f'attitude.{key}'] = [value, value, list(base[f'attitude.{key}'])[2]]
     changes.update(sim_set or {})
     return presets.realistic_params(changes)
 

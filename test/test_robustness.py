@@ -356,6 +356,36 @@ def test_sim_settings_apply_in_every_cell_and_are_recorded(capsys):
         assert stop.value.code == 2 and reason in capsys.readouterr().err, bad
 
 
+def test_the_true_force_probe_is_what_the_plant_adds_beyond_thrust_and_gravity():
+    from quadrnn_ros.common.rotations import thrust_direction
+    from quadrnn_ros.plant.autopilot import Autopilot
+    from quadrnn_ros.plant.autopilot_config import config_from_params
+    from quadrnn_ros.tools.flight import true_force_reference
+    vehicle = Autopilot(config_from_params(presets.realistic_params(
+        {'wind.speed': 5.0, 'wind.turbulence': 0.0, 'physics_rate_hz': 500.0})))
+    vehicle.step_ticks(50)
+    external = vehicle.external_acceleration()
+    x, u = vehicle.state, vehicle.applied_inputs
+    accel = vehicle.model.derivative(x.to_vector(), u, 0.0, vehicle.wind_velocity,
+                                     speed_sum=vehicle._speed_sum)[3:6]
+    thrust = u[0] / vehicle.model.mass * np.asarray(thrust_direction(*x.euler))
+    gravity = [0.0, 0.0, vehicle.plant.gravity]
+    np.testing.assert_allclose(accel, thrust + external - gravity, atol=1e-6)
+    # In 5 m/s towards south-west the hovering vehicle is pushed that way.
+    assert external[0] < -0.05 and external[1] < -0.05
+    # Fed forward: the reference's acceleration less what the law's model does not explain.
+    nominal = load_vehicle('m100')
+    sent = true_force_reference(Lemniscate().sample(0.0), vehicle, nominal)
+    modelled = -np.asarray(nominal.damping_translational) * x.velocity / nominal.mass
+    np.testing.assert_allclose(sent.acceleration[:2], Lemniscate().sample(0.0).acceleration[:2]
+                               - (external - modelled)[:2], atol=1e-12)
+    assert robustness.designs(['true_force'])['true_force']['probe'] == 'true_force'
+    run = robustness.execute([robustness.grid_a()[4]], ['classical_integral', 'true_force'],
+                             duration=6.0, exact_position=True)
+    flown = run['cells'][0]['controllers']
+    assert flown['true_force']['max_error_m'] != flown['classical_integral']['max_error_m']
+
+
 # -- the integral option of the classical law --------------------------------------------------
 def _hover_sag(ki, thrust_estimate=0.0):
     record = flight.fly(sim={'attitude_emulation': 'first_order', 'wind.speed': 0.0,

@@ -38,8 +38,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 #: Measured: the 40 s SIL lemniscate above, seeds 0-4, the largest over the seeds per axis [cm]:
 #: max error over the whole flight, after the first 5 s (the start: the engagement from the
 #: hover, the thrust estimate converging, the lemniscate ramping up), and RMS (make bench).
-MEASURED_5_SEEDS_CM = {'max': (7.8, 8.5, 7.4), 'max_after_5_s': (7.8, 6.1, 6.6),
-                       'rms': (3.7, 2.7, 3.0)}
+MEASURED_5_SEEDS_CM = {'max': (8.5, 8.3, 8.5), 'max_after_5_s': (8.5, 8.3, 6.4),
+                       'rms': (3.4, 3.3, 3.2)}
 #: The bounds: the measured worst times this margin.
 MARGIN = 1.2
 SETTLE_S = 5.0

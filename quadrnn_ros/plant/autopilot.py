@@ -621,6 +621,21 @@ class Autopilot:
         """
         return self.telemetry.pop(self.tick)
 
+    def external_acceleration(self):
+        """Return the acceleration (3,) [m/s^2] ENU the plant gives now besides thrust and gravity.
+
+        The drag on the air-relative velocity (linear damping, rotor and quadratic drag) and the
+        disturbance force, per unit mass: what a perfect disturbance observer would know. A
+        probe for the ROS-free loop (:func:`quadrnn_ros.tools.flight.fly`); no vehicle has it.
+        """
+        t = self.tick * self.dt
+        d_p = d_a = (0.0, 0.0, 0.0)
+        if self.disturbance is not None:
+            d_p, d_a = self.disturbance.translational(t), self.disturbance.rotational(t)
+        accel = self.model.derivative(self._x, (0.0, 0.0, 0.0, 0.0), 0.0, self._wind_now, d_p,
+                                      d_a, self._speed_sum)[VEL]
+        return np.asarray(accel, dtype=float) + np.array([0.0, 0.0, self.plant.gravity])
+
     def channel_counts(self):
         """Return {topic: (sampled, dropped, pending)} for every channel."""
         return self.telemetry.counts()

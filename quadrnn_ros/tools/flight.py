@@ -11,6 +11,7 @@ float32 Joy axes. Only importing the node modules touches rclpy: no context, no 
 run in any number of processes at once. docs/robustness.md, 'The loop'.
 """
 
+import dataclasses
 from dataclasses import dataclass
 import math
 import os
@@ -206,7 +207,7 @@ def _note_position_noise(rows, filled, samples, dt, period_ticks):
 
 
 def fly(sim=None, controller=None, trajectory=None, duration=30.0, seed=0,
-        controller_file=CONTROLLER_FILE, start_on_reference=True):
+        controller_file=CONTROLLER_FILE, start_on_reference=True, true_force=False):
     """Fly one closed loop and return its :class:`FlightRecord`.
 
     Args:
@@ -220,6 +221,9 @@ def fly(sim=None, controller=None, trajectory=None, duration=30.0, seed=0,
         controller_file: the controller parameter file the values start from.
         start_on_reference: place the vehicle at the reference's position and yaw at t = 0
             (sim ``initial_position``, ``initial_yaw``), unless ``sim`` sets them.
+        true_force: a probe, not a controller: hand the law the plant's true horizontal force
+            beyond its model every tick, fed forward as an observer's output would be
+            (:func:`true_force_reference`); what a perfect disturbance estimate would fly.
 
     Raises:
         ValueError: for an unknown or invalid parameter (the builders' reasons).
@@ -237,7 +241,7 @@ def fly(sim=None, controller=None, trajectory=None, duration=30.0, seed=0,
     filled = 0
     for _ in range(ticks):
         row, diagnostics = _fly_one_period(vehicle, supervisor, path, telemetry, period_ticks,
-                                           rows, filled)
+                                           rows, filled, true_force)
         weights_max = _largest_weight(weights_max, diagnostics.weight_norms)
         filled += 1
         if not _tracking_error(row) <= STOP_ERROR_M:
@@ -290,7 +294,8 @@ def _physics_ticks_per_period(period, dt):
     return int(round(ratio))
 
 
-def _fly_one_period(vehicle, supervisor, path, telemetry, period_ticks, rows, filled):
+def _fly_one_period(vehicle, supervisor, path, telemetry, period_ticks, rows, filled,
+                    true_force=False):
     """Advance one control period and run the supervisor's tick; return (row, diagnostics).
 
     Writes row ``filled`` of ``rows`` (see :func:`_note_position_noise` for the columns) and
@@ -301,7 +306,9 @@ def _fly_one_period(vehicle, supervisor, path, telemetry, period_ticks, rows, fi
     telemetry.deliver(samples)
     t = _clock_seconds(vehicle.tick * vehicle.dt)
     reference = path.sample(t)
-    result = supervisor.step(t, telemetry.measurements, Sample(reference, _stamp_seconds(t)))
+    sent = true_force_reference(reference, vehicle, supervisor.nominal) if true_force \
+        else reference
+    result = supervisor.step(t, telemetry.measurements, Sample(sent, _stamp_seconds(t)))
     row = rows[filled]
     row[0] = t
     row[1:4] = vehicle.state.position
@@ -311,6 +318,20 @@ def _fly_one_period(vehicle, supervisor, path, telemetry, period_ticks, rows, fi
     row[10] = float(result.diagnostics.saturated)
     row[11] = float(result.diagnostics.mode == MODE_ACTIVE)
     return row, result.diagnostics
+
+
+def true_force_reference(reference, vehicle, nominal):
+    """Return ``reference`` with the plant's unmodelled horizontal force fed forward.
+
+    The law flies ``feedback - f - D_hat + a_ref`` with ``f`` its model's damping and gravity;
+    subtracting the true horizontal acceleration beyond that model from ``a_ref`` is giving it
+    ``D_hat`` exact and without delay (x and y; the vertical stays the law's).
+    """
+    velocity = vehicle.state.velocity
+    modelled = -np.asarray(nominal.damping_translational, dtype=float) * velocity / nominal.mass
+    unknown = vehicle.external_acceleration() - modelled
+    unknown[2] = 0.0
+    return dataclasses.replace(reference, acceleration=reference.acceleration - unknown)
 
 
 def _send_setpoint(vehicle, setpoint, row):

@@ -81,6 +81,12 @@ CONTROLLERS = {
                   'expert.adaptation_lag_reference': 0.0, **_NO_LEADS},
 }
 
+#: Probes: name -> the entry of :data:`CONTROLLERS` flown with what only a simulation knows.
+#: ``true_force``: the plant's true horizontal force beyond the law's model fed forward every
+#: tick (:func:`quadrnn_ros.tools.flight.true_force_reference`): a perfect, instantaneous
+#: disturbance estimate on top of integral action. Never in the default run; name it.
+PROBES = {'true_force': 'classical_integral'}
+
 #: Simulated seconds of a flight; errors count from START_S on.
 DURATION_S = 30.0
 START_S = 5.0
@@ -187,11 +193,28 @@ def plant_parameters(settings, exact_position=False, sim_set=None):
 
 
 def designs(controllers=None):
-    """Return {name: the controller-node parameters that entry flies} (model error included)."""
+    """Return {name: the controller-node parameters that entry flies} (model error included).
+
+    A probe (:data:`PROBES`) has its controller's parameters and ``'probe'``: what it is given.
+    """
     from quadrnn_ros.tools.flight import controller_values
     names = list(CONTROLLERS) if controllers is None else list(controllers)
-    return {name: controller_values({'model_error': MODEL_ERROR, **CONTROLLERS[name]},
-                                    BASE_FILE) for name in names}
+    out = {}
+    for name in names:
+        base = PROBES.get(name, name)
+        out[name] = controller_values({'model_error': MODEL_ERROR, **CONTROLLERS[base]},
+                                      BASE_FILE)
+        if name in PROBES:
+            out[name]['probe'] = 'true_force'
+    return out
+
+
+def _check_names(controllers):
+    """Raise ValueError naming the entries that are neither controllers nor probes."""
+    unknown = [name for name in controllers if name not in CONTROLLERS and name not in PROBES]
+    if unknown:
+        raise ValueError(f'unknown controller(s) {unknown}; known: '
+                         f'{list(CONTROLLERS) + list(PROBES)}')
 
 
 def flight_tasks(cells, controllers, duration=DURATION_S, seed=0, sim_overrides=None,
@@ -206,7 +229,7 @@ def flight_tasks(cells, controllers, duration=DURATION_S, seed=0, sim_overrides=
     """
     merged = {}
     for name, values in designs(controllers).items():
-        overrides = {'model_error': MODEL_ERROR, **CONTROLLERS[name]}
+        overrides = {'model_error': MODEL_ERROR, **CONTROLLERS[PROBES.get(name, name)]}
         merged[name] = (overrides, json.dumps(values, sort_keys=True))
     tasks, index, seen = [], {}, {}
     for c, settings in enumerate(cells):
@@ -220,7 +243,7 @@ def flight_tasks(cells, controllers, duration=DURATION_S, seed=0, sim_overrides=
                 seen[key] = len(tasks)
                 tasks.append({'cell': c, 'sim': sim, 'controller': overrides,
                               'trajectory': trajectory, 'duration': float(duration),
-                              'seed': int(seed)})
+                              'seed': int(seed), 'true_force': name in PROBES})
             index[(c, name)] = seen[key]
     return tasks, index
 
@@ -264,7 +287,8 @@ def run_task(task):
     started = time.process_time()
     record = flight.fly(sim=task['sim'], controller=task['controller'],
                         trajectory=task['trajectory'], duration=task['duration'],
-                        seed=task['seed'], controller_file=BASE_FILE)
+                        seed=task['seed'], controller_file=BASE_FILE,
+                        true_force=task.get('true_force', False))
     metrics = flight_metrics(record)
     metrics['cpu_s'] = time.process_time() - started
     return metrics
@@ -388,9 +412,7 @@ def execute(cells, controllers=None, jobs=1, duration=DURATION_S, seed=0, progre
             the summary.
     """
     controllers = list(CONTROLLERS) if controllers is None else list(controllers)
-    unknown = [name for name in controllers if name not in CONTROLLERS]
-    if unknown:
-        raise ValueError(f'unknown controller(s) {unknown}; known: {list(CONTROLLERS)}')
+    _check_names(controllers)
     tasks, index = flight_tasks(cells, controllers, duration, seed, sim_overrides,
                                 exact_position, sim_set)
     bar = ProgressBar(len(tasks)) if progress and tasks else None
@@ -493,7 +515,7 @@ def main(argv=None):
     parser.add_argument('--grid', choices=('A', 'B', 'all'), default='all')
     parser.add_argument('--controllers', default=','.join(CONTROLLERS),
                         help='comma-separated names (default: all of ' + ', '.join(CONTROLLERS)
-                        + ')')
+                        + '; the probe ' + ', '.join(PROBES) + ' on request)')
     parser.add_argument('--seed', type=int_at_least(0), default=0)
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
     parser.add_argument('--exact-position', action='store_true',
@@ -509,9 +531,10 @@ def main(argv=None):
     except ValueError as error:
         parser.error(f'--sim: {error}')
     controllers = [name.strip() for name in args.controllers.split(',') if name.strip()]
-    unknown = [name for name in controllers if name not in CONTROLLERS]
+    unknown = [name for name in controllers if name not in CONTROLLERS and name not in PROBES]
     if unknown or not controllers:
-        parser.error(f'unknown controller(s) {unknown}; known: {", ".join(CONTROLLERS)}')
+        parser.error(f'unknown controller(s) {unknown}; known: '
+                     f'{", ".join([*CONTROLLERS, *PROBES])}')
     if args.quick:
         cells = [cell for cell in quick_cells() if args.grid in ('all', cell['grid'])]
     else:

@@ -184,11 +184,9 @@ def test_nan_burst_on_the_rates_needs_no_brake():
 # -- stuck sensor ---------------------------------------------------------------------------------
 # bound, recovered: measured from the freeze 14.1 / 18.4 / 96.9 cm (x, the worst axis) and
 # 2.5 s after it 5.0 / 4.7 / 5.3 cm (the 1.5 s freeze: the last instant of the flight only;
-# with the residual design's integrator, which holds through the brake, 17.9 cm there). The
-# velocity freeze 2.5 s after it, worst axis over seeds 0-4: 6.8 cm with the IMU's latest
-# sample, 7.3 cm (seed 3, y) with the mean of the samples since the last tick.
+# with the residual design's integrator, which holds through the brake, 17.9 cm there).
 @pytest.mark.parametrize('topic, stuck, bound, recovered', [
-    ('local_position', 0.5, 0.28, 0.07), ('velocity', 0.5, 0.30, 0.08),
+    ('local_position', 0.5, 0.28, 0.07), ('velocity', 0.5, 0.30, 0.07),
     ('local_position', 1.5, 1.47, 0.27)])
 def test_stuck_sensor_is_detected_and_braked_until_it_moves_again(topic, stuck, bound,
                                                                   recovered):

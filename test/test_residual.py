@@ -21,7 +21,7 @@ from quadrnn_ros.control.residual import ResidualAcceleration
 from quadrnn_ros.control.rnn import BACKENDS, RNNConfig, RNNObserver
 from quadrnn_ros.control.supervisor import OffboardSupervisor, SupervisorConfig
 from quadrnn_ros.control.supervisor_config import REAL_DRONE_GAINS, REAL_DRONE_RNN
-from quadrnn_ros.control.supervisor_io import Measurements, Sample
+from quadrnn_ros.control.supervisor_io import Sample
 
 G = 9.81
 
@@ -65,39 +65,6 @@ def test_each_sample_is_used_once():
     assert measure.measure(1.0, sample, (0.0, 0.0, 0.0), np.zeros(3), 0.1) is not None
     assert measure.measure(1.02, sample, (0.0, 0.0, 0.0), np.zeros(3), 0.1) is None
     assert measure.samples_used == 1
-
-
-def test_the_imu_samples_between_two_ticks_are_averaged_then_a_new_mean_starts():
-    # Two 100 Hz samples per 50 Hz tick: their mean, stamped with the newest; after the tick
-    # takes it the next sample starts a new mean, and white noise falls by sqrt(n).
-    m = Measurements()
-    m.add_specific_force([0.2, 0.0, G], 1.00)
-    m.add_specific_force([0.4, -0.2, G + 0.2], 1.01)
-    taken = m.take_specific_force()
-    np.testing.assert_allclose(taken.value, [0.3, -0.1, G + 0.1], rtol=1e-12)
-    assert taken.stamp == 1.01
-    assert m.take_specific_force() is taken    # no new sample: the same (used once) mean
-    m.add_specific_force([1.0, 1.0, G], 1.02)
-    np.testing.assert_allclose(m.take_specific_force().value, [1.0, 1.0, G])
-    rng = np.random.default_rng(3)
-    means = []
-    for k in range(4000):
-        for _ in range(4):
-            m.add_specific_force(rng.normal(0.0, 0.3, 3), float(k))
-        means.append(m.take_specific_force().value)
-    assert np.std(means) == pytest.approx(0.15, rel=0.05)
-
-
-def test_a_non_finite_imu_sample_spoils_only_its_own_tick():
-    m = Measurements()
-    m.add_specific_force([math.nan, 0.0, G], 1.0)
-    m.add_specific_force([0.1, 0.0, G], 1.01)
-    measure = ResidualAcceleration(2.0, (0.0, 0.0, 0.0))
-    assert measure.measure(1.02, m.take_specific_force(), (0.0, 0.0, 0.0), np.zeros(3),
-                           0.1) is None
-    m.add_specific_force([0.1, 0.0, G], 1.03)
-    assert measure.measure(1.04, m.take_specific_force(), (0.0, 0.0, 0.0), np.zeros(3),
-                           0.1) is not None
 
 
 @pytest.mark.parametrize('backend', BACKENDS)

@@ -4,8 +4,7 @@
 ground truth, applied inputs, setpoints and tracking metrics. It was first recorded by the code
 before the lockstep executor, the compiled physics tick, the struct-coded telemetry and the
 skipped unsubscribed messages, and today's SIL flew it to 1e-9 (two runs on a lightly loaded
-machine); it was recorded again with the residual-trained controller, on the lockstep executor,
-and once more when the controller began to average the IMU samples between two ticks.
+machine); it was recorded again with the residual-trained controller, on the lockstep executor.
 The physics is the same RK4 in C (``quadrnn_ros/plant/_plant_kernel.c``; only the mixer's 4 x 4
 products may differ in the last bit from numpy's OpenBLAS) and the executor runs the callbacks
 in rclpy's order. The Python physics is checked the same way, and both against each other on a

@@ -307,7 +307,6 @@ class OffboardSupervisor:
         """
         t = float(t)
         self._note_gps_health(measurements)
-        specific_force = measurements.take_specific_force()
         tick = _TickDecisions(t, self.monitor.ages(t, measurements))
         if not self.enabled:
             return self._disabled(tick)
@@ -329,7 +328,8 @@ class OffboardSupervisor:
             self._engage(t, position, velocity, euler, reference)
         if self._guard(t, measurements, position, velocity, euler, tick):
             return self._brake(tick, tick.guard)
-        return self._fly(t, position, velocity, euler, reference, tick, specific_force)
+        return self._fly(t, position, velocity, euler, reference, tick,
+                         measurements.specific_force)
 
     # -- internals -------------------------------------------------------------------------
     def _note_gps_health(self, measurements):

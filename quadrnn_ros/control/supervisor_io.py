@@ -41,9 +41,7 @@ class Measurements:
         euler_rate: (3,) Euler-angle rates [rad/s] (not needed by the position law).
         flight_status: int, dji_sdk flight status (3 = in air on the M100).
         specific_force: (3,) IMU specific force [m/s^2], body FLU (``/dji_sdk/imu``
-            ``linear_acceleration``: +g on z at hover), for the thrust-effectiveness estimate
-            and the residual-trained observer: the mean of the samples since the last tick
-            (:meth:`add_specific_force`), stamped with the newest.
+            ``linear_acceleration``: +g on z at hover), for the thrust-effectiveness estimate.
         gps_health: int 0..5, ``/dji_sdk/gps_health``; below 3 the M100 cannot fly DJI's
             horizontal-velocity brake, so the failsafe holds a level attitude instead.
 
@@ -56,29 +54,6 @@ class Measurements:
     flight_status: Optional[Sample] = None
     gps_health: Optional[Sample] = None
     specific_force: Optional[Sample] = None
-    _force_sum: Optional[np.ndarray] = field(default=None, repr=False, compare=False)
-    _force_count: int = field(default=0, repr=False, compare=False)
-
-    def add_specific_force(self, value, stamp):
-        """Fold one IMU sample (3,) [m/s^2] FLU, stamped ``stamp`` [s], into specific_force.
-
-        Between two ticks the samples are averaged: the IMU (100 Hz) is faster than the control
-        rate, and its noise, not its bandwidth, limits what the observer learns from it
-        (docs/method.md, 'The residual-trained observer'). A non-finite sample makes the mean
-        non-finite until the tick takes it (the consumers reject it).
-        """
-        value = np.array(value, dtype=float).reshape(3)
-        if self._force_count == 0:
-            self._force_sum = value
-        else:
-            self._force_sum = self._force_sum + value
-        self._force_count += 1
-        self.specific_force = Sample(self._force_sum / self._force_count, stamp)
-
-    def take_specific_force(self):
-        """Return specific_force (or None) and start a new mean with the next sample."""
-        self._force_count = 0
-        return self.specific_force
 
 
 @dataclass

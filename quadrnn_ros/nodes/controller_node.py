@@ -249,7 +249,7 @@ class ControllerNode(Node):
 
     def _on_imu(self, msg):
         stamp = conversions.stamp_to_seconds(msg.header.stamp)
-        self.measurements.add_specific_force(
+        self.measurements.specific_force = Sample(
             conversions.vector3_to_array(msg.linear_acceleration), stamp)
         attitude = self.measurements.euler
         if attitude is None:

@@ -178,7 +178,7 @@ class _Telemetry:
                     euler = np.full(3, math.nan)
                 m.euler = Sample(euler, stamp)
             elif topic == 'imu':
-                m.add_specific_force(data['linear_acceleration'], stamp)
+                m.specific_force = Sample(np.array(data['linear_acceleration']), stamp)
                 attitude = m.euler
                 if attitude is not None:
                     roll, pitch = float(attitude.value[0]), float(attitude.value[1])

@@ -49,6 +49,7 @@ COINCIDENT = {
     ('35', 'cm'): 'interfaces: the first-order emulation; robustness: a computed offset',
     ('4.8', 'cm'): 'robustness: half of classical in one cell; safety: the NaN-burst test',
     ('6', 'cm'): 'method: a height error after 5 s; safety: test bounds and a GNSS sample',
+    ('7.1', 'cm'): 'method: one engagement-ramp seed; robustness: a grid B cell',
     ('8', 'cm'): 'baselines: the regulation study; safety: test bounds',
     ('8.0', 'cm'): 'method: engagement-ramp seeds; robustness: a prototype in cell 12',
 }

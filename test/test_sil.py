@@ -38,8 +38,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 #: Measured: the 40 s SIL lemniscate above, seeds 0-4, the largest over the seeds per axis [cm]:
 #: max error over the whole flight, after the first 5 s (the start: the engagement from the
 #: hover, the thrust estimate converging, the lemniscate ramping up), and RMS (make bench).
-MEASURED_5_SEEDS_CM = {'max': (8.5, 8.3, 8.5), 'max_after_5_s': (8.5, 8.3, 6.4),
-                       'rms': (3.4, 3.3, 3.2)}
+MEASURED_5_SEEDS_CM = {'max': (8.6, 8.3, 8.4), 'max_after_5_s': (8.6, 8.1, 6.5),
+                       'rms': (3.4, 3.2, 3.2)}
 #: The bounds: the measured worst times this margin.
 MARGIN = 1.2
 SETTLE_S = 5.0

@@ -148,17 +148,20 @@ def test_lockstep_sim_without_controller_runs_at_real_time_and_warns_once(probe_
         probe.spin(6.0)
         (wall0, sim0), (wall1, sim1) = probe.clock[first], probe.clock[-1]
         pace = (sim1 - sim0) / (wall1 - wall0)
-        paces = window_paces(probe.clock[first:])
+        idle_paces = window_paces(probe.clock[first:])
         assert pace <= 1.3, f'simulated time at {pace:.2f} x real time'
-        assert max(paces) >= 0.75, f'simulated time at {paces} x real time'
+        assert max(idle_paces) >= 0.75, f'simulated time at {idle_paces} x real time'
         # An answering controller (a brake setpoint stamped with each /clock): lockstep again,
-        # faster than real time here (in its best second of three).
+        # faster than real time (in its best second of three), and faster than the idle pace over
+        # the 6 s of the same run by a quarter: the answering probe sets the lockstep's pace (2 x
+        # real time on this machine when idle), and a starved machine slows it, not the idle one.
         probe.answer = True
         probe.spin(1.0)
         resumed = len(probe.clock)
         probe.spin(3.0)
         paces = window_paces(probe.clock[resumed:])
-        assert paces and max(paces) > 1.5, f'lockstep at {paces} x real time'
+        assert paces and max(paces) > max(1.0, 1.25 * pace), \
+            f'lockstep at {paces} x real time, idle at {pace:.2f}'
         stderr = stderr_of(sim)
     # Once per idle period, not once per chunk: one idle period here, or a few on a machine
     # that stalled the answering probe for longer than the timeout.

@@ -594,10 +594,7 @@ class Autopilot:
     def _measurements(self):
         """Return every channel's payload of the true state now."""
         x = self._x
-        t = self.tick * self.dt
-        d_p = d_a = (0.0, 0.0, 0.0)
-        if self.disturbance is not None:
-            d_p, d_a = self.disturbance.translational(t), self.disturbance.rotational(t)
+        d_p, d_a = self._disturbance_now()
         if self._kernel_params is not None and x.dtype == np.float64 and x.flags.c_contiguous:
             # The same arithmetic in C (QuadrotorModel._derivative's order): the same bits.
             accel = _KERNEL.derivative(self._kernel_params, self.model.mass, x, self._u,
@@ -621,6 +618,13 @@ class Autopilot:
         """
         return self.telemetry.pop(self.tick)
 
+    def _disturbance_now(self):
+        """Return the disturbance's (translational, rotational) parts at this tick (zeros)."""
+        if self.disturbance is None:
+            return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        t = self.tick * self.dt
+        return self.disturbance.translational(t), self.disturbance.rotational(t)
+
     def external_acceleration(self):
         """Return the acceleration (3,) [m/s^2] ENU the plant gives now besides thrust and gravity.
 
@@ -628,10 +632,7 @@ class Autopilot:
         disturbance force, per unit mass: what a perfect disturbance observer would know. A
         probe for the ROS-free loop (:func:`quadrnn_ros.tools.flight.fly`); no vehicle has it.
         """
-        t = self.tick * self.dt
-        d_p = d_a = (0.0, 0.0, 0.0)
-        if self.disturbance is not None:
-            d_p, d_a = self.disturbance.translational(t), self.disturbance.rotational(t)
+        d_p, d_a = self._disturbance_now()
         accel = self.model.derivative(self._x, (0.0, 0.0, 0.0, 0.0), 0.0, self._wind_now, d_p,
                                       d_a, self._speed_sum)[VEL]
         return np.asarray(accel, dtype=float) + np.array([0.0, 0.0, self.plant.gravity])

@@ -205,7 +205,7 @@ def designs(controllers=None):
         out[name] = controller_values({'model_error': MODEL_ERROR, **CONTROLLERS[base]},
                                       BASE_FILE)
         if name in PROBES:
-            out[name]['probe'] = 'true_force'
+            out[name]['probe'] = name
     return out
 
 
@@ -531,10 +531,12 @@ def main(argv=None):
     except ValueError as error:
         parser.error(f'--sim: {error}')
     controllers = [name.strip() for name in args.controllers.split(',') if name.strip()]
-    unknown = [name for name in controllers if name not in CONTROLLERS and name not in PROBES]
-    if unknown or not controllers:
-        parser.error(f'unknown controller(s) {unknown}; known: '
-                     f'{", ".join([*CONTROLLERS, *PROBES])}')
+    if not controllers:
+        parser.error('--controllers: no name given')
+    try:
+        _check_names(controllers)
+    except ValueError as error:
+        parser.error(str(error))
     if args.quick:
         cells = [cell for cell in quick_cells() if args.grid in ('all', cell['grid'])]
     else:

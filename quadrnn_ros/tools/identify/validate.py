@@ -103,7 +103,7 @@ def validate_log(path, work, progress):
         rows.append(row)
         series[name] = fitted['series']
     lag = replay.lag_estimate(result['_log'], grid)
-    short = _short_delay_fits(path)
+    short = _short_delay_fits(result['_log'])
     summary = {
         'log': stem, 'duration_s': result['duration_s'], 'airborne_s': result['airborne_s'],
         'command_limit_deg': math.degrees(limit) if limit is not None else None,
@@ -116,14 +116,18 @@ def validate_log(path, work, progress):
     return summary, (result, series)
 
 
-def _short_delay_fits(path):
-    """Return {axis: first-order fit} with the delay searched only up to :data:`NOTES_DELAY`."""
-    from quadrnn_ros.tools.identify import identify_file
-    from quadrnn_ros.tools.identify.analysis import Options
-    axes = identify_file(path, options=Options(max_delay=NOTES_DELAY))['axes']
+def _short_delay_fits(log):
+    """Return {axis: first-order fit} of ``log`` with the delay searched up to NOTES_DELAY."""
+    from quadrnn_ros.tools.identify.analysis import identify, Options
+    axes = identify(log, Options(max_delay=NOTES_DELAY))['axes']
     return {name: {'time_constant': axes[name]['first_order']['params']['time_constant'],
                    'fit_percent': axes[name]['first_order']['fit_percent']}
             for name in ('roll', 'pitch') if axes[name].get('identified')}
+
+
+def _in_band(seconds):
+    """Return whether a time constant [s] is in :data:`TIME_CONSTANT_BAND`."""
+    return TIME_CONSTANT_BAND[0] <= seconds <= TIME_CONSTANT_BAND[1]
 
 
 def _consistent(summary):
@@ -147,8 +151,7 @@ def acceptance(logs):
             checks.append({
                 'log': item['log'], 'axis': name, 'time_constant': t, 'mean_lag': lag,
                 'fit_percent': first['fit_percent'], 'short_delay': short,
-                'time_constant_in_band': TIME_CONSTANT_BAND[0] <= t <= TIME_CONSTANT_BAND[1],
-                'mean_lag_in_band': TIME_CONSTANT_BAND[0] <= lag <= TIME_CONSTANT_BAND[1],
+                'time_constant_in_band': _in_band(t), 'mean_lag_in_band': _in_band(lag),
                 'fit_ok': first['fit_percent'] > MIN_FIT})
     return checks
 
@@ -410,7 +413,7 @@ def _acceptance_lines(checks):
         short = c.get('short_delay')
         if short:
             t, fit = short['time_constant'], short['fit_percent']
-            band = TIME_CONSTANT_BAND[0] <= t <= TIME_CONSTANT_BAND[1]
+            band = _in_band(t)
             lines[-1] += (f' With the delay searched only up to {fmt(_ms(NOTES_DELAY))} ms '
                           f"(the data's own notes): T {fmt(t)} s "
                           f'({"in" if band else "NOT in"} the band), fit {fmt(fit)} % '

@@ -106,15 +106,16 @@ def measure_matrix(config, progress):
             stored = json.load(stream)
         if _matrix_is_current(stored, robustness):
             result = stored
-            source = (f'reused: `{MATRIX_JSON}` (its 84 cells, {len(robustness.CONTROLLERS)} '
-                      "controllers and their parameters are today's; `python -m quadrnn_ros "
-                      f'robustness --jobs 2 --json {MATRIX_JSON}` regenerates it, or bench with '
-                      'matrix_reuse off)')
+            source = (f"reused: `{MATRIX_JSON}` (its {len(stored['cells'])} cells, "
+                      f'{len(robustness.CONTROLLERS)} controllers and their parameters are '
+                      "today's; `python -m quadrnn_ros robustness --jobs 2 --json "
+                      f'{MATRIX_JSON}` regenerates it, or bench with matrix_reuse off)')
     if result is None:
-        progress('matrix: flying the full matrix (84 cells x every controller)')
-        result = robustness.execute(robustness.grid_a() + robustness.grid_b(),
-                                    jobs=os.cpu_count() or 1, seed=config.seed)
+        cells = robustness.grid_a() + robustness.grid_b()
+        progress(f'matrix: flying the full matrix ({len(cells)} cells x every controller)')
+        result = robustness.execute(cells, jobs=os.cpu_count() or 1, seed=config.seed)
         source = 'flown here: the full matrix (`robustness.execute`, grid A and grid B)'
+        _keep(result, path, robustness)
     summary = matrix_summary(result)
     what = ('The robustness matrix (`quadrnn_ros.tools.robustness`, docs/robustness.md): each '
             'controller of `robustness.CONTROLLERS` over a family of realistic plants '
@@ -122,6 +123,15 @@ def measure_matrix(config, progress):
             'trajectories (grid B), each in 0, 2.85 and 5 m/s of wind; max error per cell = '
             'the largest axis of the max error after the 5 s start. Source: ' + source + '.')
     return {'what': what, 'source': source, 'matrix_wall_s': result.get('wall_s'), **summary}
+
+
+def _keep(result, path, robustness):
+    """Write a flown full matrix to ``path`` and its table beside it (``.txt``), as the CLI."""
+    with open(path, 'w', encoding='utf-8') as stream:
+        json.dump(json_safe(result), stream, indent=1)
+        stream.write('\n')
+    with open(os.path.splitext(path)[0] + '.txt', 'w', encoding='utf-8') as stream:
+        stream.write(robustness.table(result) + '\n')
 
 
 def draw_matrix_figures(matrix, figures_dir, report_dir, progress):

@@ -172,7 +172,11 @@ def test_the_scale_multiplies_gamma_in_the_update_laws():
 def _fly(natural_frequency, delay, reference):
     from quadrnn_ros.plant import presets
     from quadrnn_ros.tools import flight
+    from quadrnn_ros.tools.robustness import GRID_A_SHAPE
+    damping, gain = GRID_A_SHAPE        # the matrix's loop family, whatever the preset's
     sim = presets.realistic_params({'attitude.natural_frequency': [natural_frequency] * 2 + [4.0],
+                                    'attitude.damping': [damping, damping, 1.0],
+                                    'attitude.gain': [gain, gain, 1.0],
                                     'attitude.delay': delay, 'physics_rate_hz': 500.0})
     record = flight.fly(sim=sim, duration=20.0, seed=2, controller_file='controller_m100.yaml',
                         controller={'model_error': -0.2,

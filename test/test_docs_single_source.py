@@ -28,7 +28,8 @@ DESIGN_CONSTANTS = {
     ('10', 'cm'),  # the headline's target, max error per axis
     ('1', 'cm'),  # "better / worse by more than 1 cm", the comparison's threshold
     ('2.85', 'm/s'),  # the paper's section VI wind, the studies' condition
-    ('7.07', 'rad/s'),  # the realistic preset's attitude loop (ETH's identification)
+    ('7.07', 'rad/s'),  # ETH's identified attitude loop, grid A's M100 cells
+    ('11.5', 'rad/s'),  # the realistic preset's attitude loop (identified on the real logs)
     ('0.1', 's'), ('0.15', 's'), ('0.2', 's'), ('0.25', 's'), ('0.3', 's'), ('0.4', 's'),
     ('0.5', 's'), ('0.6', 's'), ('1.5', 's'), ('2.5', 's'), ('0.03', 's'),  # parameters
     ('0.2', 'm/s'), ('0.5', 'm/s'), ('0.1', 'rad/s'),  # parameters
@@ -41,14 +42,10 @@ SHARED_VALUES = 5
 COINCIDENT = {
     ('0.27', 's'): 'method: the learnt lead on y; safety: a stuck sensor braked after',
     ('1', 'mm'): 'interfaces: ROS-free loop against the SIL; method: margins of single cells',
-    ('1.3', 'cm'): 'robustness: cost of softer gains; safety: the payload test height error',
-    ('12', 'cm'): 'baselines: the sinusoid left by pid; safety: a test bound',
     ('2', 'mm'): 'method: acceptance margins; safety: the ideal-plant tracking of a test',
     ('2.8', 'cm'): 'deployment: an RMS of the bridge tests; method: a swing of the lead',
-    ('25.6', 'cm'): 'interfaces: gain 0 of the prediction; safety: the NaN-burst test',
     ('35', 'cm'): 'interfaces: the first-order emulation; robustness: a computed offset',
-    ('4.8', 'cm'): 'robustness: half of classical in one cell; safety: the NaN-burst test',
-    ('6', 'cm'): 'method: a height error after 5 s; safety: test bounds and a GNSS sample',
+    ('5.0', 'cm'): 'robustness: integral action in one exact cell; safety: the blackout test',
     ('7.1', 'cm'): 'method: one engagement-ramp seed; robustness: a grid B cell',
     ('8', 'cm'): 'baselines: the regulation study; safety: test bounds',
     ('8.0', 'cm'): 'method: engagement-ramp seeds; robustness: a prototype in cell 12',

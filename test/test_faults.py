@@ -104,18 +104,18 @@ def assert_setpoints_safe(flight):
 LOSSY = {'telemetry.drop_probability': 0.3, 'telemetry.latency': 0.05}
 
 
-def test_telemetry_drops_and_latency_keep_the_lemniscate_within_14_cm():
+def test_telemetry_drops_and_latency_keep_the_lemniscate_within_13_cm():
     # 30 % of every telemetry topic dropped and 50 ms latency (instead of the plant's 30 ms).
     # The controller is set up for such a link as docs/interfaces.md prescribes: told the 50 ms
     # (dji_sdk's stamps do not show it) and given a 200 ms state timeout (10 periods; the
     # default is 3).
     flight = fly(LOSSY, {'measurement_delay': 0.05, 'state_timeout': 0.2}, duration=12.0)
     assert_setpoints_safe(flight)
-    # Measured after the start (from 4 s): 5.7, 8.4, 3.7 cm (the flight without a fault: 4.7,
-    # 2.6, 2.6 cm); over the whole flight 5.7, 8.4, 7.9 cm.
+    # Measured after the start (from 4 s): 7.0, 8.5, 3.5 cm (the flight without a fault: 5.6,
+    # 3.8, 2.6 cm); over the whole flight 7.5, 8.5, 8.4 cm.
     worst = window_max(flight, 4.0)
-    assert (worst <= 0.14).all(), f'max error {np.round(100 * worst, 1)} cm'
-    assert (errors(flight).max(axis=0) <= 0.14).all()
+    assert (worst <= 0.13).all(), f'max error {np.round(100 * worst, 1)} cm'
+    assert (errors(flight).max(axis=0) <= 0.13).all()
     assert flight.metrics['failsafe_activations'] == 0
 
 
@@ -126,19 +126,19 @@ def test_lossy_telemetry_with_the_default_state_timeout_brakes_often_but_safely(
     assert_setpoints_safe(flight)
     assert flight.metrics['failsafe_activations'] >= 20   # measured: 25
     # The flight oscillates between brakes; after each one the tilt command slews back at
-    # tilt_slew_rate (bumpless engagement). Measured from 4 s: 7.6, 13.2, 2.8 cm (1.6 times the
+    # tilt_slew_rate (bumpless engagement). Measured from 4 s: 7.5, 13.9, 5.9 cm (1.6 times the
     # flight with the 200 ms timeout).
-    assert (window_max(flight, 4.0) < 0.23).all()
+    assert (window_max(flight, 4.0) < 0.21).all()
 
 
 def test_an_instant_tilt_reengagement_does_not_narrow_the_lossy_swings():
     # The same lossy flight with a tilt slew fast enough to never act. On the ideal plant the
     # slew widened the swings; behind the realistic plant's lagging attitude loop it changes
-    # nothing measurable: from 4 s 7.5, 13.2, 2.8 cm (with the slew 7.6, 13.2, 2.8 cm).
+    # nothing measurable: from 4 s 7.5, 13.9, 5.9 cm (with the slew the same).
     flight = fly(LOSSY, {'measurement_delay': 0.05, 'expert.tilt_slew_rate': 100.0},
                  duration=12.0)
     assert_setpoints_safe(flight)
-    assert (window_max(flight, 4.0) < 0.23).all()
+    assert (window_max(flight, 4.0) < 0.21).all()
 
 
 # -- NaN bursts -----------------------------------------------------------------------------------
@@ -155,19 +155,13 @@ def test_nan_burst_brakes_never_publishes_nan_and_the_flight_resumes(topic):
     assert brakes[-1] <= FAULT_TIME + LATENCY + burst + PERIOD + 1e-6
     assert len(brakes) >= round(burst / PERIOD) - 1
     assert flight.metrics['failsafe_activations'] == 1
-    # Measured from the burst: 25.6, 5.4, 4.1 cm (the brake stops the vehicle while the
-    # reference moves on; without a fault 4.7, 2.6, 2.6 cm).
-    assert (window_max(flight, FAULT_TIME) < 0.42).all()
+    # Measured from the burst: 22.9, 6.5, 4.7 cm (the brake stops the vehicle while the
+    # reference moves on; without a fault 5.6, 3.8, 2.6 cm).
+    assert (window_max(flight, FAULT_TIME) < 0.35).all()
     # Resumed tracking; the tilt command slews from the braking attitude at tilt_slew_rate
     # (bumpless), so the error left by the brake closes more slowly than with a tilt step.
-    # Measured from 1.5 s after the burst: 11.7, 3.5, 1.2 cm. The law closes its own error
-    # (against the ramped reference) without overshoot, at the position loop's 1 s; this
-    # seed's GNSS sample is 6 cm behind then, so the true error lags by as much (the design
-    # without the phase lead overshot its reference by 6 cm and read 4.8 cm here). Over 8
-    # seeds of the ROS-free loop: 4.0-11.7 cm (without the phase lead 4.9-8.6 cm, without the
-    # lead on the reference jerk 4.1-12.0 cm), and from the burst 13.1-25.6 cm (16.1-27.6 and
-    # 12.6-24.5 cm).
-    assert (window_max(flight, FAULT_TIME + burst + 1.5) < 0.18).all()
+    # Measured from 1.5 s after the burst: 9.8, 5.5, 1.6 cm.
+    assert (window_max(flight, FAULT_TIME + burst + 1.5) < 0.15).all()
 
 
 def test_nan_burst_on_the_rates_needs_no_brake():
@@ -177,17 +171,20 @@ def test_nan_burst_on_the_rates_needs_no_brake():
                   'faults.nan.duration': 0.3})
     assert_setpoints_safe(flight)
     assert len(brake_stamps(flight)) == 0
-    # Measured from the burst: 4.7, 2.6, 2.6 cm (without a fault the same).
+    # Measured from the burst: 5.2, 5.0, 2.6 cm (without a fault 5.6, 3.8, 2.6 cm).
     assert (window_max(flight, FAULT_TIME) < 0.08).all()
 
 
 # -- stuck sensor ---------------------------------------------------------------------------------
-# bound, recovered: measured from the freeze 14.1 / 18.4 / 96.9 cm (x, the worst axis) and
-# 2.5 s after it 5.0 / 4.7 / 5.3 cm (the 1.5 s freeze: the last instant of the flight only;
-# with the residual design's integrator, which holds through the brake, 17.9 cm there).
+# bound, recovered: measured from the freeze 8.6 / 16.0 / 86.9 / 16.0 cm (x, the worst axis)
+# and 2.5 s after it 5.0 / 6.9 / 17.1 / 7.1 cm (the 1.5 s freeze: the last instant of the
+# flight only).
+# A stuck attitude is evidence once the Euler rates exceed frozen_rate (0.1 rad/s): on the
+# lemniscate behind the identified attitude loop they do most of the time (median pitch rate
+# 0.12 rad/s), so it is braked like the others although the law uses only its yaw.
 @pytest.mark.parametrize('topic, stuck, bound, recovered', [
-    ('local_position', 0.5, 0.28, 0.07), ('velocity', 0.5, 0.30, 0.07),
-    ('local_position', 1.5, 1.47, 0.27)])
+    ('local_position', 0.5, 0.13, 0.08), ('velocity', 0.5, 0.25, 0.11),
+    ('local_position', 1.5, 1.31, 0.26), ('attitude', 0.5, 0.25, 0.11)])
 def test_stuck_sensor_is_detected_and_braked_until_it_moves_again(topic, stuck, bound,
                                                                   recovered):
     # A sensor that repeats its last value with fresh stamps passes the age checks; the
@@ -201,37 +198,27 @@ def test_stuck_sensor_is_detected_and_braked_until_it_moves_again(topic, stuck, 
     assert_setpoints_safe(flight)
     brakes = brake_stamps(flight) - FAULT_TIME - LATENCY   # from when the controller sees it
     assert len(brakes) > 0
-    assert 0.25 - 1e-6 <= brakes.min() <= 0.25 + 2 * PERIOD + 1e-6   # measured: 0.27
+    # Measured: 0.27 (attitude 0.25).
+    assert 0.25 - 1e-6 <= brakes.min() <= 0.25 + 2 * PERIOD + 1e-6
     assert brakes.max() <= stuck + PERIOD + 1e-6    # flies again once the value moves
     assert len(brakes) >= 0.5 * round((stuck - 0.25) / PERIOD)   # braked most of the time
     gaps = np.diff(np.concatenate([brakes, [stuck]]))
     assert gaps.max() <= 0.5 + 1e-6   # never flies on the frozen value for long
-    # Before the freeze: the start transient, measured 5.1, 3.8, 7.1 cm.
+    # Before the freeze: the start transient, measured 6.1, 3.3, 7.9 cm.
     assert (window_max(flight, 0.0, FAULT_TIME) < 0.12).all()
     assert (window_max(flight, FAULT_TIME) < bound).all()
     assert (window_max(flight, FAULT_TIME + stuck + 2.5) < recovered).all()
-
-
-def test_attitude_stuck_during_slow_turns_is_not_braked_and_changes_nothing():
-    # On the lemniscate the Euler rates stay below frozen_rate (0.1 rad/s), so a repeated
-    # attitude is not evidence of a stuck sensor; the position law only uses the yaw from it.
-    flight = fly({'faults.freeze.topic': 'attitude', 'faults.freeze.start': FAULT_TIME,
-                  'faults.freeze.duration': 0.5})
-    assert_setpoints_safe(flight)
-    assert len(brake_stamps(flight)) == 0
-    # Measured from the freeze: 4.7, 2.6, 2.6 cm, the flight without a fault.
-    assert (window_max(flight, FAULT_TIME) < 0.08).all()
 
 
 # -- environment and airframe faults --------------------------------------------------------------
 def test_gust_step_error_bounded_and_recovers():
     flight = fly({'faults.gust.start': FAULT_TIME, 'faults.gust.velocity': [5.0, -3.0, 1.0]})
     assert_setpoints_safe(flight)
-    # Measured from the gust: 29.7, 26.6, 3.0 cm; from 2 s after it 29.0, 25.7, 1.2 cm. The
+    # Measured from the gust: 15.7, 11.4, 4.8 cm; from 2 s after it 10.8, 6.6, 1.0 cm. The
     # validated design adapts slowly (eta_delta 0.3: time-scale separation behind the lagging
     # attitude loop), so a 5.9 m/s step takes seconds to absorb (docs/safety.md).
-    assert (window_max(flight, FAULT_TIME) < 0.61).all()
-    assert (window_max(flight, FAULT_TIME + 2.0) < 0.32).all()
+    assert (window_max(flight, FAULT_TIME) < 0.24).all()
+    assert (window_max(flight, FAULT_TIME + 2.0) < 0.17).all()
 
 
 def test_motor_thrust_loss_error_bounded():
@@ -240,20 +227,18 @@ def test_motor_thrust_loss_error_bounded():
     flight = fly({'faults.motor.index': 1, 'faults.motor.start': FAULT_TIME,
                   'faults.motor.fraction': 0.2})
     assert_setpoints_safe(flight)
-    # Measured from the fault: 4.7, 2.6, 2.5 cm (without a fault the same); from 2 s after it
-    # 4.7, 2.6, 1.3 cm.
-    assert (window_max(flight, FAULT_TIME) < 0.08).all()
-    assert (window_max(flight, FAULT_TIME + 2.0) < 0.08).all()
+    # Measured from the fault: 5.5, 3.8, 2.6 cm (without a fault 5.6, 3.8, 2.6 cm); from 2 s
+    # after it 5.5, 3.8, 1.2 cm.
+    assert (window_max(flight, FAULT_TIME) < 0.09).all()
+    assert (window_max(flight, FAULT_TIME + 2.0) < 0.09).all()
 
 
 def test_payload_step_rnn_adapts_where_the_classical_law_does_not():
     payload = {'faults.payload.start': FAULT_TIME, 'faults.payload.mass': 0.2 * 2.355}  # +20 %
     rnn = fly(payload)
     assert_setpoints_safe(rnn)
-    # Measured from the step: 6.4, 5.5, 2.7 cm (the error-trained observer: 3.8, 3.1, 2.5 cm;
-    # the residual observer takes part of the step's vertical residual for a horizontal one
-    # through the tilt until the thrust estimate has read it, docs/method.md); bound 1.5 x.
-    assert (window_max(rnn, FAULT_TIME) < 0.097).all()
+    # Measured from the step: 5.8, 4.0, 2.6 cm; bound 1.5 x.
+    assert (window_max(rnn, FAULT_TIME) < 0.09).all()
     late_rnn = window_max(rnn, DURATION - 2.0)
     assert late_rnn[2] < 0.03  # adapted: the height error is back to centimetres
     # The paper's classical law (without the supervisor's thrust estimate, which would learn
@@ -262,7 +247,7 @@ def test_payload_step_rnn_adapts_where_the_classical_law_does_not():
                               'expert.thrust_estimate_time_constant': 0.0})
     late_classical = window_max(classical, DURATION - 2.0)
     # Without the observer the extra 0.47 kg (and the 20 % model error and the weak thrust map)
-    # leave a height offset: measured 90.9 cm, 68 times rnn's (1.33 cm).
+    # leave a height offset: measured 90.7 cm, 47 times rnn's (1.92 cm).
     assert late_classical[2] > 10.0 * late_rnn[2]
 
 
@@ -282,9 +267,9 @@ def test_state_stopped_for_100_ms_brakes_within_3_periods_and_resumes():
     assert resumed[0] - end <= 1.0
     assert (flags[stamps >= resumed[0]] == dji.DEFAULT_FLAG).all()  # and keeps flying
     assert flight.metrics['failsafe_activations'] == 1
-    # Measured from the stop: 6.7, 2.0, 1.0 cm; from 1 s after it 6.5, 1.5, 0.7 cm.
-    assert (window_max(flight, start) < 0.12).all()
-    assert (window_max(flight, end + 1.0) < 0.12).all()
+    # Measured from the stop: 5.0, 3.9, 1.0 cm; from 1 s after it 5.0, 3.9, 0.6 cm.
+    assert (window_max(flight, start) < 0.08).all()
+    assert (window_max(flight, end + 1.0) < 0.08).all()
 
 
 # -- invalid parameters on the way into a run ----------------------------------------------------

@@ -3,7 +3,7 @@
 * 100 Hz enable/disable plus reset_observer through the controller's real services for 10 s
   in the section VI wind with the -20 % model error, on the SIL's realistic plant: the rate
   limits refuse almost all of it and a reset keeps the learned hover thrust, so the hover height
-  stays within 8 cm of the reference (it used to walk down to the ground) and the lemniscate
+  stays within 4 cm of the reference (it used to walk down to the ground) and the lemniscate
   does not descend.
 * The validated region and the thrust envelope of :mod:`quadrnn_ros.control.envelope`.
 """
@@ -74,24 +74,25 @@ def churn_flight(trajectory):
 @pytest.mark.ros
 @pytest.mark.slow
 def test_enable_and_reset_churn_at_100_hz_keeps_the_hover_height():
-    # Measured (seed 0): horizontal 16.8 cm (each accepted disable brakes in the wind), height
-    # 6.0 cm; bounds 1.5 times that (which calls get through depends on the service timing).
+    # Measured (seed 0): horizontal 17.4 cm (each accepted disable brakes in the wind), height
+    # 2.3 cm; bounds 1.5 times that (which calls get through depends on the service timing).
     error, _ = churn_flight({'shape': 'hover', 'position': [0.0, 0.0, 2.0]})
-    assert np.abs(error[:, :2]).max() <= 0.26
-    assert np.abs(error[:, 2]).max() <= 0.09
+    assert np.abs(error[:, :2]).max() <= 0.27
+    assert np.abs(error[:, 2]).max() <= 0.04
 
 
 @pytest.mark.ros
 @pytest.mark.slow
 def test_enable_and_reset_churn_on_the_lemniscate_never_walks_the_vehicle_down():
-    # Measured (seed 0): horizontal 66.8 cm (braked while the reference moves on), height
-    # 6.4 cm (the residual design: 12.7 cm), mean height error 0.7 cm (the residual design:
-    # 3.6 cm, above the path: each reset's vertical trim and the relearnt Delta_hat overlap),
-    # lowest 1.94 m; bounds 1.5 times the errors.
+    # Measured (seed 0): horizontal 121.0 cm (braked while the reference moves on: each 0.5 s
+    # enabled window starts behind the reference, and behind the attitude loop's 100 ms of delay
+    # it catches up less, 0.35 m/s on average against 0.42 m/s behind ETH's faster-acting
+    # loop), height 16.1 cm, mean height error +7.6 cm (above the path: the enabled windows
+    # climb, the reset churn alone does not), lowest 1.99 m; bounds 1.5 times the errors.
     error, height = churn_flight({'shape': 'lemniscate'})
-    assert np.abs(error[:, :2]).max() <= 1.01
-    assert np.abs(error[:, 2]).max() <= 0.19
-    assert abs(np.mean(error[:, 2])) < 0.055
+    assert np.abs(error[:, :2]).max() <= 1.82
+    assert np.abs(error[:, 2]).max() <= 0.25
+    assert abs(np.mean(error[:, 2])) < 0.115
     assert height.min() > 1.9
 
 

@@ -6,13 +6,12 @@ attitude noise, a 10 % weak thrust map) with the controller of config/controller
 design the robustness matrix validates), its model 20 % light.
 
 * One process, one executor, lockstep, 40 s of the paper's lemniscate in the section VI wind
-  (2.85 m/s towards the south-west, light turbulence). The product's target, max error <= 10 cm
-  per axis over the whole flight (max over 5 seeds), is NOT met on this plant: the bounds below
-  are what was measured (:data:`MEASURED_5_SEEDS_CM`) times a margin, so that they catch a
-  regression, not the target. The 5-seed flight is the ``long`` test (``make bench``); the
-  suite flies seed 0. The real-time factor target (>= 3, measured by ``python -m quadrnn_ros
-  sil``) is asserted here only as >= 1.5, because the test suite may share the two cores with
-  other tests.
+  (2.85 m/s towards the south-west, light turbulence). The product's target is max error
+  <= 10 cm per axis over the whole flight (max over 5 seeds); the bounds below are what was
+  measured (:data:`MEASURED_5_SEEDS_CM`) times a margin, so that they catch a regression. The
+  5-seed flight is the ``long`` test (``make bench``); the suite flies seed 0. The real-time
+  factor target (>= 3, measured by ``python -m quadrnn_ros sil``) is asserted here only as
+  >= 1.5, because the test suite may share the two cores with other tests.
 * The same flight twice gives the same numbers to the bit (lockstep, one executor that runs
   the callbacks in rclpy's order whatever the machine's load).
 * Sim in a subprocess (``python -m quadrnn_ros sim`` with the same plant files), controller and
@@ -38,8 +37,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 #: Measured: the 40 s SIL lemniscate above, seeds 0-4, the largest over the seeds per axis [cm]:
 #: max error over the whole flight, after the first 5 s (the start: the engagement from the
 #: hover, the thrust estimate converging, the lemniscate ramping up), and RMS (make bench).
-MEASURED_5_SEEDS_CM = {'max': (8.6, 8.3, 8.4), 'max_after_5_s': (8.6, 8.1, 6.5),
-                       'rms': (3.4, 3.2, 3.2)}
+MEASURED_5_SEEDS_CM = {'max': (8.8, 8.9, 8.3), 'max_after_5_s': (8.8, 8.9, 6.4),
+                       'rms': (3.4, 3.3, 3.1)}
 #: The bounds: the measured worst times this margin.
 MARGIN = 1.2
 SETTLE_S = 5.0
@@ -149,11 +148,10 @@ def test_bring_up_from_the_ground_takes_off_flies_and_lands_through_the_services
     assert flight.time[-1] == pytest.approx(bring['flight_end_s'], abs=0.03)
     # Realistic plant: the flight phase starts where /trajectory/start has joined the path, at
     # its start point, so it holds the path's speed ramp from rest. Measured: these 6 s
-    # 9.0 / 9.2 / 2.9 cm; the demo's 40 s flight phase, seed 0, 9.0 / 9.2 / 5.8 cm (before the
-    # start command, scored from the engagement onto the moving path: 7.5 / 4.9 / 6.4 cm, 5 seeds
-    # 8.3 / 7.5 / 6.6 cm); bound 1.2 x the worst of these per axis.
+    # 4.3 / 3.8 / 3.2 cm; the demo's 40 s flight phase, seed 0, 6.3 / 5.2 / 5.7 cm; bound 1.2 x
+    # the worst of these per axis.
     assert not metrics['diverged']
-    assert np.all(np.array(metrics['max_error_m']) <= 1.2 * np.array([0.090, 0.092, 0.066]))
+    assert np.all(np.array(metrics['max_error_m']) <= 1.2 * np.array([0.063, 0.052, 0.057]))
     assert metrics['failsafe_activations'] == 0 and metrics['setpoints_rejected'] == 0
     assert metrics['lockstep_timeouts'] == 0
     # The flight phase starts on the reference (2 m up), not on the take-off height.
@@ -171,9 +169,9 @@ def test_a_controller_that_does_not_answer_does_not_stall_the_run():
     assert metrics['setpoints_received'] == 0 and metrics['lockstep_timeouts'] == 0
     assert metrics['unanswered_chunks'] == pytest.approx(99, abs=1)
     assert metrics['autopilot_timeout_brakes'] == 0  # it never had a setpoint to time out
-    # Braking and holding in the wind behind the realistic plant's lagging attitude loop:
-    # measured 26.5, 23.4, 1.1 cm over the 2 s; bound 1.2 times the worst axis.
-    assert max(metrics['max_error_m']) < 0.32
+    # Braking and holding in the wind behind the realistic plant's attitude loop: measured
+    # 2.6, 1.0, 0.2 cm over the 2 s; bound 1.2 times the worst axis.
+    assert max(metrics['max_error_m']) < 0.032
 
 
 def test_sim_in_another_process_still_closes_the_loop(ros_context):
@@ -221,10 +219,10 @@ def test_sim_in_another_process_still_closes_the_loop(ros_context):
     assert len(flight.time) >= 0.9 * duration / 0.02
     error = flight.position - flight.ref_position
     assert np.all(np.isfinite(error))
-    # Measured over these 10 s (the start of the one-process flight): max 6.4, 4.8, 6.9 cm, RMS
-    # 3.1, 2.1, 2.8 cm; bounds twice the worst axis (across processes the order of the ticks'
+    # Measured over these 10 s (the start of the one-process flight): max 7.1, 8.0, 7.5 cm, RMS
+    # 3.4, 3.0, 2.7 cm; bounds twice the worst axis (across processes the order of the ticks'
     # inputs is the middleware's, so two runs differ more than in one process).
-    assert np.abs(error).max(axis=0).max() <= 0.14
+    assert np.abs(error).max(axis=0).max() <= 0.16
     assert np.sqrt(np.mean(error ** 2, axis=0)).max() <= 0.07
     assert len(flight.setpoints) >= 0.9 * duration / 0.02
     assert np.all(flight.setpoints[:, 4] == 0x22)

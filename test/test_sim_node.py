@@ -368,7 +368,8 @@ def test_the_realistic_preset_is_accepted_as_node_parameters(ros_context):
     assert config.attitude_gain == tuple(presets.REALISTIC_M100['attitude.gain'])
     assert config.motor_time_constant == 0.03
     assert config.channel('local_position').noise_correlation_time == 1.5
-    assert list(sim.get_parameter('attitude.natural_frequency').value) == [7.07, 7.07, 4.0]
+    assert (list(sim.get_parameter('attitude.natural_frequency').value)
+            == presets.REALISTIC_M100['attitude.natural_frequency'])
     # Drag may change while running (it is environment); the inner loop and motors may not.
     results = sim.set_parameters([Parameter('drag.rotor_coefficient', value=1.0e-4)])
     assert results[0].successful and sim.autopilot.model.rotor_drag == 1.0e-4

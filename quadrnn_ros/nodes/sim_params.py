@@ -14,8 +14,9 @@ from quadrnn_ros.plant.presets import DEFAULT_PLANT, PLANTS
 NODE_PARAMETERS = (
     Spec('plant', DEFAULT_PLANT,
          "the vehicle's defaults: 'realistic' (a real M100 outdoors, "
-         'quadrnn_ros/plant/presets.py REALISTIC_M100: second-order attitude loop with '
-         '20 ms delay, motor lag, rotor and quadratic drag, 30 ms telemetry latency, '
+         'quadrnn_ros/plant/presets.py REALISTIC_M100: the second-order attitude loop '
+         'identified on real M100 logs with 70 ms delay, motor lag, rotor and quadratic drag, '
+         '30 ms telemetry latency, '
          "sensor noise, a 10 % weak thrust map) or 'ideal' (the paper's attitude law as "
          'the inner loop, perfect sensors, no lag or drag, the exact thrust map); every '
          "setting given explicitly overrides the plant's value", read_only=True),

@@ -17,18 +17,19 @@ _CONTROLLER_THRUST_SLOPE = 0.7389
 
 #: A real M100 outdoors (flat sim-parameter overrides; everything else keeps its default).
 REALISTIC_M100 = {
-    # Inner attitude loop: second-order per Euler angle as identified on an M100 by ETH Zurich
-    # (their mav_dji_ros_interface): roll/pitch wn 7.07 rad/s, damping 1.0, yaw wn 4.0 rad/s.
+    # Inner attitude loop: second order per Euler angle, roll and pitch as identified on the
+    # real M100 logs flown unscaled (`make validate`, docs/results.md: exp03 and exp04, wn
+    # 10.7-11.9 rad/s, damping 0.79-0.88, gain 0.95-0.99, 94-100 ms from command to IMU, fit
+    # 90.6-97 %); yaw wn 4.0 rad/s as ETH Zurich identified it (mav_dji_ros_interface).
     'attitude_emulation': 'second_order',
-    'attitude.natural_frequency': [7.07, 7.07, 4.0],
-    'attitude.damping': [1.0, 1.0, 1.0],
-    # Steady-state gain: the same identification measured ~1.1 on roll and pitch; we use the
-    # measured 1.1 (a real M100 tilts 10 % more than commanded, and a controller that only
-    # works with 1.0 would not work on it). Yaw: 1.0 (an angle command must be reached).
-    'attitude.gain': [1.1, 1.1, 1.0],
-    # Command transport delay before the inner loop (serial link + onboard scheduling): our
-    # guess, 20 ms.
-    'attitude.delay': 0.02,
+    'attitude.natural_frequency': [11.5, 11.5, 4.0],
+    'attitude.damping': [0.84, 0.84, 1.0],
+    # Steady-state gain: the logs' 0.97 on roll and pitch (ETH measured ~1.1 on their M100:
+    # the matrix flies both). Yaw: 1.0 (an angle command must be reached).
+    'attitude.gain': [0.97, 0.97, 1.0],
+    # Command transport delay before the inner loop: the logs' 100 ms from command to IMU,
+    # less the telemetry latency below (30 ms), so 70 ms.
+    'attitude.delay': 0.07,
     # Rotor speed lag of 13-inch props on the M100's E-series ESCs: our guess, 30 ms (the
     # usual range for 2-3 kg multirotors is 20-50 ms).
     'motor.time_constant': 0.03,

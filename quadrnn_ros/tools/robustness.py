@@ -104,6 +104,9 @@ WINDS = (0.0, 2.85, 5.0)
 #: gain 1.1) with 40 ms of delay and the preset's 30 ms motor lag: grid A's last cells, in every
 #: wind. (natural frequency, delay, motor time constant, damping, gain)
 ETH_M100 = (7.07, 0.04, 0.03, 1.0, 1.1)
+#: Grid A's loop shape in every cell (damping, gain): ETH's, so the family does not move with
+#: the preset (grid B flies the preset's identified loop).
+GRID_A_SHAPE = (1.0, 1.1)
 #: name -> trajectory-node parameters over config/trajectory.yaml (the 20 s lemniscate).
 TRAJECTORIES = {
     'lemniscate_20s': {},
@@ -127,8 +130,10 @@ def grid_a():
     """Return the settings of grid A's cells (see the module docstring)."""
     product = itertools.product(NATURAL_FREQUENCIES, DELAYS, MOTOR_TIME_CONSTANTS, ROTOR_DRAG,
                                 WINDS)
+    damping, gain = GRID_A_SHAPE
     cells = [{'grid': 'A', 'trajectory': 'lemniscate_20s', 'natural_frequency': wn,
-              'delay': delay, 'motor_time_constant': motor, 'rotor_drag': drag, 'wind': wind}
+              'delay': delay, 'motor_time_constant': motor, 'rotor_drag': drag, 'wind': wind,
+              'damping': damping, 'gain': gain}
              for wn, delay, motor, drag, wind in product]
     wn, delay, motor, damping, gain = ETH_M100
     cells += [{'grid': 'A', 'trajectory': 'lemniscate_20s', 'natural_frequency': wn,

@@ -26,6 +26,10 @@ from quadrnn_ros.tools.identify.log import quaternions_to_euler
 #: The sim's inner-loop models, as overrides of its realistic preset (presets.REALISTIC_M100).
 SIM_MODELS = {
     'realistic preset (second order, the default)': {},
+    # The preset before the logs: ETH's identified M100 with our guess of 20 ms of delay.
+    "ETH's M100 loop (the earlier preset)": {
+        'attitude.natural_frequency': [7.07, 7.07, 4.0], 'attitude.damping': [1.0, 1.0, 1.0],
+        'attitude.gain': [1.1, 1.1, 1.0], 'attitude.delay': 0.02},
     'first order (attitude_time_constant default)': {'attitude_emulation': 'first_order'},
     "backstepping (the paper's attitude law)": {'attitude_emulation': 'backstepping'},
 }

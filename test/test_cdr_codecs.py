@@ -1,15 +1,15 @@
-"""The struct CDR codecs of ``nodes.conversions`` against rclpy's own serialization.
+"""The struct CDR codecs of ``nodes.cdr`` against rclpy's own serialization.
 
-The sim publishes its telemetry as bytes packed by :class:`~quadrnn_ros.nodes.conversions.
-StampedEncoder` and friends; the controller decodes the dji_sdk telemetry with
-``conversions.decode_*``. Each must agree with what rclpy serializes and deserializes, for
-frame ids of every length modulo the alignment (the padding after the header differs).
+The sim publishes its telemetry as bytes packed by :class:`~quadrnn_ros.nodes.cdr.StampedEncoder`
+and friends; the controller decodes the dji_sdk telemetry with ``cdr.decode_*``. Each must
+agree with what rclpy serializes and deserializes, for frame ids of every length modulo the
+alignment (the padding after the header differs).
 """
 
 import random
 
 import pytest
-from quadrnn_ros.nodes import conversions
+from quadrnn_ros.nodes import cdr, conversions
 
 pytestmark = pytest.mark.ros
 
@@ -36,17 +36,17 @@ def test_the_decoders_read_what_rclpy_serializes(frame):
 
     msg = _stamp(PointStamped(), frame)
     msg.point.x, msg.point.y, msg.point.z = values(3)
-    view = conversions.decode_point_stamped(serialize_message(msg))
+    view = cdr.decode_point_stamped(serialize_message(msg))
     assert tuple(view.point) == (msg.point.x, msg.point.y, msg.point.z)
     assert view.header.stamp == (12, 345678901) and view.header.frame_id == frame
     msg = _stamp(Vector3Stamped(), frame)
     msg.vector.x, msg.vector.y, msg.vector.z = values(3)
-    view = conversions.decode_vector3_stamped(serialize_message(msg))
+    view = cdr.decode_vector3_stamped(serialize_message(msg))
     assert tuple(view.vector) == (msg.vector.x, msg.vector.y, msg.vector.z)
     msg = _stamp(QuaternionStamped(), frame)
     q = msg.quaternion
     q.x, q.y, q.z, q.w = values(4)
-    view = conversions.decode_quaternion_stamped(serialize_message(msg))
+    view = cdr.decode_quaternion_stamped(serialize_message(msg))
     assert tuple(view.quaternion) == (q.x, q.y, q.z, q.w)
     assert conversions.quaternion_to_euler(view.quaternion) == \
         conversions.quaternion_to_euler(q)
@@ -58,14 +58,14 @@ def test_the_decoders_read_what_rclpy_serializes(frame):
     msg.orientation_covariance[4] = 7.0
     msg.angular_velocity_covariance[8] = 8.0
     msg.linear_acceleration_covariance[0] = 9.0
-    view = conversions.decode_imu(serialize_message(msg))
+    view = cdr.decode_imu(serialize_message(msg))
     assert tuple(view.orientation) == (o.x, o.y, o.z, o.w)
     assert tuple(view.angular_velocity) == (w.x, w.y, w.z)
     assert tuple(view.linear_acceleration) == (a.x, a.y, a.z)
     assert view.header.stamp.nanosec == 345678901
-    assert conversions.decode_uint8(serialize_message(UInt8(data=4))).data == 4
+    assert cdr.decode_uint8(serialize_message(UInt8(data=4))).data == 4
     joy = _stamp(Joy(axes=[0.5, -1.0, 8000.0]), frame)
-    assert conversions.decode_joy_view(serialize_message(joy)).axes == (0.5, -1.0, 8000.0)
+    assert cdr.decode_joy_view(serialize_message(joy)).axes == (0.5, -1.0, 8000.0)
 
 
 @pytest.mark.parametrize('frame', FRAMES)
@@ -75,7 +75,7 @@ def test_the_encoders_write_what_rclpy_deserializes(frame):
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Imu, Joy
     from std_msgs.msg import Float32, UInt8
-    data = conversions.StampedEncoder(frame, '4d').encode(NANOSECONDS, 0.1, -0.2, 0.3, 0.9)
+    data = cdr.StampedEncoder(frame, '4d').encode(NANOSECONDS, 0.1, -0.2, 0.3, 0.9)
     msg = deserialize_message(data, QuaternionStamped)
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (12, 345678901)
     assert msg.header.frame_id == frame
@@ -86,29 +86,28 @@ def test_the_encoders_write_what_rclpy_deserializes(frame):
     reference = serialize_message(msg)
     assert len(reference) == len(data)
     assert deserialize_message(reference, QuaternionStamped) == msg
-    data = conversions.StampedEncoder(frame, '3d').encode(5, 1.0, 2.0, 3.0)
+    data = cdr.StampedEncoder(frame, '3d').encode(5, 1.0, 2.0, 3.0)
     assert deserialize_message(data, PointStamped).point.z == 3.0
     zeros = (0.0,) * 9
-    data = conversions.StampedEncoder(frame, '4d9d3d9d3d9d').encode(
+    data = cdr.StampedEncoder(frame, '4d9d3d9d3d9d').encode(
         NANOSECONDS, 0.0, 0.0, 0.6, 0.8, *zeros, 1.0, 2.0, 3.0, *zeros, 4.0, 5.0, 6.0, *zeros)
     imu = deserialize_message(data, Imu)
     assert (imu.orientation.w, imu.angular_velocity.y, imu.linear_acceleration.z) == \
         (0.8, 2.0, 6.0)
     assert not imu.orientation_covariance.any() and imu.header.frame_id == frame
-    data = conversions.StampedEncoder(frame, '6d').encode(NANOSECONDS, 0.0, 0.0, 22.5, 0.1,
-                                                          0.2, 0.3)
+    data = cdr.StampedEncoder(frame, '6d').encode(NANOSECONDS, 0.0, 0.0, 22.5, 0.1, 0.2, 0.3)
     wrench = deserialize_message(data, WrenchStamped).wrench
     assert (wrench.force.z, wrench.torque.x, wrench.torque.z) == (22.5, 0.1, 0.3)
-    joy = deserialize_message(conversions.encode_joy(NANOSECONDS, frame, [0.0, 8000.0, -4545.0]),
+    joy = deserialize_message(cdr.encode_joy(NANOSECONDS, frame, [0.0, 8000.0, -4545.0]),
                               Joy)
     assert list(joy.axes) == [0.0, 8000.0, -4545.0] and list(joy.buttons) == []
     assert joy.header.frame_id == frame and joy.header.stamp.nanosec == 345678901
-    clock = deserialize_message(conversions.encode_clock(NANOSECONDS), Clock).clock
+    clock = deserialize_message(cdr.encode_clock(NANOSECONDS), Clock).clock
     assert (clock.sec, clock.nanosec) == (12, 345678901)
-    assert conversions.encode_clock(NANOSECONDS) == serialize_message(
-        deserialize_message(conversions.encode_clock(NANOSECONDS), Clock))
-    assert deserialize_message(conversions.encode_uint8(3), UInt8).data == 3
-    assert deserialize_message(conversions.encode_float32(1.25), Float32).data == 1.25
+    assert cdr.encode_clock(NANOSECONDS) == serialize_message(
+        deserialize_message(cdr.encode_clock(NANOSECONDS), Clock))
+    assert deserialize_message(cdr.encode_uint8(3), UInt8).data == 3
+    assert deserialize_message(cdr.encode_float32(1.25), Float32).data == 1.25
 
 
 def test_a_truncated_or_foreign_message_is_refused_with_a_reason():
@@ -116,15 +115,15 @@ def test_a_truncated_or_foreign_message_is_refused_with_a_reason():
     from rclpy.serialization import serialize_message
     data = serialize_message(_stamp(PointStamped(), 'body_FLU'))
     with pytest.raises(ValueError, match='truncated'):
-        conversions.decode_point_stamped(data[:-4])
+        cdr.decode_point_stamped(data[:-4])
     with pytest.raises(ValueError, match='truncated'):
-        conversions.decode_imu(data)
+        cdr.decode_imu(data)
     with pytest.raises(ValueError, match='not a plain CDR'):
-        conversions.decode_point_stamped(b'\x00\x07' + data[2:])
+        cdr.decode_point_stamped(b'\x00\x07' + data[2:])
     with pytest.raises(ValueError, match='frame_id length'):
-        conversions.decode_point_stamped(data[:12] + b'\xff\xff\x00\x00' + data[16:])
+        cdr.decode_point_stamped(data[:12] + b'\xff\xff\x00\x00' + data[16:])
     with pytest.raises(ValueError, match='no data byte'):
-        conversions.decode_uint8(b'\x00\x01\x00\x00')
+        cdr.decode_uint8(b'\x00\x01\x00\x00')
 
 
 @pytest.mark.parametrize('frame', FRAMES)
@@ -142,12 +141,12 @@ def test_the_odometry_and_reference_codecs_agree_with_rclpy(frame):
         position, velocity, euler, rate = rng.normal(size=(4, 3))
         msg = conversions.state_to_odometry(position, velocity, euler, rate, 12.345678901,
                                             frame, child)
-        data = conversions.OdometryEncoder(frame, child).encode(
+        data = cdr.OdometryEncoder(frame, child).encode(
             NANOSECONDS, conversions.odometry_values(position, velocity, euler, rate))
         # The same bytes but for the padding (Fast CDR leaves it as it finds it).
         assert len(data) == len(serialize_message(msg))
         assert deserialize_message(data, Odometry) == msg
-        view = conversions.decode_odometry(serialize_message(msg))
+        view = cdr.decode_odometry(serialize_message(msg))
         assert (view.header.frame_id, view.child_frame_id) == (frame, child)
         for ours, theirs in zip(conversions.odometry_to_state(view),
                                 conversions.odometry_to_state(msg)):
@@ -157,15 +156,15 @@ def test_the_odometry_and_reference_codecs_agree_with_rclpy(frame):
                               yaw=float(rng.normal()), yaw_rate=float(rng.normal()),
                               yaw_acceleration=float(rng.normal()))
         msg = conversions.reference_to_msg(reference, 12.345678901, frame, child)
-        data = conversions.ReferenceEncoder(frame, child).encode(reference, NANOSECONDS)
+        data = cdr.ReferenceEncoder(frame, child).encode(reference, NANOSECONDS)
         assert len(data) == len(serialize_message(msg))
         assert deserialize_message(data, MultiDOFJointTrajectory) == msg
-        ours = conversions.msg_to_reference(conversions.decode_reference(data))
+        ours = conversions.msg_to_reference(cdr.decode_reference(data))
         theirs = conversions.msg_to_reference(msg)
         assert ours[1] == theirs[1] and repr(ours[0]) == repr(theirs[0])
     setpoint = Setpoint.from_axes([0.1, -0.2, 30.0, 0.5, 0x22])
     stamp = Time(sec=12, nanosec=345678901)
-    assert deserialize_message(conversions.encode_setpoint_joy(NANOSECONDS, setpoint), Joy) \
+    assert deserialize_message(cdr.encode_setpoint_joy(NANOSECONDS, setpoint), Joy) \
         == conversions.setpoint_to_joy(setpoint, stamp)
 
 
@@ -180,24 +179,24 @@ def test_the_reference_decoder_reads_any_trajectory_and_refuses_a_truncated_one(
         MultiDOFJointTrajectoryPoint()])
     msg.points[0].transforms[1].translation.x = 3.0
     msg.points[0].time_from_start.sec = 2
-    view = conversions.decode_reference(serialize_message(msg))
+    view = cdr.decode_reference(serialize_message(msg))
     assert view.joint_names == ['a', 'bcd'] and len(view.points) == 2
     point = view.points[0]
     assert point.transforms[1].translation.x == 3.0 and point.velocities == []
     assert len(point.accelerations) == 1 and point.time_from_start.sec == 2
-    assert conversions.decode_reference(serialize_message(MultiDOFJointTrajectory())).points == []
+    assert cdr.decode_reference(serialize_message(MultiDOFJointTrajectory())).points == []
     data = serialize_message(msg)
     with pytest.raises(ValueError, match='truncated'):
-        conversions.decode_reference(data[:-3])
+        cdr.decode_reference(data[:-3])
     with pytest.raises(ValueError, match='truncated'):
-        conversions.decode_odometry(data)
+        cdr.decode_odometry(data)
     array = Float64MultiArray(data=[1.0, 2.5, -3.0])
     array.layout.dim = [MultiArrayDimension(label='v,b', size=3, stride=3)]
-    assert conversions.decode_float64_array(serialize_message(array)) == (1.0, 2.5, -3.0)
-    assert conversions.decode_float64_array(serialize_message(Float64MultiArray())) == ()
+    assert cdr.decode_float64_array(serialize_message(array)) == (1.0, 2.5, -3.0)
+    assert cdr.decode_float64_array(serialize_message(Float64MultiArray())) == ()
     wrench = WrenchStamped()
     wrench.wrench.force.z, wrench.wrench.torque.y = 2.0, -1.5
-    _, force, torque = conversions.decode_wrench_stamped(serialize_message(wrench))
+    _, force, torque = cdr.decode_wrench_stamped(serialize_message(wrench))
     assert force == (0.0, 0.0, 2.0) and torque == (0.0, -1.5, 0.0)
 
 
@@ -209,10 +208,10 @@ def test_the_weight_norms_encoder_writes_what_rclpy_serializes():
             msg = Float64MultiArray(data=values)
             msg.layout.dim = [MultiArrayDimension(label=label, size=len(values),
                                                   stride=len(values))]
-            data = conversions.encode_float64_array(values, label)
+            data = cdr.encode_float64_array(values, label)
             assert len(data) == len(serialize_message(msg))
             assert deserialize_message(data, Float64MultiArray) == msg
-            assert conversions.decode_float64_array(data) == tuple(values)
+            assert cdr.decode_float64_array(data) == tuple(values)
 
 
 @pytest.mark.parametrize('frame', FRAMES)
@@ -225,7 +224,7 @@ def test_the_one_point_shortcut_reads_what_the_general_decoder_reads(monkeypatch
                           yaw_rate=0.1, yaw_acceleration=0.2)
     for joint in FRAMES:
         data = serialize_message(conversions.reference_to_msg(reference, 1.5, frame, joint))
-        shortcut = conversions.decode_reference(data)
+        shortcut = cdr.decode_reference(data)
         with monkeypatch.context() as patch:
-            patch.setattr(conversions, '_one_point', lambda reader: None)
-            assert conversions.decode_reference(data) == shortcut
+            patch.setattr(cdr, '_one_point', lambda reader: None)
+            assert cdr.decode_reference(data) == shortcut

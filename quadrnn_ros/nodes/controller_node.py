@@ -19,7 +19,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from quadrnn_ros.common import dji, param_schema
 from quadrnn_ros.control.supervisor import Measurements, MODE_ACTIVE, MODE_FAILSAFE, Sample
-from quadrnn_ros.nodes import apply_changes, conversions, declare_specs, run_node, usage
+from quadrnn_ros.nodes import apply_changes, cdr, conversions, declare_specs, run_node, usage
 from quadrnn_ros.nodes.controller_params import build_nominal, build_supervisor, PARAMETERS, SPECS
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
@@ -111,7 +111,7 @@ class ControllerNode(Node):
     def _subscribe_raw(self, msg_type, topic, decode, callback):
         """Subscribe to ``topic`` serialized and decode it with ``decode`` (a conversions one).
 
-        The dji_sdk telemetry is taken serialized and decoded by conversions.decode_* (a few
+        The dji_sdk telemetry is taken serialized and decoded by cdr.decode_* (a few
         struct reads; the middleware's conversion into a Python message cost more than the
         callback, and builds three numpy covariances per Imu). The callbacks read the same
         fields of the decoded view; a malformed message is dropped and reported under this
@@ -136,21 +136,21 @@ class ControllerNode(Node):
                                      **_no_events(SubscriptionEventCallbacks))
         else:
             raw = self._subscribe_raw
-            raw(PointStamped, dji.TOPIC_LOCAL_POSITION, conversions.decode_point_stamped,
+            raw(PointStamped, dji.TOPIC_LOCAL_POSITION, cdr.decode_point_stamped,
                 self._on_position)
-            raw(Vector3Stamped, dji.TOPIC_VELOCITY, conversions.decode_vector3_stamped,
+            raw(Vector3Stamped, dji.TOPIC_VELOCITY, cdr.decode_vector3_stamped,
                 self._on_velocity)
-            raw(QuaternionStamped, dji.TOPIC_ATTITUDE, conversions.decode_quaternion_stamped,
+            raw(QuaternionStamped, dji.TOPIC_ATTITUDE, cdr.decode_quaternion_stamped,
                 self._on_attitude)
-            raw(Imu, dji.TOPIC_IMU, conversions.decode_imu, self._on_imu)
+            raw(Imu, dji.TOPIC_IMU, cdr.decode_imu, self._on_imu)
         # flight_status has no header: it is stamped with the node clock on arrival.
-        self._subscribe_raw(UInt8, dji.TOPIC_FLIGHT_STATUS, conversions.decode_uint8,
+        self._subscribe_raw(UInt8, dji.TOPIC_FLIGHT_STATUS, cdr.decode_uint8,
                             self._on_flight_status)
         # GPS health (failsafe: DJI's brake needs >= 3) and the remote (its mode switch is
         # reported in /diagnostics: API control needs F).
-        self._subscribe_raw(UInt8, dji.TOPIC_GPS_HEALTH, conversions.decode_uint8,
+        self._subscribe_raw(UInt8, dji.TOPIC_GPS_HEALTH, cdr.decode_uint8,
                             self._on_gps_health)
-        self._subscribe_raw(Joy, dji.TOPIC_RC, conversions.decode_joy_view, self._on_rc)
+        self._subscribe_raw(Joy, dji.TOPIC_RC, cdr.decode_joy_view, self._on_rc)
         # Serialized too (a Python MultiDOFJointTrajectory is some 20 nested messages); it
         # keeps rclpy's QoS event handlers (see _no_events).
         self.create_subscription(MultiDOFJointTrajectory, dji.TOPIC_REFERENCE,
@@ -286,7 +286,7 @@ class ControllerNode(Node):
 
     def _on_raw_reference(self, data):
         try:
-            msg = conversions.decode_reference(data)
+            msg = cdr.decode_reference(data)
         except ValueError as error:
             self.get_logger().warning(f'malformed {dji.TOPIC_REFERENCE} message dropped: '
                                       f'{error}', throttle_duration_sec=1.0)
@@ -377,7 +377,7 @@ class ControllerNode(Node):
     def _setpoint_bytes(now, setpoint):
         """Return the setpoint Joy stamped ``now`` as CDR bytes (the message if not float32)."""
         try:
-            return conversions.encode_setpoint_joy(now.nanoseconds, setpoint)
+            return cdr.encode_setpoint_joy(now.nanoseconds, setpoint)
         except OverflowError:
             return conversions.setpoint_to_joy(setpoint, now.to_msg())  # rclpy's own refusal
 
@@ -394,7 +394,7 @@ class ControllerNode(Node):
                 publisher.publish(_vector3_stamped(values, stamp))
         if diag.weight_norms and self.weights_pub.get_subscription_count() > 0:
             # Serialized here: the bytes rclpy makes of the Float64MultiArray of the norms.
-            self.weights_pub.publish(conversions.encode_float64_array(
+            self.weights_pub.publish(cdr.encode_float64_array(
                 [float(diag.weight_norms[key]) for key in dji.WEIGHT_NORMS_LAYOUT],
                 ','.join(dji.WEIGHT_NORMS_LAYOUT)))
 

@@ -19,7 +19,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from quadrnn_ros.common import dji
-from quadrnn_ros.nodes import conversions, run_node, spec_descriptor, usage
+from quadrnn_ros.nodes import cdr, run_node, spec_descriptor, usage
 from quadrnn_ros.nodes.sim_params import check_node_params, NODE_PARAMETERS, NODE_SPECS
 from quadrnn_ros.nodes.sim_publishers import diagnostic_array, SimPublishers
 from quadrnn_ros.plant import autopilot as ap_core
@@ -181,7 +181,7 @@ class SimNode(Node):
     def _on_raw_setpoint(self, data):
         """Decode a serialized Joy; drop (and report, throttled) a malformed one."""
         try:
-            sec, nanosec, axes = conversions.decode_joy(data)
+            sec, nanosec, axes = cdr.decode_joy(data)
         except ValueError as error:
             self.malformed_setpoints += 1
             self.get_logger().warn(f'malformed setpoint message dropped: {error}',

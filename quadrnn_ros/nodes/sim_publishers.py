@@ -17,7 +17,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, QuaternionStamped, Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from quadrnn_ros.common import dji
-from quadrnn_ros.nodes import conversions
+from quadrnn_ros.nodes import cdr, conversions
 from quadrnn_ros.plant import sensors
 from rclpy.event_handler import PublisherEventCallbacks
 from rosgraph_msgs.msg import Clock
@@ -140,17 +140,17 @@ class SimPublishers:
         self._next_aux_tick = 0
         # The telemetry, /clock, GPS health, the remote, the wind, the inputs and the ground
         # truth are serialized here (CDR by struct) and published as bytes:
-        # conversions.StampedEncoder and friends.
+        # cdr.StampedEncoder and friends.
         self._encoder = {
-            'attitude': conversions.StampedEncoder(FRAME_BODY, '4d'),
-            'imu': conversions.StampedEncoder(FRAME_BODY, '4d9d3d9d3d9d'),
-            'local_position': conversions.StampedEncoder(FRAME_GROUND, '3d'),
-            'velocity': conversions.StampedEncoder(FRAME_VELOCITY, '3d'),
-            'wind': conversions.StampedEncoder(FRAME_GROUND, '3d'),
-            'inputs': conversions.StampedEncoder(FRAME_BODY, '6d'),  # force, torque
+            'attitude': cdr.StampedEncoder(FRAME_BODY, '4d'),
+            'imu': cdr.StampedEncoder(FRAME_BODY, '4d9d3d9d3d9d'),
+            'local_position': cdr.StampedEncoder(FRAME_GROUND, '3d'),
+            'velocity': cdr.StampedEncoder(FRAME_VELOCITY, '3d'),
+            'wind': cdr.StampedEncoder(FRAME_GROUND, '3d'),
+            'inputs': cdr.StampedEncoder(FRAME_BODY, '6d'),  # force, torque
         }
         # The ground truth: the bytes rclpy makes of conversions.state_to_odometry.
-        self._odometry = conversions.OdometryEncoder(FRAME_GROUND, FRAME_BODY)
+        self._odometry = cdr.OdometryEncoder(FRAME_GROUND, FRAME_BODY)
         self.published = dict.fromkeys(sensors.TELEMETRY_TOPICS + (sensors.GROUND_TRUTH,), 0)
         self.clock_ns = 0
 
@@ -161,11 +161,10 @@ class SimPublishers:
         nanoseconds = _nanoseconds(autopilot.time)
         if autopilot.tick >= self._next_aux_tick:
             self._next_aux_tick = autopilot.tick + self._aux_period_ticks
-            self._gps_pub.publish(conversions.encode_uint8(int(tasks.gps_health)))
-            self._rc_pub.publish(conversions.encode_joy(nanoseconds, self._rc_frame,
-                                                        tasks.rc_axes()))
+            self._gps_pub.publish(cdr.encode_uint8(int(tasks.gps_health)))
+            self._rc_pub.publish(cdr.encode_joy(nanoseconds, self._rc_frame, tasks.rc_axes()))
         self.clock_ns = nanoseconds
-        self.clock.publish(conversions.encode_clock(nanoseconds))
+        self.clock.publish(cdr.encode_clock(nanoseconds))
 
     def publish(self, samples, use_arrival, tasks):
         """Turn telemetry samples into dji_sdk messages and publish them.
@@ -204,9 +203,9 @@ class SimPublishers:
                 msg = self._encoder[topic].encode(_nanoseconds(stamp), *_floats(
                     data['velocity']))
             elif topic == 'height_above_takeoff':
-                msg = conversions.encode_float32(float(data['height'][0]))
+                msg = cdr.encode_float32(float(data['height'][0]))
             else:
-                msg = conversions.encode_uint8(int(data['status'][0]))
+                msg = cdr.encode_uint8(int(data['status'][0]))
             publisher.publish(msg)
 
     def _publish_truth(self, stamp, data):

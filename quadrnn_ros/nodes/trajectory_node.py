@@ -21,7 +21,7 @@ from quadrnn_ros.common import dji
 from quadrnn_ros.common.mission import Mission
 from quadrnn_ros.common.trajectory import make_trajectory
 from quadrnn_ros.control import envelope
-from quadrnn_ros.nodes import (apply_changes, conversions, declare_parameters, run_node,
+from quadrnn_ros.nodes import (apply_changes, cdr, conversions, declare_parameters, run_node,
                                table_usage)
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
@@ -158,7 +158,7 @@ class TrajectoryNode(Node):
         self._vehicle = None  # (position (3,) [m] ENU, node-clock time [s] of reception)
         # Serialized: the reference goes out as the bytes rclpy makes of reference_to_msg's
         # message, and the position is decoded by a few struct reads (lockstep speed).
-        self._reference_encoder = conversions.ReferenceEncoder(self.frame_id)
+        self._reference_encoder = cdr.ReferenceEncoder(self.frame_id)
         self.create_subscription(PointStamped, self._values['position_topic'],
                                  self._on_raw_position, qos_profile_sensor_data, raw=True)
         for command in ('start', 'hold', 'resume', 'stop'):
@@ -202,7 +202,7 @@ class TrajectoryNode(Node):
     def _on_raw_position(self, data):
         """Decode a serialized PointStamped; drop (and report, throttled) a malformed one."""
         try:
-            msg = conversions.decode_point_stamped(data)
+            msg = cdr.decode_point_stamped(data)
         except ValueError as error:
             self.get_logger().warning(f'malformed position message dropped: {error}',
                                       throttle_duration_sec=1.0)

@@ -86,14 +86,14 @@ class Recorder:
     """Subscriptions of a passive node that keep what the metrics and plots need.
 
     Every subscription takes the serialized message and decodes what it keeps
-    (``conversions.decode_*``: a few struct reads instead of a Python message per message).
+    (``cdr.decode_*``: a few struct reads instead of a Python message per message).
     """
 
     def __init__(self, node):
         from geometry_msgs.msg import WrenchStamped
         from nav_msgs.msg import Odometry
         from quadrnn_ros.common import dji
-        from quadrnn_ros.nodes import conversions
+        from quadrnn_ros.nodes import cdr, conversions
         from quadrnn_ros.nodes.sim_publishers import TOPIC_SIM_INPUTS
         from rclpy.event_handler import SubscriptionEventCallbacks
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -108,7 +108,7 @@ class Recorder:
         self.weights_max_abs = 0.0
         self.max_error = 0.0
         self._max_abs_index = dji.WEIGHT_NORMS_LAYOUT.index('max_abs')
-        self._codecs = conversions
+        self._conversions, self._cdr = conversions, cdr
         quiet = SubscriptionEventCallbacks(use_default_callbacks=False)
         for msg_type, topic, callback in (
                 (Odometry, dji.TOPIC_SIM_GROUND_TRUTH, self._on_truth),
@@ -125,9 +125,8 @@ class Recorder:
         return stamp.sec * _NANO + stamp.nanosec
 
     def _on_truth(self, data):
-        conversions = self._codecs
-        msg = conversions.decode_odometry(data)
-        position, velocity, euler, _ = conversions.odometry_to_state(msg)
+        msg = self._cdr.decode_odometry(data)
+        position, velocity, euler, _ = self._conversions.odometry_to_state(msg)
         key = self._ns(msg.header.stamp)
         self.truth[key] = (position, velocity, euler)
         ref = self.reference.get(key)
@@ -135,8 +134,7 @@ class Recorder:
             self.max_error = max(self.max_error, float(np.linalg.norm(position - ref[0])))
 
     def _on_reference(self, data):
-        conversions = self._codecs
-        reference, stamp = conversions.msg_to_reference(conversions.decode_reference(data))
+        reference, stamp = self._conversions.msg_to_reference(self._cdr.decode_reference(data))
         key = int(round(stamp * _NANO))
         self.reference[key] = (np.array(reference.position), reference.yaw)
         truth = self.truth.get(key)
@@ -145,19 +143,16 @@ class Recorder:
                                  float(np.linalg.norm(truth[0] - reference.position)))
 
     def _on_inputs(self, data):
-        conversions = self._codecs
-        header, force, torque = conversions.decode_wrench_stamped(data)
+        header, force, torque = self._cdr.decode_wrench_stamped(data)
         self.inputs[self._ns(header.stamp)] = (force[2], torque[0], torque[1], torque[2])
 
     def _on_setpoint(self, data):
-        conversions = self._codecs
-        sec, nanosec, axes = conversions.decode_joy(data)
+        sec, nanosec, axes = self._cdr.decode_joy(data)
         if len(axes) == 5:
             self.setpoints.append(((sec * _NANO + nanosec) / _NANO, list(axes)))
 
     def _on_weights(self, data):
-        conversions = self._codecs
-        values = conversions.decode_float64_array(data)
+        values = self._cdr.decode_float64_array(data)
         if len(values) > self._max_abs_index:
             value = float(values[self._max_abs_index])
             self.weights_max_abs = max(self.weights_max_abs, value) \

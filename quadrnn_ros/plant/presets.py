@@ -59,6 +59,17 @@ REALISTIC_M100 = {
     'thrust_map.slope': round(_CONTROLLER_THRUST_SLOPE * 1.1, 5),
 }
 
+#: ETH Zurich's identification of an M100's attitude loop (mav_dji_ros_interface: roll/pitch
+#: wn 7.07 rad/s, damping 1.0, gain ~1.1, yaw 4.0 rad/s) with our guess of 20 ms of command
+#: delay: the realistic preset's inner loop before the real logs were identified (flat
+#: overrides of :data:`REALISTIC_M100`). The log replay flies it; grid A of the robustness
+#: matrix takes its damping and gain, its last cells its natural frequency.
+ETH_ATTITUDE_LOOP = {
+    'attitude.natural_frequency': [7.07, 7.07, 4.0],
+    'attitude.damping': [1.0, 1.0, 1.0],
+    'attitude.gain': [1.1, 1.1, 1.0],
+    'attitude.delay': 0.02,
+}
 
 #: The sim node's plants (its ``plant`` parameter): name -> overrides of the core's defaults.
 #: 'ideal' is the core's defaults: the paper's attitude law as the inner loop, perfect sensors,

@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 
+from quadrnn_ros.plant import presets
 from quadrnn_ros.tools.cli import int_at_least, json_safe
 
 #: The controller users deploy (the shipped real-drone parameter file).
@@ -100,13 +101,15 @@ DELAYS = (0.0, 0.04)
 MOTOR_TIME_CONSTANTS = (0.0, 0.05)
 ROTOR_DRAG = (False, True)
 WINDS = (0.0, 2.85, 5.0)
-#: ETH's identification of an M100's attitude loop (natural frequency 7.07 rad/s, damping 1.0,
-#: gain 1.1) with 40 ms of delay and the preset's 30 ms motor lag: grid A's last cells, in every
-#: wind. (natural frequency, delay, motor time constant, damping, gain)
-ETH_M100 = (7.07, 0.04, 0.03, 1.0, 1.1)
-#: Grid A's loop shape in every cell (damping, gain): ETH's, so the family does not move with
-#: the preset (grid B flies the preset's identified loop).
-GRID_A_SHAPE = (1.0, 1.1)
+#: Grid A's loop shape in every cell (roll/pitch damping, gain): ETH's
+#: (:data:`quadrnn_ros.plant.presets.ETH_ATTITUDE_LOOP`), so the family does not move with the
+#: preset (grid B flies the preset's identified loop).
+GRID_A_SHAPE = (presets.ETH_ATTITUDE_LOOP['attitude.damping'][0],
+                presets.ETH_ATTITUDE_LOOP['attitude.gain'][0])
+#: ETH's identified M100 loop (natural frequency 7.07 rad/s) with 40 ms of delay and the
+#: preset's 30 ms motor lag: grid A's last cells, in every wind. (natural frequency, delay,
+#: motor time constant)
+ETH_M100 = (presets.ETH_ATTITUDE_LOOP['attitude.natural_frequency'][0], 0.04, 0.03)
 #: name -> trajectory-node parameters over config/trajectory.yaml (the 20 s lemniscate).
 TRAJECTORIES = {
     'lemniscate_20s': {},
@@ -130,16 +133,12 @@ def grid_a():
     """Return the settings of grid A's cells (see the module docstring)."""
     product = itertools.product(NATURAL_FREQUENCIES, DELAYS, MOTOR_TIME_CONSTANTS, ROTOR_DRAG,
                                 WINDS)
+    eth = [(*ETH_M100, True, wind) for wind in WINDS]
     damping, gain = GRID_A_SHAPE
-    cells = [{'grid': 'A', 'trajectory': 'lemniscate_20s', 'natural_frequency': wn,
-              'delay': delay, 'motor_time_constant': motor, 'rotor_drag': drag, 'wind': wind,
-              'damping': damping, 'gain': gain}
-             for wn, delay, motor, drag, wind in product]
-    wn, delay, motor, damping, gain = ETH_M100
-    cells += [{'grid': 'A', 'trajectory': 'lemniscate_20s', 'natural_frequency': wn,
-               'delay': delay, 'motor_time_constant': motor, 'rotor_drag': True, 'wind': wind,
-               'damping': damping, 'gain': gain} for wind in WINDS]
-    return cells
+    return [{'grid': 'A', 'trajectory': 'lemniscate_20s', 'natural_frequency': wn,
+             'delay': delay, 'motor_time_constant': motor, 'rotor_drag': drag, 'wind': wind,
+             'damping': damping, 'gain': gain}
+            for wn, delay, motor, drag, wind in [*product, *eth]]
 
 
 def grid_b():
@@ -175,7 +174,6 @@ def plant_parameters(settings, exact_position=False, sim_set=None):
     ``sim_set``: flat sim parameters set last, in every cell (e.g. ``{'imu.accel_noise': 0.0}``).
     Raises ValueError for an unknown name or an invalid value.
     """
-    from quadrnn_ros.plant import presets
     base = presets.REALISTIC_M100
     changes = {'wind.speed': float(settings['wind']), 'physics_rate_hz': PHYSICS_RATE_HZ}
     if exact_position:
@@ -494,6 +492,13 @@ def table(result):
     return '\n'.join(lines)
 
 
+def write_json(result, path):
+    """Write an :func:`execute` result to ``path`` as the committed matrices are (JSON)."""
+    with open(path, 'w', encoding='utf-8') as stream:
+        json.dump(json_safe(result), stream, indent=1)
+        stream.write('\n')
+
+
 def _sim_settings(pairs):
     """Return {name: value} of ``--sim NAME=VALUE`` pairs (values parsed as YAML)."""
     import yaml
@@ -555,9 +560,7 @@ def main(argv=None):
         return 130
     print(table(result))
     if args.json:
-        with open(args.json, 'w', encoding='utf-8') as stream:
-            json.dump(json_safe(result), stream, indent=1)
-            stream.write('\n')
+        write_json(result, args.json)
     return 0
 
 

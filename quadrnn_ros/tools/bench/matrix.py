@@ -127,9 +127,7 @@ def measure_matrix(config, progress):
 
 def _keep(result, path, robustness):
     """Write a flown full matrix to ``path`` and its table beside it (``.txt``), as the CLI."""
-    with open(path, 'w', encoding='utf-8') as stream:
-        json.dump(json_safe(result), stream, indent=1)
-        stream.write('\n')
+    robustness.write_json(result, path)
     with open(os.path.splitext(path)[0] + '.txt', 'w', encoding='utf-8') as stream:
         stream.write(robustness.table(result) + '\n')
 

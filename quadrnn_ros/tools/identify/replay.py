@@ -18,7 +18,7 @@ from quadrnn_ros.control.attitude_lag import AttitudeLag, GAIN_BOUNDS
 from quadrnn_ros.control.supervisor_config import ADAPTATION_LAG_REFERENCE
 from quadrnn_ros.plant import autopilot
 from quadrnn_ros.plant.autopilot_config import config_from_params
-from quadrnn_ros.plant.presets import realistic_params
+from quadrnn_ros.plant.presets import ETH_ATTITUDE_LOOP, realistic_params
 from quadrnn_ros.tools.identify.analysis import _runs, MIN_WINDOW_S
 from quadrnn_ros.tools.identify.fit import fit_percent
 from quadrnn_ros.tools.identify.log import quaternions_to_euler
@@ -26,10 +26,7 @@ from quadrnn_ros.tools.identify.log import quaternions_to_euler
 #: The sim's inner-loop models, as overrides of its realistic preset (presets.REALISTIC_M100).
 SIM_MODELS = {
     'realistic preset (second order, the default)': {},
-    # The preset before the logs: ETH's identified M100 with our guess of 20 ms of delay.
-    "ETH's M100 loop (the earlier preset)": {
-        'attitude.natural_frequency': [7.07, 7.07, 4.0], 'attitude.damping': [1.0, 1.0, 1.0],
-        'attitude.gain': [1.1, 1.1, 1.0], 'attitude.delay': 0.02},
+    "ETH's M100 loop (the earlier preset)": ETH_ATTITUDE_LOOP,
     'first order (attitude_time_constant default)': {'attitude_emulation': 'first_order'},
     "backstepping (the paper's attitude law)": {'attitude_emulation': 'backstepping'},
 }
